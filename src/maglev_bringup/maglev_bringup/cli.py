@@ -1,0 +1,184 @@
+"""The `maglev` command.
+
+    maglev design ...                     differentiator design (Appendix A)
+    maglev sim --law L --experiment E     one in-process run
+    maglev sim table3                     all 25 cells of Table 3
+
+Errors a user can cause (bad file, unknown law or experiment) print one line
+`maglev: error: ...` and exit with status 2, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+from maglev_control.laws import LAWS
+
+from .metrics import PAPER_TABLE3
+
+SIM_EXPERIMENTS = ("lift_off", "vertical", "tilt", "actuator_additive", "actuator_multiplicative", "sensor_step")
+
+
+class Progress:
+    """A one-line progress bar on stderr (only when it is a terminal or forced)."""
+
+    def __init__(self, label: str, enabled: bool | None = None):
+        self.label = label
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self._last = -1
+
+    def __call__(self, done: float, total: float) -> None:
+        if not self.enabled or total <= 0:
+            return
+        pct = int(100 * min(done / total, 1.0))
+        if pct == self._last:
+            return
+        self._last = pct
+        bar = "#" * (pct // 4) + "-" * (25 - pct // 4)
+        sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}% ({done:.2f}/{total:.2f} s sim)")
+        if pct >= 100:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _run_cell(args):
+    """One (experiment, law) run; a top-level function so worker processes can run it."""
+    experiment, law, fs, block, seed, config = args
+    from . import config as configuration
+    from .metrics import evaluate_log
+    from .scenarios import load
+    from .simulation import simulate
+    scenario = load(experiment)
+    cfg = configuration.load(config)
+    log = simulate(scenario, law=law, cfg=cfg, fs=fs, block=block, seed=seed)
+    return experiment, law, evaluate_log(log, scenario).to_dict()
+
+
+def cmd_sim(args) -> int:
+    if args.what == "table3":
+        return cmd_table3(args)
+    if args.what is not None:
+        raise SystemExit(f"maglev: error: unknown sim target {args.what!r} (only 'table3')")
+    if args.experiment is None:
+        raise SystemExit("maglev: error: sim needs --experiment (or the target 'table3')")
+    from . import config as configuration
+    from .metrics import evaluate_log
+    from .scenarios import load
+    from .simulation import simulate
+    scenario = load(args.experiment)
+    cfg = configuration.load(args.params)
+    law = args.law or cfg["controller"].get("law", "mbc")
+    t0 = time.perf_counter()
+    log = simulate(scenario, law=law, cfg=cfg, fs=args.fs, block=args.block, seed=args.seed,
+                   progress=None if args.json else Progress(f"{args.experiment}/{law}"))
+    wall = time.perf_counter() - t0
+    m = evaluate_log(log, scenario)
+    out = {"law": law, "experiment": args.experiment, **m.to_dict(),
+           "sim_seconds": scenario.duration, "wall_seconds": wall}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{args.experiment} with {law}: {'stable' if m.stable else 'NOT STABLE'}")
+        print("  RMS e_hat [um]:  " + "  ".join(f"y{k + 1} {v:8.2f}" for k, v in enumerate(m.rms_um)))
+        print("  max |e_hat| [um]:" + "  ".join(f"y{k + 1} {v:8.2f}" for k, v in enumerate(m.max_abs_um)))
+        if m.recovery_ms is not None:
+            print(f"  recovery after the fault: {m.recovery_ms:.1f} ms")
+        print(f"  saturation: {m.saturation_ms:.1f} ms;  {scenario.duration:.2f} s simulated in {wall:.1f} s wall")
+    return 0
+
+
+def table3_cells(fs=None, block=None, seed=None, config=None):
+    from .scenarios import TABLE3_EXPERIMENTS
+    return [(e, law, fs, block, seed, config) for e in TABLE3_EXPERIMENTS for law in LAWS]
+
+
+def run_table3(fs=None, block=None, seed=None, config=None, jobs=None, progress=None) -> dict:
+    cells = table3_cells(fs, block, seed, config)
+    results: dict = {}
+    jobs = jobs or min(2, os.cpu_count() or 1)
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for i, (e, law, m) in enumerate(pool.map(_run_cell, cells)):
+            results.setdefault(e, {})[law] = m
+            if progress:
+                progress(i + 1, len(cells))
+    return results
+
+
+def format_table3(results: dict) -> str:
+    names = {"vertical": "Vertical movement", "tilt": "Tilting the plate", "actuator_additive": "Additive fault i_1",
+             "actuator_multiplicative": "Multiplicative fault i_1", "sensor_step": "Sensor fault y_1"}
+    head = f"{'Experiment':26s}{'Sensor':7s}" + "".join(f"{law:>18s}" for law in LAWS)
+    lines = ["RMS of e_hat in um: simulated (paper)", head, "-" * len(head)]
+    for e, row in results.items():
+        for k in range(3):
+            cells = []
+            for law in LAWS:
+                m = row[law]
+                sim = m["rms_um"][k]
+                mark = "" if m["stable"] else "!"
+                cells.append(f"{sim:9.1f}{mark:1s}({PAPER_TABLE3[e][law][k]:5.1f})")
+            lines.append(f"{(names.get(e, e) if k == 0 else ''):26s}{'y_' + str(k + 1):7s}" + "".join(f"{c:>18s}" for c in cells))
+    lines.append("! = not stable (error bound exceeded or landed)")
+    return "\n".join(lines)
+
+
+def cmd_table3(args) -> int:
+    t0 = time.perf_counter()
+    results = run_table3(args.fs, args.block, args.seed, args.params,
+                         progress=None if args.json else Progress("table3", None), jobs=args.jobs)
+    if args.json:
+        print(json.dumps({"experiments": {e: {law: m["rms_um"] for law, m in row.items()} for e, row in results.items()},
+                          "stable": {e: {law: m["stable"] for law, m in row.items()} for e, row in results.items()},
+                          "paper": PAPER_TABLE3, "wall_seconds": time.perf_counter() - t0}))
+    else:
+        print(format_table3(results))
+        print(f"(25 runs in {time.perf_counter() - t0:.0f} s wall)")
+    return 0
+
+
+def cmd_design(args) -> int:
+    from maglev_control import design_cli
+    return design_cli.run(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="maglev", description="Model-free vs model-based control of a magnetically supported plate.")
+    sub = p.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("design", help="design an algebraic differentiator (Appendix A)")
+    from maglev_control import design_cli
+    design_cli.add_arguments(d)
+    d.set_defaults(func=cmd_design)
+    s = sub.add_parser("sim", help="in-process closed-loop simulation (`maglev sim table3` for Table 3)")
+    s.add_argument("what", nargs="?", help="'table3' runs all 25 cells of Table 3")
+    s.add_argument("--law", choices=LAWS)
+    s.add_argument("--experiment", choices=SIM_EXPERIMENTS)
+    s.add_argument("--fs", type=float, help="sample rate, Hz (default from the configuration: 32000)")
+    s.add_argument("--block", type=int, help="block size M: samples per control period (default from the configuration)")
+    s.add_argument("--seed", type=int, help="noise seed")
+    s.add_argument("--params", help="parameters file (default: the package's maglev.yaml)")
+    s.add_argument("--jobs", type=int, help="worker processes for table3 (default 2)")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_sim)
+    return p
+
+
+def main(argv=None) -> int:
+    from .config import ConfigError
+    from .scenarios import ScenarioError
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args) or 0
+    except (ConfigError, ScenarioError) as exc:
+        print(f"maglev: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""The one default configuration file and how it is read (without ROS).
+
+The file is a ROS 2 parameters file (node name -> ros__parameters). Nested
+mappings become dotted parameter names, as rcl's parser does, and the `/**`
+section applies to every node.
+"""
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+NAMESPACE = "/maglev"
+NODES = ("plate_sim", "sensor", "estimator", "controller", "allocator")
+
+
+class ConfigError(ValueError):
+    """A configuration file that cannot be used; the message says why in one line."""
+
+
+def default_path() -> Path:
+    return Path(str(resources.files("maglev_bringup") / "config" / "maglev.yaml"))
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def load(path: str | Path | None = None) -> dict[str, dict[str, Any]]:
+    """{node name (e.g. 'controller'): flat parameter dict} with `/**` merged in."""
+    path = Path(path) if path else default_path()
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"configuration file not found: {path}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of node names to ros__parameters")
+    common: dict[str, Any] = {}
+    nodes: dict[str, dict[str, Any]] = {}
+    for key, section in data.items():
+        if not isinstance(section, dict) or "ros__parameters" not in section:
+            raise ConfigError(f"{path}: section {key!r} has no ros__parameters")
+        params = _flatten(section["ros__parameters"] or {})
+        if key in ("/**", "**"):
+            common.update(params)
+        else:
+            nodes[str(key).rsplit("/", 1)[-1]] = params
+    out = {name: {**common, **nodes.get(name, {})} for name in set(nodes) | set(NODES)}
+    return out

@@ -1,0 +1,55 @@
+# maglev default configuration.
+# This is a ROS 2 parameters file: every node of the graph gets it through
+# `--ros-args --params-file`, and `maglev sim` reads the very same file, so the
+# in-process simulator and the graph run with identical settings.
+# Units: SI (m, A, N, s, rad/s, Hz) unless a name says otherwise.
+/**:
+  ros__parameters:
+    fs: 32000.0            # sample rate f_s of the gap sensors, Hz (paper: 32 kHz)
+    block_size: 32         # M: samples per message; the control period is M / f_s
+
+/maglev/plate_sim:
+  ros__parameters:
+    seed: 1                # seed of sensor noise
+    substeps: 1            # integration sub-steps per sample period
+
+/maglev/sensor:
+  ros__parameters:
+    notch_enabled: true
+    notch_frequency: 942.0 # rad/s, dominant plate mode (Remark 9)
+    notch_q: 2.0           # quality factor of the notch
+    sensors: [1, 2, 3]     # the three sensors used (Remark 2)
+
+/maglev/estimator:
+  ros__parameters:
+    alpha: 4.0
+    beta: 4.0
+    N: 0
+    wc: 840.0              # differentiator cutoff, rad/s
+    T: 0.0                 # differentiator window, s (0: from wc)
+    method: midpoint
+    observer_poles: [-820.0, -840.0, -860.0]
+    observer_lowpass_wc: 840.0
+
+/maglev/controller:
+  ros__parameters:
+    law: mbc               # mbc | mfc_v | mfc_F | mfc_u | mfc_i
+    fallback: mbc
+    kp: 5000.0             # 1/s^2
+    kd: 195.0              # 1/s
+    gamma_v: 1.0
+    gamma_F: 1.0           # 1/kg
+    gamma_u: 1.6e-5        # m^3/(A^2 s^2)
+    gamma_i0: 40.0         # m/(A s^2) at y = 1 mm
+    reference_delay: false # delay y_r by the differentiator delay (Fig. 11)
+
+/maglev/allocator:
+  ros__parameters:
+    h_min: 0.0008
+    h_max: 0.0055
+    i_max: 8.0
+    a: [0.0, 0.5, 0.5]     # F_d4 rule (18)
+
+/maglev/launcher:
+  ros__parameters:
+    mode: lockstep         # lockstep | realtime

@@ -1,0 +1,89 @@
+"""The paper's quality gauges (Sec. 4.3.1, Table 3) on recorded or simulated runs.
+
+All inputs are arrays over control steps: t (n,), e_hat (n, 3) = y_hat - y_r
+in m, saturated (n, 4). RMS and maxima are taken over the scenario's
+evaluation window.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+#: Table 3 of the paper, RMS of e_hat in um: {experiment: {law: [y1, y2, y3]}}.
+PAPER_TABLE3 = {
+    "vertical": {"mbc": [8.1, 11.7, 7.5], "mfc_v": [5.1, 6.2, 4.2], "mfc_F": [6.0, 7.8, 6.5],
+                 "mfc_u": [6.6, 8.6, 8.8], "mfc_i": [31.4, 31.4, 31.0]},
+    "tilt": {"mbc": [6.2, 4.7, 3.4], "mfc_v": [3.6, 2.3, 1.8], "mfc_F": [4.6, 3.8, 3.8],
+             "mfc_u": [4.5, 4.0, 5.0], "mfc_i": [24.6, 15.9, 19.9]},
+    "actuator_additive": {"mbc": [37.2, 6.5, 10.7], "mfc_v": [20.1, 3.6, 5.6], "mfc_F": [22.3, 5.0, 5.3],
+                          "mfc_u": [23.8, 6.3, 6.7], "mfc_i": [29.9, 10.9, 16.8]},
+    "actuator_multiplicative": {"mbc": [46.4, 8.6, 13.5], "mfc_v": [27.2, 4.9, 7.2], "mfc_F": [42.8, 7.7, 11.3],
+                                "mfc_u": [29.4, 6.3, 6.9], "mfc_i": [35.3, 12.0, 18.6]},
+    "sensor_step": {"mbc": [41.9, 10.6, 10.4], "mfc_v": [56.4, 8.8, 5.7], "mfc_F": [45.8, 21.0, 24.9],
+                    "mfc_u": [17.0, 14.6, 19.2], "mfc_i": [46.1, 28.6, 50.3]},
+}
+
+#: Bound on |e_hat| that counts as a lost plate, m (half the 0.8-5.5 mm range).
+LOST_BOUND = 1.5e-3
+
+
+@dataclass
+class RunMetrics:
+    rms_um: list  #: RMS of e_hat_k over the evaluation window, um
+    max_abs_um: list  #: max |e_hat_k| over the window, um
+    recovery_ms: float | None  #: time after the first fault until |e_hat| stays below the band, ms
+    saturation_ms: float  #: time with any current limited in the window, ms
+    stable: bool  #: finite, bounded error and never landed
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def window(t, start: float, end: float) -> np.ndarray:
+    t = np.asarray(t)
+    return (t >= start) & (t <= end)
+
+
+def rms(e) -> np.ndarray:
+    return np.sqrt(np.mean(np.square(e), axis=0))
+
+
+def recovery_time(t, e_hat, t_fault: float, band: float = 10e-6) -> float | None:
+    """Time (s) from t_fault until every |e_hat_k| stays within `band` to the end; None if never."""
+    t = np.asarray(t)
+    after = t >= t_fault
+    outside = np.any(np.abs(np.asarray(e_hat)[after]) > band, axis=1)
+    if not np.any(after):
+        return None
+    if outside[-1]:
+        return None
+    idx = np.nonzero(outside)[0]
+    t_after = t[after]
+    return float((t_after[idx[-1] + 1] if idx.size else t_after[0]) - t_fault)
+
+
+def evaluate(t, e_hat, saturated, evaluation: tuple, fault_time: float | None = None, laws=None,
+             band: float = 10e-6) -> RunMetrics:
+    t = np.asarray(t, dtype=float)
+    e_hat = np.asarray(e_hat, dtype=float)
+    w = window(t, *evaluation)
+    ew = e_hat[w]
+    finite = bool(np.all(np.isfinite(e_hat[t <= evaluation[1]])))
+    landed = laws is not None and any(law == "land" for law in np.asarray(laws)[w])
+    stable = finite and not landed and bool(np.all(np.abs(ew) < LOST_BOUND))
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    sat = np.asarray(saturated, dtype=bool)[w]
+    rec = None
+    if fault_time is not None and finite:
+        r = recovery_time(t[t <= evaluation[1]], e_hat[t <= evaluation[1]], fault_time, band)
+        rec = None if r is None else r * 1e3
+    return RunMetrics(rms_um=[float(x) for x in rms(ew) * 1e6] if finite else [float("nan")] * 3,
+                      max_abs_um=[float(x) for x in np.max(np.abs(ew), axis=0) * 1e6] if finite else [float("nan")] * 3,
+                      recovery_ms=rec, saturation_ms=float(np.any(sat, axis=1).sum() * dt * 1e3), stable=stable)
+
+
+def evaluate_log(log, scenario) -> RunMetrics:
+    a = log.arrays()
+    t_fault = min((f.t for f in scenario.faults), default=None)
+    return evaluate(a["t"], a["e_hat"], a["saturated"], scenario.evaluation, t_fault, a["law"])

@@ -1,0 +1,183 @@
+"""The in-process simulator: the graph's five stages called in the graph's order.
+
+One control step (the plate's block k of M samples):
+
+    raw      = plate.step_block(currents, M)            # plate_sim node
+    cond     = sensor.process_block(raw)                # sensor node
+    est      = estimator.process_block(cond.y, applied)  # estimator node
+    cmd      = controller.step(est)                     # controller node
+    alloc    = allocator.step(cmd.kind, cmd.values, h)  # allocator node
+    currents, applied = alloc.currents, alloc.applied   # back to plate and estimator
+
+The ROS nodes wrap exactly these stage objects, built from the same
+parameters file by the same functions (:func:`build_stages`), so a lockstep
+graph and this loop compute the same numbers.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from maglev_control.allocation import AllocatorConfig, Allocator
+from maglev_control.estimation import EstimatorConfig, EstimatorStage
+from maglev_control.laws import ControllerStage, Gains
+from maglev_control.model import ControllerModel
+from maglev_control.params import config_from_params
+from maglev_control.sensor import SensorConditioning, SensorConfig
+from maglev_plant_sim.faults import Fault
+from maglev_plant_sim.plate import Plate
+from maglev_plant_sim.truth import TruthParameters
+
+from . import config as configuration
+from .scenarios import Scenario
+
+
+def sampling(params: dict) -> tuple[float, int]:
+    fs = float(params.get("fs", 32000.0))
+    M = int(params.get("block_size", 32))
+    if not fs > 0 or M < 1:
+        raise ValueError(f"need fs > 0 and block_size >= 1, got fs={fs}, block_size={M}")
+    return fs, M
+
+
+def make_plate(params: dict) -> Plate:
+    fs, _ = sampling(params)
+    truth = TruthParameters.from_dict({k[len("truth."):]: v for k, v in params.items() if k.startswith("truth.")})
+    return Plate(truth, fs=fs, seed=int(params.get("seed", 0)), substeps=int(params.get("substeps", 1)))
+
+
+def make_sensor(params: dict) -> SensorConditioning:
+    fs, _ = sampling(params)
+    return SensorConditioning(config_from_params(SensorConfig, params), fs=fs)
+
+
+def make_estimator(params: dict) -> EstimatorStage:
+    fs, _ = sampling(params)
+    return EstimatorStage(config_from_params(EstimatorConfig, params), fs=fs)
+
+
+def make_controller(params: dict, estimator_delay: float = 0.0) -> ControllerStage:
+    delay = estimator_delay if params.get("reference_delay", False) else 0.0
+    return ControllerStage(config_from_params(Gains, params), law=params.get("law", "mbc"),
+                           reference_delay=delay, fallback=params.get("fallback", "mbc"))
+
+
+def make_allocator(params: dict) -> Allocator:
+    return Allocator(ControllerModel(), config_from_params(AllocatorConfig, params))
+
+
+@dataclass
+class Stages:
+    plate: Plate
+    sensor: SensorConditioning
+    estimator: EstimatorStage
+    controller: ControllerStage
+    allocator: Allocator
+    fs: float
+    M: int
+
+
+def build_stages(cfg: dict | None = None) -> Stages:
+    """The five stages from a loaded configuration (config.load())."""
+    cfg = cfg or configuration.load()
+    est = make_estimator(cfg["estimator"])
+    fs, M = sampling(cfg["plate_sim"])
+    return Stages(make_plate(cfg["plate_sim"]), make_sensor(cfg["sensor"]), est,
+                  make_controller(cfg["controller"], est.delay), make_allocator(cfg["allocator"]), fs, M)
+
+
+def to_fault(spec) -> Fault:
+    return Fault(kind=spec.kind, channel=spec.channel, value=spec.value, t_start=spec.t, t_end=spec.t_end)
+
+
+@dataclass
+class Log:
+    """Per control step records (rows), SI units."""
+
+    t: list = field(default_factory=list)
+    y: list = field(default_factory=list)  #: conditioned measurement y_1..y_3
+    y_hat: list = field(default_factory=list)  #: the active law's filtered measurement
+    y_r: list = field(default_factory=list)
+    e_hat: list = field(default_factory=list)
+    f_hat: list = field(default_factory=list)  #: the active law's f_hat (g + eta_hat for the MBC)
+    currents: list = field(default_factory=list)  #: commanded, A
+    coil: list = field(default_factory=list)  #: actual coil currents, A
+    saturated: list = field(default_factory=list)
+    gaps: list = field(default_factory=list)  #: true air gaps, m
+    law: list = field(default_factory=list)
+
+    def arrays(self) -> dict:
+        return {k: np.asarray(v) for k, v in self.__dict__.items()}
+
+
+class ClosedLoop:
+    """Runs the five stages in the graph's order."""
+
+    def __init__(self, cfg: dict | None = None, stages: Stages | None = None):
+        self.stages = stages or build_stages(cfg)
+        s = self.stages
+        self.currents = np.zeros(4)
+        self.applied = None
+        self.k = 0
+        self._h_last = None
+
+    def step(self) -> dict:
+        """One control step; returns the records of this step."""
+        s = self.stages
+        raw = s.plate.step_block(self.currents, s.M)
+        t = (self.k * s.M + s.M - 1) / s.fs
+        if self.k == 0:
+            s.sensor.reset(raw[0])
+        cond = s.sensor.process_block(raw)
+        if self.applied is None:
+            s.estimator.reset(cond.y[0], s.allocator.rest(cond.h[0]).applied)
+            self.applied = s.allocator.rest(cond.h[0]).applied
+        est = s.estimator.process_block(cond.y, self.applied, t, cond.valid, cond.reason)
+        cmd = s.controller.step(est)
+        alloc = s.allocator.step(cmd.kind, cmd.values, cond.h[-1])
+        self.currents, self.applied = alloc.currents, alloc.applied
+        self.k += 1
+        if cmd.law == "mbc":
+            y_hat, f_hat = est.mbc_y, s.controller.g + est.mbc_eta
+        elif cmd.law == "land":
+            y_hat, f_hat = est.mfc_y, np.full(3, np.nan)
+        else:
+            kind = cmd.kind
+            y_hat, f_hat = est.mfc_y, est.f_hat(kind, s.controller.gains.input_gain(kind))
+        return dict(t=t, y=cond.y[-1], y_hat=y_hat, y_r=cmd.y_r, e_hat=y_hat - cmd.y_r, f_hat=f_hat,
+                    currents=alloc.currents, coil=s.plate.currents, saturated=alloc.saturated,
+                    gaps=s.plate.gaps, law=cmd.law)
+
+    def run(self, scenario: Scenario, progress=None) -> Log:
+        """Run a scenario from rest; `progress(t, duration)` is called now and then."""
+        s = self.stages
+        s.controller.set_reference(scenario.trajectory())
+        for spec in scenario.faults:
+            s.plate.faults.add(to_fault(spec))
+        n_steps = int(round(scenario.duration * s.fs / s.M))
+        log = Log()
+        every = max(1, n_steps // 100)
+        for k in range(n_steps):
+            rec = self.step()
+            for key, value in rec.items():
+                getattr(log, key).append(value)
+            if progress is not None and (k % every == 0 or k == n_steps - 1):
+                progress(rec["t"], scenario.duration)
+        return log
+
+
+def simulate(scenario: Scenario, law: str | None = None, cfg: dict | None = None, fs: float | None = None,
+             block: int | None = None, seed: int | None = None, progress=None) -> Log:
+    """Run one scenario in-process with optional overrides of law, f_s, M and seed."""
+    cfg = {k: dict(v) for k, v in (cfg or configuration.load()).items()}
+    for node in cfg:
+        if fs is not None:
+            cfg[node]["fs"] = float(fs)
+        if block is not None:
+            cfg[node]["block_size"] = int(block)
+    if seed is not None:
+        cfg["plate_sim"]["seed"] = int(seed)
+    if law is not None:
+        cfg["controller"]["law"] = law
+    return ClosedLoop(cfg).run(scenario, progress)

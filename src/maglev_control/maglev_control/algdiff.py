@@ -1,0 +1,602 @@
+"""Algebraic differentiators: design, discretisation and analysis (Appendix A).
+
+Pure numpy/scipy; no ROS imports.  All times are in s, angular frequencies in
+rad/s, and the n-th derivative kernel ``g^(n)`` is in 1/s^(n+1).
+
+Continuous-time estimator (Appendix A, eq. (A.1))::
+
+    xhat^(n)(t) = int_0^T g^(n)(tau) x(t - tau) dtau,      g = g^{(alpha,beta)}_{N,T,theta}
+
+    g(tau) = 2/T w^{(alpha,beta)}(nu) sum_{j=0}^N P_j(theta)/||P_j||^2 P_j(nu),
+    nu = 1 - 2 tau / T,  w^{(alpha,beta)}(nu) = (1-nu)^alpha (1+nu)^beta,
+
+with the Jacobi polynomials ``P_j = P_j^{(alpha,beta)}``; for N = 0 this is the
+Beta kernel (B.8).  Exact derivatives follow from DLMF 18.9.16 applied n times
+(d/dtau = -2/T d/dnu)::
+
+    g^(n)(tau) = 2/T (4/T)^n sum_j P_j(theta)/||P_j||^2 (j+1)_n
+                 (1-nu)^(alpha-n) (1+nu)^(beta-n) P_{j+n}^{(alpha-n,beta-n)}(nu),
+
+which requires min(alpha, beta) > n - 1 (Appendix A).  The estimate is delayed
+by delta_t of Appendix A (:attr:`AlgebraicDifferentiator.delay`).
+
+Cutoff frequency.  ``wc`` uses the definition of the AlgDiff toolbox
+(Othmane 2022; Othmane, Kiltz, Rudolph 2022, Int. J. Syst. Sci.): with
+mu = 1 + min(alpha, beta) and kappa = |alpha - beta|, the amplitude of G is
+bounded for large omega by |r|/(omega T)^mu + |s|/(omega T)^(mu+kappa), and wc
+is where the dominant asymptote crosses 0 dB:
+(wc T)^mu = max(|r|, |s|) for alpha = beta and |r| otherwise
+(:meth:`AlgebraicDifferentiator._wc_times_T`).  For N = 0, alpha = beta this is
+wc T = (Gamma(2 alpha + 2) / Gamma(alpha + 1))^(1/(alpha+1)).  AlgDiff 2.4
+takes max(r, s) without absolute values when it computes wc from T but with
+absolute values when it computes T from wc; here |r|, |s| are used for both, so
+the two directions are inverse to each other (they agree with AlgDiff whenever
+r, s > 0, e.g. for every N = 0 design).
+
+Discretisation (Appendix A and Sec. 3.3.1, the sums after eq. (25)) with
+T = n_s t_s::
+
+    xhat^(n)[k + theta_m] = 1/Phi_n sum_{j=0}^{L-1} w_n[j] x[k - j],
+    Phi_n = t_s^n / n! sum_j w_n[j] (-j)^n,
+
+so that the normalised weights ``w_n/Phi_n`` (:meth:`DiscreteDifferentiator.weights`,
+newest sample first) satisfy sum_j w[j] (-j t_s)^n / n! = 1.  Methods:
+
+* ``midpoint``: L = n_s, w_n[j] = t_s g^(n)((j + 1/2) t_s), shift theta_m = 1/2.
+* ``trapezoidal``: L = n_s + 1, nodes j t_s, end weights halved, theta_m = 0.
+* ``simpson``: L = n_s + 1, nodes j t_s, composite Simpson 1/3 rule
+  (t_s/3 [1, 4, 2, ..., 4, 1]), theta_m = 0.  For odd n_s the 1/3 rule covers
+  the newest n_s - 3 intervals and Simpson's 3/8 rule (3 t_s/8 [1, 3, 3, 1]) the
+  oldest three, so the window stays exactly T (n_s = 1 is rejected).
+  AlgDiff 2.4's "simpson rule" differs (it evaluates the kernel on
+  linspace(0, T, L) with L rounded up to a multiple of 3, i.e. not on the
+  sampling grid); its Simpson weights are not comparable with these.
+
+Trapezoidal and Simpson evaluate g^(n) at tau = 0 and tau = T, so they need
+min(alpha, beta) >= n (g^(n) is unbounded at the window ends otherwise); the
+mid-point rule only needs min(alpha, beta) > n - 1.
+
+The discrete estimate of a method is delayed by delta_t - theta_m t_s
+(:attr:`DiscreteDifferentiator.delay`).
+
+Discretisation error (Kiltz 2017, Sec. 3.4.2; Othmane et al. 2022; Table 1)::
+
+    J_n = int_0^Omega |G_{n,d}(w) - (jw)^n G(w)|^2 dw / int_0^Omega |(jw)^n G(w)|^2 dw,
+    Omega = pi / t_s,  reported as 20 log10(J_n) dB,
+
+with G_{n,d}(w) = e^{-j w theta_m t_s} sum_j w[j] e^{-j w j t_s}, i.e. the
+discrete response is referred to the time instant k + theta_m it estimates
+(Appendix A), so the *known* half-sample shift of the mid-point rule is
+removed before comparing; the discrete delay delta_t - theta_m t_s is not an
+error.  This is also how AlgDiff evaluates its discrete spectra.  Without the
+shift the mid-point J_2 is dominated by |e^{j w t_s/2} - 1|^2 ~ (w t_s/2)^2
+(-34.5/-65.5/-70.0 dB for alpha = beta = 2/3/4 at wc = 840 rad/s), which
+cannot give Table 1's -222 dB.  Both
+integrals are evaluated by composite Gauss-Legendre quadrature on panels of
+width pi/T (the integrands are band-limited to "time" T), the continuous
+spectrum by Gauss-Jacobi quadrature of its defining integral.
+
+Table 1 (N = 0, fs = 32 kHz, alpha = beta in {2, 3, 4}), 20 log10(J_2) in dB;
+this module at the caption's wc = 840 rad/s, at wc = 640 rad/s, and the paper::
+
+                 wc = 840 rad/s           wc = 640 rad/s           paper
+    mid-point    -64.8  -123.1  -210.4    -67.2  -130.7  -222.1    -67.1  -130.6  -222.1
+    trapezoidal  -54.2  -113.0  -209.0    -56.6  -120.7  -220.7    -56.5  -120.7  -220.7
+    Simpson      -19.8  -19.1   -19.1     -19.7  -19.1   -19.1     -22.5  -33.4   -31.2
+
+(n_s = 149/205/261 at 840 rad/s, 195/269/342 at 640 rad/s.)  The paper's
+mid-point and trapezoidal values are those of wc = 640 rad/s (to the
+truncated last digit), not of the 840 rad/s in the caption; AlgDiff 2.4's
+``get_discretizationError`` (trapezoidal rule on 1000 points; needs
+np.trapz = np.trapezoid under numpy 2) gives the same numbers as this
+module for both cutoffs, so the definition of J_n used here (shift removed,
+Omega = pi/t_s, normalised weights) is the paper's.  Simpson: the composite
+rule's alternating 4/3, 2/3 factors modulate the kernel with (-1)^j, which
+mirrors one third of the estimator's response to the Nyquist frequency, so
+J_n -> (1/3)^2, i.e. -19.1 dB for every n and alpha.  AlgDiff 2.4's off-grid
+Simpson gives -17.5/-19.1/-18.9 dB (640 rad/s); the paper's Simpson row matches
+neither, but every variant confirms the ranking mid-point < trapezoidal <<
+Simpson and the paper's choice of the mid-point rule.
+"""
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+from scipy import special
+
+#: Discretisation methods and their shift theta_m (in samples, Appendix A).
+METHOD_SHIFT = {"midpoint": 0.5, "trapezoidal": 0.0, "simpson": 0.0}
+_METHOD_ALIASES = {"mid-point": "midpoint", "mid_point": "midpoint",
+                   "trapezoid": "trapezoidal", "simpson rule": "simpson"}
+#: Derivative orders reported by :func:`design`.
+DESIGN_ORDERS = (0, 1, 2)
+#: Gauss-Legendre nodes per panel of width pi/T in :meth:`DiscreteDifferentiator.discretisation_error`.
+_J_NODES_PER_PANEL = 12
+#: Work-array budget (complex entries) for chunked spectrum evaluation.
+_CHUNK = 1 << 21
+
+
+def _real(value, name: str) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if not math.isfinite(out):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return out
+
+
+def _positive(value, name: str) -> float:
+    out = _real(value, name)
+    if out <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    return out
+
+
+def _order(n) -> int:
+    if isinstance(n, (bool, np.bool_)) or int(n) != n or n < 0:
+        raise ValueError(f"derivative order n must be a non-negative integer, got {n!r}")
+    return int(n)
+
+
+def _normalise_method(method: str) -> str:
+    key = str(method).strip().lower()
+    key = _METHOD_ALIASES.get(key, key)
+    if key not in METHOD_SHIFT:
+        raise ValueError(f"unknown discretisation method {method!r}; "
+                         f"choose one of {', '.join(METHOD_SHIFT)}")
+    return key
+
+
+def _log_jacobi_norm_sq(j: int, a: float, b: float) -> float:
+    """log ||P_j^{(a,b)}||^2 for the inner product of Appendix A (DLMF 18.3)."""
+    log2 = (a + b + 1.0) * math.log(2.0)
+    if j == 0:
+        return log2 + special.gammaln(a + 1) + special.gammaln(b + 1) - special.gammaln(a + b + 2)
+    return (log2 + special.gammaln(j + a + 1) + special.gammaln(j + b + 1)
+            - special.gammaln(j + a + b + 1) - special.gammaln(j + 1)
+            - math.log(2 * j + a + b + 1))
+
+
+@lru_cache(maxsize=64)
+def _gauss_jacobi(m: int, a: float, b: float):
+    nodes, weights = special.roots_jacobi(m, a, b)
+    nodes.setflags(write=False)
+    weights.setflags(write=False)
+    return nodes, weights
+
+
+def amplitude_phase(response) -> tuple[np.ndarray, np.ndarray]:
+    """Amplitude (linear) and unwrapped phase (rad) of a complex frequency response."""
+    response = np.asarray(response)
+    return np.abs(response), np.unwrap(np.angle(response))
+
+
+class AlgebraicDifferentiator:
+    """Continuous-time algebraic differentiator g^{(alpha,beta)}_{N,T,theta} (Appendix A).
+
+    :param alpha, beta: weight-function exponents, > -1 (real).  The n-th
+        derivative needs min(alpha, beta) > n - 1.
+    :param N: truncation order of the generalised Fourier expansion, integer >= 0.
+    :param T: window length in s.
+    :param theta: delay parameter in [-1, 1]; default 0 for N = 0 and the largest
+        root of P_{N+1}^{(alpha,beta)} for N >= 1 (minimal delay, as in AlgDiff).
+    """
+
+    def __init__(self, alpha: float, beta: float, N: int = 0, T: float = 1.0,
+                 theta: float | None = None):
+        alpha = _real(alpha, "alpha")
+        beta = _real(beta, "beta")
+        if alpha <= -1.0 or beta <= -1.0:
+            raise ValueError(f"alpha and beta must be > -1, got alpha={alpha}, beta={beta}")
+        if isinstance(N, (bool, np.bool_)) or int(N) != N or N < 0:
+            raise ValueError(f"N must be a non-negative integer, got {N!r}")
+        N = int(N)
+        T = _positive(T, "T")
+        if theta is None:
+            theta = 0.0 if N == 0 else float(np.max(special.roots_jacobi(N + 1, alpha, beta)[0]))
+        else:
+            theta = _real(theta, "theta")
+            if not -1.0 <= theta <= 1.0:
+                raise ValueError(f"theta must lie in [-1, 1], got {theta}")
+        self._alpha, self._beta, self._N, self._T, self._theta = alpha, beta, N, T, theta
+        # Expansion coefficients P_j(theta) / ||P_j||^2, j = 0..N.
+        self._coef = np.array([special.eval_jacobi(j, alpha, beta, theta)
+                               * math.exp(-_log_jacobi_norm_sq(j, alpha, beta))
+                               for j in range(N + 1)])
+        self._quad_cache: dict = {}
+        self._grid_cache: dict = {}
+
+    # -- construction ------------------------------------------------------
+    @classmethod
+    def from_cutoff(cls, alpha, beta, N, wc, ts=None, theta=None) -> "AlgebraicDifferentiator":
+        """Design from the cutoff frequency wc (rad/s), AlgDiff definition.
+
+        T = (wc T)/wc with (wc T) from :meth:`_wc_times_T`; if ts (s) is given,
+        T is floored to n_s ts and the actual cutoff is ``cutoff_frequency``.
+        """
+        wc = _positive(wc, "wc")
+        proto = cls(alpha, beta, N, 1.0, theta)
+        return cls._floored(proto, proto._wc_times_T() / wc, ts)
+
+    @classmethod
+    def from_window(cls, alpha, beta, N, T, ts=None, theta=None) -> "AlgebraicDifferentiator":
+        """Design from the window length T (s); if ts (s) is given, T is floored to n_s ts."""
+        proto = cls(alpha, beta, N, T, theta)
+        return cls._floored(proto, proto.T, ts)
+
+    @classmethod
+    def _floored(cls, proto, T, ts):
+        if ts is None:
+            return cls(proto.alpha, proto.beta, proto.N, T, proto.theta)
+        ts = _positive(ts, "ts")
+        n_s = math.floor(T / ts * (1.0 + 1e-12))
+        if n_s < 1:
+            raise ValueError(f"window T = {T:.6g} s is shorter than one sampling period "
+                             f"ts = {ts:.6g} s; lower wc or raise fs")
+        return cls(proto.alpha, proto.beta, proto.N, n_s * ts, proto.theta)
+
+    # -- parameters --------------------------------------------------------
+    alpha = property(lambda self: self._alpha, doc="weight exponent alpha (at tau = 0 end)")
+    beta = property(lambda self: self._beta, doc="weight exponent beta (at tau = T end)")
+    N = property(lambda self: self._N, doc="truncation order N")
+    T = property(lambda self: self._T, doc="window length T, s")
+    theta = property(lambda self: self._theta, doc="delay parameter theta in [-1, 1]")
+
+    @property
+    def mu(self) -> float:
+        """Stop-band slope mu = 1 + min(alpha, beta) (amplitude falls 20 mu dB/decade)."""
+        return 1.0 + min(self._alpha, self._beta)
+
+    def __repr__(self) -> str:
+        return (f"AlgebraicDifferentiator(alpha={self._alpha}, beta={self._beta}, N={self._N}, "
+                f"T={self._T!r}, theta={self._theta!r})")
+
+    def check_order(self, n) -> int:
+        """Return n as int or raise ValueError unless min(alpha, beta) > n - 1 (Appendix A)."""
+        n = _order(n)
+        if not min(self._alpha, self._beta) > n - 1:
+            raise ValueError(f"derivative order n={n} needs min(alpha, beta) > n - 1 = {n - 1}, "
+                             f"got alpha={self._alpha}, beta={self._beta}")
+        return n
+
+    def allows(self, n) -> bool:
+        """True if the n-th derivative can be estimated (min(alpha, beta) > n - 1)."""
+        try:
+            self.check_order(n)
+        except ValueError:
+            return False
+        return True
+
+    def exactness_degree(self, n) -> int:
+        """Degree of exactness gamma (Kiltz 2017): polynomials of degree <= gamma are
+        differentiated exactly up to the delay; n+N+1 for N = 0 or theta a root of
+        P_{N+1}, n+N otherwise."""
+        n = self.check_order(n)
+        a, b, N = self._alpha, self._beta, self._N
+        if N == 0:
+            return n + 1
+        scale = max(1.0, abs(float(special.eval_jacobi(N + 1, a, b, 1.0))))
+        root = abs(float(special.eval_jacobi(N + 1, a, b, self._theta))) <= 1e-10 * scale
+        return n + N + 1 if root else n + N
+
+    # -- time domain -------------------------------------------------------
+    def _kernel_nu(self, nu, n: int) -> np.ndarray:
+        """g^(n) as a function of nu = 1 - 2 tau/T (module docstring), zero for |nu| > 1."""
+        a, b, T = self._alpha, self._beta, self._T
+        nu = np.asarray(nu, dtype=float)
+        inside = np.abs(nu) <= 1.0
+        x = np.where(inside, nu, 0.0)
+        series = np.zeros_like(x)
+        for j, c in enumerate(self._coef):
+            rising = math.exp(special.gammaln(j + 1 + n) - special.gammaln(j + 1))
+            series += c * rising * special.eval_jacobi(j + n, a - n, b - n, x)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            weight = np.power(1.0 - x, a - n) * np.power(1.0 + x, b - n)
+            out = 2.0 / T * (4.0 / T) ** n * weight * series
+        return np.where(inside, out, 0.0)
+
+    def kernel(self, tau, n: int = 0) -> np.ndarray:
+        """g^(n)(tau) in 1/s^(n+1) for tau in s (array), zero outside [0, T].
+
+        Appendix A kernel, derivatives via DLMF 18.9.16 (module docstring).  For
+        n - 1 < min(alpha, beta) < n the value at the corresponding window end is inf.
+        """
+        n = self.check_order(n)
+        tau = np.asarray(tau, dtype=float)
+        return self._kernel_nu(1.0 - 2.0 * tau / self._T, n)
+
+    @property
+    def delay(self) -> float:
+        """Estimation delay delta_t in s (Appendix A): (alpha+1)/(alpha+beta+2) T for N = 0,
+        (1 - theta) T / 2 otherwise."""
+        if self._N == 0:
+            return (self._alpha + 1.0) / (self._alpha + self._beta + 2.0) * self._T
+        return (1.0 - self._theta) * self._T / 2.0
+
+    # -- frequency domain --------------------------------------------------
+    def _wc_times_T(self) -> float:
+        """Dimensionless product wc T of the AlgDiff cutoff definition (module docstring).
+
+        r = sum_i c_i / Gamma(mu+kappa+i) P_i, s = sum_i (-1)^i c_i / Gamma(mu+i) P_i with
+        c_i = (2 mu + kappa + 2 i - 1) Gamma(2 mu + kappa + i - 1) and
+        P_i = P_i^{(mu-1, mu+kappa-1)}(sigma theta), sigma = sign(beta - alpha) (+1 if equal).
+        """
+        a, b = self._alpha, self._beta
+        mu, kappa = self.mu, abs(b - a)
+        sigma = 1.0 if b >= a else -1.0
+        r = s = 0.0
+        for i in range(self._N + 1):
+            z = 2 * mu + kappa + i - 1  # (z + i) Gamma(z) == Gamma(z + 1) for i = 0
+            if i == 0:
+                log_c, sign_c = special.gammaln(z + 1), special.gammasgn(z + 1)
+            else:
+                log_c = math.log(z + i) + special.gammaln(z)
+                sign_c = special.gammasgn(z)
+            p = special.eval_jacobi(i, mu - 1, mu + kappa - 1, sigma * self._theta)
+            r += sign_c * math.exp(log_c - special.gammaln(mu + kappa + i)) * p
+            s += (-1) ** i * sign_c * math.exp(log_c - special.gammaln(mu + i)) * p
+        level = max(abs(r), abs(s)) if kappa == 0.0 else abs(r)
+        return level ** (1.0 / mu)
+
+    @property
+    def cutoff_frequency(self) -> float:
+        """Cutoff frequency wc in rad/s for this T (AlgDiff definition, module docstring)."""
+        return self._wc_times_T() / self._T
+
+    def _quadrature(self, c_max: float):
+        """Gauss-Jacobi nodes nu_i and weights W_i p(nu_i) exact enough for
+        e^{-j c (1 - nu)}, |c| <= c_max (p: polynomial part of the kernel)."""
+        need = (c_max + 10.0 * c_max ** (1.0 / 3.0) + self._N + 40.0) / 2.0
+        m = int(32 * 2 ** (math.ceil(2.0 * math.log2(max(need, 32.0) / 32.0)) / 2.0))
+        key = (m, self._alpha, self._beta)
+        if key not in self._quad_cache:
+            nu, wts = _gauss_jacobi(m, self._alpha, self._beta)
+            poly = np.zeros_like(nu)
+            for j, c in enumerate(self._coef):
+                poly += c * special.eval_jacobi(j, self._alpha, self._beta, nu)
+            self._quad_cache[key] = (nu, wts * poly)
+        return self._quad_cache[key]
+
+    def _J_grid(self, omega_max: float):
+        """Composite Gauss-Legendre grid on [0, omega_max] (panels pi/T) with G on it, cached."""
+        key = (omega_max, _J_NODES_PER_PANEL)
+        if key not in self._grid_cache:
+            omega, wq = _panel_grid(omega_max, math.pi / self._T)
+            self._grid_cache[key] = (omega, wq, self.transfer(omega))
+        return self._grid_cache[key]
+
+    def transfer(self, omega) -> np.ndarray:
+        """G(j omega) = int_0^T g(tau) e^{-j omega tau} dtau (dimensionless, G(0) = 1).
+
+        Evaluated as int_{-1}^{1} w^{(alpha,beta)}(nu) p(nu) e^{-j omega T (1-nu)/2} dnu by
+        Gauss-Jacobi quadrature with enough nodes for each |omega| T (absolute error ~1e-15).
+        """
+        omega = np.asarray(omega, dtype=float)
+        flat = omega.ravel()
+        order = np.argsort(np.abs(flat))
+        out = np.empty(flat.shape, dtype=complex)
+        for start in range(0, flat.size, 512):  # blocks of sorted frequencies
+            block = order[start:start + 512]
+            nu, amp = self._quadrature(0.5 * self._T * abs(flat[block[-1]]))
+            lag = 0.5 * self._T * (1.0 - nu)  # tau at the nodes, s
+            step = max(1, _CHUNK // nu.size)
+            for k in range(0, block.size, step):
+                idx = block[k:k + step]
+                out[idx] = np.exp(-1j * np.outer(flat[idx], lag)) @ amp
+        return out.reshape(omega.shape)
+
+    def spectrum(self, omega, n: int = 0) -> np.ndarray:
+        """Frequency response (j omega)^n G(j omega) of the n-th derivative estimator (A.1),
+        omega in rad/s, unit (rad/s)^n.  Use :func:`amplitude_phase` for amplitude/phase."""
+        n = self.check_order(n)
+        omega = np.asarray(omega, dtype=float)
+        return (1j * omega) ** n * self.transfer(omega)
+
+
+def _simpson_factors(n_s: int) -> np.ndarray:
+    """Composite Simpson factors (multiples of t_s) on nodes j t_s, j = 0..n_s (module docstring)."""
+    if n_s < 2:
+        raise ValueError(f"Simpson's rule needs at least 2 samples per window, got n_s={n_s}")
+    q = np.zeros(n_s + 1)
+    m = n_s if n_s % 2 == 0 else n_s - 3  # intervals covered by the 1/3 rule
+    if m > 0:
+        q[0:m + 1:2] += 2.0 / 3.0
+        q[1:m:2] += 4.0 / 3.0
+        q[0] -= 1.0 / 3.0
+        q[m] -= 1.0 / 3.0
+    if n_s % 2:
+        q[m:m + 4] += np.array([3.0, 9.0, 9.0, 3.0]) / 8.0
+    return q
+
+
+class DiscreteDifferentiator:
+    """FIR realisation of an :class:`AlgebraicDifferentiator` sampled with ts (Appendix A).
+
+    :param diff: continuous differentiator; its T must be a whole number n_s of ts
+        (use ``from_cutoff``/``from_window`` with ``ts``).
+    :param ts: sampling period, s.
+    :param method: ``"midpoint"`` | ``"trapezoidal"`` | ``"simpson"`` (module docstring).
+    """
+
+    def __init__(self, diff: AlgebraicDifferentiator, ts: float, method: str = "midpoint"):
+        if not isinstance(diff, AlgebraicDifferentiator):
+            raise ValueError("diff must be an AlgebraicDifferentiator")
+        ts = _positive(ts, "ts")
+        self.method = _normalise_method(method)
+        ratio = diff.T / ts
+        n_s = int(round(ratio))
+        if n_s < 1 or abs(ratio - n_s) > 1e-9 * max(1.0, ratio):
+            raise ValueError(f"T = {diff.T:.9g} s is not a whole number of samples ts = {ts:.9g} s "
+                             f"(T/ts = {ratio:.9g}); design with ts= to floor T")
+        if self.method == "simpson" and n_s < 2:
+            raise ValueError(f"Simpson's rule needs at least 2 samples per window, got n_s={n_s}")
+        self.diff = diff
+        self.ts = ts
+        self.n_samples = n_s
+        #: shift theta_m of the method in samples (Appendix A)
+        self.shift = METHOD_SHIFT[self.method]
+        self.L = n_s if self.method == "midpoint" else n_s + 1
+        self._cache: dict[int, np.ndarray] = {}
+
+    def __repr__(self) -> str:
+        return f"DiscreteDifferentiator({self.diff!r}, ts={self.ts!r}, method={self.method!r})"
+
+    @property
+    def nodes(self) -> np.ndarray:
+        """Quadrature nodes tau_j = (j + theta_m) t_s in s, j = 0..L-1."""
+        return (np.arange(self.L) + self.shift) * self.ts
+
+    def check_order(self, n) -> int:
+        """Like :meth:`AlgebraicDifferentiator.check_order`; trapezoidal and Simpson also
+        need min(alpha, beta) >= n because they sample g^(n) at the window ends."""
+        n = self.diff.check_order(n)
+        if self.method != "midpoint" and min(self.diff.alpha, self.diff.beta) < n:
+            raise ValueError(f"the {self.method} rule samples g^({n}) at the window ends, where it "
+                             f"is unbounded for min(alpha, beta) < {n}; use the mid-point rule")
+        return n
+
+    def allows(self, n) -> bool:
+        try:
+            self.check_order(n)
+        except ValueError:
+            return False
+        return True
+
+    def raw_weights(self, n: int) -> np.ndarray:
+        """Unnormalised weights w_n[j] = t_s q_j g^(n)(tau_j) (1/s^n), newest sample first."""
+        n = self.check_order(n)
+        n_s = self.n_samples
+        nu = 1.0 - 2.0 * (np.arange(self.L) + self.shift) / n_s  # exact at the window ends
+        w = self.ts * self.diff._kernel_nu(nu, n)
+        if self.method == "trapezoidal":
+            w[0] *= 0.5
+            w[-1] *= 0.5
+        elif self.method == "simpson":
+            w *= _simpson_factors(n_s)
+        return w
+
+    def normalisation(self, n: int) -> float:
+        """Phi_n = t_s^n / n! sum_j w_n[j] (-j)^n (Appendix A)."""
+        w = self.raw_weights(n)
+        j = np.arange(self.L, dtype=float)
+        return float(self.ts ** n / math.factorial(n) * np.sum(w * (-j) ** n))
+
+    def weights(self, n: int) -> np.ndarray:
+        """Normalised weights w_n[j]/Phi_n, length L, newest sample first:
+        xhat^(n)[k] = sum_j w[j] x[k-j]; unit 1/s^n."""
+        n = self.check_order(n)
+        if n not in self._cache:
+            w = self.raw_weights(n) / self.normalisation(n)
+            w.setflags(write=False)
+            self._cache[n] = w
+        return self._cache[n].copy()
+
+    def estimate(self, x, n: int) -> np.ndarray:
+        """Causal FIR estimate xhat^(n)[k] = sum_j w[j] x[k-j] for k >= L-1 (NaN before),
+        delayed by :attr:`delay`."""
+        x = np.asarray(x, dtype=float)
+        w = self.weights(n)
+        out = np.full(x.shape, np.nan)
+        if x.size >= w.size:
+            out[w.size - 1:] = np.convolve(x, w, mode="valid")
+        return out
+
+    @property
+    def delay(self) -> float:
+        """Delay of the discrete estimate in s: delta_t - theta_m t_s."""
+        return self.diff.delay - self.shift * self.ts
+
+    def spectrum(self, omega, n: int, shifted: bool = False) -> np.ndarray:
+        """DTFT sum_j w[j] e^{-j omega j t_s} of :meth:`weights` at omega in rad/s
+        (== scipy.signal.freqz(weights(n), 1, omega*ts)).  ``shifted=True`` multiplies by
+        e^{-j omega theta_m t_s}, the response referred to the instant k + theta_m that the
+        method estimates (G_{n,d} of J_n)."""
+        omega = np.asarray(omega, dtype=float)
+        z = np.exp(-1j * omega * self.ts)
+        out = np.polynomial.polynomial.polyval(z, self.weights(n))
+        if shifted and self.shift:
+            out = out * np.exp(-1j * omega * self.shift * self.ts)
+        return out
+
+    def discretisation_error(self, n: int, omega_max: float | None = None) -> float:
+        """J_n (module docstring) on [0, omega_max], default the Nyquist frequency pi/t_s."""
+        n = self.check_order(n)
+        omega_max = math.pi / self.ts if omega_max is None else _positive(omega_max, "omega_max")
+        omega, wq, G = self.diff._J_grid(omega_max)
+        cont = (1j * omega) ** n * G
+        disc = self.spectrum(omega, n, shifted=True)
+        return float(np.sum(wq * np.abs(disc - cont) ** 2) / np.sum(wq * np.abs(cont) ** 2))
+
+    def discretisation_error_db(self, n: int) -> float:
+        """20 log10(J_n) in dB, as in Table 1 (-inf if J_n == 0)."""
+        J = self.discretisation_error(n)
+        return float(20.0 * np.log10(J)) if J > 0 else -math.inf
+
+
+def _panel_grid(upper: float, width: float, nodes: int = _J_NODES_PER_PANEL):
+    """Composite Gauss-Legendre nodes and weights on [0, upper], panels of width <= width."""
+    panels = max(1, int(math.ceil(upper / width * (1.0 - 1e-12))))
+    x, w = np.polynomial.legendre.leggauss(nodes)
+    edges = np.linspace(0.0, upper, panels + 1)
+    half = 0.5 * np.diff(edges)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    omega = (mid[:, None] + half[:, None] * x[None, :]).ravel()
+    weights = (half[:, None] * w[None, :]).ravel()
+    return omega, weights
+
+
+def _finite_or_none(value: float):
+    return float(value) if value is not None and math.isfinite(value) else None
+
+
+def design(alpha, beta, N, fs, wc=None, T=None, theta=None, method="midpoint") -> dict:
+    """Design and analyse a sampled algebraic differentiator; returns a JSON-ready dict.
+
+    Exactly one of wc (rad/s) or T (s) must be given; fs in Hz.  T is floored to
+    n_s/fs and the actual cutoff reported.  Keys: alpha, beta, N, theta, mu, fs,
+    ts, method, T, n_samples, L, wc, wc_requested, T_requested, delay (s,
+    continuous delta_t), delay_discrete (s), J ("0", "1", "2" -> dB or None),
+    J_by_method (method -> the same), weights ("0", "1", "2" -> list, newest
+    sample first, or None), notes (why entries are None).
+    """
+    fs = _positive(fs, "fs")
+    ts = 1.0 / fs
+    method = _normalise_method(method)
+    if (wc is None) == (T is None):
+        raise ValueError("give exactly one of wc (cutoff, rad/s) or T (window, s)")
+    if wc is not None:
+        diff = AlgebraicDifferentiator.from_cutoff(alpha, beta, N, wc, ts=ts, theta=theta)
+    else:
+        diff = AlgebraicDifferentiator.from_window(alpha, beta, N, T, ts=ts, theta=theta)
+    discs = {m: DiscreteDifferentiator(diff, ts, m) for m in METHOD_SHIFT
+             if m == method or m != "simpson" or diff.T / ts >= 2 - 1e-9}
+    disc = discs[method]
+    notes = []
+    J_by_method = {}
+    for m, d in discs.items():
+        J_by_method[m] = {str(n): (_finite_or_none(d.discretisation_error_db(n))
+                                   if d.allows(n) else None) for n in DESIGN_ORDERS}
+    weights = {}
+    for n in DESIGN_ORDERS:
+        if disc.allows(n):
+            weights[str(n)] = [float(v) for v in disc.weights(n)]
+        else:
+            weights[str(n)] = None
+            try:
+                disc.check_order(n)
+            except ValueError as exc:
+                notes.append(f"order {n}: {exc}")
+    return {
+        "alpha": diff.alpha, "beta": diff.beta, "N": diff.N, "theta": diff.theta, "mu": diff.mu,
+        "fs": fs, "ts": ts, "method": method,
+        "T": diff.T, "n_samples": disc.n_samples, "L": disc.L,
+        "wc": diff.cutoff_frequency,
+        "wc_requested": None if wc is None else float(wc),
+        "T_requested": None if T is None else float(T),
+        "delay": diff.delay, "delay_discrete": disc.delay,
+        "J": J_by_method[method], "J_by_method": J_by_method,
+        "weights": weights, "notes": notes,
+    }

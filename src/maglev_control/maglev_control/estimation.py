@@ -1,0 +1,218 @@
+"""Streaming estimation for every law at once (Sec. 3.3, Fig. 10).
+
+MFC path (Fig. 10b): mid-point-discretised algebraic differentiators give
+y_hat^(n)[k] = sum_j w_n[j] y[k-j], n = 0, 1 (Sec. 3.3.1), and the unknown part
+of each ultra-local model by (24b) with eps = t_s,
+
+    f_hat[k] = sum_j w_2[j] y[k-1-j] - b sum_j w_0[j] s[k-1-j],
+
+where s is the applied input of that law's choice (v, F~, u, or i scaled by
+y_ref/y, see laws.input_scale) and b its constant signed gain. The estimator
+keeps the two FIR sums separately (``mfc_ydd`` and ``g_s``) and the controller
+forms f_hat with its live gain (:func:`disturbance_estimate`), so a gain change
+acts on the law and the estimate at once.
+
+MBC path (Fig. 10a): the disturbance observer (10) with its low-pass filters,
+driven by the applied v.
+
+All windows come from one contiguous history, so the per-sample and the
+per-block paths compute the estimate at a sample with the same arithmetic on
+the same data: their results are identical.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .algdiff import AlgebraicDifferentiator, DiscreteDifferentiator
+from .allocation import INPUT_KINDS
+from .laws import input_scale
+from .observer import DisturbanceObserver
+
+N_KINDS = len(INPUT_KINDS)
+
+
+def disturbance_estimate(ydd_shifted, g_s, b):
+    """Eq. (24b) discretised (Sec. 3.3.1): f_hat = (g'' * y) - b (g * s), eps = t_s."""
+    return ydd_shifted - b * g_s
+
+
+@dataclass
+class Estimates:
+    """Estimates at one control instant (time t, s); SI units."""
+
+    t: float
+    y: np.ndarray  #: latest conditioned measurement y_1..y_3, m
+    mfc_y: np.ndarray  #: differentiator y_hat, m
+    mfc_yd: np.ndarray  #: differentiator y'_hat, m/s
+    mfc_ydd: np.ndarray  #: sum_j w_2[j] y[k-1-j], m/s^2
+    g_s: np.ndarray  #: (4, 3) sum_j w_0[j] s[k-1-j] per input kind
+    mbc_y: np.ndarray  #: observer y_hat after low-pass, m
+    mbc_yd: np.ndarray  #: observer y'_hat after low-pass, m/s
+    mbc_eta: np.ndarray  #: observer eta_hat after low-pass, m/s^2
+    valid: bool = True
+    reason: str = ""
+
+    def f_hat(self, kind: str, b: float) -> np.ndarray:
+        """f_hat of the ultra-local model with input choice `kind` and signed gain b."""
+        return disturbance_estimate(self.mfc_ydd, self.g_s[INPUT_KINDS.index(kind)], b)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Design of the estimators (defaults: Sec. 4.1, 4.2)."""
+
+    alpha: float = 4.0  #: differentiator alpha
+    beta: float = 4.0  #: differentiator beta
+    N: int = 0  #: differentiator truncation order
+    wc: float = 840.0  #: differentiator cutoff, rad/s (used when T == 0)
+    T: float = 0.0  #: differentiator window, s (0: design from wc)
+    theta: float = float("nan")  #: differentiator theta (nan: toolbox default)
+    method: str = "midpoint"  #: discretisation: midpoint | trapezoidal | simpson
+    observer_poles: tuple = (-820.0, -840.0, -860.0)  #: error-dynamics eigenvalues, 1/s
+    observer_lowpass_wc: float = 840.0  #: cutoff of the observer's extra low-pass filters, rad/s
+
+    def differentiator(self, fs: float) -> DiscreteDifferentiator:
+        theta = None if math.isnan(self.theta) else self.theta
+        ts = 1.0 / fs
+        if self.T > 0:
+            cont = AlgebraicDifferentiator.from_window(self.alpha, self.beta, self.N, self.T, ts=ts, theta=theta)
+        else:
+            cont = AlgebraicDifferentiator.from_cutoff(self.alpha, self.beta, self.N, self.wc, ts=ts, theta=theta)
+        return DiscreteDifferentiator(cont, ts, self.method)
+
+
+class DifferentiatorBank:
+    """Sliding-window FIR sums of the MFC path over one contiguous history.
+
+    Columns of the history: y_1..y_3, then s[kind, channel] for the four input
+    kinds. Rows: samples, oldest first.
+    """
+
+    def __init__(self, diff: DiscreteDifferentiator, channels: int = 3, capacity: int | None = None):
+        self.diff = diff
+        self.channels = channels
+        self.L = diff.L
+        self.width = channels * (1 + N_KINDS)
+        self.capacity = max(capacity or 0, 4 * (self.L + 1), 8192)
+        self._hist = np.zeros((self.capacity, self.width))
+        self._w = 0  # rows written
+        self._build(diff)
+
+    def _build(self, diff: DiscreteDifferentiator) -> None:
+        """Stacked coefficient rows over a window of L+1 samples (newest last)."""
+        L = diff.L
+        w0, w1, w2 = diff.weights(0), diff.weights(1), diff.weights(2)
+        C = np.zeros((4, L + 1))
+        C[0, 1:] = w0[::-1]  # y_hat[k]: samples k-L+1..k
+        C[1, 1:] = w1[::-1]  # y'_hat[k]
+        C[2, :-1] = w2[::-1]  # eps = t_s: samples k-L..k-1
+        C[3, :-1] = w0[::-1]  # input sums, eps = t_s
+        self.diff, self.L, self._C = diff, L, C
+
+    def redesign(self, diff: DiscreteDifferentiator) -> None:
+        """New weights on the same history (a design change keeps the past samples)."""
+        if diff.L + 1 > self.capacity // 2:
+            raise ValueError(f"differentiator window of {diff.L} samples exceeds the history of {self.capacity}")
+        self._build(diff)
+
+    def reset(self, y0, s0) -> None:
+        """Fill the history with constant y0 (3,) and inputs s0 (4, 3)."""
+        row = np.concatenate([np.asarray(y0, float).reshape(-1), np.asarray(s0, float).reshape(-1)])
+        self._hist[:] = row
+        self._w = self.capacity // 2
+
+    def push(self, y, s) -> None:
+        """Append samples: y (M, 3), s (M, 4, 3)."""
+        M = y.shape[0]
+        if self._w + M > self.capacity:
+            keep = self.capacity // 2
+            self._hist[:keep] = self._hist[self._w - keep:self._w]
+            self._w = keep
+        self._hist[self._w:self._w + M, :self.channels] = y
+        self._hist[self._w:self._w + M, self.channels:] = s.reshape(M, -1)
+        self._w += M
+
+    def estimate(self):
+        """(y_hat, y'_hat, y''-sum, g_s (4, 3)) at the newest sample."""
+        out = self._C @ self._hist[self._w - self.L - 1:self._w]
+        c = self.channels
+        return out[0, :c], out[1, :c], out[2, :c], out[3, c:].reshape(N_KINDS, c)
+
+
+class EstimatorStage:
+    """The estimation stage: conditioned y + applied inputs -> Estimates of every law."""
+
+    def __init__(self, config: EstimatorConfig | None = None, fs: float = 32000.0, g: float = 9.81):
+        self.config = config or EstimatorConfig()
+        self.fs = float(fs)
+        self.g = float(g)
+        self.bank = DifferentiatorBank(self.config.differentiator(self.fs))
+        self.observer = self._observer(self.config)
+        self._y_last = np.full(3, np.nan)
+        self._v_last = np.zeros(3)
+        self.n = 0  # samples processed
+
+    def _observer(self, cfg: EstimatorConfig) -> DisturbanceObserver:
+        return DisturbanceObserver(fs=self.fs, poles=tuple(cfg.observer_poles), g=self.g,
+                                   lowpass_wc=cfg.observer_lowpass_wc, mu=1.0 + min(cfg.alpha, cfg.beta))
+
+    @property
+    def delay(self) -> float:
+        """Discrete delay of the differentiator estimates, s (Appendix A)."""
+        return self.bank.diff.delay
+
+    def reconfigure(self, config: EstimatorConfig) -> list[str]:
+        """Apply a new design; returns what was rebuilt. Invalid designs raise and change nothing."""
+        diff = config.differentiator(self.fs)  # validates first
+        observer = self._observer(config)
+        rebuilt = []
+        old = self.config
+        if any(getattr(old, k) != getattr(config, k) for k in ("alpha", "beta", "N", "wc", "T", "method")) or \
+                not (math.isnan(old.theta) and math.isnan(config.theta) or old.theta == config.theta):
+            self.bank.redesign(diff)
+            rebuilt.append(f"differentiator (n_s = {diff.n_samples}, delay = {diff.delay * 1e3:.3f} ms)")
+        if (old.observer_poles != config.observer_poles or old.observer_lowpass_wc != config.observer_lowpass_wc
+                or min(old.alpha, old.beta) != min(config.alpha, config.beta)):
+            observer.reset(np.nan_to_num(self._y_last), self._v_last)
+            self.observer = observer
+            rebuilt.append("observer")
+        self.config = config
+        return rebuilt
+
+    def _signals(self, applied) -> np.ndarray:
+        """Input signals s (4, 3) of the MFC estimators from applied inputs (4, 3)."""
+        s = np.array(applied, dtype=float)
+        s[INPUT_KINDS.index("i")] *= input_scale("i", self._y_last)
+        return s
+
+    def reset(self, y0, applied0) -> None:
+        """Steady state for a plate at rest at y0 (3,) with applied inputs applied0 (4, 3)."""
+        self._y_last = np.asarray(y0, dtype=float).copy()
+        self._v_last = np.asarray(applied0, dtype=float)[0].copy()
+        self.bank.reset(y0, self._signals(applied0))
+        self.observer.reset(self._y_last, self._v_last)
+        self.n = 0
+
+    def process_block(self, y, applied, t: float, valid: bool = True, reason: str = "") -> Estimates:
+        """Process M conditioned samples y (M, 3) that saw the held inputs `applied` (4, 3).
+
+        t is the time of the newest sample (the control instant), s.
+        """
+        y = np.asarray(y, dtype=float)
+        M = y.shape[0]
+        s = self._signals(applied)
+        v = np.broadcast_to(np.asarray(applied, dtype=float)[0], (M, 3))
+        self.bank.push(y, np.broadcast_to(s, (M,) + s.shape))
+        x_mbc = self.observer.process_block(y, v)[-1]
+        y_hat, yd_hat, ydd, g_s = self.bank.estimate()
+        self._y_last = y[-1].copy()
+        self._v_last = v[-1].copy()
+        self.n += M
+        ok = valid and bool(np.all(np.isfinite(y_hat)) and np.all(np.isfinite(x_mbc)))
+        return Estimates(t=t, y=y[-1].copy(), mfc_y=y_hat.copy(), mfc_yd=yd_hat.copy(), mfc_ydd=ydd.copy(),
+                         g_s=g_s.copy(), mbc_y=x_mbc[:, 0].copy(), mbc_yd=x_mbc[:, 1].copy(),
+                         mbc_eta=x_mbc[:, 2].copy(), valid=ok,
+                         reason=reason if not valid else ("" if ok else "non-finite estimate"))

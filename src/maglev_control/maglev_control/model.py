@@ -1,0 +1,126 @@
+"""The controllers' model of the plate: Table 2, eq. (1), (2), (4) and (11).
+
+Everything here is the *model* the controllers know. The simulated truth
+(:mod:`maglev_plant_sim.truth`) is built from first principles and differs from
+it by a configurable model error, so that the disturbance eta of (1) is real.
+
+Coordinates: y_j is the distance from the rigid frame to the plate at sensor j
+(it grows when the plate moves down), h_j the air gap of magnet j. Magnets and
+sensors are numbered as eq. (4) implies: 1 at (-x, +y), 2 at (-x, -y),
+3 at (+x, +y), 4 at (+x, -y) in the body frame; sensor 4 is the redundant one.
+All quantities in SI units (m, kg, N, A, s).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Corner signs (x, y) of magnets and sensors 1..4, as eq. (4) numbers them.
+CORNER_SIGNS = np.array([[-1.0, 1.0], [-1.0, -1.0], [1.0, 1.0], [1.0, -1.0]])
+
+
+@dataclass(frozen=True)
+class PlateModel:
+    """Rigid-plate parameters of Table 2 and the matrices derived from them."""
+
+    m: float = 4.69  #: plate mass, kg
+    Jx: float = 5.13e-2  #: moment of inertia about x_b, kg m^2
+    Jy: float = 8.19e-2  #: moment of inertia about y_b, kg m^2
+    ldx: float = 0.135  #: sensor distance from centre along x, m
+    ldy: float = 0.144  #: sensor distance from centre along y, m
+    lfx: float = 0.1825  #: magnet (force) distance from centre along x, m
+    lfy: float = 0.117  #: magnet (force) distance from centre along y, m
+    g: float = 9.81  #: gravitational acceleration, m/s^2
+
+    @property
+    def k1(self) -> float:
+        """k_1 = J_x / (l_dy l_fy), kg (eq. 1)."""
+        return self.Jx / (self.ldy * self.lfy)
+
+    @property
+    def k2(self) -> float:
+        """k_2 = J_y / (l_dx l_fx), kg (eq. 1)."""
+        return self.Jy / (self.ldx * self.lfx)
+
+    @property
+    def B(self) -> np.ndarray:
+        """Force distribution matrix B of eq. (1), 3x4."""
+        return np.array([[1.0, 1.0, 1.0, 1.0],
+                         [1.0, -1.0, 1.0, -1.0],
+                         [1.0, 1.0, -1.0, -1.0]])
+
+    @property
+    def P(self) -> np.ndarray:
+        """Inertia matrix P of eq. (1), 3x3 (kg)."""
+        m, k1, k2 = self.m, self.k1, self.k2
+        return np.array([[0.0, -m / 2, -m / 2],
+                         [-k1 / 2, k1 / 2, 0.0],
+                         [-k2 / 2, 0.0, k2 / 2]])
+
+    @property
+    def input_matrix(self) -> np.ndarray:
+        """P^-1 B of eq. (5): sensor accelerations per unit magnet force, 1/kg."""
+        return np.linalg.solve(self.P, self.B)
+
+    @property
+    def V(self) -> np.ndarray:
+        """Pseudo-inverse allocation V = B^+ P of eq. (11), 4x3 (kg)."""
+        return np.linalg.pinv(self.B) @ self.P
+
+    @property
+    def rho(self) -> float:
+        """rho = 1/k1 + 1/k2 + 1/m of eq. (15), 1/kg: the model's gamma_F."""
+        return 1.0 / self.k1 + 1.0 / self.k2 + 1.0 / self.m
+
+    @property
+    def sensor_positions(self) -> np.ndarray:
+        """Body-frame (x, y) of sensors 1..4, m."""
+        return CORNER_SIGNS * np.array([self.ldx, self.ldy])
+
+    @property
+    def magnet_positions(self) -> np.ndarray:
+        """Body-frame (x, y) of magnets 1..4, m."""
+        return CORNER_SIGNS * np.array([self.lfx, self.lfy])
+
+    @property
+    def K(self) -> np.ndarray:
+        """Gap map h = K y of eq. (4), 4x3, from sensors 1, 2, 3."""
+        kx, ky = self.lfx / self.ldx, self.lfy / self.ldy
+        return 0.5 * np.array([[kx + ky, 1 - ky, 1 - kx],
+                               [kx - ky, 1 + ky, 1 - kx],
+                               [-kx + ky, 1 - ky, 1 + kx],
+                               [-kx - ky, 1 + ky, 1 + kx]])
+
+
+@dataclass(frozen=True)
+class MagnetModel:
+    """Identified force law (2): F_j = i_j^2 / d_j(h_j)^2 with affine d_j.
+
+    d_j(h) = d0_j + d1_j h in A/sqrt(N); d1 close to lambda^-1/2 = 250
+    A s/(kg m^3)^(1/2) (Fig. 3), d0 a small offset of the iron path.
+    """
+
+    d0: tuple = (0.025, 0.030, 0.020, 0.028)  #: A/sqrt(N)
+    d1: tuple = (252.0, 247.0, 255.0, 246.0)  #: A/(sqrt(N) m)
+    lam: float = 1.6e-5  #: lambda of F ~ lambda (i/h)^2 (Sec. 3.2.3), N m^2/A^2
+
+    def d(self, h: np.ndarray) -> np.ndarray:
+        """d_j(h_j) for gaps h (..., 4), A/sqrt(N)."""
+        return np.asarray(self.d0) + np.asarray(self.d1) * np.asarray(h)
+
+    def force(self, i: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """Eq. (2): F_j = i_j^2 / d_j(h_j)^2, N."""
+        return np.asarray(i) ** 2 / self.d(h) ** 2
+
+    def current(self, F: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """Inverse of (2), eq. (12): i_j = d_j(h_j) sqrt(F_j), A (F clamped at 0)."""
+        return self.d(h) * np.sqrt(np.maximum(F, 0.0))
+
+
+@dataclass(frozen=True)
+class ControllerModel:
+    """Everything the controllers assume about the plant."""
+
+    plate: PlateModel = field(default_factory=PlateModel)
+    magnets: MagnetModel = field(default_factory=MagnetModel)

@@ -1,0 +1,53 @@
+"""Building the stages' configuration dataclasses from flat parameter dictionaries.
+
+The same dictionaries come from a ROS 2 parameters file (`maglev sim`) and
+from a node's declared parameters, so both build identical stages.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import MISSING, fields
+from typing import Any, Mapping
+
+
+def _coerce(name: str, default: Any, value: Any) -> Any:
+    """Convert value to the type of the field's default (int literals for floats are fine)."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"parameter {name} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"parameter {name} must be a number, got {value!r}")
+        return float(value)
+    if isinstance(default, int):
+        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float) and value.is_integer())):
+            raise ValueError(f"parameter {name} must be an integer, got {value!r}")
+        return int(value)
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"parameter {name} must be a list, got {value!r}")
+        kind = type(default[0]) if default else None
+        if kind is float:
+            return tuple(float(x) for x in value)
+        return tuple(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ValueError(f"parameter {name} must be a string, got {value!r}")
+        return value
+    return value
+
+
+def config_from_params(cls, params: Mapping[str, Any], prefix: str = ""):
+    """An instance of dataclass `cls` from the keys of `params` that name its fields (after `prefix`)."""
+    kwargs = {}
+    for f in fields(cls):
+        key = prefix + f.name
+        if key in params:
+            default = f.default if f.default is not MISSING else f.default_factory()
+            kwargs[f.name] = _coerce(key, default, params[key])
+    return cls(**kwargs)
+
+
+def is_finite_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)

@@ -1,0 +1,159 @@
+"""Reference trajectories: degree-5 polynomials between waypoints (Sec. 4.1).
+
+A waypoint carries position, velocity and acceleration of the three controlled
+outputs y_1, y_2, y_3 (m, m/s, m/s^2), exactly like a
+trajectory_msgs/JointTrajectoryPoint. Between two waypoints the reference is
+the unique quintic that matches both ends (quintic Hermite interpolation); a
+rest-to-rest transition (zero velocity and acceleration at both ends) is the
+classic 10 s^3 - 15 s^4 + 6 s^5 polynomial. Before the first waypoint the
+reference holds the first position, after the last it holds the last.
+
+Per-channel transitions with different times (the tilt experiment, Fig. 12)
+are turned into shared waypoints exactly: a quintic restricted to a
+sub-interval is again the quintic of its end values, so sampling each
+channel's polynomial (with its derivatives) at the union of all breakpoints
+loses nothing.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def _quintic_coefficients(dt, p0, v0, a0, p1, v1, a1):
+    """Coefficients c0..c5 (arrays over channels) of p(s) = sum c_k s^k, s in [0, dt]."""
+    c0, c1, c2 = p0, v0, a0 / 2.0
+    # Solve the 3x3 system for c3, c4, c5 from the end conditions (closed form).
+    d0 = p1 - (c0 + c1 * dt + c2 * dt**2)
+    d1 = v1 - (c1 + 2 * c2 * dt)
+    d2 = a1 - 2 * c2
+    c3 = (10 * d0 - 4 * d1 * dt + 0.5 * d2 * dt**2) / dt**3
+    c4 = (-15 * d0 + 7 * d1 * dt - d2 * dt**2) / dt**4
+    c5 = (6 * d0 - 3 * d1 * dt + 0.5 * d2 * dt**2) / dt**5
+    return np.stack([c0, c1, c2, c3, c4, c5])
+
+
+@dataclass(frozen=True)
+class Waypoints:
+    """Times (n,) in s and positions/velocities/accelerations (n, 3) in SI units."""
+
+    t: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+
+
+class Trajectory:
+    """Piecewise quintic reference y_r(t) with its first two derivatives."""
+
+    def __init__(self, t, pos, vel=None, acc=None):
+        t = np.asarray(t, dtype=float).reshape(-1)
+        pos = np.atleast_2d(np.asarray(pos, dtype=float))
+        if pos.shape[0] != t.size:
+            raise ValueError(f"trajectory: {t.size} times but {pos.shape[0]} positions")
+        vel = np.zeros_like(pos) if vel is None else np.atleast_2d(np.asarray(vel, dtype=float))
+        acc = np.zeros_like(pos) if acc is None else np.atleast_2d(np.asarray(acc, dtype=float))
+        if vel.shape != pos.shape or acc.shape != pos.shape:
+            raise ValueError("trajectory: velocities and accelerations must have the shape of positions")
+        if t.size == 0:
+            raise ValueError("trajectory: needs at least one waypoint")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(pos))
+                and np.all(np.isfinite(vel)) and np.all(np.isfinite(acc))):
+            raise ValueError("trajectory: waypoints must be finite")
+        if np.any(np.diff(t) <= 0):
+            raise ValueError("trajectory: waypoint times must be strictly increasing")
+        self.waypoints = Waypoints(t, pos, vel, acc)
+        dt = np.diff(t)[:, None]
+        self._coef = _quintic_coefficients(dt, pos[:-1], vel[:-1], acc[:-1], pos[1:], vel[1:], acc[1:]) \
+            if t.size > 1 else np.zeros((6, 0, pos.shape[1]))
+
+    @property
+    def channels(self) -> int:
+        return self.waypoints.pos.shape[1]
+
+    @property
+    def t_end(self) -> float:
+        return float(self.waypoints.t[-1])
+
+    def __call__(self, t):
+        """(y_r, y_r', y_r'') at time(s) t; each (3,) for scalar t, else (len(t), 3)."""
+        scalar = np.ndim(t) == 0
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        wp = self.waypoints
+        out = np.empty((3, t.size, self.channels))
+        before = t <= wp.t[0]
+        after = t >= wp.t[-1]
+        out[0, before], out[1, before], out[2, before] = wp.pos[0], wp.vel[0], wp.acc[0]
+        out[0, after], out[1, after], out[2, after] = wp.pos[-1], wp.vel[-1], wp.acc[-1]
+        inside = ~(before | after)
+        if np.any(inside):
+            k = np.searchsorted(wp.t, t[inside], side="right") - 1
+            s = (t[inside] - wp.t[k])[:, None]
+            c = self._coef[:, k, :]
+            out[0, inside] = c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))
+            out[1, inside] = c[1] + s * (2 * c[2] + s * (3 * c[3] + s * (4 * c[4] + s * 5 * c[5])))
+            out[2, inside] = 2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))
+        if scalar:
+            return out[0, 0], out[1, 0], out[2, 0]
+        return out[0], out[1], out[2]
+
+    def delayed(self, delay: float) -> "Trajectory":
+        """The same reference shifted later by `delay` s (Fig. 11's delay compensation)."""
+        wp = self.waypoints
+        return Trajectory(wp.t + delay, wp.pos, wp.vel, wp.acc)
+
+    @classmethod
+    def hold(cls, position) -> "Trajectory":
+        """A constant reference."""
+        return cls([0.0], [np.asarray(position, dtype=float)])
+
+    @classmethod
+    def from_segments(cls, initial, segments) -> "Trajectory":
+        """Rest-to-rest quintic transitions per channel.
+
+        initial: (3,) start positions, m. segments: for each channel a list of
+        (t_start, duration, target) in s, s, m; transitions of one channel must
+        not overlap. The result has waypoints at the union of all breakpoints.
+        """
+        initial = np.asarray(initial, dtype=float)
+        nch = initial.size
+        if len(segments) != nch:
+            raise ValueError(f"trajectory: {len(segments)} segment lists for {nch} channels")
+        plans = []
+        for ch, segs in enumerate(segments):
+            pieces, p, t_prev = [], initial[ch], -np.inf
+            for seg in sorted(segs, key=lambda s: s[0]):
+                t0, dur, target = (float(x) for x in seg)
+                if dur <= 0 or not np.isfinite(dur):
+                    raise ValueError(f"trajectory: channel {ch + 1} has a transition of duration {dur} s")
+                if t0 < t_prev:
+                    raise ValueError(f"trajectory: channel {ch + 1} transitions overlap at t = {t0} s")
+                pieces.append((t0, t0 + dur, p, target))
+                p, t_prev = target, t0 + dur
+            plans.append(pieces)
+        times = sorted({0.0} | {x for pieces in plans for (a, b, _, _) in pieces for x in (a, b)})
+        pos = np.empty((len(times), nch))
+        vel = np.zeros_like(pos)
+        acc = np.zeros_like(pos)
+        for ch, pieces in enumerate(plans):
+            for i, t in enumerate(times):
+                pos[i, ch], vel[i, ch], acc[i, ch] = _rest_to_rest_at(pieces, initial[ch], t)
+        return cls(times, pos, vel, acc)
+
+
+def _rest_to_rest_at(pieces, initial, t):
+    """Position, velocity, acceleration of one channel's rest-to-rest plan at t."""
+    p = initial
+    for (t0, t1, p0, p1) in pieces:
+        if t < t0:
+            return p, 0.0, 0.0
+        if t <= t1:
+            dt = t1 - t0
+            s = (t - t0) / dt
+            d = p1 - p0
+            return (p0 + d * (10 * s**3 - 15 * s**4 + 6 * s**5),
+                    d * (30 * s**2 - 60 * s**3 + 30 * s**4) / dt,
+                    d * (60 * s - 180 * s**2 + 120 * s**3) / dt**2)
+        p = p1
+    return p, 0.0, 0.0

@@ -1,0 +1,1 @@
+"""maglev_msgs_py."""

@@ -1,0 +1,66 @@
+"""The maglev graph's interface contract: names, QoS and message layouts.
+
+Only common_interfaces types are used, so Foxglove and PlotJuggler show every
+topic without plugins:
+
+===============================  ==============================  ===========================================
+topic                            type                            content
+===============================  ==============================  ===========================================
+/clock                           rosgraph_msgs/Clock             sim time (lockstep mode), by plate_sim
+/maglev/plate/raw                sensor_msgs/JointState          block of M raw readings of sensors 1..4, m
+/maglev/sensor/conditioned       sensor_msgs/JointState          block of M samples of y1..y3 and h1..h4, m
+/maglev/estimator/estimates      sensor_msgs/JointState          estimates of every law at the control instant
+/maglev/controller/command       sensor_msgs/JointState          the active law's input (names say the kind)
+/maglev/controller/active_law    std_msgs/String (latched)       law in charge (or "<fallback> (fallback)")
+/maglev/controller/reference     trajectory_msgs/JointTrajectory reference waypoints y1..y3 (input)
+/maglev/allocator/currents       sensor_msgs/JointState          commanded i1..i4, saturation, applied inputs
+/maglev/plate/state              sensor_msgs/JointState          truth: coil currents and air gaps
+/maglev/plate/faults             std_msgs/String (latched)       active and scheduled faults, JSON
+/diagnostics                     diagnostic_msgs/DiagnosticArray health of every node
+===============================  ==============================  ===========================================
+
+Blocks: a JointState whose `name` lists the C channels and whose `position`
+holds M*C values sample-major (position[n*C + c] = channel c at sample n,
+oldest first). header.stamp is the time of the newest sample (the control
+instant); samples are 1/f_s apart, so the stamp alone detects a lost,
+repeated or reordered block: consecutive stamps differ by exactly M/f_s. In
+lockstep mode the stamp is sim time, an exact integer of nanoseconds.
+
+Single-sample messages (estimates, command, currents) name every value, so
+each is its own plot series; their stamp is the control instant they belong to.
+"""
+from __future__ import annotations
+
+NAMESPACE = "/maglev"
+
+# node names (all in NAMESPACE)
+PLATE_NODE = "plate_sim"
+SENSOR_NODE = "sensor"
+ESTIMATOR_NODE = "estimator"
+CONTROLLER_NODE = "controller"
+ALLOCATOR_NODE = "allocator"
+NODES = (PLATE_NODE, SENSOR_NODE, ESTIMATOR_NODE, CONTROLLER_NODE, ALLOCATOR_NODE)
+
+# topics
+RAW = f"{NAMESPACE}/plate/raw"
+PLATE_STATE = f"{NAMESPACE}/plate/state"
+FAULTS = f"{NAMESPACE}/plate/faults"
+CONDITIONED = f"{NAMESPACE}/sensor/conditioned"
+ESTIMATES = f"{NAMESPACE}/estimator/estimates"
+COMMAND = f"{NAMESPACE}/controller/command"
+ACTIVE_LAW = f"{NAMESPACE}/controller/active_law"
+REFERENCE = f"{NAMESPACE}/controller/reference"
+CURRENTS = f"{NAMESPACE}/allocator/currents"
+DIAGNOSTICS = "/diagnostics"
+CLOCK = "/clock"
+
+# services of plate_sim (std_srvs/Trigger; their settings are parameters faults.<kind>.*)
+FAULT_KINDS = ("current_additive", "current_multiplicative", "sensor_step", "magnet_loss")
+INJECT_SERVICE = {k: f"{NAMESPACE}/{PLATE_NODE}/inject_{k}" for k in FAULT_KINDS}
+CLEAR_FAULTS = f"{NAMESPACE}/{PLATE_NODE}/clear_faults"
+REARM = f"{NAMESPACE}/{PLATE_NODE}/rearm"
+
+# channel names of the messages
+RAW_NAMES = ("s1", "s2", "s3", "s4")
+CONDITIONED_NAMES = ("y1", "y2", "y3", "h1", "h2", "h3", "h4")
+CURRENT_NAMES = ("i1", "i2", "i3", "i4")

@@ -1,0 +1,148 @@
+"""Converters between common_interfaces messages and numpy (see contract.py for layouts).
+
+Every converter checks what it reads and raises ValueError with a reason, so
+a malformed message becomes a clear diagnostic instead of a wrong number.
+"""
+from __future__ import annotations
+
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+NS_PER_S = 1_000_000_000
+
+
+def time_msg(ns: int) -> Time:
+    ns = int(ns)
+    return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+
+def stamp_ns(msg) -> int:
+    s = msg.header.stamp
+    return int(s.sec) * NS_PER_S + int(s.nanosec)
+
+
+def sample_ns(n: int, fs: float) -> int:
+    """Exact time of sample n at f_s, ns (f_s = 32 kHz gives 31250 ns per sample)."""
+    return int(round(n * NS_PER_S / fs))
+
+
+def block_to_msg(stamp: int, names: Sequence[str], block: np.ndarray, frame_id: str = "") -> JointState:
+    """A block (M, C) of samples as a JointState (position sample-major)."""
+    block = np.ascontiguousarray(block, dtype=float)
+    if block.ndim != 2 or block.shape[1] != len(names):
+        raise ValueError(f"block of shape {block.shape} does not fit {len(names)} channels")
+    msg = JointState()
+    msg.header.stamp = time_msg(stamp)
+    msg.header.frame_id = frame_id
+    msg.name = list(names)
+    msg.position = block.reshape(-1)
+    return msg
+
+
+def msg_to_block(msg: JointState, names: Sequence[str]) -> tuple[int, np.ndarray]:
+    """(stamp ns, block (M, C)); ValueError if the channels or the size do not match."""
+    if list(msg.name) != list(names):
+        raise ValueError(f"expected channels {list(names)}, got {list(msg.name)}")
+    data = np.asarray(msg.position, dtype=float)
+    if data.size == 0 or data.size % len(names):
+        raise ValueError(f"{data.size} values are not a whole block of {len(names)} channels")
+    return stamp_ns(msg), data.reshape(-1, len(names))
+
+
+def flat_names(spec: Mapping[str, int]) -> list[str]:
+    """{'mfc_y': 3, 'law': 1} -> ['mfc_y1', 'mfc_y2', 'mfc_y3', 'law']."""
+    out = []
+    for key, n in spec.items():
+        out += [key] if n == 1 else [f"{key}{i + 1}" for i in range(n)]
+    return out
+
+
+def values_to_msg(stamp: int, values: Mapping[str, object], frame_id: str = "") -> JointState:
+    """Named values (scalars or arrays) as one JointState, each element its own name."""
+    names, data = [], []
+    for key, v in values.items():
+        arr = np.atleast_1d(np.asarray(v, dtype=float)).reshape(-1)
+        names += [key] if arr.size == 1 and np.ndim(v) == 0 else [f"{key}{i + 1}" for i in range(arr.size)]
+        data.append(arr)
+    msg = JointState()
+    msg.header.stamp = time_msg(stamp)
+    msg.header.frame_id = frame_id
+    msg.name = names
+    msg.position = np.concatenate(data) if data else np.zeros(0)
+    return msg
+
+
+def msg_to_values(msg: JointState, spec: Mapping[str, int]) -> dict[str, np.ndarray]:
+    """Inverse of values_to_msg for a known spec {key: length}; ValueError on a mismatch."""
+    expected = flat_names(spec)
+    if list(msg.name) != expected:
+        missing = [n for n in expected if n not in msg.name]
+        raise ValueError(f"message does not have the expected names (missing: {missing[:5]})")
+    data = np.asarray(msg.position, dtype=float)
+    out, i = {}, 0
+    for key, n in spec.items():
+        out[key] = data[i] if n == 1 else data[i:i + n].copy()
+        i += n
+    return out
+
+
+def trajectory_to_msg(t: Iterable[float], pos, vel=None, acc=None, names=("y1", "y2", "y3")) -> JointTrajectory:
+    """Waypoints (times s, (n, 3) arrays in m, m/s, m/s^2) as a JointTrajectory."""
+    pos = np.atleast_2d(pos)
+    vel = np.zeros_like(pos) if vel is None else np.atleast_2d(vel)
+    acc = np.zeros_like(pos) if acc is None else np.atleast_2d(acc)
+    msg = JointTrajectory()
+    msg.joint_names = list(names)
+    for k, tk in enumerate(t):
+        p = JointTrajectoryPoint()
+        p.positions = [float(x) for x in pos[k]]
+        p.velocities = [float(x) for x in vel[k]]
+        p.accelerations = [float(x) for x in acc[k]]
+        ns = int(round(float(tk) * NS_PER_S))
+        p.time_from_start.sec, p.time_from_start.nanosec = ns // NS_PER_S, ns % NS_PER_S
+        msg.points.append(p)
+    return msg
+
+
+def msg_to_trajectory(msg: JointTrajectory, names=("y1", "y2", "y3")):
+    """(t (n,), pos, vel, acc (n, 3)) from a JointTrajectory; times relative to header.stamp.
+
+    Missing velocities/accelerations mean zero; joints may come in any order.
+    """
+    if sorted(msg.joint_names) != sorted(names):
+        raise ValueError(f"reference must name joints {list(names)}, got {list(msg.joint_names)}")
+    if not msg.points:
+        raise ValueError("reference has no points")
+    order = [list(msg.joint_names).index(n) for n in names]
+    t, P, V, A = [], [], [], []
+    for k, p in enumerate(msg.points):
+        if len(p.positions) != len(names):
+            raise ValueError(f"point {k} has {len(p.positions)} positions, expected {len(names)}")
+        for field, arr in (("velocities", p.velocities), ("accelerations", p.accelerations)):
+            if len(arr) not in (0, len(names)):
+                raise ValueError(f"point {k}: {field} must be empty or have {len(names)} values")
+        t.append(p.time_from_start.sec + p.time_from_start.nanosec * 1e-9)
+        P.append([p.positions[i] for i in order])
+        V.append([p.velocities[i] for i in order] if len(p.velocities) else [0.0] * len(names))
+        A.append([p.accelerations[i] for i in order] if len(p.accelerations) else [0.0] * len(names))
+    return np.array(t), np.array(P, float), np.array(V, float), np.array(A, float)
+
+
+LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR,
+          "stale": DiagnosticStatus.STALE}
+
+
+def diagnostic_status(name: str, level: str, message: str, values: Mapping[str, object] = (),
+                      hardware_id: str = "maglev") -> DiagnosticStatus:
+    st = DiagnosticStatus()
+    st.level = LEVELS[level]
+    st.name = name
+    st.message = message
+    st.hardware_id = hardware_id
+    st.values = [KeyValue(key=str(k), value=str(v)) for k, v in dict(values).items()]
+    return st

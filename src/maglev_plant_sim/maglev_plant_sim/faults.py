@@ -1,0 +1,227 @@
+"""Fault injection for the simulated plate (Sec. 4.4 of the paper).
+
+Faults are abrupt, switched on by the shifted Heaviside step (26)
+theta(t, tau) = 1 for t >= tau, and optionally switched off again at ``t_end``
+(exclusive). Kinds:
+
+``current_additive``
+    i_j -> i_j + value (A). Paper: K_i = 0.4 A on magnet 1.
+``current_multiplicative``
+    i_j -> (1 + value) i_j (value = K-bar_i, -). Paper: 0.4 on magnet 1.
+``sensor_step``
+    y_j -> y_j + value (m) on the raw reading. Paper: K_y = 0.2e-3 m on sensor 1.
+``magnet_loss``
+    i_j = 0 (coil open); ``value`` is ignored. Dominates every other current
+    fault on the same magnet.
+
+Current faults act on the actual coil current (after the current-loop lag);
+the result is limited to [i_min, i_max] (0..8 A). Several current faults on one
+magnet compose in the order they were added. Sensor faults add to the raw
+(noisy, quantised) reading.
+
+Timing: a fault is active at time t iff t_start <= t < t_end, evaluated with a
+tolerance of :data:`T_EPS` (1 ns) so that a fault with t_start = n * ts takes
+effect exactly at sample n however t_start was computed. The plate evaluates
+the schedule at the sample instants t_n = n ts and holds the result over
+[t_n, t_n + ts), so a fault takes effect at the first sample with t_n >= t_start.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Allowed fault kinds.
+KINDS = ("current_additive", "current_multiplicative", "sensor_step", "magnet_loss")
+#: Kinds acting on the coil currents.
+CURRENT_KINDS = ("current_additive", "current_multiplicative", "magnet_loss")
+#: Kinds acting on the sensor readings.
+SENSOR_KINDS = ("sensor_step",)
+#: Time tolerance of the activation test, s.
+T_EPS = 1e-9
+
+
+def _check_kind(kind) -> str:
+    if kind not in KINDS:
+        raise ValueError(f"unknown fault kind {kind!r}; expected one of {', '.join(KINDS)}")
+    return kind
+
+
+def _check_channel(channel) -> int:
+    if isinstance(channel, bool) or not isinstance(channel, numbers.Integral):
+        if isinstance(channel, numbers.Real) and float(channel).is_integer():
+            channel = int(channel)
+        else:
+            raise ValueError(f"fault channel must be an integer 1..4, got {channel!r}")
+    channel = int(channel)
+    if not 1 <= channel <= 4:
+        raise ValueError(f"fault channel must be in 1..4 (magnet/sensor number), got {channel}")
+    return channel
+
+
+def _check_real(name, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"fault {name} must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"fault {name} must be finite, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One abrupt fault on magnet/sensor ``channel`` (1..4)."""
+
+    kind: str  #: one of :data:`KINDS`
+    channel: int  #: 1..4 (magnet number for current faults, sensor number for sensor faults)
+    value: float = 0.0  #: A (additive), - (multiplicative K), m (sensor step); ignored for magnet_loss
+    t_start: float = 0.0  #: s, Heaviside step (26) at t_start
+    t_end: float | None = None  #: s, exclusive end; None = forever
+
+    def __post_init__(self):
+        _check_kind(self.kind)
+        object.__setattr__(self, "channel", _check_channel(self.channel))
+        object.__setattr__(self, "value", _check_real("value", self.value))
+        object.__setattr__(self, "t_start", _check_real("t_start", self.t_start))
+        if self.t_end is not None:
+            t_end = _check_real("t_end", self.t_end)
+            if t_end <= self.t_start:
+                raise ValueError(f"fault t_end ({t_end}) must be after t_start ({self.t_start})")
+            object.__setattr__(self, "t_end", t_end)
+
+    @property
+    def acts_on_current(self) -> bool:
+        return self.kind in CURRENT_KINDS
+
+    def mask(self, t) -> np.ndarray | bool:
+        """Whether the fault is active at time(s) t (array or scalar)."""
+        t = np.asarray(t, dtype=float)
+        on = t >= self.t_start - T_EPS
+        if self.t_end is not None:
+            on = on & (t < self.t_end - T_EPS)
+        return on if on.ndim else bool(on)
+
+
+class FaultSchedule:
+    """A set of faults with the current and sensor maps they induce."""
+
+    def __init__(self, i_min: float = 0.0, i_max: float = 8.0):
+        if not (math.isfinite(i_min) and math.isfinite(i_max)) or i_max <= i_min:
+            raise ValueError(f"need finite i_min < i_max, got {i_min}, {i_max}")
+        self.i_min = float(i_min)
+        self.i_max = float(i_max)
+        self._faults: dict[int, Fault] = {}
+        self._next_id = 1
+        self.version = 0  #: incremented on every change (cache key for users)
+
+    # --- editing -----------------------------------------------------------------
+    def add(self, fault) -> int:
+        """Add a :class:`Fault` (or a mapping of its fields); returns its id."""
+        if not isinstance(fault, Fault):
+            if hasattr(fault, "keys"):
+                fault = Fault(**dict(fault))
+            else:
+                raise ValueError(f"expected a Fault or a mapping, got {type(fault).__name__}")
+        fid = self._next_id
+        self._next_id += 1
+        self._faults[fid] = fault
+        self.version += 1
+        return fid
+
+    def remove(self, fault_id: int) -> bool:
+        """Remove the fault with id ``fault_id``; True if it existed."""
+        found = self._faults.pop(fault_id, None) is not None
+        if found:
+            self.version += 1
+        return found
+
+    def clear(self, kind=None, channel=None) -> int:
+        """Remove the faults matching ``kind`` and ``channel`` (None = any).
+
+        Returns the number removed.
+        """
+        if kind is not None:
+            _check_kind(kind)
+        if channel is not None:
+            channel = _check_channel(channel)
+        drop = [fid for fid, f in self._faults.items()
+                if (kind is None or f.kind == kind) and (channel is None or f.channel == channel)]
+        for fid in drop:
+            del self._faults[fid]
+        if drop:
+            self.version += 1
+        return len(drop)
+
+    # --- queries -------------------------------------------------------------------
+    @property
+    def faults(self) -> list[Fault]:
+        """All faults, in the order added."""
+        return list(self._faults.values())
+
+    def items(self) -> list[tuple[int, Fault]]:
+        """(id, fault) pairs in the order added."""
+        return list(self._faults.items())
+
+    def __len__(self) -> int:
+        return len(self._faults)
+
+    @property
+    def has_current_faults(self) -> bool:
+        return any(f.acts_on_current for f in self._faults.values())
+
+    @property
+    def has_sensor_faults(self) -> bool:
+        return any(f.kind in SENSOR_KINDS for f in self._faults.values())
+
+    def active(self, t) -> list[Fault]:
+        """Faults active at time t (scalar), in the order added."""
+        t = float(t)
+        return [f for f in self._faults.values() if f.mask(t)]
+
+    def current_affine(self, t):
+        """Affine current map at time(s) t: i_faulty = clip(a * i + b).
+
+        Returns (a, b), each of shape t.shape + (4,).
+        """
+        t = np.asarray(t, dtype=float)
+        a = np.ones(t.shape + (4,))
+        b = np.zeros(t.shape + (4,))
+        dead = np.zeros(t.shape + (4,), dtype=bool)
+        for f in self._faults.values():
+            if not f.acts_on_current:
+                continue
+            on = f.mask(t)
+            j = f.channel - 1
+            if f.kind == "magnet_loss":
+                dead[..., j] |= on
+            elif f.kind == "current_additive":
+                b[..., j] = np.where(on, b[..., j] + f.value, b[..., j])
+            else:  # current_multiplicative
+                k = 1.0 + f.value
+                a[..., j] = np.where(on, a[..., j] * k, a[..., j])
+                b[..., j] = np.where(on, b[..., j] * k, b[..., j])
+        a = np.where(dead, 0.0, a)
+        b = np.where(dead, 0.0, b)
+        return a, b
+
+    def sensor_offset(self, t) -> np.ndarray:
+        """Additive sensor offsets at time(s) t, shape t.shape + (4,), m."""
+        t = np.asarray(t, dtype=float)
+        off = np.zeros(t.shape + (4,))
+        for f in self._faults.values():
+            if f.kind in SENSOR_KINDS:
+                off[..., f.channel - 1] += np.where(f.mask(t), f.value, 0.0)
+        return off
+
+    def apply_current(self, t, i) -> np.ndarray:
+        """Actual coil currents i (4,) at time t -> faulty currents, limited to [i_min, i_max]."""
+        i = np.asarray(i, dtype=float)
+        a, b = self.current_affine(t)
+        return np.clip(a * i + b, self.i_min, self.i_max)
+
+    def apply_sensor(self, t, y) -> np.ndarray:
+        """Raw readings y ((4,) at scalar t, or (M, 4) at t of shape (M,)) -> faulty readings."""
+        y = np.asarray(y, dtype=float)
+        return y + self.sensor_offset(t)
