@@ -17,5 +17,13 @@ setup(
     maintainer_email="maintainers@maglev-project.org",
     description=open("package.xml").read().split("<description>")[1].split("</description>")[0],
     license="BSD-3-Clause",
-    entry_points={"console_scripts": [],},
+    entry_points={
+        "console_scripts": [
+            "sensor = maglev_control.nodes.sensor_node:main",
+            "estimator = maglev_control.nodes.estimator_node:main",
+            "controller = maglev_control.nodes.controller_node:main",
+            "allocator = maglev_control.nodes.allocator_node:main",
+            "design = maglev_control.design_cli:main",
+        ],
+    },
 )

@@ -17,5 +17,5 @@ setup(
     maintainer_email="maintainers@maglev-project.org",
     description=open("package.xml").read().split("<description>")[1].split("</description>")[0],
     license="BSD-3-Clause",
-    entry_points={"console_scripts": [],},
+    entry_points={"console_scripts": ["plate_sim = maglev_plant_sim.plate_node:main"],},
 )

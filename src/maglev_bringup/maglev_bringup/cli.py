@@ -3,6 +3,7 @@
     maglev design ...                     differentiator design (Appendix A)
     maglev sim --law L --experiment E     one in-process run
     maglev sim table3                     all 25 cells of Table 3
+    maglev launch [--mode M] [--network]  the ROS 2 graph, one process per node
 
 Errors a user can cause (bad file, unknown law or experiment) print one line
 `maglev: error: ...` and exit with status 2, never a traceback.
@@ -145,6 +146,11 @@ def cmd_design(args) -> int:
     return design_cli.run(args)
 
 
+def cmd_launch(args) -> int:
+    from . import launcher
+    return launcher.run(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="maglev", description="Model-free vs model-based control of a magnetically supported plate.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -163,6 +169,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--jobs", type=int, help="worker processes for table3 (default 2)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_sim)
+    from . import launcher
+    la = sub.add_parser("launch", help="start the ROS 2 graph, one process per node (no `launch` package needed)",
+                        description="Start the maglev graph, one process per node.")
+    launcher.add_arguments(la)
+    la.set_defaults(func=cmd_launch)
     return p
 
 

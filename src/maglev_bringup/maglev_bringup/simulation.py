@@ -19,52 +19,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from maglev_control.allocation import AllocatorConfig, Allocator
-from maglev_control.estimation import EstimatorConfig, EstimatorStage
-from maglev_control.laws import ControllerStage, Gains
-from maglev_control.model import ControllerModel
-from maglev_control.params import config_from_params
-from maglev_control.sensor import SensorConditioning, SensorConfig
+from maglev_control.allocation import Allocator
+from maglev_control.estimation import EstimatorStage
+from maglev_control.laws import ControllerStage
+from maglev_control.sensor import SensorConditioning
+from maglev_control.stages import (make_allocator, make_controller, make_estimator, make_sensor, sample_time,
+                                  sampling)
+from maglev_plant_sim.factory import make_plate
 from maglev_plant_sim.faults import Fault
 from maglev_plant_sim.plate import Plate
-from maglev_plant_sim.truth import TruthParameters
 
 from . import config as configuration
 from .scenarios import Scenario
-
-
-def sampling(params: dict) -> tuple[float, int]:
-    fs = float(params.get("fs", 32000.0))
-    M = int(params.get("block_size", 32))
-    if not fs > 0 or M < 1:
-        raise ValueError(f"need fs > 0 and block_size >= 1, got fs={fs}, block_size={M}")
-    return fs, M
-
-
-def make_plate(params: dict) -> Plate:
-    fs, _ = sampling(params)
-    truth = TruthParameters.from_dict({k[len("truth."):]: v for k, v in params.items() if k.startswith("truth.")})
-    return Plate(truth, fs=fs, seed=int(params.get("seed", 0)), substeps=int(params.get("substeps", 1)))
-
-
-def make_sensor(params: dict) -> SensorConditioning:
-    fs, _ = sampling(params)
-    return SensorConditioning(config_from_params(SensorConfig, params), fs=fs)
-
-
-def make_estimator(params: dict) -> EstimatorStage:
-    fs, _ = sampling(params)
-    return EstimatorStage(config_from_params(EstimatorConfig, params), fs=fs)
-
-
-def make_controller(params: dict, estimator_delay: float = 0.0) -> ControllerStage:
-    delay = estimator_delay if params.get("reference_delay", False) else 0.0
-    return ControllerStage(config_from_params(Gains, params), law=params.get("law", "mbc"),
-                           reference_delay=delay, fallback=params.get("fallback", "mbc"))
-
-
-def make_allocator(params: dict) -> Allocator:
-    return Allocator(ControllerModel(), config_from_params(AllocatorConfig, params))
 
 
 @dataclass
@@ -84,7 +50,7 @@ def build_stages(cfg: dict | None = None) -> Stages:
     est = make_estimator(cfg["estimator"])
     fs, M = sampling(cfg["plate_sim"])
     return Stages(make_plate(cfg["plate_sim"]), make_sensor(cfg["sensor"]), est,
-                  make_controller(cfg["controller"], est.delay), make_allocator(cfg["allocator"]), fs, M)
+                  make_controller(cfg["controller"]), make_allocator(cfg["allocator"]), fs, M)
 
 
 def to_fault(spec) -> Fault:
@@ -116,36 +82,22 @@ class ClosedLoop:
 
     def __init__(self, cfg: dict | None = None, stages: Stages | None = None):
         self.stages = stages or build_stages(cfg)
-        s = self.stages
         self.currents = np.zeros(4)
-        self.applied = None
+        self.applied = np.zeros((4, 3))  # plate at rest: no current, no input of any kind
         self.k = 0
-        self._h_last = None
 
     def step(self) -> dict:
         """One control step; returns the records of this step."""
         s = self.stages
         raw = s.plate.step_block(self.currents, s.M)
-        t = (self.k * s.M + s.M - 1) / s.fs
-        if self.k == 0:
-            s.sensor.reset(raw[0])
+        t = sample_time(self.k * s.M + s.M - 1, s.fs)
         cond = s.sensor.process_block(raw)
-        if self.applied is None:
-            s.estimator.reset(cond.y[0], s.allocator.rest(cond.h[0]).applied)
-            self.applied = s.allocator.rest(cond.h[0]).applied
         est = s.estimator.process_block(cond.y, self.applied, t, cond.valid, cond.reason)
         cmd = s.controller.step(est)
         alloc = s.allocator.step(cmd.kind, cmd.values, cond.h[-1])
         self.currents, self.applied = alloc.currents, alloc.applied
         self.k += 1
-        if cmd.law == "mbc":
-            y_hat, f_hat = est.mbc_y, s.controller.g + est.mbc_eta
-        elif cmd.law == "land":
-            y_hat, f_hat = est.mfc_y, np.full(3, np.nan)
-        else:
-            kind = cmd.kind
-            y_hat, f_hat = est.mfc_y, est.f_hat(kind, s.controller.gains.input_gain(kind))
-        return dict(t=t, y=cond.y[-1], y_hat=y_hat, y_r=cmd.y_r, e_hat=y_hat - cmd.y_r, f_hat=f_hat,
+        return dict(t=t, y=cond.y[-1], y_hat=cmd.y_hat, y_r=cmd.y_r, e_hat=cmd.e_hat, f_hat=cmd.f_hat,
                     currents=alloc.currents, coil=s.plate.currents, saturated=alloc.saturated,
                     gaps=s.plate.gaps, law=cmd.law)
 

@@ -52,6 +52,7 @@ class Estimates:
     mbc_y: np.ndarray  #: observer y_hat after low-pass, m
     mbc_yd: np.ndarray  #: observer y'_hat after low-pass, m/s
     mbc_eta: np.ndarray  #: observer eta_hat after low-pass, m/s^2
+    delay: float = 0.0  #: discrete delay of the differentiator estimates, s
     valid: bool = True
     reason: str = ""
 
@@ -154,6 +155,7 @@ class EstimatorStage:
         self._y_last = np.full(3, np.nan)
         self._v_last = np.zeros(3)
         self.n = 0  # samples processed
+        self.started = False
 
     def _observer(self, cfg: EstimatorConfig) -> DisturbanceObserver:
         return DisturbanceObserver(fs=self.fs, poles=tuple(cfg.observer_poles), g=self.g,
@@ -195,13 +197,17 @@ class EstimatorStage:
         self.bank.reset(y0, self._signals(applied0))
         self.observer.reset(self._y_last, self._v_last)
         self.n = 0
+        self.started = True
 
     def process_block(self, y, applied, t: float, valid: bool = True, reason: str = "") -> Estimates:
         """Process M conditioned samples y (M, 3) that saw the held inputs `applied` (4, 3).
 
-        t is the time of the newest sample (the control instant), s.
+        t is the time of the newest sample (the control instant), s. The first
+        block also sets the initial state (plate at rest at its first sample).
         """
         y = np.asarray(y, dtype=float)
+        if not self.started:
+            self.reset(np.nan_to_num(y[0], nan=5.5e-3), applied)
         M = y.shape[0]
         s = self._signals(applied)
         v = np.broadcast_to(np.asarray(applied, dtype=float)[0], (M, 3))
@@ -214,5 +220,5 @@ class EstimatorStage:
         ok = valid and bool(np.all(np.isfinite(y_hat)) and np.all(np.isfinite(x_mbc)))
         return Estimates(t=t, y=y[-1].copy(), mfc_y=y_hat.copy(), mfc_yd=yd_hat.copy(), mfc_ydd=ydd.copy(),
                          g_s=g_s.copy(), mbc_y=x_mbc[:, 0].copy(), mbc_yd=x_mbc[:, 1].copy(),
-                         mbc_eta=x_mbc[:, 2].copy(), valid=ok,
+                         mbc_eta=x_mbc[:, 2].copy(), delay=self.delay, valid=ok,
                          reason=reason if not valid else ("" if ok else "non-finite estimate"))

@@ -81,6 +81,8 @@ class LawCommand:
     values: np.ndarray  #: input for channels 1..3 (units of `kind`)
     y_r: np.ndarray  #: reference used, m
     e_hat: np.ndarray  #: filtered error y_hat - y_r, m
+    y_hat: np.ndarray  #: the law's filtered measurement, m
+    f_hat: np.ndarray  #: the law's estimate of f (g + eta_hat for the MBC), m/s^2
     fallback: bool = False  #: True when the requested law was replaced this step
     reason: str = ""  #: why the fallback took over
 
@@ -95,12 +97,12 @@ class ControllerStage:
     """
 
     def __init__(self, gains: Gains | None = None, law: str = "mbc", reference: Trajectory | None = None,
-                 reference_delay: float = 0.0, g: float = 9.81, fallback: str = "mbc"):
+                 reference_delay: bool = False, g: float = 9.81, fallback: str = "mbc"):
         self.gains = gains or Gains()
         self._law = self._check_law(law)
         self._fallback = self._check_law(fallback)
         self.reference = reference or Trajectory.hold([2e-3, 2e-3, 2e-3])
-        self.reference_delay = float(reference_delay)
+        self.reference_delay = bool(reference_delay)
         self.g = float(g)
 
     @staticmethod
@@ -127,9 +129,9 @@ class ControllerStage:
     def set_reference(self, reference: Trajectory) -> None:
         self.reference = reference
 
-    def reference_at(self, t: float):
-        """(y_r, y_r', y_r'') at t, delayed by reference_delay (Fig. 11) when set."""
-        return self.reference(t - self.reference_delay)
+    def reference_at(self, t: float, delay: float = 0.0):
+        """(y_r, y_r', y_r'') at t; with reference_delay, delayed by the estimates' delay (Fig. 11)."""
+        return self.reference(t - delay if self.reference_delay else t)
 
     def evaluate(self, law: str, est, ref):
         """Input of `law` on estimates `est` (estimation.Estimates) and reference ref = (y_r, y_r', y_r'')."""
@@ -143,22 +145,23 @@ class ControllerStage:
             y_hat, yd_hat, f_hat = est.mfc_y, est.mfc_yd, est.f_hat(kind, gain)
             b = gain * input_scale(kind, est.y)
         e, ed = y_hat - y_r, yd_hat - yd_r
-        return kind, ultra_local_law(ydd_r, e, ed, f_hat, b, self.gains.kp, self.gains.kd), e
+        return kind, ultra_local_law(ydd_r, e, ed, f_hat, b, self.gains.kp, self.gains.kd), y_hat, f_hat
 
     def step(self, est) -> LawCommand:
         """One control step at the estimates' time est.t."""
-        ref = self.reference_at(est.t)
+        ref = self.reference_at(est.t, est.delay)
         law, reason = self._law, ""
         if not est.valid:
             reason = f"estimates invalid: {est.reason}"
         else:
-            kind, values, e = self.evaluate(law, est, ref)
+            kind, values, y_hat, f_hat = self.evaluate(law, est, ref)
             if np.all(np.isfinite(values)):
-                return LawCommand(law, kind, values, ref[0], e)
+                return LawCommand(law, kind, values, ref[0], y_hat - ref[0], y_hat, f_hat)
             reason = f"law {law} gave a non-finite input"
         if est.valid and self._fallback != law:
-            kind, values, e = self.evaluate(self._fallback, est, ref)
+            kind, values, y_hat, f_hat = self.evaluate(self._fallback, est, ref)
             if np.all(np.isfinite(values)):
-                return LawCommand(self._fallback, kind, values, ref[0], e, True, reason)
+                return LawCommand(self._fallback, kind, values, ref[0], y_hat - ref[0], y_hat, f_hat, True, reason)
         # Last resort: no current at all; the plate lands on its screws.
-        return LawCommand("land", "i", np.zeros(3), ref[0], np.full(3, np.nan), True, reason)
+        y_hat = est.mfc_y if np.all(np.isfinite(est.mfc_y)) else np.full(3, np.nan)
+        return LawCommand("land", "i", np.zeros(3), ref[0], y_hat - ref[0], y_hat, np.full(3, np.nan), True, reason)

@@ -66,17 +66,22 @@ class SensorConditioning:
             if self.config.notch_enabled else None
         self._last = np.full(4, np.nan)
         self._bad_run = np.zeros(4, dtype=int)
+        self.started = False
 
     def reset(self, raw0) -> None:
         """Steady state for constant raw readings raw0 (4,), m."""
         raw0 = np.asarray(raw0, dtype=float)
+        self.started = True
         self._last = raw0.copy()
         self._bad_run[:] = 0
         if self._notch is not None:
             self._notch.reset(raw0.reshape(4, 1))
 
     def process_block(self, raw) -> Conditioned:
+        """Condition raw readings (M, 4) in m; the first block also sets the filters' initial state."""
         raw = np.array(raw, dtype=float)
+        if not self.started:
+            self.reset(np.where(np.isfinite(raw[0]), raw[0], self.config.y_max))
         cfg = self.config
         bad = ~np.isfinite(raw) | (raw < cfg.y_min) | (raw > cfg.y_max)
         invalid = bad.sum(axis=0)

@@ -64,3 +64,25 @@ REARM = f"{NAMESPACE}/{PLATE_NODE}/rearm"
 RAW_NAMES = ("s1", "s2", "s3", "s4")
 CONDITIONED_NAMES = ("y1", "y2", "y3", "h1", "h2", "h3", "h4")
 CURRENT_NAMES = ("i1", "i2", "i3", "i4")
+
+# Layouts of the single-sample messages: {key: length}; convert.values_to_msg names
+# each element key1..keyN (or key when the length is 1).
+#: Estimates of every law at the control instant (estimator -> controller).
+ESTIMATES_SPEC = {"y": 3, "h": 4, "mfc_y": 3, "mfc_yd": 3, "mfc_ydd": 3, "g_s_v": 3, "g_s_F": 3, "g_s_u": 3,
+                  "g_s_i": 3, "mbc_y": 3, "mbc_yd": 3, "mbc_eta": 3, "delay": 1, "valid": 1}
+#: Commanded currents and what they realise (allocator -> plate, estimator).
+CURRENTS_SPEC = {"i": 4, "saturated": 4, "applied_v": 3, "applied_F": 3, "applied_u": 3, "applied_i": 3}
+#: Truth of the simulated plate (plate_sim -> recorders).
+PLATE_STATE_SPEC = {"coil": 4, "gap": 4}
+
+
+def command_spec(kind: str) -> dict:
+    """Controller -> allocator: the input `kind` (v, F, u or i) for channels 1..3 and what it was made of.
+
+    law: index into maglev_control.laws.LAWS of the law that produced it (-1: landing).
+    """
+    return {kind: 3, "h": 4, "y_r": 3, "y_hat": 3, "e_hat": 3, "f_hat": 3, "law": 1, "fallback": 1}
+
+
+#: Conditioned blocks carry per-sensor counts of invalid raw samples in JointState.velocity (4 values)
+#: and the block's validity (1.0 or 0.0) in JointState.effort[0].

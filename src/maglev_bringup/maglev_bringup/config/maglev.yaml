@@ -53,3 +53,11 @@
 /maglev/launcher:
   ros__parameters:
     mode: lockstep         # lockstep | realtime
+    # the graph `maglev launch` and maglev.launch.py start: "package/executable"
+    # (as `ros2 run` names them), in start order
+    nodes:
+      - maglev_plant_sim/plate_sim
+      - maglev_control/sensor
+      - maglev_control/estimator
+      - maglev_control/controller
+      - maglev_control/allocator

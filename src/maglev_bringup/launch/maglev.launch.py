@@ -1,0 +1,57 @@
+"""The maglev graph for a full ROS 2 install (colcon workspace, `launch` and `launch_ros` present).
+
+    ros2 launch maglev_bringup maglev.launch.py [mode:=lockstep|realtime] [params_file:=FILE]
+
+Starts the same nodes as `maglev launch`: the "package/executable" entries of
+the parameters file's /maglev/launcher section (default:
+share/maglev_bringup/config/maglev.yaml), each in namespace /maglev with the
+file as its parameters, use_sim_time true in lockstep mode and `mode` for
+plate_sim (maglev_bringup.launcher decides both, for both launchers).
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+from maglev_bringup.launcher import MODES, node_parameters, read_graph
+
+NAMESPACE = "maglev"
+
+
+def default_params_file() -> str:
+    return os.path.join(get_package_share_directory("maglev_bringup"), "config", "maglev.yaml")
+
+
+def graph_nodes(params_file, mode=""):
+    """launch_ros Node actions for the graph in `params_file` (mode "" = the file's mode)."""
+    graph = read_graph(params_file)
+    mode = mode or graph.mode
+    if mode not in MODES:
+        raise RuntimeError(f"mode must be one of {', '.join(MODES)}; got {mode!r}")
+    return [
+        # name given: launch_ros files the dict under /maglev/<name>, which wins over the file's
+        # sections (under /** it could lose to the node's own section of the file)
+        Node(package=spec.package, executable=spec.executable, name=spec.node_name, namespace=NAMESPACE,
+             output="screen", parameters=[str(graph.params_file), node_parameters(spec, mode)])
+        for spec in graph.nodes
+    ]
+
+
+def _launch_setup(context, *args, **kwargs):
+    params_file = LaunchConfiguration("params_file").perform(context)
+    mode = LaunchConfiguration("mode").perform(context)
+    return graph_nodes(params_file, mode)
+
+
+def generate_launch_description():
+    return LaunchDescription([
+        DeclareLaunchArgument("params_file", default_value=default_params_file(),
+                              description="ROS 2 parameters file given to every node (its /maglev/launcher "
+                                          "section lists the nodes)"),
+        DeclareLaunchArgument("mode", default_value="",
+                              description="lockstep | realtime (empty: the file's /maglev/launcher mode)"),
+        OpaqueFunction(function=_launch_setup),
+    ])

@@ -1,0 +1,553 @@
+"""`maglev launch`: start the maglev graph without the `launch` package.
+
+    maglev launch [--mode lockstep|realtime] [--params FILE] [--network]
+                  [--set NODE.PARAM=VALUE ...] [--exit-on-failure]
+
+The graph is described by the `/maglev/launcher` section of the parameters
+file (the package's maglev.yaml by default)::
+
+    /maglev/launcher:
+      ros__parameters:
+        mode: lockstep
+        nodes: [maglev_plant_sim/plate_sim, maglev_control/sensor, ...]
+
+Each "package/executable" entry is resolved the way `ros2 run` names it: the
+console_scripts entry point `executable` of the installed distribution
+`package` (importlib.metadata, so it works in a venv with `pip install -e` and
+in a colcon install alike). Each node runs as its own process::
+
+    sys.executable -m <module> --ros-args -r __ns:=/maglev --params-file FILE --params-file NODE.yaml
+
+NODE.yaml is generated (in a temporary directory removed at stop) with the
+node's own section `/maglev/<node>` holding use_sim_time (true in lockstep),
+mode (plate_sim only) and the --set overrides. Not `-p name:=value`: rcl files
+a `-p` under `/**`, and when FILE has a `/**` section before the node's own
+section, the node's section in FILE wins over `-p` whatever the order on the
+command line. A later file's node section always wins.
+
+Python API (tests, experiment runner)::
+
+    with Graph(mode="lockstep", overrides={"controller.kp": 4000.0}) as g:
+        g.wait_ready(rclpy_node, timeout=60)   # processes alive and visible in the ROS graph
+        ...
+    # leaving the block stops every node (SIGINT, SIGKILL after stop_timeout)
+
+Nothing here imports rclpy: `maglev launch --help` works without ROS.
+"""
+from __future__ import annotations
+
+import argparse
+import atexit
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import yaml
+
+from .config import NAMESPACE, ConfigError, default_path
+
+MODES = ("lockstep", "realtime")
+#: the node that receives `-p mode:=<mode>` (it owns /clock in lockstep mode)
+MODE_NODE = "plate_sim"
+DISCOVERY_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+DEFAULT_STOP_TIMEOUT = 10.0
+#: exit statuses of a node that count as a clean stop after SIGINT/SIGTERM
+_CLEAN_CODES = (0, -signal.SIGINT, -signal.SIGTERM, 128 + signal.SIGINT, 128 + signal.SIGTERM)
+
+EPILOG = f"""\
+environment:
+  ROS_DOMAIN_ID                   honoured as set (printed at start); default 0
+  {DISCOVERY_ENV}   LOCALHOST unless you set it; --network sets SUBNET
+
+The nodes and the default mode come from the parameters file's /maglev/launcher
+section (nodes: ["package/executable", ...] in start order). Every output line
+of a node is prefixed with [node]. SIGINT/SIGTERM is forwarded to every node;
+nodes still running after {DEFAULT_STOP_TIMEOUT:.0f} s are killed. A node that dies on its own
+is reported with its exit code; the others keep running unless --exit-on-failure.
+Exit status: 0 after a clean stop, 1 if a node failed or had to be killed,
+2 for a configuration error."""
+
+
+# ---------------------------------------------------------------- description
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of the graph: `package/executable`, and the module `python -m` runs."""
+    package: str
+    executable: str
+    module: str | None = None  #: resolved from the entry points when None
+    name: str | None = None    #: ROS node name (default: the executable's name)
+
+    @property
+    def node_name(self) -> str:
+        return self.name or self.executable
+
+    @property
+    def label(self) -> str:
+        return self.node_name
+
+
+@dataclass
+class GraphSpec:
+    mode: str
+    nodes: list[NodeSpec]
+    params_file: Path
+
+
+def _normalise(dist_name: str) -> str:
+    return re.sub(r"[-_.]+", "_", dist_name).lower()
+
+
+def resolve_module(package: str, executable: str) -> str:
+    """The module of console script `executable` of distribution `package` (as `ros2 run` names it)."""
+    candidates = []
+    for ep in metadata.entry_points(group="console_scripts"):
+        if ep.name != executable:
+            continue
+        dist = getattr(ep, "dist", None)
+        dist_name = dist.metadata["Name"] if dist is not None else None
+        if dist_name is not None and _normalise(dist_name) == _normalise(package):
+            return ep.value.split(":", 1)[0].strip()
+        candidates.append(dist_name or "?")
+    hint = f" (it exists in {', '.join(sorted(set(candidates)))})" if candidates else ""
+    raise ConfigError(f"no executable {executable!r} in package {package!r}{hint}: not among the installed "
+                      "console_scripts entry points; after adding it to setup.py re-run scripts/setup.sh "
+                      "(or colcon build)")
+
+
+def _launcher_section(data: Any) -> dict | None:
+    if not isinstance(data, dict):
+        return None
+    for key, section in data.items():
+        if str(key).rstrip("/").rsplit("/", 1)[-1] == "launcher" and isinstance(section, dict):
+            return section.get("ros__parameters") or {}
+    return None
+
+
+def read_graph(params_file: str | Path | None = None) -> GraphSpec:
+    """The mode and node list of the `/maglev/launcher` section (falls back to the package default)."""
+    path = Path(params_file).resolve() if params_file else default_path()
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"parameters file not found: {path}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    section = _launcher_section(data)
+    if section is None or "nodes" not in section:
+        if params_file is None or path == default_path():
+            raise ConfigError(f"{path}: no /maglev/launcher section with a nodes list")
+        section = _launcher_section(yaml.safe_load(default_path().read_text())) or {}
+    mode = section.get("mode", "lockstep")
+    if mode not in MODES:
+        raise ConfigError(f"{path}: /maglev/launcher mode must be one of {', '.join(MODES)}; got {mode!r}")
+    entries = section.get("nodes")
+    if not isinstance(entries, list) or not entries:
+        raise ConfigError(f"{path}: /maglev/launcher nodes must be a non-empty list of 'package/executable'")
+    nodes = []
+    for entry in entries:
+        parts = str(entry).split("/")
+        if len(parts) != 2 or not all(parts):
+            raise ConfigError(f"{path}: /maglev/launcher nodes entry {entry!r} is not 'package/executable'")
+        nodes.append(NodeSpec(parts[0], parts[1]))
+    labels = [n.label for n in nodes]
+    dup = sorted({x for x in labels if labels.count(x) > 1})
+    if dup:
+        raise ConfigError(f"{path}: /maglev/launcher nodes lists {', '.join(dup)} more than once")
+    return GraphSpec(mode=mode, nodes=nodes, params_file=path)
+
+
+def node_parameters(spec: NodeSpec, mode: str) -> dict[str, Any]:
+    """Parameters the launcher sets on top of the file: use_sim_time, and mode for plate_sim."""
+    params: dict[str, Any] = {"use_sim_time": mode == "lockstep"}
+    if spec.executable == MODE_NODE:
+        params["mode"] = mode
+    return params
+
+
+def format_value(value: Any) -> str:
+    """A Python value as YAML text (a str is taken as YAML text already, as on the command line)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(format_value(v) for v in value) + "]"
+    return str(value)
+
+
+def parse_overrides(items: Iterable[str]) -> dict[str, str]:
+    """`NODE.PARAM=VALUE` strings -> {"NODE.PARAM": "VALUE"} (the value stays YAML text)."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        node, dot, param = key.partition(".")
+        if not sep or not dot or not node or not param:
+            raise ConfigError(f"--set {item!r}: expected NODE.PARAM=VALUE (e.g. controller.kp=4000.0)")
+        out[key] = value
+    return out
+
+
+def _check_value(key: str, text: str) -> None:
+    try:
+        parsed = yaml.safe_load(f"v: {text}\n")
+    except yaml.YAMLError:
+        parsed = None
+    if not text.strip() or not isinstance(parsed, dict) or list(parsed) != ["v"] or parsed["v"] is None:
+        raise ConfigError(f"--set {key}={text}: the value is not a YAML scalar or list")
+
+
+def child_env(env: Mapping[str, str] | None = None, domain_id: int | None = None,
+              network: bool = False) -> dict[str, str]:
+    """The nodes' environment: ROS_DOMAIN_ID as given, discovery LOCALHOST unless set or --network."""
+    out = dict(os.environ if env is None else env)
+    if domain_id is not None:
+        out["ROS_DOMAIN_ID"] = str(int(domain_id))
+    if network:
+        out[DISCOVERY_ENV] = "SUBNET"
+    elif not out.get(DISCOVERY_ENV):
+        out[DISCOVERY_ENV] = "LOCALHOST"
+    out["PYTHONUNBUFFERED"] = "1"  # children's lines arrive when they are written
+    return out
+
+
+# ---------------------------------------------------------------- processes
+
+
+@dataclass
+class _Child:
+    spec: NodeSpec
+    argv: list[str]
+    proc: subprocess.Popen | None = None
+    threads: list[threading.Thread] = field(default_factory=list)
+    reported: bool = False
+
+
+class Graph:
+    """The maglev graph as child processes; a context manager (start on enter, stop on exit).
+
+    graph = Graph(mode=None, params=None, overrides=None, ...)
+      mode        lockstep | realtime (default: the file's /maglev/launcher mode)
+      params      parameters file (default: the package's maglev.yaml)
+      overrides   {"node.param": value}: that node's parameter, over the file (a str value is
+                  YAML text, as after `--set node.param=`)
+      nodes       list of NodeSpec or "package/executable" (default: the file's list)
+      env, domain_id, network   the children's environment (see child_env)
+      output      callable(label, stream, line) for every child line and launcher message
+                  (default: print "[label] line" to stdout/stderr)
+      exit_on_failure  stop the whole graph when a node dies on its own
+    start(); stop(sig=SIGINT, timeout) -> {label: exit code}; alive(); wait_ready(node, timeout);
+    failures: [(label, exit code)] of nodes that died on their own; lines: recent output.
+    """
+
+    def __init__(self, mode: str | None = None, params: str | Path | None = None,
+                 overrides: Mapping[str, Any] | None = None, nodes: Sequence[NodeSpec | str] | None = None,
+                 env: Mapping[str, str] | None = None, domain_id: int | None = None, network: bool = False,
+                 output: Callable[[str, str, str], None] | None = None, exit_on_failure: bool = False,
+                 stop_timeout: float = DEFAULT_STOP_TIMEOUT, keep_lines: int = 5000):
+        spec = read_graph(params)
+        self.params_file = spec.params_file
+        self.mode = mode or spec.mode
+        if self.mode not in MODES:
+            raise ConfigError(f"mode must be one of {', '.join(MODES)}; got {self.mode!r}")
+        specs = []
+        for n in (nodes if nodes is not None else spec.nodes):
+            if isinstance(n, str):
+                package, _, exe = n.partition("/")
+                n = NodeSpec(package, exe)
+            specs.append(n)
+        self.nodes: list[NodeSpec] = specs
+        self.env = child_env(env, domain_id, network)
+        self.output = output or _print_line
+        self.exit_on_failure = exit_on_failure
+        self.stop_timeout = stop_timeout
+        self.lines: deque[str] = deque(maxlen=keep_lines)
+        self.failures: list[tuple[str, int]] = []
+        self.failed = threading.Event()  #: set when a node died on its own
+        self.clean_stop: bool | None = None
+        self._lock = threading.Lock()
+        self._stopping = False
+        labels = [s.label for s in specs]
+        self.parameters: dict[str, dict[str, str]] = {  #: {label: {param: YAML text}} over the file
+            s.label: {k: format_value(v) for k, v in node_parameters(s, self.mode).items()} for s in specs}
+        for key, value in (overrides or {}).items():
+            node, _, param = key.partition(".")
+            if node not in self.parameters:
+                raise ConfigError(f"--set {key}=...: no node {node!r} in the graph ({', '.join(labels)})")
+            self.parameters[node][param] = text = format_value(value)
+            _check_value(key, text)
+        modules = {s.label: s.module or resolve_module(s.package, s.executable) for s in specs}
+        self._dir = Path(tempfile.mkdtemp(prefix="maglev-launch-"))
+        atexit.register(self._cleanup)
+        self._children = []
+        for s in specs:
+            node_file = self._dir / f"{s.label}.yaml"
+            lines = [f"# generated by maglev launch: {NAMESPACE}/{s.node_name} parameters over {self.params_file}",
+                     f"{NAMESPACE}/{s.node_name}:", "  ros__parameters:"]
+            lines += [f"    {k}: {v}" for k, v in self.parameters[s.label].items()]
+            node_file.write_text("\n".join(lines) + "\n")
+            argv = [sys.executable, "-m", modules[s.label], "--ros-args", "-r", f"__ns:={NAMESPACE}",
+                    "--params-file", str(self.params_file), "--params-file", str(node_file)]
+            self._children.append(_Child(s, argv))
+
+    # -- command lines
+
+    def _cleanup(self) -> None:
+        self._kill_leftovers()
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+    def commands(self) -> dict[str, list[str]]:
+        return {c.spec.label: list(c.argv) for c in self._children}
+
+    @property
+    def domain_id(self) -> str:
+        return self.env.get("ROS_DOMAIN_ID", "0")
+
+    # -- output
+
+    def _emit(self, label: str, stream: str, line: str) -> None:
+        with self._lock:
+            self.lines.append(f"[{label}] {line}")
+        try:
+            self.output(label, stream, line)
+        except Exception:  # noqa: BLE001 - a broken sink must not kill the reader
+            pass
+
+    def say(self, line: str) -> None:
+        """A launcher message (stderr, prefixed [launch])."""
+        self._emit("launch", "stderr", line)
+
+    def _reader(self, label: str, stream_name: str, stream) -> None:
+        for raw in iter(stream.readline, b""):
+            self._emit(label, stream_name, raw.decode("utf-8", "replace").rstrip("\r\n"))
+        stream.close()
+
+    def _waiter(self, child: _Child) -> None:
+        code = child.proc.wait()
+        with self._lock:
+            stopping = self._stopping
+        for t in child.threads:  # its last lines come before the report
+            t.join(timeout=5.0)
+        if not stopping:
+            child.reported = True
+            self.failures.append((child.spec.label, code))
+            self.say(f"{child.spec.label} exited on its own with code {code}"
+                     + ("; stopping the graph (--exit-on-failure)" if self.exit_on_failure else
+                        "; the other nodes keep running"))
+            self.failed.set()
+            if self.exit_on_failure:
+                threading.Thread(target=self.stop, daemon=True).start()
+
+    # -- lifecycle
+
+    def start(self) -> "Graph":
+        if any(c.proc is not None for c in self._children):
+            raise RuntimeError("graph already started")
+        for child in self._children:
+            # own process group: a terminal's Ctrl-C reaches only the launcher, which forwards it once
+            child.proc = subprocess.Popen(child.argv, env=self.env, stdin=subprocess.DEVNULL,
+                                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, process_group=0)
+            for name, stream in (("stdout", child.proc.stdout), ("stderr", child.proc.stderr)):
+                t = threading.Thread(target=self._reader, args=(child.spec.label, name, stream), daemon=True)
+                t.start()
+                child.threads.append(t)
+            w = threading.Thread(target=self._waiter, args=(child,), daemon=True)
+            w.start()
+        return self
+
+    def pids(self) -> dict[str, int]:
+        return {c.spec.label: c.proc.pid for c in self._children if c.proc is not None}
+
+    def returncodes(self) -> dict[str, int | None]:
+        return {c.spec.label: (c.proc.poll() if c.proc else None) for c in self._children}
+
+    def alive(self) -> bool:
+        """True while every node process is running."""
+        return bool(self._children) and all(c.proc is not None and c.proc.poll() is None for c in self._children)
+
+    def any_alive(self) -> bool:
+        return any(c.proc is not None and c.proc.poll() is None for c in self._children)
+
+    def missing(self, node) -> list[str]:
+        """Nodes not (yet) visible in the ROS graph as seen by the rclpy `node`."""
+        seen = {(ns.rstrip("/") or "/", name) for name, ns in node.get_node_names_and_namespaces()}
+        return [c.spec.node_name for c in self._children if (NAMESPACE, c.spec.node_name) not in seen]
+
+    def wait_ready(self, node, timeout: float = 60.0, poll: float = 0.2) -> None:
+        """Wait until every process runs and every node is in the ROS graph seen by rclpy `node`.
+
+        Raises RuntimeError at once if a process died, TimeoutError (naming the
+        missing nodes) after `timeout` seconds.
+        """
+        deadline = time.monotonic() + timeout
+        while True:
+            dead = {k: v for k, v in self.returncodes().items() if v is not None}
+            if dead:
+                raise RuntimeError(f"maglev graph: node process(es) exited before ready: {dead}")
+            missing = self.missing(node)
+            if not missing:
+                return
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"maglev graph: after {timeout:.0f} s these nodes are still not in the "
+                                   f"ROS graph (domain {self.domain_id}): {', '.join(missing)}")
+            time.sleep(poll)
+
+    def send_signal(self, sig: int) -> None:
+        for c in self._children:
+            if c.proc is not None and c.proc.poll() is None:
+                try:
+                    c.proc.send_signal(sig)
+                except ProcessLookupError:
+                    pass
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float | None = None) -> dict[str, int | None]:
+        """Send `sig` to every node, wait up to `timeout` s, SIGKILL the rest; {label: exit code}.
+
+        Sets `clean_stop` (every node exited by itself with a normal status). Idempotent.
+        """
+        timeout = self.stop_timeout if timeout is None else timeout
+        with self._lock:
+            first = not self._stopping
+            self._stopping = True
+        if first:
+            self.send_signal(sig)
+        deadline = time.monotonic() + timeout
+        killed = []
+        for c in self._children:
+            if c.proc is None:
+                continue
+            try:
+                c.proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        for c in self._children:
+            if c.proc is not None and c.proc.poll() is None:
+                killed.append(c.spec.label)
+                c.proc.kill()
+        for c in self._children:
+            if c.proc is not None:
+                c.proc.wait()
+                for t in c.threads:
+                    t.join(timeout=2.0)
+        if first:
+            shutil.rmtree(self._dir, ignore_errors=True)
+        if killed and first:
+            self.say(f"killed after {timeout:.0f} s: {', '.join(killed)}")
+        codes = self.returncodes()
+        if first:
+            failed = {lab for lab, _ in self.failures}
+            self.clean_stop = not killed and all(
+                code in _CLEAN_CODES for lab, code in codes.items() if lab not in failed)
+            bad = {lab: code for lab, code in codes.items()
+                   if lab not in failed and lab not in killed and code not in _CLEAN_CODES}
+            if bad:
+                self.say("stopped with unexpected exit codes: " + ", ".join(f"{k} {v}" for k, v in bad.items()))
+        return codes
+
+    def _kill_leftovers(self) -> None:
+        for c in self._children:
+            if c.proc is not None and c.proc.poll() is None:
+                c.proc.kill()
+
+    def __enter__(self) -> "Graph":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+_print_lock = threading.Lock()
+
+
+def _print_line(label: str, stream: str, line: str) -> None:
+    out = sys.stderr if stream == "stderr" else sys.stdout
+    with _print_lock:
+        out.write(f"[{label}] {line}\n")
+        out.flush()
+
+
+# ---------------------------------------------------------------- command line
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = EPILOG
+    p.add_argument("--mode", choices=MODES, help="lockstep: plate_sim drives sim time (/clock), every node uses "
+                   "sim time; realtime: wall clock (default: the file's /maglev/launcher mode)")
+    p.add_argument("--params", metavar="FILE", help="parameters file given to every node (default: the package's maglev.yaml)")
+    p.add_argument("--network", action="store_true", help=f"discover across the subnet ({DISCOVERY_ENV}=SUBNET) "
+                   "instead of this machine only")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override one parameter of one node (repeatable; VALUE is YAML, e.g. controller.kp=4000.0)")
+    p.add_argument("--exit-on-failure", action="store_true", help="stop the whole graph when one node dies")
+    p.add_argument("--stop-timeout", type=float, default=DEFAULT_STOP_TIMEOUT, metavar="S",
+                   help=f"seconds to wait for the nodes after SIGINT/SIGTERM before SIGKILL (default {DEFAULT_STOP_TIMEOUT:.0f})")
+
+
+def run(args) -> int:
+    """The `maglev launch` command: start, supervise, forward signals, stop."""
+    graph = Graph(mode=args.mode, params=args.params, overrides=parse_overrides(args.overrides),
+                  network=args.network, exit_on_failure=args.exit_on_failure, stop_timeout=args.stop_timeout)
+    env = graph.env
+    source = "from the environment" if os.environ.get("ROS_DOMAIN_ID") else "default"
+    graph.say(f"ROS_DOMAIN_ID={graph.domain_id} ({source}), {DISCOVERY_ENV}={env[DISCOVERY_ENV]}, "
+              f"mode {graph.mode}, params {graph.params_file}")
+    received: list[int] = []
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        if received:  # a second signal: do not wait any longer
+            graph.kill()
+        received.append(signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        graph.start()
+        graph.say("started " + ", ".join(f"{lab} (pid {pid})" for lab, pid in graph.pids().items()))
+        while not received and graph.any_alive() and not (graph.exit_on_failure and graph.failed.is_set()):
+            time.sleep(0.1)
+        sig = signal.SIGTERM if received and received[0] != signal.SIGINT else signal.SIGINT
+        if received:
+            graph.say(f"{signal.Signals(received[0]).name}: stopping {len(graph.nodes)} nodes")
+        elif not graph.any_alive():
+            graph.say("every node has exited")
+        graph.stop(sig)
+    finally:
+        graph._cleanup()
+        for s, h in previous.items():
+            signal.signal(s, h)
+    if graph.failures:
+        return 1
+    if not received:  # every node ended by itself or --exit-on-failure
+        return 1
+    graph.say("stopped cleanly" if graph.clean_stop else "stopped, not cleanly")
+    return 0 if graph.clean_stop else 1
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="maglev launch", description="Start the maglev graph, one process per node.")
+    add_arguments(p)
+    args = p.parse_args(argv)
+    try:
+        return run(args)
+    except ConfigError as exc:
+        print(f"maglev: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,87 @@
+"""The `allocator` node: the active law's input -> four current commands (maglev_control.allocation)."""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from maglev_msgs_py import contract, convert, qos
+from maglev_msgs_py.node_tools import Diagnostics, run
+from maglev_msgs_py.parameters import Param, declare
+from rclpy.node import Node
+
+from ..allocation import INPUT_KINDS, AllocatorConfig
+from ..params import config_from_params
+from ..stages import make_allocator, sampling
+from .common import StreamCheck, sampling_params
+
+_D = AllocatorConfig()
+PARAMS = sampling_params() + [
+    Param("h_min", _D.h_min, "Smallest air gap used for allocation, m (safety limit 0.8 mm).", (0.1e-3, 5.5e-3)),
+    Param("h_max", _D.h_max, "Largest air gap used for allocation, m.", (0.5e-3, 10e-3)),
+    Param("i_max", _D.i_max, "Largest coil current, A (hardware limit 8 A).", (0.0, 8.0)),
+    Param("a", list(_D.a), "Weights a_1..a_3 of the F_d4 rule (18): three non-negative numbers summing to 1."),
+]
+
+
+class AllocatorNode(Node):
+    def __init__(self):
+        super().__init__(contract.ALLOCATOR_NODE)
+        self.params = declare(self, PARAMS, validate=self._validate, apply=self._apply)
+        self.fs, self.M = sampling(self.params)
+        self.stage = make_allocator(self.params)
+        self.check = StreamCheck(self.fs, self.M)
+        self.saturated_steps = np.zeros(4, dtype=int)
+        self.steps = self.rejected = 0
+        self.last_error = ""
+        self.pub = self.create_publisher(JointState, contract.CURRENTS, qos.DATA)
+        self.create_subscription(JointState, contract.COMMAND, self._on_command, qos.DATA)
+        self.diag = Diagnostics(self, self._status)
+
+    @staticmethod
+    def _validate(p: dict):
+        config_from_params(AllocatorConfig, p)
+        return None
+
+    def _apply(self, p: dict, changed: set):
+        self.params = p
+        self.stage = make_allocator(p)
+        self.get_logger().info("allocation limits: " + ", ".join(f"{k}={p[k]}" for k in sorted(changed)))
+
+    def _on_command(self, msg: JointState):
+        kind = msg.name[0][:-1] if msg.name else ""
+        try:
+            if kind not in INPUT_KINDS:
+                raise ValueError(f"unknown input kind {kind!r}")
+            v = convert.msg_to_values(msg, contract.command_spec(kind))
+        except ValueError as exc:
+            self.rejected += 1
+            self.last_error = f"rejected command: {exc}"
+            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
+            return
+        stamp = convert.stamp_ns(msg)
+        if not self.check.accept(stamp):
+            return
+        alloc = self.stage.step(kind, v[kind], v["h"])
+        self.steps += 1
+        self.saturated_steps += alloc.saturated
+        out = {"i": alloc.currents, "saturated": alloc.saturated.astype(float),
+               **{f"applied_{k}": alloc.applied[j] for j, k in enumerate(INPUT_KINDS)}}
+        self.pub.publish(convert.values_to_msg(stamp, out))
+
+    def _status(self):
+        values = {"steps": self.steps, "rejected_messages": self.rejected,
+                  **{f"saturated_steps_i{j + 1}": int(n) for j, n in enumerate(self.saturated_steps)},
+                  "i_max": self.params["i_max"], "a": list(self.params["a"])}
+        level = "warn" if self.rejected else "ok"
+        msg = self.last_error or ("saturating" if self.saturated_steps.any() else "allocating")
+        return [convert.diagnostic_status("maglev/allocator", level, msg, values)]
+
+
+def main(args=None) -> int:
+    return run(AllocatorNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

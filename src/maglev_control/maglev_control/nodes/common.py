@@ -1,0 +1,48 @@
+"""Parameters and stream bookkeeping shared by the four control-side nodes."""
+from __future__ import annotations
+
+from maglev_msgs_py.parameters import Param
+
+from ..stages import NS_PER_S
+
+
+def sampling_params() -> list[Param]:
+    """fs and block_size: fixed for the life of the graph (a change would break the stream)."""
+    return [Param("fs", 32000.0, "Sample rate f_s of the gap sensors, Hz.", (1000.0, 200000.0), read_only=True),
+            Param("block_size", 32, "M: samples per message; the control period is M / f_s.", (1, 4096),
+                  read_only=True)]
+
+
+class StreamCheck:
+    """Detects lost, repeated and reordered blocks from their stamps (exactly M / f_s apart)."""
+
+    def __init__(self, fs: float, M: int):
+        self.period = int(round(M * NS_PER_S / fs))
+        self.last = None
+        self.lost = self.repeated = self.reordered = 0
+        self.last_problem = ""
+
+    def accept(self, stamp: int) -> bool:
+        """True if the block is new and should be processed; counts what is wrong otherwise."""
+        if self.last is None:
+            self.last = stamp
+            return True
+        d = stamp - self.last
+        if d == self.period:
+            self.last = stamp
+            return True
+        if d == 0:
+            self.repeated += 1
+            self.last_problem = f"repeated block t={stamp * 1e-9:.6f} s ignored"
+            return False
+        if d < 0:
+            self.reordered += 1
+            self.last_problem = f"out-of-order block t={stamp * 1e-9:.6f} s ignored"
+            return False
+        self.lost += d // self.period - 1 if d % self.period == 0 else 1
+        self.last_problem = f"{max(1, d // self.period - 1)} block(s) lost before t={stamp * 1e-9:.6f} s"
+        self.last = stamp
+        return True
+
+    def values(self) -> dict:
+        return {"lost_blocks": self.lost, "repeated_blocks": self.repeated, "reordered_blocks": self.reordered}

@@ -1,0 +1,151 @@
+"""The `controller` node: controller selection (maglev_control.laws.ControllerStage).
+
+`law` switches live: rclpy runs parameter and subscription callbacks one at a
+time, so a switch lands between two control steps, atomically. Gains are
+live-tunable; an integer literal for a double gain is accepted.
+"""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
+
+from maglev_msgs_py import contract, convert, qos
+from maglev_msgs_py.node_tools import Diagnostics, run
+from maglev_msgs_py.parameters import Param, declare
+from rclpy.node import Node
+
+from ..estimation import Estimates
+from ..laws import LAWS, Gains
+from ..params import config_from_params
+from ..stages import make_controller, sampling
+from ..trajectory import Trajectory
+from .common import StreamCheck, sampling_params
+
+_G = Gains()
+PARAMS = sampling_params() + [
+    Param("law", "mbc", "Active control law: mbc (7), mfc_v (14), mfc_F (17), mfc_u (19), mfc_i (21).", choices=LAWS),
+    Param("fallback", "mbc", "Law that takes over in the same step when the active law's output is not finite.", choices=LAWS),
+    Param("kp", _G.kp, "k_p = c_P, 1/s^2.", (1.0, 1.0e6)),
+    Param("kd", _G.kd, "k_d = c_D, 1/s.", (0.1, 1.0e4)),
+    Param("gamma_v", _G.gamma_v, "Input gain of (13), dimensionless.", (0.01, 100.0)),
+    Param("gamma_F", _G.gamma_F, "Input gain of (16), 1/kg.", (0.01, 100.0)),
+    Param("gamma_u", _G.gamma_u, "Input gain of (19), m^3/(A^2 s^2).", (1.0e-8, 1.0e-2)),
+    Param("gamma_i0", _G.gamma_i0, "Input gain of (20) at y = 1 mm, m/(A s^2).", (0.1, 1.0e4)),
+    Param("reference_delay", False, "Delay the reference by the differentiator delay (Fig. 11)."),
+    Param("hover_gap", 2.0e-3, "Hover gap of the default lift-off reference, m.", (0.8e-3, 5.5e-3)),
+    Param("liftoff_time", 2.0, "Duration of the default lift-off from 5.5 mm, s.", (0.1, 60.0)),
+]
+GAINS = ("kp", "kd", "gamma_v", "gamma_F", "gamma_u", "gamma_i0")
+REST_GAP = 5.5e-3  #: where the plate rests on its screws, m
+
+
+class ControllerNode(Node):
+    def __init__(self):
+        super().__init__(contract.CONTROLLER_NODE)
+        self.params = declare(self, PARAMS, validate=self._validate, apply=self._apply)
+        self.fs, self.M = sampling(self.params)
+        self.stage = make_controller(self.params)
+        self.stage.set_reference(self._liftoff())
+        self.check = StreamCheck(self.fs, self.M)
+        self.t_last = 0.0
+        self.fallbacks = self.rejected = 0
+        self.last_reason = ""
+        self.shown_law = None
+        self.pub = self.create_publisher(JointState, contract.COMMAND, qos.DATA)
+        self.law_pub = self.create_publisher(String, contract.ACTIVE_LAW, qos.LATCHED)
+        self.create_subscription(JointState, contract.ESTIMATES, self._on_estimates, qos.DATA)
+        self.create_subscription(JointTrajectory, contract.REFERENCE, self._on_reference, qos.REFERENCE)
+        self.diag = Diagnostics(self, self._status)
+        self._show_law(self.stage.law)
+
+    def _liftoff(self) -> Trajectory:
+        p = self.params
+        return Trajectory.from_segments([REST_GAP] * 3, [[(0.0, p["liftoff_time"], p["hover_gap"])]] * 3)
+
+    @staticmethod
+    def _validate(p: dict):
+        config_from_params(Gains, p)
+        return None
+
+    def _apply(self, p: dict, changed: set):
+        self.params = p
+        if "law" in changed:
+            old = self.stage.law
+            self.stage.set_law(p["law"])
+            self.get_logger().info(f"law switched {old} -> {p['law']} at t={self.t_last:.4f} s")
+            self._show_law(p["law"])
+        if changed & set(GAINS):
+            self.stage.set_gains(**{k: p[k] for k in GAINS})
+            self.get_logger().info("gains: " + ", ".join(f"{k}={p[k]:g}" for k in sorted(changed & set(GAINS))))
+        if "reference_delay" in changed:
+            self.stage.reference_delay = bool(p["reference_delay"])
+        if "fallback" in changed:
+            self.stage._fallback = p["fallback"]
+        if changed & {"hover_gap", "liftoff_time"}:
+            self.get_logger().info("default lift-off reference changed (applies until a reference arrives)")
+
+    def _show_law(self, text: str):
+        if text != self.shown_law:
+            self.shown_law = text
+            self.law_pub.publish(String(data=text))
+
+    def _on_reference(self, msg: JointTrajectory):
+        try:
+            t, pos, vel, acc = convert.msg_to_trajectory(msg)
+            t0 = convert.stamp_ns(msg) * 1e-9
+            if t0 == 0.0:  # ROS convention: a zero stamp means "start now"
+                t0 = self.t_last
+            self.stage.set_reference(Trajectory(t + t0, pos, vel, acc))
+        except ValueError as exc:
+            self.rejected += 1
+            self.last_reason = f"rejected reference: {exc}"
+            self.get_logger().error(self.last_reason)
+            return
+        self.get_logger().info(f"new reference: {len(t)} waypoints from t={t0 + t[0]:.3f} s to {t0 + t[-1]:.3f} s")
+
+    def _on_estimates(self, msg: JointState):
+        try:
+            v = convert.msg_to_values(msg, contract.ESTIMATES_SPEC)
+        except ValueError as exc:
+            self.rejected += 1
+            self.last_reason = f"rejected estimates: {exc}"
+            return
+        stamp = convert.stamp_ns(msg)
+        if not self.check.accept(stamp):
+            return
+        t = stamp * 1e-9
+        self.t_last = t
+        est = Estimates(t=t, y=v["y"], mfc_y=v["mfc_y"], mfc_yd=v["mfc_yd"], mfc_ydd=v["mfc_ydd"],
+                        g_s=np.stack([v["g_s_v"], v["g_s_F"], v["g_s_u"], v["g_s_i"]]), mbc_y=v["mbc_y"],
+                        mbc_yd=v["mbc_yd"], mbc_eta=v["mbc_eta"], delay=float(v["delay"]), valid=bool(v["valid"] > 0.5),
+                        reason="" if v["valid"] > 0.5 else "estimator reported invalid estimates")
+        cmd = self.stage.step(est)
+        if cmd.fallback:
+            self.fallbacks += 1
+            self.last_reason = cmd.reason
+            self.get_logger().warn(f"{cmd.law} took over from {self.stage.law}: {cmd.reason}", throttle_duration_sec=1.0)
+        self._show_law(self.stage.law if not cmd.fallback else f"{cmd.law} (fallback from {self.stage.law})")
+        out = {cmd.kind: cmd.values, "h": v["h"], "y_r": cmd.y_r, "y_hat": cmd.y_hat, "e_hat": cmd.e_hat,
+               "f_hat": cmd.f_hat, "law": float(LAWS.index(cmd.law) if cmd.law in LAWS else -1),
+               "fallback": float(cmd.fallback)}
+        self.pub.publish(convert.values_to_msg(stamp, out))
+
+    def _status(self):
+        values = {"law": self.stage.law, "fallback_law": self.params["fallback"], "fallback_steps": self.fallbacks,
+                  "rejected_messages": self.rejected, "t": round(self.t_last, 6),
+                  **{k: self.params[k] for k in GAINS}}
+        level = "warn" if self.fallbacks or self.rejected else "ok"
+        return [convert.diagnostic_status("maglev/controller", level,
+                                          self.last_reason or f"law {self.stage.law} active", values)]
+
+
+def main(args=None) -> int:
+    return run(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

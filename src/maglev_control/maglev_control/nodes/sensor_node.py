@@ -1,0 +1,102 @@
+"""The `sensor` node: raw gap readings -> conditioned y and h (maglev_control.sensor)."""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from maglev_msgs_py import contract, convert, qos
+from maglev_msgs_py.node_tools import Diagnostics, run
+from maglev_msgs_py.parameters import Param, declare
+from rclpy.node import Node
+
+from ..params import config_from_params
+from ..sensor import SensorConditioning, SensorConfig, plane_maps
+from ..model import PlateModel
+from ..stages import make_sensor, sampling
+from .common import StreamCheck, sampling_params
+
+_D = SensorConfig()
+PARAMS = sampling_params() + [
+    Param("notch_enabled", _D.notch_enabled, "Notch filter at the plate's bending mode on the raw readings."),
+    Param("notch_frequency", _D.notch_frequency, "Notch centre frequency, rad/s (plate mode, Remark 9).", (10.0, 20000.0)),
+    Param("notch_q", _D.notch_q, "Notch quality factor Q (bandwidth = frequency / Q).", (0.1, 100.0)),
+    Param("sensors", list(_D.sensors), "The three sensors used for y and h (Remark 2), e.g. [1, 2, 3]."),
+    Param("y_min", _D.y_min, "Smallest plausible raw reading, m; below it a sample is invalid.", (-0.01, 0.01)),
+    Param("y_max", _D.y_max, "Largest plausible raw reading, m; above it a sample is invalid.", (0.0, 0.02)),
+    Param("hold_limit", _D.hold_limit, "Consecutive invalid samples of a used sensor before the block is invalid.", (1, 100000)),
+]
+
+
+class SensorNode(Node):
+    def __init__(self):
+        super().__init__(contract.SENSOR_NODE)
+        self.params = declare(self, PARAMS, validate=self._validate, apply=self._apply)
+        self.fs, self.M = sampling(self.params)
+        self.stage = make_sensor(self.params)
+        self.check = StreamCheck(self.fs, self.M)
+        self.invalid_total = np.zeros(4, dtype=int)
+        self.rejected = 0
+        self.last_error = ""
+        self.last_raw = None
+        self.pub = self.create_publisher(JointState, contract.CONDITIONED, qos.DATA)
+        self.sub = self.create_subscription(JointState, contract.RAW, self._on_raw, qos.DATA)
+        self.diag = Diagnostics(self, self._status)
+
+    @staticmethod
+    def _validate(p: dict):
+        config_from_params(SensorConfig, p)
+        plane_maps(PlateModel(), p["sensors"])
+        if p["y_min"] >= p["y_max"]:
+            return "y_min must be below y_max"
+        return None
+
+    def _apply(self, p: dict, changed: set):
+        self.params = p
+        stage = make_sensor(p)
+        if self.last_raw is not None:
+            stage.reset(self.last_raw)
+        self.stage = stage
+        self.get_logger().info(f"sensor conditioning rebuilt ({', '.join(sorted(changed))})")
+
+    def _on_raw(self, msg: JointState):
+        try:
+            stamp, raw = convert.msg_to_block(msg, contract.RAW_NAMES)
+            if raw.shape[0] != self.M:
+                raise ValueError(f"block of {raw.shape[0]} samples, expected {self.M}")
+        except ValueError as exc:
+            self.rejected += 1
+            self.last_error = f"rejected raw message: {exc}"
+            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
+            return
+        if not self.check.accept(stamp):
+            self.get_logger().warn(self.check.last_problem, throttle_duration_sec=1.0)
+            return
+        cond = self.stage.process_block(raw)
+        self.last_raw = raw[-1]
+        self.invalid_total += cond.invalid
+        out = convert.block_to_msg(stamp, contract.CONDITIONED_NAMES, np.hstack([cond.y, cond.h]))
+        out.velocity = cond.invalid.astype(float)
+        out.effort = [1.0 if cond.valid else 0.0]
+        if not cond.valid:
+            self.last_error = cond.reason
+        self.pub.publish(out)
+
+    def _status(self):
+        level = "ok"
+        msg = "conditioning"
+        if self.invalid_total.any() or self.rejected or self.check.lost or self.check.repeated:
+            level, msg = "warn", self.last_error or self.check.last_problem or "invalid samples"
+        values = {**self.check.values(), "rejected_messages": self.rejected,
+                  **{f"invalid_samples_s{j + 1}": int(n) for j, n in enumerate(self.invalid_total)},
+                  "sensors": list(self.params["sensors"]), "notch": self.params["notch_enabled"]}
+        return [convert.diagnostic_status("maglev/sensor", level, msg, values)]
+
+
+def main(args=None) -> int:
+    return run(SensorNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,158 @@
+"""Declaring a node's parameters with descriptors, and validating changes all-or-nothing.
+
+A node lists its parameters as :class:`Param` entries (default, description
+with units, range, read-only). :func:`declare` declares them and installs the
+callbacks in rclpy's order:
+
+1. pre-set: an INTEGER for a DOUBLE parameter is converted (``ros2 param set
+   /maglev/controller kp 5000`` sends an integer);
+2. rclpy's own checks: type, range, read-only;
+3. on-set: the node's ``validate(candidate)`` sees the full candidate set
+   (current values with the changes applied) and returns None or a reason;
+   a reason rejects the whole request and nothing changes;
+4. post-set: the node's ``apply(candidate, changed)`` takes the new values.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Sequence
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
+from rclpy.parameter import Parameter
+
+_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: Any
+    description: str
+    range: tuple | None = None  #: (low, high), inclusive
+    read_only: bool = False
+    choices: Sequence[str] | None = None  #: allowed strings
+
+    @property
+    def type(self) -> int:
+        d = self.default
+        if isinstance(d, (list, tuple)):
+            if all(isinstance(x, bool) for x in d):
+                return ParameterType.PARAMETER_BOOL_ARRAY
+            if all(isinstance(x, int) and not isinstance(x, bool) for x in d):
+                return ParameterType.PARAMETER_INTEGER_ARRAY
+            if all(isinstance(x, (int, float)) for x in d):
+                return ParameterType.PARAMETER_DOUBLE_ARRAY
+            return ParameterType.PARAMETER_STRING_ARRAY
+        return _TYPES[type(d)]
+
+    def descriptor(self) -> ParameterDescriptor:
+        desc = ParameterDescriptor(name=self.name, type=self.type, read_only=self.read_only)
+        text = self.description
+        if self.choices:
+            text += f" One of: {', '.join(self.choices)}."
+        desc.description = text
+        if self.range is not None and self.type == ParameterType.PARAMETER_DOUBLE:
+            desc.floating_point_range = [FloatingPointRange(from_value=float(self.range[0]),
+                                                            to_value=float(self.range[1]), step=0.0)]
+        elif self.range is not None and self.type == ParameterType.PARAMETER_INTEGER:
+            desc.integer_range = [IntegerRange(from_value=int(self.range[0]), to_value=int(self.range[1]), step=1)]
+        return desc
+
+    def check(self, value: Any) -> str | None:
+        """Checks rclpy does not do: finiteness, choices, element ranges of arrays."""
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"{self.name} must be finite, got {value}"
+        if self.choices is not None and value not in self.choices:
+            return f"{self.name} must be one of {', '.join(self.choices)}; got {value!r}"
+        if isinstance(value, (list, tuple)) and any(isinstance(x, float) and not math.isfinite(x) for x in value):
+            return f"{self.name} must have finite elements"
+        if self.range is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
+            lo, hi = self.range
+            if not lo <= value <= hi:
+                return f"{self.name} = {value} is outside [{lo}, {hi}]"
+        return None
+
+
+def _to_python(p: Parameter) -> Any:
+    v = p.value
+    if isinstance(v, (list, tuple)) or type(v).__name__ == "array":
+        return list(v)
+    return v
+
+
+def declare(node, params: Sequence[Param], overrides: Mapping[str, Any] | None = None,
+            validate: Callable[[dict], str | None] | None = None,
+            apply: Callable[[dict, set], None] | None = None) -> dict:
+    """Declare `params` on `node` and install the callbacks; returns the current values."""
+    by_name = {p.name: p for p in params}
+    defaults = dict(overrides or {})
+
+    def pre_set(parameters):
+        out = []
+        for p in parameters:
+            spec = by_name.get(p.name)
+            if spec is not None and spec.type == ParameterType.PARAMETER_DOUBLE \
+                    and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            elif spec is not None and spec.type == ParameterType.PARAMETER_DOUBLE_ARRAY \
+                    and p.type_ == Parameter.Type.INTEGER_ARRAY:
+                p = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(x) for x in p.value])
+            out.append(p)
+        return out
+
+    def on_set(parameters):
+        candidate = values(node, params)
+        changed = set()
+        for p in parameters:
+            spec = by_name.get(p.name)
+            if spec is None:
+                continue
+            value = _to_python(p)
+            reason = spec.check(value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+            candidate[p.name] = value
+            changed.add(p.name)
+        if validate is not None and changed:
+            try:
+                reason = validate(candidate)
+            except (ValueError, TypeError) as exc:
+                reason = str(exc)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def post_set(parameters):
+        if apply is None:
+            return
+        names = {p.name for p in parameters if p.name in by_name}
+        if names:
+            apply(values(node, params), names)
+
+    node.add_pre_set_parameters_callback(pre_set)
+    for p in params:
+        default = defaults.get(p.name, p.default)
+        if p.type == ParameterType.PARAMETER_DOUBLE and isinstance(default, int) and not isinstance(default, bool):
+            default = float(default)
+        if p.type == ParameterType.PARAMETER_DOUBLE_ARRAY:
+            default = [float(x) for x in default]
+        node.declare_parameter(p.name, default, p.descriptor())
+    current = values(node, params)
+    for p in params:  # the file's values pass the same checks as live changes
+        reason = p.check(current[p.name])
+        if reason:
+            raise ValueError(f"parameter file: {reason}")
+    if validate is not None:
+        reason = validate(current)
+        if reason:
+            raise ValueError(f"parameter file: {reason}")
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(post_set)
+    return current
+
+
+def values(node, params: Sequence[Param]) -> dict:
+    return {p.name: _to_python(node.get_parameter(p.name)) for p in params}
