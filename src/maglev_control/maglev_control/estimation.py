@@ -184,17 +184,21 @@ class EstimatorStage:
         self.config = config
         return rebuilt
 
-    def _signals(self, applied) -> np.ndarray:
-        """Input signals s (4, 3) of the MFC estimators from applied inputs (4, 3)."""
-        s = np.array(applied, dtype=float)
-        s[INPUT_KINDS.index("i")] *= input_scale("i", self._y_last)
+    @staticmethod
+    def _signals(applied, y) -> np.ndarray:
+        """Input signals s (M, 4, 3) of the MFC estimators: applied inputs (4, 3) held over samples y (M, 3).
+
+        The current enters (20) through gamma_i(y) i, so its signal is i y_ref / y at each sample.
+        """
+        s = np.repeat(np.asarray(applied, dtype=float)[None], y.shape[0], axis=0)
+        s[:, INPUT_KINDS.index("i")] *= input_scale("i", y)
         return s
 
     def reset(self, y0, applied0) -> None:
         """Steady state for a plate at rest at y0 (3,) with applied inputs applied0 (4, 3)."""
         self._y_last = np.asarray(y0, dtype=float).copy()
         self._v_last = np.asarray(applied0, dtype=float)[0].copy()
-        self.bank.reset(y0, self._signals(applied0))
+        self.bank.reset(y0, self._signals(applied0, self._y_last[None])[0])
         self.observer.reset(self._y_last, self._v_last)
         self.n = 0
         self.started = True
@@ -209,9 +213,8 @@ class EstimatorStage:
         if not self.started:
             self.reset(np.nan_to_num(y[0], nan=5.5e-3), applied)
         M = y.shape[0]
-        s = self._signals(applied)
         v = np.broadcast_to(np.asarray(applied, dtype=float)[0], (M, 3))
-        self.bank.push(y, np.broadcast_to(s, (M,) + s.shape))
+        self.bank.push(y, self._signals(applied, y))
         x_mbc = self.observer.process_block(y, v)[-1]
         y_hat, yd_hat, ydd, g_s = self.bank.estimate()
         self._y_last = y[-1].copy()

@@ -79,8 +79,20 @@ class Trajectory:
     def __call__(self, t):
         """(y_r, y_r', y_r'') at time(s) t; each (3,) for scalar t, else (len(t), 3)."""
         scalar = np.ndim(t) == 0
-        t = np.atleast_1d(np.asarray(t, dtype=float))
         wp = self.waypoints
+        if scalar:  # the control loop's case: no masks, one segment
+            t = float(t)
+            if t <= wp.t[0]:
+                return wp.pos[0].copy(), wp.vel[0].copy(), wp.acc[0].copy()
+            if t >= wp.t[-1]:
+                return wp.pos[-1].copy(), wp.vel[-1].copy(), wp.acc[-1].copy()
+            k = int(np.searchsorted(wp.t, t, side="right")) - 1
+            s = t - wp.t[k]
+            c0, c1, c2, c3, c4, c5 = self._coef[:, k, :]
+            return (c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5)))),
+                    c1 + s * (2 * c2 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5))),
+                    2 * c2 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5)))
+        t = np.atleast_1d(np.asarray(t, dtype=float))
         out = np.empty((3, t.size, self.channels))
         before = t <= wp.t[0]
         after = t >= wp.t[-1]

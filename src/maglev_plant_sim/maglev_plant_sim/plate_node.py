@@ -228,6 +228,8 @@ class PlateSimNode(Node):
         self._tick_prev = None
         self._late_max = self._lag_max = self._lag = 0.0
         self._events: dict[str, tuple[float, str]] = {}
+        self._diag_at = 0.0
+        self._misses_prev = 0
         self._settle_until = 0.0
         self._missing = ""
         self._stop_line = ""
@@ -584,14 +586,20 @@ class PlateSimNode(Node):
 
     # ------------------------------------------------------------- diagnostics
     def _report(self, level: str, message: str, publish: bool = False, log: bool = False) -> None:
-        self._events[level] = (time.monotonic(), message)
+        """Record a WARN/ERROR for /diagnostics (visible for HOLD_S) and the log.
+
+        A new message is published at once (at most every 0.2 s, so a flood of bad
+        commands does not flood /diagnostics); `publish` forces it."""
+        now = time.monotonic()
+        prev = self._events.get(level)
+        self._events[level] = (now, message)
         logger = self.get_logger()
         if level == "error":
             if log:
                 logger.error(message)
         else:
             logger.warn(message, throttle_duration_sec=1.0)
-        if publish:
+        if publish or ((prev is None or prev[1] != message) and now - self._diag_at >= 0.2):
             self.diag.publish()
 
     def _rates(self) -> tuple[float, float]:
@@ -605,6 +613,11 @@ class PlateSimNode(Node):
 
     def _status(self):
         now = time.monotonic()
+        self._diag_at = now
+        if self.mode == "realtime" and self.misses > self._misses_prev:
+            n, self._misses_prev = self.misses - self._misses_prev, self.misses
+            self._events["warn"] = (now, f"{n} deadline misses since the last report ({self.misses} of "
+                                         f"{self.steps} blocks in all)")
         sps, spw = self._rates()
         plate = self.plate
         sim_time = (self.last_sim_ns or 0) * 1e-9
