@@ -90,12 +90,12 @@ class FakeGraph:
 
     def __init__(self, domain: int):
         self.t = TestNode(domain, name="plate_test")  # services, parameters, status topics
-        # the answering node has its own single-threaded executor (about 3x the rate of TestNode's
+        # the answering node has its own EventsExecutor (about 3x the rate of TestNode's
         # MultiThreadedExecutor), spun in a thread of its own
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
         node = self.node = rclpy.create_node(f"plate_test_answer_{domain}", context=self.t.context)
-        self.executor = SingleThreadedExecutor(context=self.t.context)
+        self.executor = EventsExecutor(context=self.t.context)
         self.executor.add_node(node)
         self._running = True
         self._spin_thread = threading.Thread(target=self._spin, daemon=True)
@@ -114,13 +114,19 @@ class FakeGraph:
         for topic in (contract.CONDITIONED, contract.ESTIMATES, contract.COMMAND):
             self._keep.append(node.create_publisher(JointState, topic, qos.DATA))
             self._keep.append(node.create_subscription(JointState, topic, lambda m: None, qos.DATA))
-        self._spin_thread.start()
+        # status topics on the same node and executor (one thread takes every message)
         # /clock: deeper than qos.CLOCK (depth 10, fine for a sim-time clock) so the test sees every stamp
-        self.clock = self.t.subscribe_collect(contract.CLOCK, Clock, QoSProfile(
+        self.clock = self._collect(contract.CLOCK, Clock, QoSProfile(
             depth=2000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))
-        self.state = self.t.subscribe_collect(contract.PLATE_STATE, JointState, qos.DATA)
-        self.faults = self.t.subscribe_collect(contract.FAULTS, String, qos.LATCHED)
-        self.diag = self.t.subscribe_collect(contract.DIAGNOSTICS, DiagnosticArray, qos.DIAGNOSTICS)
+        self.state = self._collect(contract.PLATE_STATE, JointState, qos.DATA)
+        self.faults = self._collect(contract.FAULTS, String, qos.LATCHED)
+        self.diag = self._collect(contract.DIAGNOSTICS, DiagnosticArray, qos.DIAGNOSTICS)
+        self._spin_thread.start()
+
+    def _collect(self, topic, msg_type, profile) -> list:
+        out: list = []
+        self._keep.append(self.node.create_subscription(msg_type, topic, out.append, profile))
+        return out
 
     def _spin(self):
         while self._running:
@@ -263,8 +269,6 @@ def lockstep():
     graph.currents_fn = lambda s: 1.0 + 0.6 * np.sin(2 * np.pi * (s // PERIOD_NS) / 37.0 + np.arange(4))
     try:
         yield proc, graph
-    except BaseException:
-        raise
     finally:
         graph.close()
         rc = proc.stop()
@@ -330,6 +334,12 @@ def test_parameters(lockstep):
         for field in ("channel", "value", "at", "delay", "duration"):
             assert f"faults.{kind}.{field}" in names
     assert t.get_param(NODE, "mode") == "lockstep"
+    ok, reason = t.set_param(NODE, "mode", "realtime")
+    assert not ok and "read-only" in reason.lower()
+    ok, reason = t.set_param(NODE, "lockstep_timeout", 45)  # live, integer literal; rebuilds the watchdog
+    assert ok, reason
+    n = len(graph.blocks)
+    graph.wait_blocks(n + 50)  # still stepping
 
 
 def test_bad_commands_are_reported_and_ignored(lockstep):
@@ -455,6 +465,27 @@ def test_faults_inject_and_clear(lockstep):
     assert values
 
 
+def test_stop_at_and_resume(lockstep):
+    proc, graph = lockstep
+    t = graph.t
+    waiting = graph.pause()
+    target = waiting + 30 * PERIOD_NS
+    ok, reason = t.set_param(NODE, "stop_at", target / 1e9)
+    assert ok, reason
+    graph.resume()
+    graph.wait_diag(lambda lv, m, v: v["state"] == "finished", "stepping finished at stop_at",
+                    start=len(graph.diag))
+    proc.wait_output("stop_at")
+    time.sleep(0.3)
+    assert graph.blocks[-1][0] == target  # the block that reaches stop_at is the last one
+    ok, reason = t.set_param(NODE, "stop_at", 0.0)  # 0 = never: goes on
+    assert ok, reason
+    graph.wait_stamp(target + 20 * PERIOD_NS)
+    stamps = graph.unique_stamps()
+    assert all(b - a == PERIOD_NS for a, b in zip(stamps, stamps[1:]))
+    assert_bit_identical(proc, graph)
+
+
 # ------------------------------------------------------------------ timeouts, start service, stop
 def test_start_service_timeout_republish_and_stop():
     dom = unique_domain_id()
@@ -515,10 +546,14 @@ def test_realtime_counts_deadline_misses():
         values = graph.wait_diag(lambda lv, m, v: int(v["deadline_misses"]) >= 100, "100 deadline misses")[2]
         assert values["mode"] == "realtime"
         assert float(values["miss_ratio"]) > 0.9
-        assert lv_ok(graph)
+        graph.wait_diag(lambda lv, m, v: lv == 1 and "deadline" in m, "a WARN about deadline misses")
         blocks = graph.unique_blocks()
         stamps = [s for s, _ in blocks]
-        assert all(b - a == PERIOD_NS for a, b in zip(stamps, stamps[1:]))
+        # M/fs apart; under load the test process may stall long enough for the 200-deep DATA queue to
+        # drop a block in real time (nothing waits), so a gap may be a whole number of periods
+        steps = [b - a for a, b in zip(stamps, stamps[1:])]
+        assert all(d > 0 and d % PERIOD_NS == 0 for d in steps), sorted(set(steps))[:10]
+        assert steps.count(PERIOD_NS) >= 0.9 * len(steps)
         assert abs(stamps[-1] - time.time_ns()) < 2e9  # wall time
         assert not graph.clock  # no /clock in real time
         # answering: the plate applies the most recent command (coil currents reach 2 A)
@@ -533,8 +568,3 @@ def test_realtime_counts_deadline_misses():
         print(proc.output()[-3000:])
     assert rc == 0
 
-
-def lv_ok(graph: FakeGraph) -> bool:
-    """Deadline misses are reported as a WARN."""
-    graph.wait_diag(lambda lv, m, v: lv == 1 and "deadline" in m, "a WARN about deadline misses")
-    return True

@@ -133,6 +133,21 @@ def declare(node, params: Sequence[Param], overrides: Mapping[str, Any] | None =
             apply(values(node, params), names)
 
     node.add_pre_set_parameters_callback(pre_set)
+    # A parameters file or `-p name:=5000` gives an INTEGER for a DOUBLE parameter; rclpy would
+    # refuse to declare it. rclpy offers no public way to read overrides, hence the private dict.
+    overrides_in = getattr(node, "_parameter_overrides", {})
+    for p in params:
+        ov = overrides_in.get(p.name)
+        if ov is None:
+            continue
+        if p.type == ParameterType.PARAMETER_DOUBLE and ov.type_ == Parameter.Type.INTEGER:
+            overrides_in[p.name] = Parameter(p.name, Parameter.Type.DOUBLE, float(ov.value))
+        elif p.type == ParameterType.PARAMETER_DOUBLE_ARRAY and ov.type_ == Parameter.Type.INTEGER_ARRAY:
+            overrides_in[p.name] = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(x) for x in ov.value])
+        elif ov.type_ != Parameter.Type.NOT_SET and Parameter.Type.from_parameter_value(ov.value) != \
+                Parameter.Type(p.type):
+            raise ValueError(f"parameter {p.name}: expected a {Parameter.Type(p.type).name.lower()}, "
+                             f"got {ov.value!r}")
     for p in params:
         default = defaults.get(p.name, p.default)
         if p.type == ParameterType.PARAMETER_DOUBLE and isinstance(default, int) and not isinstance(default, bool):

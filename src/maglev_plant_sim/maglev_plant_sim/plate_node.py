@@ -47,7 +47,6 @@ import json
 import math
 import sys
 import time
-from dataclasses import fields
 
 import numpy as np
 from rclpy.node import Node

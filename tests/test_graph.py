@@ -1,0 +1,132 @@
+"""The node graph: real nodes in real processes over DDS, driven through their public interface.
+
+Lockstep equals the in-process simulator; the law switches live through the
+parameter services `ros2 param set` calls; invalid values are rejected with a
+reason; the fault services act on the sensors.
+"""
+import json
+
+import numpy as np
+import pytest
+from graph_harness import GraphProcess, TestNode, unique_domain_id
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from maglev_bringup.scenarios import load
+from maglev_bringup.simulation import simulate
+from maglev_msgs_py import contract, convert, qos
+
+pytestmark = pytest.mark.graph
+
+
+def reference_msg(scenario):
+    wp = scenario.trajectory().waypoints
+    return convert.trajectory_to_msg(wp.t, wp.pos, wp.vel, wp.acc)
+
+
+def blocks(msgs, names):
+    return {convert.stamp_ns(m): convert.msg_to_block(m, names)[1] for m in msgs}
+
+
+def values(msgs, spec):
+    return {convert.stamp_ns(m): convert.msg_to_values(m, spec) for m in msgs}
+
+
+def start_experiment(t, scenario, law, graph_stop_at):
+    """Publish the scenario's reference, set the law, start the plate; return the collectors."""
+    t.set_param("controller", "law", law)
+    ref = t.publisher(contract.REFERENCE, reference_msg(scenario).__class__, qos.REFERENCE)
+    ref.publish(reference_msg(scenario))
+    cond = t.subscribe_collect(contract.CONDITIONED, JointState, qos.DATA)
+    currents = t.subscribe_collect(contract.CURRENTS, JointState, qos.DATA)
+    command = t.subscribe_collect(contract.COMMAND, JointState, qos.DATA)
+    t.wait_for(lambda: t.node.count_subscribers(contract.REFERENCE) >= 1, 30, "controller subscribed to the reference")
+    ok, msg = t.call_trigger(f"{contract.NAMESPACE}/{contract.PLATE_NODE}/start")
+    assert ok, msg
+    return cond, currents, command
+
+
+@pytest.mark.parametrize("law", ["mfc_v"])
+def test_lockstep_graph_equals_the_in_process_simulator(law):
+    scenario = load("lift_off")
+    stop_at = 1.0
+    dom = unique_domain_id()
+    overrides = {"plate_sim.autostart": False, "plate_sim.stop_at": stop_at}
+    with GraphProcess(mode="lockstep", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
+        graph.wait_ready(t, timeout=90)
+        cond, currents, _ = start_experiment(t, scenario, law, stop_at)
+        n_expected = int(stop_at * 32000 / 32)
+        t.wait_for(lambda: len(currents) >= n_expected, 240, f"{n_expected} control steps through the graph")
+        y_graph = blocks(list(cond), contract.CONDITIONED_NAMES)
+        i_graph = values(list(currents), contract.CURRENTS_SPEC)
+    log = simulate(scenario, law=law).arrays()
+    stamps = sorted(y_graph)[:n_expected]
+    assert len(stamps) == n_expected
+    y_g = np.array([y_graph[s][-1, :3] for s in stamps])
+    i_g = np.array([i_graph[s]["i"] for s in stamps])
+    np.testing.assert_allclose(y_g, log["y"][:n_expected], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(i_g, log["currents"][:n_expected], rtol=0, atol=1e-9)
+    assert np.max(np.abs(log["y"][n_expected - 1] - y_g[-1])) <= 1e-9
+    assert np.all(log["y"][n_expected - 1] < 5.0e-3)  # the plate has lifted
+
+
+def test_live_law_switching_rejection_and_faults():
+    scenario = load("lift_off")
+    dom = unique_domain_id()
+    with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom) as graph, \
+            TestNode(dom) as t:
+        graph.wait_ready(t, timeout=90)
+        laws = t.subscribe_collect(contract.ACTIVE_LAW, String, qos.LATCHED)
+        faults = t.subscribe_collect(contract.FAULTS, String, qos.LATCHED)
+        cond, currents, command = start_experiment(t, scenario, "mbc", None)
+
+        def sim_time():
+            return convert.stamp_ns(cond[-1]) * 1e-9 if cond else 0.0
+        t.wait_for(lambda: sim_time() > 2.3, 300, "the plate hovering at 2 mm (t > 2.3 s)")
+
+        # An unknown law is rejected with a reason and the active law stays.
+        ok, reason = t.set_param("controller", "law", "pid")
+        assert not ok and "mbc" in reason and "mfc_u" in reason
+        assert t.get_param("controller", "law") == "mbc"
+        # An integer literal for a double gain works, as `ros2 param set /maglev/controller kp 5000` sends it.
+        ok, reason = t.set_param("controller", "kp", 5000)
+        assert ok, reason
+        assert t.get_param("controller", "kp") == 5000.0
+        ok, reason = t.set_param("controller", "kd", -3.0)
+        assert not ok and reason
+        assert t.get_param("controller", "kd") == 195.0
+        ok, reason = t.set_param("controller", "fs", 16000.0)  # read-only
+        assert not ok
+
+        # Live switch, bump-free: the current changes by no more than the new law's own error demands.
+        n_before = len(currents)
+        ok, reason = t.set_param("controller", "law", "mfc_u")
+        assert ok, reason
+        t.wait_for(lambda: any(m.data == "mfc_u" for m in laws), 30, "active_law says mfc_u")
+        t.wait_for(lambda: len(currents) > n_before + 200, 120, "200 steps after the switch")
+        laws_used = [convert.msg_to_values(m, contract.command_spec(m.name[0][:-1]))["law"] for m in list(command)]
+        assert 3.0 in laws_used  # mfc_u produced commands
+        i = np.array([convert.msg_to_values(m, contract.CURRENTS_SPEC)["i"] for m in list(currents)])
+        steps = np.abs(np.diff(i[n_before - 50:], axis=0)).max()
+        assert steps < 0.1, f"current step of {steps:.3f} A at the switch"
+
+        # A fault service changes the sensors: a 0.2 mm step on sensor 1 now. The witness is the
+        # redundant-sensor residual of a rigid plane, s1 + s4 - s2 - s3 (Remark 2), whatever the plate does.
+        raw = t.subscribe_collect(contract.RAW, JointState, qos.DATA)
+        t.wait_for(lambda: len(raw) >= 20, 60, "raw blocks")
+
+        def residual(msgs):
+            b = np.vstack([convert.msg_to_block(m, contract.RAW_NAMES)[1] for m in msgs])
+            return float(np.mean(b[:, 0] + b[:, 3] - b[:, 1] - b[:, 2]))
+        before = residual(list(raw)[-10:])
+        ok, msg = t.call_trigger(contract.INJECT_SERVICE["sensor_step"])
+        assert ok, msg
+        t.wait_for(lambda: any("sensor_step" in m.data for m in faults), 30, "the fault on the faults topic")
+        n_at = len(raw)
+        t.wait_for(lambda: len(raw) > n_at + 20, 60, "blocks after the fault")
+        jump = residual(list(raw)[n_at + 5:n_at + 15]) - before
+        # the residual has the shape of the twist mode, which the controller's reaction excites: +-50 um
+        assert jump == pytest.approx(0.2e-3, abs=50e-6), f"residual moved by {jump * 1e6:.1f} um"
+        ok, msg = t.call_trigger(contract.CLEAR_FAULTS)
+        assert ok and "1" in msg
+        t.wait_for(lambda: json.loads(faults[-1].data) == [], 30, "no faults listed after clearing")
