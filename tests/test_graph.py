@@ -122,11 +122,70 @@ def test_live_law_switching_rejection_and_faults():
         ok, msg = t.call_trigger(contract.INJECT_SERVICE["sensor_step"])
         assert ok, msg
         t.wait_for(lambda: any("sensor_step" in m.data for m in faults), 30, "the fault on the faults topic")
-        n_at = len(raw)
-        t.wait_for(lambda: len(raw) > n_at + 20, 60, "blocks after the fault")
-        jump = residual(list(raw)[n_at + 5:n_at + 15]) - before
+        t_start = [f for f in json.loads(faults[-1].data) if f["kind"] == "sensor_step"][0]["t_start"]
+        first_ns = (32 - 1) * 31250  # a block's stamp is its newest sample; its oldest is 31 samples earlier
+
+        def faulted():
+            return [m for m in list(raw) if (convert.stamp_ns(m) - first_ns) * 1e-9 >= t_start - 1e-12]
+        t.wait_for(lambda: len(faulted()) >= 15, 60, "blocks after the fault")
+        jump = residual(faulted()[5:15]) - before
         # the residual has the shape of the twist mode, which the controller's reaction excites: +-50 um
         assert jump == pytest.approx(0.2e-3, abs=50e-6), f"residual moved by {jump * 1e6:.1f} um"
         ok, msg = t.call_trigger(contract.CLEAR_FAULTS)
         assert ok and "1" in msg
         t.wait_for(lambda: json.loads(faults[-1].data) == [], 30, "no faults listed after clearing")
+
+
+def test_realtime_mode_runs_on_the_wall_clock_and_counts_deadline_misses():
+    from diagnostic_msgs.msg import DiagnosticArray
+    dom = unique_domain_id()
+    with GraphProcess(mode="realtime", domain_id=dom) as graph, TestNode(dom) as t:
+        graph.wait_ready(t, timeout=90)
+        est = t.subscribe_collect(contract.ESTIMATES, JointState, qos.DATA)
+        diags = t.subscribe_collect(contract.DIAGNOSTICS, DiagnosticArray, qos.DIAGNOSTICS)
+        t.wait_for(lambda: len(est) >= 200, 60, "200 estimates in real time")
+
+        def plate_status():
+            for arr in reversed(list(diags)):
+                for st in arr.status:
+                    if st.name == "maglev/plate_sim":
+                        return {kv.key: kv.value for kv in st.values}
+            return None
+        t.wait_for(lambda: plate_status() is not None and "deadline_misses" in plate_status(), 30,
+                   "plate diagnostics with deadline misses")
+        st = plate_status()
+        assert st["mode"] == "realtime" and int(st["deadline_misses"]) >= 0
+        stamps = [convert.stamp_ns(m) for m in list(est)]
+        assert stamps[-1] * 1e-9 > 1.0e9  # wall-clock stamps (ns since the epoch), not sim time
+
+
+def test_maglev_commands_equal_ros2_param_and_service_calls():
+    import subprocess
+    import sys
+    from graph_harness import ros_env
+    dom = unique_domain_id()
+    env = ros_env(dom)
+
+    def maglev(*args):
+        return subprocess.run([sys.executable, "-m", "maglev_bringup.cli", *args], env=env, capture_output=True,
+                              text=True, timeout=120)
+    with GraphProcess(mode="lockstep", domain_id=dom) as graph, TestNode(dom) as t:
+        graph.wait_ready(t, timeout=90)
+        out = maglev("nodes")
+        assert out.returncode == 0 and all(f"/maglev/{n}" in out.stdout for n in contract.NODES), out.stdout
+        out = maglev("param", "set", "controller", "law", "mfc_v")
+        assert out.returncode == 0, out.stderr
+        assert t.get_param("controller", "law") == "mfc_v"
+        out = maglev("param", "set", "controller", "kp", "4000")  # an integer, as ros2 param set sends it
+        assert out.returncode == 0 and t.get_param("controller", "kp") == 4000.0
+        out = maglev("param", "set", "controller", "law", "pid")
+        assert out.returncode == 1 and "must be one of" in out.stderr
+        out = maglev("param", "get", "controller", "law")
+        assert out.stdout.strip() == "'mfc_v'"
+        out = maglev("fault", "inject", "current_multiplicative", "--channel", "3", "--value", "0.2")
+        assert out.returncode == 0 and "magnet 3" in out.stdout, out.stdout + out.stderr
+        assert t.get_param("plate_sim", "faults.current_multiplicative.value") == 0.2
+        out = maglev("fault", "clear")
+        assert out.returncode == 0 and "cleared 1" in out.stdout
+        out = maglev("fault", "inject", "current_additive", "--channel", "7")
+        assert out.returncode == 2 and out.stderr.count("\n") == 1

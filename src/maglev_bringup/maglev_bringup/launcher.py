@@ -233,7 +233,6 @@ class _Child:
     argv: list[str]
     proc: subprocess.Popen | None = None
     threads: list[threading.Thread] = field(default_factory=list)
-    reported: bool = False
 
 
 class Graph:
@@ -342,7 +341,6 @@ class Graph:
         for t in child.threads:  # its last lines come before the report
             t.join(timeout=5.0)
         if not stopping:
-            child.reported = True
             self.failures.append((child.spec.label, code))
             self.say(f"{child.spec.label} exited on its own with code {code}"
                      + ("; stopping the graph (--exit-on-failure)" if self.exit_on_failure else
@@ -390,7 +388,9 @@ class Graph:
         """Wait until every process runs and every node is in the ROS graph seen by rclpy `node`.
 
         Raises RuntimeError at once if a process died, TimeoutError (naming the
-        missing nodes) after `timeout` seconds.
+        missing nodes) after `timeout` seconds. A name shows in the graph while
+        the node's constructor still runs; to know that a node answers, call one
+        of its services (tests: graph_harness.TestNode.wait_responsive).
         """
         deadline = time.monotonic() + timeout
         while True:
@@ -546,8 +546,9 @@ def run(args) -> int:
         for s, h in previous.items():
             signal.signal(s, h)
     if graph.failures:
+        graph.say("stopped; failed: " + ", ".join(f"{lab} (exit code {code})" for lab, code in graph.failures))
         return 1
-    if not received:  # every node ended by itself or --exit-on-failure
+    if not received:  # every node ended by itself
         return 1
     graph.say("stopped cleanly" if graph.clean_stop else "stopped, not cleanly")
     return 0 if graph.clean_stop else 1

@@ -5,6 +5,8 @@ a malformed message becomes a clear diagnostic instead of a wrong number.
 """
 from __future__ import annotations
 
+import array
+from functools import lru_cache
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
@@ -31,6 +33,13 @@ def sample_ns(n: int, fs: float) -> int:
     return int(round(n * NS_PER_S / fs))
 
 
+def _doubles(values: np.ndarray) -> array.array:
+    """A float64[] field value: rclpy takes array.array('d') as it is, but checks a numpy array element by element."""
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+    return out
+
+
 def block_to_msg(stamp: int, names: Sequence[str], block: np.ndarray, frame_id: str = "") -> JointState:
     """A block (M, C) of samples as a JointState (position sample-major)."""
     block = np.ascontiguousarray(block, dtype=float)
@@ -40,7 +49,7 @@ def block_to_msg(stamp: int, names: Sequence[str], block: np.ndarray, frame_id: 
     msg.header.stamp = time_msg(stamp)
     msg.header.frame_id = frame_id
     msg.name = list(names)
-    msg.position = block.reshape(-1)
+    msg.position = _doubles(block.reshape(-1))
     return msg
 
 
@@ -56,31 +65,33 @@ def msg_to_block(msg: JointState, names: Sequence[str]) -> tuple[int, np.ndarray
 
 def flat_names(spec: Mapping[str, int]) -> list[str]:
     """{'mfc_y': 3, 'law': 1} -> ['mfc_y1', 'mfc_y2', 'mfc_y3', 'law']."""
+    return list(_flat_names(tuple(spec.items())))
+
+
+@lru_cache(maxsize=64)
+def _flat_names(items: tuple) -> tuple:
     out = []
-    for key, n in spec.items():
+    for key, n in items:
         out += [key] if n == 1 else [f"{key}{i + 1}" for i in range(n)]
-    return out
+    return tuple(out)
 
 
 def values_to_msg(stamp: int, values: Mapping[str, object], frame_id: str = "") -> JointState:
     """Named values (scalars or arrays) as one JointState, each element its own name."""
-    names, data = [], []
-    for key, v in values.items():
-        arr = np.atleast_1d(np.asarray(v, dtype=float)).reshape(-1)
-        names += [key] if arr.size == 1 and np.ndim(v) == 0 else [f"{key}{i + 1}" for i in range(arr.size)]
-        data.append(arr)
+    data = [np.asarray(v, dtype=float).reshape(-1) for v in values.values()]
+    spec = tuple((key, 1 if np.ndim(v) == 0 else arr.size) for (key, v), arr in zip(values.items(), data))
     msg = JointState()
     msg.header.stamp = time_msg(stamp)
     msg.header.frame_id = frame_id
-    msg.name = names
-    msg.position = np.concatenate(data) if data else np.zeros(0)
+    msg.name = list(_flat_names(spec))
+    msg.position = _doubles(np.concatenate(data) if data else np.zeros(0))
     return msg
 
 
 def msg_to_values(msg: JointState, spec: Mapping[str, int]) -> dict[str, np.ndarray]:
     """Inverse of values_to_msg for a known spec {key: length}; ValueError on a mismatch."""
-    expected = flat_names(spec)
-    if list(msg.name) != expected:
+    expected = _flat_names(tuple(spec.items()))
+    if tuple(msg.name) != expected:
         missing = [n for n in expected if n not in msg.name]
         raise ValueError(f"message does not have the expected names (missing: {missing[:5]})")
     data = np.asarray(msg.position, dtype=float)
