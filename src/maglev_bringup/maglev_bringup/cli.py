@@ -5,6 +5,7 @@
     maglev sim table3                     all 25 cells of Table 3
     maglev launch [--mode M] [--network]  the ROS 2 graph, one process per node
     maglev nodes | topics | param ... | fault ...   ros2 node/topic/param/service for machines without ros2
+    maglev experiment NAME --law L        one of Section 4's experiments through the graph
 
 Errors a user can cause (bad file, unknown law or experiment) print one line
 `maglev: error: ...` and exit with status 2, never a traceback.
@@ -175,8 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Start the maglev graph, one process per node.")
     launcher.add_arguments(la)
     la.set_defaults(func=cmd_launch)
-    from . import ros_cli
+    from . import experiment, ros_cli
     ros_cli.add_arguments(sub)
+    experiment.add_arguments(sub)
     return p
 
 

@@ -24,6 +24,17 @@ def default_path() -> Path:
     return Path(str(resources.files("maglev_bringup") / "config" / "maglev.yaml"))
 
 
+def read_yaml(path: Path, what: str = "configuration file", error=None):
+    """Parsed YAML of `path`; a missing or broken file raises `error` (ConfigError) with one line."""
+    error = error or ConfigError
+    try:
+        return yaml.safe_load(Path(path).read_text())
+    except FileNotFoundError:
+        raise error(f"{what} not found: {path}") from None
+    except yaml.YAMLError as exc:
+        raise error(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+
+
 def _flatten(d: dict, prefix: str = "") -> dict:
     out = {}
     for k, v in d.items():
@@ -37,12 +48,7 @@ def _flatten(d: dict, prefix: str = "") -> dict:
 def load(path: str | Path | None = None) -> dict[str, dict[str, Any]]:
     """{node name (e.g. 'controller'): flat parameter dict} with `/**` merged in."""
     path = Path(path) if path else default_path()
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"configuration file not found: {path}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    data = read_yaml(path)
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of node names to ros__parameters")
     common: dict[str, Any] = {}

@@ -55,7 +55,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import yaml
 
-from .config import NAMESPACE, ConfigError, default_path
+from .config import NAMESPACE, ConfigError, default_path, read_yaml
 
 MODES = ("lockstep", "realtime")
 #: the node that receives `-p mode:=<mode>` (it owns /clock in lockstep mode)
@@ -140,12 +140,7 @@ def _launcher_section(data: Any) -> dict | None:
 def read_graph(params_file: str | Path | None = None) -> GraphSpec:
     """The mode and node list of the `/maglev/launcher` section (falls back to the package default)."""
     path = Path(params_file).resolve() if params_file else default_path()
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"parameters file not found: {path}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    data = read_yaml(path, "parameters file")
     section = _launcher_section(data)
     if section is None or "nodes" not in section:
         if params_file is None or path == default_path():

@@ -22,9 +22,10 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from maglev_control.trajectory import Trajectory
+
+from .config import read_yaml
 
 FAULT_KINDS = ("current_additive", "current_multiplicative", "sensor_step", "magnet_loss")
 #: The experiments of Section 4 that make up Table 3, in its row order.
@@ -146,10 +147,4 @@ def load(name_or_path: str) -> Scenario:
         path = scenario_dir() / f"{name_or_path}.yaml"
         if not path.exists():
             raise ScenarioError(f"unknown experiment {name_or_path!r}; available: {', '.join(available())}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"scenario file not found: {path}") from None
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    return parse(data, str(path))
+    return parse(read_yaml(path, "scenario file", ScenarioError), str(path))
