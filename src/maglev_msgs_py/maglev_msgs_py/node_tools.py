@@ -1,6 +1,7 @@
 """What every maglev node shares: the main() wrapper, the executor and /diagnostics."""
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from typing import Callable
@@ -15,7 +16,13 @@ from . import contract, qos
 
 
 def make_executor():
-    """EventsExecutor where available (about 4x the message rate of the default one in Python)."""
+    """EventsExecutor where available (about 4x the message rate of the default one in Python).
+
+    MAGLEV_EXECUTOR=single selects rclpy's SingleThreadedExecutor (for comparisons).
+    """
+    if os.environ.get("MAGLEV_EXECUTOR") == "single":
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
     try:
         from rclpy.experimental import EventsExecutor
         return EventsExecutor()
