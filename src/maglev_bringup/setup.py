@@ -26,6 +26,7 @@ setup(
     entry_points={
         "console_scripts": [
             "maglev = maglev_bringup.cli:main",
+            "recorder = maglev_bringup.recorder_node:main",
         ],
     },
 )

@@ -1,0 +1,372 @@
+"""The recorder node: real processes, real DDS, bags read back by rosbags and by the independent mcap readers.
+
+- the graph in lockstep with two recorders: one stopped by SIGINT at the end
+  (every block from 0 on, same content through rosbags and mcap_ros2,
+  metadata.yaml with counts, latched topics transient_local), one stopped by
+  SIGTERM at a random moment (holds every message the test node saw before);
+- a test publisher at a few kHz: SIGTERM mid-stream loses nothing published
+  before the signal, SIGKILL leaves a file that recover_bag rebuilds; the
+  rate the recorder sustains is measured (printed with -s);
+- refusal to overwrite a bag; one-line read_bag errors; the pure helpers.
+"""
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from graph_harness import GraphProcess, TestNode, ros_env, unique_domain_id
+
+from maglev_bringup import bag
+from maglev_msgs_py import contract
+
+NS_PER_S = 1_000_000_000
+BLOCK_NS = 1_000_000  # M / f_s = 32 / 32000 s
+FIRST_STAMP = 31 * NS_PER_S // 32000  # block 0: its newest sample, n = M - 1
+
+
+class Recorder:
+    """The recorder as its own process (`python -m maglev_bringup.recorder_node`)."""
+
+    def __init__(self, domain_id: int, path: Path, *args: str):
+        self.path = path
+        argv = [sys.executable, "-m", "maglev_bringup.recorder_node", "--ros-args", "-r",
+                f"__ns:={contract.NAMESPACE}", "-p", f"bag:={path}", *args]
+        self.proc = subprocess.Popen(argv, env=ros_env(domain_id), stdin=subprocess.DEVNULL,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        for raw in iter(self.proc.stdout.readline, b""):
+            self.lines.append(raw.decode("utf-8", "replace").rstrip())
+
+    def output(self) -> str:
+        return "\n".join(self.lines)
+
+    def stop(self, sig=signal.SIGINT, timeout=20.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            code = self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            raise AssertionError(f"recorder did not stop within {timeout} s after {sig!r}:\n{self.output()}")
+        self._reader.join(5)
+        return code
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, *_):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        if exc_type is not None:
+            print(f"----- recorder {self.path}:\n{self.output()}", file=sys.stderr)
+
+
+def recorder_subscribed(t: TestNode, topic: str, count: int = 1) -> bool:
+    subs = t.node.get_subscriptions_info_by_topic(topic)
+    return sum(1 for s in subs if s.node_name.startswith("recorder")) >= count
+
+
+def stamp(msg) -> int:
+    return msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+
+
+def mcap_messages(path: Path):
+    """(topic, log_time_ns, decoded message) through mcap + mcap-ros2-support (independent of rosbags)."""
+    import warnings
+    with warnings.catch_warnings():  # its module docstring warns about mcap_ros1 on import
+        warnings.simplefilter("ignore", DeprecationWarning)
+        from mcap_ros2.reader import read_ros2_messages
+    files = sorted(path.glob("*.mcap"))
+    assert len(files) == 1, files
+    return [(m.channel.topic, m.log_time_ns, m.ros_msg) for m in read_ros2_messages(str(files[0]))]
+
+
+def summary_line(rec: Recorder) -> str:
+    return next((ln for ln in rec.lines if "recorded " in ln and " messages on " in ln), "")
+
+
+# ---------------------------------------------------------------- the graph
+
+
+@pytest.mark.graph
+def test_recording_the_lockstep_graph(tmp_path):
+    dom = unique_domain_id()
+    stop_at = 2.0
+    bag_a, bag_b = tmp_path / "a", tmp_path / "b"
+    overrides = {"plate_sim.autostart": False, "plate_sim.stop_at": stop_at}
+    with Recorder(dom, bag_a, "-p", "use_sim_time:=true") as rec_a, \
+            Recorder(dom, bag_b, "-r", "__node:=recorder_b") as rec_b, \
+            GraphProcess(mode="lockstep", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
+        from sensor_msgs.msg import JointState
+        from maglev_msgs_py import qos
+        seen = t.subscribe_collect(contract.CURRENTS, JointState, qos.DATA)
+        graph.wait_ready(t, timeout=90)
+        t.wait_for(lambda: recorder_subscribed(t, contract.CURRENTS, 2), 30, "both recorders subscribed",
+                   detail=lambda: rec_a.output() + rec_b.output())
+        time.sleep(0.5)  # matching of the other topics
+        ok, msg = t.call_trigger(f"{contract.NAMESPACE}/{contract.PLATE_NODE}/start")
+        assert ok, msg
+        t_run = time.monotonic()
+        # SIGTERM to recorder B at an arbitrary moment while blocks flow
+        n_term = random.randint(100, 1000)
+        t.wait_for(lambda: len(seen) >= n_term, 60, f"{n_term} control steps")
+        before = {stamp(m) for m in list(seen)}
+        assert rec_b.stop(signal.SIGTERM) == 0, rec_b.output()
+        n_expected = int(round(stop_at * NS_PER_S / BLOCK_NS))
+        t.wait_for(lambda: len(seen) >= n_expected, 90, f"{n_expected} control steps")
+        run_s = time.monotonic() - t_run
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        assert rec_a.stop(signal.SIGINT) == 0, rec_a.output()
+        stop_s = time.monotonic() - t0
+        seen_stamps = [stamp(m) for m in list(seen)]
+
+    # recorder B: everything the test node saw before the SIGTERM is in the bag, readable
+    got_b = {stamp(m) for _, _, m in bag.read_bag(bag_b, [contract.CURRENTS])}
+    assert before and before <= got_b, f"missing after SIGTERM: {sorted(before - got_b)[:10]}"
+    assert f"to {bag_b}" in summary_line(rec_b)
+
+    # recorder A: every block from 0 on, nothing lost, nothing repeated
+    assert stop_s < 5.0
+    line = summary_line(rec_a)
+    assert line, rec_a.output()
+    ours = list(bag.read_bag(bag_a))
+    counts = Counter(topic for topic, _, _ in ours)
+    assert f"recorded {len(ours)} messages on {len(counts)} topics to {bag_a}" in line
+    for topic in (contract.RAW, contract.CONDITIONED, contract.ESTIMATES, contract.COMMAND, contract.CURRENTS,
+                  contract.PLATE_STATE):
+        stamps = [stamp(m) for tp, _, m in ours if tp == topic]
+        assert stamps[0] == FIRST_STAMP, (topic, stamps[:3])
+        assert len(stamps) == len(set(stamps)) >= n_expected, (topic, len(stamps))
+        diffs = {b - a for a, b in zip(stamps, stamps[1:])}
+        assert diffs == {BLOCK_NS}, (topic, sorted(diffs)[:5])
+    assert set(seen_stamps) <= {stamp(m) for tp, _, m in ours if tp == contract.CURRENTS}
+    for topic in (contract.CLOCK, contract.ACTIVE_LAW, contract.FAULTS, contract.DIAGNOSTICS):
+        assert counts[topic] >= 1, topic
+    print(f"\ngraph: {len(ours)} messages on {len(counts)} topics in {run_s:.1f} s of lockstep "
+          f"({len(ours) / run_s:.0f} msg/s, {n_expected / run_s:.0f} control steps/s) recorded, none lost")
+
+    # bag timestamps are receive times in sim time: never before the sample, mostly within two blocks of it
+    # (later while the recorder works off a backlog: its clock has moved on when it takes the message)
+    cur = [(ts, stamp(m)) for tp, ts, m in ours if tp == contract.CURRENTS]
+    assert all(ts >= s - BLOCK_NS for ts, s in cur), [(ts, s) for ts, s in cur if ts < s - BLOCK_NS][:5]
+    late = [(ts, s) for ts, s in cur if ts - s > 2 * BLOCK_NS]
+    assert len(late) <= len(cur) // 5, late[:5]
+
+    # the independent reader sees the same messages
+    theirs = mcap_messages(bag_a)
+    assert Counter(topic for topic, _, _ in theirs) == counts
+    a = [(ts, stamp(m), list(m.position), list(m.name)) for tp, ts, m in ours if tp == contract.CURRENTS]
+    b = [(ts, stamp(m), list(m.position), list(m.name)) for tp, ts, m in theirs if tp == contract.CURRENTS]
+    assert a == b
+
+    # metadata.yaml: every topic with its count, type and the publishers' QoS
+    import yaml
+    meta = yaml.safe_load((bag_a / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    assert meta["relative_file_paths"] == [f"{bag_a.name}.mcap"]
+    listed = {e["topic_metadata"]["name"]: e for e in meta["topics_with_message_count"]}
+    assert {k: v["message_count"] for k, v in listed.items()} == dict(counts)
+    assert meta["message_count"] == len(ours)
+    assert listed[contract.CURRENTS]["topic_metadata"]["type"] == "sensor_msgs/msg/JointState"
+    assert listed[contract.ACTIVE_LAW]["topic_metadata"]["offered_qos_profiles"][0]["durability"] == "transient_local"
+    data_qos = listed[contract.CURRENTS]["topic_metadata"]["offered_qos_profiles"][0]
+    assert (data_qos["reliability"], data_qos["durability"], data_qos["depth"]) == ("reliable", "volatile", 200)
+    assert bag.bag_info(bag_a)[contract.CLOCK] == ("rosgraph_msgs/msg/Clock", counts[contract.CLOCK])
+
+
+# ---------------------------------------------------------------- a publisher of our own
+
+
+def _publish(pub, rate: float, n: int, stamps: list, stop: threading.Event):
+    from sensor_msgs.msg import JointState
+    t0 = time.monotonic()
+    for k in range(n):
+        if stop.is_set():
+            return
+        m = JointState()
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(k * 1000, NS_PER_S)
+        m.name = ["k"]
+        m.position = [float(k)]
+        pub.publish(m)
+        stamps.append(k)
+        dt = t0 + (k + 1) / rate - time.monotonic()
+        if dt > 0:
+            time.sleep(dt)
+
+
+@pytest.mark.graph
+def test_sigterm_and_sigkill_while_publishing(tmp_path):
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+    from maglev_msgs_py import qos
+    dom = unique_domain_id()
+    topic = f"{contract.NAMESPACE}/test/stream"  # not in the contract: found by discovery
+    rate = 4000.0
+    with TestNode(dom) as t, Recorder(dom, tmp_path / "term", "-r", "__node:=recorder_term", "-p",
+                                      "compression:=zstd") as rec_t, \
+            Recorder(dom, tmp_path / "kill", "-r", "__node:=recorder_kill", "-p", "flush_period:=0.2") as rec_k:
+        pub = t.publisher(topic, JointState, qos.DATA)
+        latched = t.publisher(f"{contract.NAMESPACE}/test/latched", String,
+                              QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        latched.publish(String(data="hello"))
+        t.wait_for(lambda: pub.get_subscription_count() >= 2, 30, "both recorders subscribed to the stream",
+                   detail=lambda: rec_t.output() + rec_k.output())
+        # parameters, as `ros2 param set` sends them
+        ok, reason = t.set_param("recorder_term", "bag", "elsewhere")
+        assert not ok and "read-only" in reason
+        ok, reason = t.set_param("recorder_term", "topics", ["maglev/test"])
+        assert not ok and "absolute" in reason, reason
+        ok, reason = t.set_param("recorder_term", "topics", [f"{contract.NAMESPACE}/test"])
+        assert ok, reason
+        assert "(absolute names)" in t.describe_param("recorder_term", "topics").description
+        time.sleep(0.3)
+        published: list[int] = []
+        stop = threading.Event()
+        th = threading.Thread(target=_publish, args=(pub, rate, 100_000, published, stop), daemon=True)
+        t_start = time.monotonic()
+        th.start()
+        time.sleep(random.uniform(1.5, 2.5))
+        before_kill = len(published)
+        rec_k.proc.send_signal(signal.SIGKILL)
+        t_kill = time.monotonic()
+        time.sleep(random.uniform(0.0, 0.5))
+        before_term = len(published)  # published before the signal: all must be in the bag
+        t_term = time.monotonic()
+        assert rec_t.stop(signal.SIGTERM) == 0, rec_t.output()
+        stop.set()
+        th.join(5)
+        rec_k.proc.wait(5)
+    elapsed = t_term - t_start
+
+    got = [int(m.position[0]) for _, _, m in bag.read_bag(tmp_path / "term", [topic])]
+    assert set(range(before_term)) <= set(got), f"lost {sorted(set(range(before_term)) - set(got))[:10]}"
+    assert got == sorted(got) and len(got) == len(set(got))
+    info = bag.bag_info(tmp_path / "term")
+    assert info[f"{contract.NAMESPACE}/test/latched"] == ("std_msgs/msg/String", 1)
+    theirs = Counter(tp for tp, _, _ in mcap_messages(tmp_path / "term"))
+    assert theirs == {k: n for k, (_, n) in info.items()}
+    print(f"\nrecorder sustained {before_term / elapsed:.0f} msg/s on one topic for {elapsed:.1f} s "
+          f"(offered {rate:.0f}/s), nothing lost")
+
+    # SIGKILL: no metadata.yaml; read_bag says what to do; recover_bag keeps all but the last flush period
+    with pytest.raises(bag.BagError) as err:
+        bag.read_bag(tmp_path / "kill")
+    assert "not closed" in str(err.value) and "recover" in str(err.value) and "\n" not in str(err.value)
+    out, n = bag.recover_bag(tmp_path / "kill")
+    recovered = [int(m.position[0]) for tp, _, m in bag.read_bag(out, [topic])]
+    must = int(before_kill - 1.5 * rate)  # flush_period 0.2 s, plus generous scheduling slack
+    assert set(range(max(0, must))) <= set(recovered), (len(recovered), before_kill)
+    assert n >= len(recovered)
+    assert rec_k.proc.returncode == -signal.SIGKILL and t_kill > t_start
+
+
+def test_refuses_to_overwrite_a_bag(tmp_path):
+    existing = tmp_path / "old"
+    existing.mkdir()
+    (existing / "keep.txt").write_text("precious")
+    dom = unique_domain_id()
+    with Recorder(dom, existing) as rec:
+        code = rec.proc.wait(30)
+        rec._reader.join(5)
+    assert code == 2, rec.output()
+    assert f"bag {existing} already exists: refusing to overwrite it" in rec.output()
+    assert os.listdir(existing) == ["keep.txt"]
+    with pytest.raises(bag.BagError, match="refusing to overwrite"):
+        bag.BagWriter(existing)
+
+
+# ---------------------------------------------------------------- the pure helpers
+
+
+def _write_small_bag(path: Path, n: int = 5, close: bool = True) -> bag.BagWriter:
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    String = store.types["std_msgs/msg/String"]
+    w = bag.BagWriter(path)
+    w.connect("/maglev/x", "std_msgs/msg/String", [bag.profile_qos("latched")])
+    for k in range(n):
+        w.write("/maglev/x", 1000 + k, store.serialize_cdr(String(data=f"m{k}"), "std_msgs/msg/String"))
+    if close:
+        w.close()
+    return w
+
+
+def test_read_bag_errors_are_one_clear_line(tmp_path):
+    def error(path, topics=None) -> str:
+        with pytest.raises(bag.BagError) as exc:
+            bag.read_bag(path, topics)  # raises at the call, not at the first iteration
+        text = str(exc.value)
+        assert "\n" not in text
+        return text
+
+    assert "no bag at" in error(tmp_path / "nowhere") and "does not exist" in error(tmp_path / "nowhere")
+    (tmp_path / "empty").mkdir()
+    assert "metadata.yaml is missing" in error(tmp_path / "empty")
+    _write_small_bag(tmp_path / "ok")
+    text = error(tmp_path / "ok", ["/maglev/allocator/currents", "/maglev/x"])
+    assert "has no topic /maglev/allocator/currents (it has: /maglev/x)" in text
+    assert [(tp, ts, m.data) for tp, ts, m in bag.read_bag(tmp_path / "ok", "/maglev/x")][:2] == \
+        [("/maglev/x", 1000, "m0"), ("/maglev/x", 1001, "m1")]
+    (tmp_path / "ok" / "ok.mcap").write_bytes(b"garbage")
+    assert "cannot read bag" in error(tmp_path / "ok")
+
+
+def test_recover_a_bag_left_by_a_hard_kill(tmp_path):
+    w = _write_small_bag(tmp_path / "k", n=5, close=False)
+    w.flush()
+    w.write("/maglev/x", 5000, b"\0\1\0\0" + b"\5\0\0\0late\0" + b"\0" * 3)  # never flushed: lost
+    w._writer.storage.bio.flush()  # the partial chunk is not in the file, the flushed one is
+    out, n = bag.recover_bag(tmp_path / "k")
+    assert n == 5
+    assert [m.data for _, _, m in bag.read_bag(out)] == [f"m{k}" for k in range(5)]
+    assert bag.bag_info(out) == {"/maglev/x": ("std_msgs/msg/String", 5)}
+    import yaml
+    meta = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["topics_with_message_count"][0]["topic_metadata"]["offered_qos_profiles"][0]["durability"] == \
+        "transient_local"
+
+
+def test_helpers_match_the_contract():
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from maglev_msgs_py import qos
+    assert bag.type_name(JointState) == "sensor_msgs/msg/JointState" == bag.type_name(JointState())
+    assert bag.message_class("sensor_msgs/msg/JointState") is JointState
+    for kind, profile in (("data", qos.DATA), ("latched", qos.LATCHED), ("clock", qos.CLOCK),
+                          ("diagnostics", qos.DIAGNOSTICS)):
+        assert bag.qos_from_profile(profile) == bag.profile_qos(kind), kind
+    for topic, (name, _) in bag.KNOWN_TOPICS.items():
+        assert bag.known_type(name) and bag.message_class(name) is not None, topic
+    assert bag.topic_selected("/maglev/plate/raw", bag.DEFAULT_TOPICS)
+    assert bag.topic_selected("/clock", bag.DEFAULT_TOPICS)
+    assert not bag.topic_selected("/maglevx/a", bag.DEFAULT_TOPICS)
+    assert not bag.topic_selected("/rosout", bag.DEFAULT_TOPICS)
+    assert bag.check_topic_patterns(["/maglev", "/clock"]) is None
+    assert "absolute" in bag.check_topic_patterns(["maglev"])
+    best = bag.qos_from_profile(QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
+    assert bag.subscription_qos([bag.profile_qos("data"), best], 50) == \
+        {"history": "keep_last", "depth": 50, "reliability": "best_effort", "durability": "volatile"}
+    assert bag.subscription_qos([bag.profile_qos("latched")])["durability"] == "transient_local"
+    found = bag.make_qos("unknown", 0, "reliable", "volatile")  # as discovery reports a qos.DATA publisher
+    assert bag.complete_offered(contract.CURRENTS, found) == bag.profile_qos("data")
+    assert bag.complete_offered("/other", found) == found
+    assert bag.complete_offered(contract.ACTIVE_LAW, found) == found  # not what the contract says: as found
+    text = bag.qos_yaml([bag.profile_qos("latched")])
+    assert "durability: transient_local" in text and "sec: 9223372036" in text
+    assert bag.default_bag_path().startswith("bags/maglev_")
