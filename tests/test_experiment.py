@@ -14,13 +14,31 @@ def maglev(*args, env=None, timeout=900):
                           env=env, timeout=timeout)
 
 
-def test_fault_experiment_through_the_graph_equals_the_in_process_run():
-    """The additive actuator fault, scheduled through parameters and the inject service."""
-    out = maglev("experiment", "actuator_additive", "--law", "mfc_F", "--json", env=ros_env(unique_domain_id()))
+def test_fault_experiment_through_the_graph_and_its_bag_equal_the_in_process_run(tmp_path):
+    """The additive actuator fault, scheduled through parameters and the inject service, recorded to a bag."""
+    bag = tmp_path / "run"
+    out = maglev("experiment", "actuator_additive", "--law", "mfc_F", "--bag", str(bag), "--json",
+                 env=ros_env(unique_domain_id()))
     assert out.returncode == 0, out.stderr[-3000:]
     graph = json.loads(out.stdout)
     sim = json.loads(maglev("sim", "--law", "mfc_F", "--experiment", "actuator_additive", "--json").stdout)
+    out = maglev("analyze", str(bag), "--json")
+    assert out.returncode == 0, out.stderr
+    analysed = json.loads(out.stdout)
     assert graph["stable"] and sim["stable"]
-    assert graph["rms_um"] == pytest.approx(sim["rms_um"], rel=1e-9, abs=1e-6)
-    assert graph["max_abs_um"] == pytest.approx(sim["max_abs_um"], rel=1e-9, abs=1e-6)
-    assert graph["recovery_ms"] == pytest.approx(sim["recovery_ms"])
+    for run in (graph, analysed):
+        assert run["rms_um"] == pytest.approx(sim["rms_um"], rel=1e-9, abs=1e-6)
+        assert run["max_abs_um"] == pytest.approx(sim["max_abs_um"], rel=1e-9, abs=1e-6)
+        assert run["recovery_ms"] == pytest.approx(sim["recovery_ms"])
+    assert (bag / "metadata.yaml").exists()
+
+
+def test_analyze_gives_one_clear_line_for_a_missing_bag_or_missing_topics(tmp_path):
+    out = maglev("analyze", str(tmp_path / "nope"))
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "nope" in out.stderr
+    from maglev_bringup.bag import BagWriter
+    bag = tmp_path / "empty"
+    w = BagWriter(bag)
+    w.close()
+    out = maglev("analyze", str(bag))
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "/maglev/experiment" in out.stderr

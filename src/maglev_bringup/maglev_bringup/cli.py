@@ -176,9 +176,10 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Start the maglev graph, one process per node.")
     launcher.add_arguments(la)
     la.set_defaults(func=cmd_launch)
-    from . import experiment, ros_cli
+    from . import analysis, experiment, ros_cli
     ros_cli.add_arguments(sub)
     experiment.add_arguments(sub)
+    analysis.add_arguments(sub)
     return p
 
 

@@ -93,9 +93,18 @@ class _Client:
         self.rclpy.shutdown(context=self.ctx)
 
 
+def describe(scenario: Scenario, law: str) -> dict:
+    """What a recorded bag needs to be analysed on its own (published latched on contract.EXPERIMENT)."""
+    return {"experiment": scenario.name, "law": law, "duration": scenario.duration,
+            "evaluation": list(scenario.evaluation), "fault_time": min((f.t for f in scenario.faults), default=None)}
+
+
 def drive(client: _Client, scenario: Scenario, law: str, progress=None, timeout: float = 600.0) -> dict:
     """Drive a running graph (plate waiting for `start`) through one scenario; returns the run's arrays."""
+    from std_msgs.msg import String
     from trajectory_msgs.msg import JointTrajectory
+    info = client.node.create_publisher(String, contract.EXPERIMENT, qos.LATCHED)
+    info.publish(String(data=json.dumps(describe(scenario, law))))
     client.set_params(contract.CONTROLLER_NODE, {"law": law})
     client.set_params(contract.PLATE_NODE, {"stop_at": float(scenario.duration)})
     for f in scenario.faults:
@@ -147,18 +156,29 @@ def drive(client: _Client, scenario: Scenario, law: str, progress=None, timeout:
             "saturated": np.array([client.saturated[s] > 0.5 for s in stamps])}
 
 
-def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, progress=None) -> dict:
-    """Bring up the graph, run one scenario, stop the graph; returns metrics and run arrays."""
-    from .launcher import Graph
+def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, progress=None, bag=None) -> dict:
+    """Bring up the graph (and a recorder writing `bag`), run one scenario, stop the graph."""
+    from .launcher import Graph, read_graph
     if mode != "lockstep":
         raise ExperimentError("experiments run in lockstep mode (real-time runs are not reproducible)")
     scenario = load(name)
-    with Graph(mode=mode, params=params, overrides={"plate_sim.autostart": False},
-               output=lambda *_: None) as graph:
+    nodes = list(read_graph(params).nodes)
+    overrides = {"plate_sim.autostart": False}
+    if bag is not None:
+        from pathlib import Path
+        if Path(bag).exists():
+            raise ExperimentError(f"bag {bag} already exists: refusing to overwrite it")
+        nodes.append("maglev_bringup/recorder")
+        overrides["recorder.bag"] = str(Path(bag).resolve())
+    with Graph(mode=mode, params=params, nodes=nodes, overrides=overrides, output=lambda *_: None) as graph:
         client = _Client()
         try:
             graph.wait_ready(client.node, timeout=120)
+            if bag is not None:  # the recorder discovers the experiment topic within its discovery period
+                client.spin(1.5)
             run = drive(client, scenario, law, progress)
+            if bag is not None:
+                client.spin(1.0)
         finally:
             client.close()
     t_fault = min((f.t for f in scenario.faults), default=None)
@@ -171,7 +191,7 @@ def cmd_experiment(args) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     try:
         res = run_experiment(args.name, args.law, args.mode, args.params,
-                             progress=None if args.json else Progress(f"{args.name}/{args.law} (graph)"))
+                             progress=None if args.json else Progress(f"{args.name}/{args.law} (graph)"), bag=args.bag)
     except ExperimentError as exc:
         print(f"maglev: error: {exc}", file=sys.stderr)
         return 1
@@ -196,5 +216,6 @@ def add_arguments(sub) -> None:
     e.add_argument("--law", choices=LAWS, default="mbc")
     e.add_argument("--mode", choices=("lockstep",), default="lockstep")
     e.add_argument("--params", help="parameters file (default: the package's maglev.yaml)")
+    e.add_argument("--bag", help="record every /maglev topic, /diagnostics and /clock to this rosbag2 (MCAP) directory")
     e.add_argument("--json", action="store_true", help="print one JSON object (the keys of `maglev sim --json`)")
     e.set_defaults(func=cmd_experiment)

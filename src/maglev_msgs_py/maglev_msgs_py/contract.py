@@ -51,6 +51,7 @@ COMMAND = f"{NAMESPACE}/controller/command"
 ACTIVE_LAW = f"{NAMESPACE}/controller/active_law"
 REFERENCE = f"{NAMESPACE}/controller/reference"
 CURRENTS = f"{NAMESPACE}/allocator/currents"
+EXPERIMENT = f"{NAMESPACE}/experiment"  #: std_msgs/String (latched JSON): the run a bag holds
 DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
 
