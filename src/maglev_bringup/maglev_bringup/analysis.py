@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from maglev_control.laws import LAWS
-from maglev_msgs_py import contract, convert
+from maglev_msgs_py import contract
 
 from .bag import BagError, read_bag
 from .metrics import evaluate
@@ -23,6 +23,7 @@ from .metrics import evaluate
 
 def load_run(path) -> dict:
     """The arrays of one recorded run and its description."""
+    from maglev_msgs_py import convert
     info, commands, saturated = None, {}, {}
     for topic, _, msg in read_bag(path, [contract.EXPERIMENT, contract.COMMAND, contract.CURRENTS]):
         if topic == contract.EXPERIMENT:

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from maglev_msgs_py import contract, convert, qos
+from maglev_msgs_py import contract
 
 from .metrics import evaluate
 from .scenarios import Scenario, load
@@ -36,6 +36,8 @@ class _Client:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
+
+        from maglev_msgs_py import qos
         self.rclpy = rclpy
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
@@ -48,10 +50,12 @@ class _Client:
         self.node.create_subscription(JointState, contract.CURRENTS, self._on_currents, qos.DATA)
 
     def _on_command(self, msg):
+        from maglev_msgs_py import convert
         kind = msg.name[0][:-1]
         self.commands[convert.stamp_ns(msg)] = convert.msg_to_values(msg, contract.command_spec(kind))
 
     def _on_currents(self, msg):
+        from maglev_msgs_py import convert
         self.saturated[convert.stamp_ns(msg)] = convert.msg_to_values(msg, contract.CURRENTS_SPEC)["saturated"]
 
     def spin(self, seconds: float) -> None:
@@ -103,6 +107,8 @@ def drive(client: _Client, scenario: Scenario, law: str, progress=None, timeout:
     """Drive a running graph (plate waiting for `start`) through one scenario; returns the run's arrays."""
     from std_msgs.msg import String
     from trajectory_msgs.msg import JointTrajectory
+
+    from maglev_msgs_py import convert, qos
     info = client.node.create_publisher(String, contract.EXPERIMENT, qos.LATCHED)
     info.publish(String(data=json.dumps(describe(scenario, law))))
     client.set_params(contract.CONTROLLER_NODE, {"law": law})
