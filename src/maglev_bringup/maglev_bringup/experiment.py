@@ -195,12 +195,20 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
 def cmd_experiment(args) -> int:
     from .cli import Progress
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    # The middleware (Fast DDS) may log to stdout; keep stdout for the result alone.
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
     try:
         res = run_experiment(args.name, args.law, args.mode, args.params,
                              progress=None if args.json else Progress(f"{args.name}/{args.law} (graph)"), bag=args.bag)
     except ExperimentError as exc:
         print(f"maglev: error: {exc}", file=sys.stderr)
         return 1
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
     m = res["metrics"]
     if args.json:
         print(json.dumps({"law": args.law, "experiment": args.name, **m.to_dict()}))

@@ -181,11 +181,19 @@ def add_arguments(sub) -> None:
 
 
 def run(args) -> int:
+    import os
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)  # the middleware may log to stdout while it starts; stdout is for the answer
     try:
         s = _Session()
     except Exception as exc:  # noqa: BLE001 - rclpy missing or broken: one line
         print(f"maglev: error: cannot start rclpy: {exc}", file=sys.stderr)
         return 2
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
     try:
         return args.ros(s, args)
     except RosCliError as exc:
