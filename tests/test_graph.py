@@ -188,4 +188,6 @@ def test_maglev_commands_equal_ros2_param_and_service_calls():
         out = maglev("fault", "clear")
         assert out.returncode == 0 and "cleared 1" in out.stdout
         out = maglev("fault", "inject", "current_additive", "--channel", "7")
-        assert out.returncode == 2 and out.stderr.count("\n") == 1
+        # one line from maglev (the middleware may add its own warnings), no traceback
+        ours = [line for line in out.stderr.splitlines() if line.startswith("maglev:")]
+        assert out.returncode == 2 and len(ours) == 1 and "out of range" in ours[0] and "Traceback" not in out.stderr

@@ -67,6 +67,7 @@ def _value_text(pv) -> str:
 
 def cmd_nodes(s: _Session, args) -> int:
     seen: set = set()
+    s.discover(1.5)
     for _ in range(10):  # discovery takes a moment: wait until the list stops growing
         s.discover(0.5)
         now = {f"{ns.rstrip('/')}/{name}" for name, ns in s.node.get_node_names_and_namespaces()
@@ -75,7 +76,7 @@ def cmd_nodes(s: _Session, args) -> int:
             break
         seen = now
     for name in sorted(seen):
-        print(name)
+        print(name, file=args.out)
     return 0
 
 
@@ -83,9 +84,9 @@ def cmd_topics(s: _Session, args) -> int:
     s.discover()
     for name, types in sorted(s.node.get_topic_names_and_types()):
         if args.types:
-            print(f"{name} [{', '.join(types)}]")
+            print(f"{name} [{', '.join(types)}]", file=args.out)
         else:
-            print(name)
+            print(name, file=args.out)
     return 0
 
 
@@ -94,7 +95,7 @@ def cmd_param(s: _Session, args) -> int:
     if args.action == "list":
         res = s.wait(client.list_parameters(), "list_parameters")
         for n in sorted(res.result.names):
-            print(f"  {n}")
+            print(f"  {n}", file=args.out)
         return 0
     if not args.name:
         raise RosCliError(f"param {args.action} needs a parameter name")
@@ -103,18 +104,18 @@ def cmd_param(s: _Session, args) -> int:
         from rcl_interfaces.msg import ParameterType
         if not res.values or res.values[0].type == ParameterType.PARAMETER_NOT_SET:
             raise RosCliError(f"parameter {args.name} is not set on {_node_name(args.node)}")
-        print(_value_text(res.values[0]))
+        print(_value_text(res.values[0]), file=args.out)
         return 0
     if args.action == "describe":
         res = s.wait(client.describe_parameters([args.name]), "describe_parameters")
         d = res.descriptors[0]
-        print(f"{d.name}: {d.description}")
+        print(f"{d.name}: {d.description}", file=args.out)
         if d.read_only:
-            print("  read-only")
+            print("  read-only", file=args.out)
         for r in d.floating_point_range:
-            print(f"  range [{r.from_value:g}, {r.to_value:g}]")
+            print(f"  range [{r.from_value:g}, {r.to_value:g}]", file=args.out)
         for r in d.integer_range:
-            print(f"  range [{r.from_value}, {r.to_value}]")
+            print(f"  range [{r.from_value}, {r.to_value}]", file=args.out)
         return 0
     if args.action == "set":
         if args.value is None:
@@ -124,7 +125,7 @@ def cmd_param(s: _Session, args) -> int:
         res = s.wait(client.set_parameters([Parameter(args.name, value=value)]), "set_parameters")
         r = res.results[0]
         if r.successful:
-            print("Set parameter successful")
+            print("Set parameter successful", file=args.out)
             return 0
         print(f"Setting parameter failed: {r.reason}", file=sys.stderr)
         return 1
@@ -153,7 +154,7 @@ def cmd_fault(s: _Session, args) -> int:
     if not cli.wait_for_service(timeout_sec=TIMEOUT):
         raise RosCliError(f"service {service} is not available (is plate_sim running?)")
     res = s.wait(cli.call_async(Trigger.Request()), service)
-    print(res.message)
+    print(res.message, file=args.out)
     return 0 if res.success else 1
 
 
@@ -181,23 +182,28 @@ def add_arguments(sub) -> None:
 
 
 def run(args) -> int:
+    """Run one command; the middleware may log to stdout at any time, so fd 1 goes to stderr and
+    only the answer reaches the real stdout (args.out)."""
     import os
     sys.stdout.flush()
     saved = os.dup(1)
-    os.dup2(2, 1)  # the middleware may log to stdout while it starts; stdout is for the answer
+    os.dup2(2, 1)
+    args.out = os.fdopen(saved, "w", buffering=1)
     try:
-        s = _Session()
-    except Exception as exc:  # noqa: BLE001 - rclpy missing or broken: one line
-        print(f"maglev: error: cannot start rclpy: {exc}", file=sys.stderr)
-        return 2
+        try:
+            s = _Session()
+        except Exception as exc:  # noqa: BLE001 - rclpy missing or broken: one line
+            print(f"maglev: error: cannot start rclpy: {exc}", file=sys.stderr)
+            return 2
+        try:
+            return args.ros(s, args)
+        except RosCliError as exc:
+            print(f"maglev: error: {exc}", file=sys.stderr)
+            return 2
+        finally:
+            s.close()
     finally:
         sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
-    try:
-        return args.ros(s, args)
-    except RosCliError as exc:
-        print(f"maglev: error: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        s.close()
+        args.out.flush()
+        os.dup2(args.out.fileno(), 1)
+        args.out.close()
