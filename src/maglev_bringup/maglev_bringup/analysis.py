@@ -36,9 +36,14 @@ def load_run(path) -> dict:
         raise BagError(f"{path}: no {contract.EXPERIMENT} message (record it with `maglev experiment --bag`)")
     if not commands:
         raise BagError(f"{path}: no messages on {contract.COMMAND}")
-    stamps = sorted(s for s in commands.keys() & saturated.keys() if s <= round(info["duration"] * 1e9))
+    return {"info": info, **run_arrays(commands, saturated, info["duration"])}
+
+
+def run_arrays(commands: dict, saturated: dict, duration: float, n_max: int | None = None) -> dict:
+    """Per control step arrays from {stamp ns: command values} and {stamp ns: saturation flags}."""
+    stamps = sorted(s for s in commands.keys() & saturated.keys() if s <= round(duration * 1e9))[:n_max]
     c = [commands[s] for s in stamps]
-    return {"info": info, "t": np.array(stamps) * 1e-9, "e_hat": np.array([x["e_hat"] for x in c]),
+    return {"t": np.array(stamps) * 1e-9, "e_hat": np.array([x["e_hat"] for x in c]),
             "y_hat": np.array([x["y_hat"] for x in c]), "y_r": np.array([x["y_r"] for x in c]),
             "f_hat": np.array([x["f_hat"] for x in c]),
             "law": [LAWS[int(x["law"])] if x["law"] >= 0 else "land" for x in c],
@@ -70,11 +75,7 @@ def cmd_analyze(args) -> int:
             print(json.dumps({"experiments": exps}))
         return 0
     for path, info, m in results:
-        print(f"{path}: {info['experiment']} with {info['law']}: {'stable' if m.stable else 'NOT STABLE'}")
-        print("  RMS e_hat [um]:  " + "  ".join(f"y{k + 1} {v:8.2f}" for k, v in enumerate(m.rms_um)))
-        print("  max |e_hat| [um]:" + "  ".join(f"y{k + 1} {v:8.2f}" for k, v in enumerate(m.max_abs_um)))
-        if m.recovery_ms is not None:
-            print(f"  recovery after the fault: {m.recovery_ms:.1f} ms")
+        print(m.summary(f"{path}: {info['experiment']} with {info['law']}"))
     return 0
 
 

@@ -85,12 +85,8 @@ def cmd_sim(args) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{args.experiment} with {law}: {'stable' if m.stable else 'NOT STABLE'}")
-        print("  RMS e_hat [um]:  " + "  ".join(f"y{k + 1} {v:8.2f}" for k, v in enumerate(m.rms_um)))
-        print("  max |e_hat| [um]:" + "  ".join(f"y{k + 1} {v:8.2f}" for k, v in enumerate(m.max_abs_um)))
-        if m.recovery_ms is not None:
-            print(f"  recovery after the fault: {m.recovery_ms:.1f} ms")
-        print(f"  saturation: {m.saturation_ms:.1f} ms;  {scenario.duration:.2f} s simulated in {wall:.1f} s wall")
+        print(m.summary(f"{args.experiment} with {law}"))
+        print(f"  {scenario.duration:.2f} s simulated in {wall:.1f} s wall")
     return 0
 
 

@@ -150,16 +150,8 @@ def drive(client: _Client, scenario: Scenario, law: str, progress=None, timeout:
             raise ExperimentError(f"the run did not finish within {timeout:g} s wall")
     if progress is not None:
         progress(scenario.duration, scenario.duration)
-    stamps = sorted(client.commands.keys() & client.saturated.keys())[:n_steps]
-    end_ns = int(round(scenario.duration * 1e9))
-    stamps = [s for s in stamps if s <= end_ns]
-    c = [client.commands[s] for s in stamps]
-    from maglev_control.laws import LAWS
-    return {"t": np.array(stamps) * 1e-9, "e_hat": np.array([x["e_hat"] for x in c]),
-            "y_hat": np.array([x["y_hat"] for x in c]), "y_r": np.array([x["y_r"] for x in c]),
-            "f_hat": np.array([x["f_hat"] for x in c]),
-            "law": [LAWS[int(x["law"])] if x["law"] >= 0 else "land" for x in c],
-            "saturated": np.array([client.saturated[s] > 0.5 for s in stamps])}
+    from .analysis import run_arrays
+    return run_arrays(client.commands, client.saturated, scenario.duration, n_steps)
 
 
 def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, progress=None, bag=None) -> dict:
@@ -213,11 +205,7 @@ def cmd_experiment(args) -> int:
     if args.json:
         print(json.dumps({"law": args.law, "experiment": args.name, **m.to_dict()}))
     else:
-        print(f"{args.name} with {args.law} through the graph: {'stable' if m.stable else 'NOT STABLE'}")
-        print("  RMS e_hat [um]:  " + "  ".join(f"y{k + 1} {v:8.2f}" for k, v in enumerate(m.rms_um)))
-        print("  max |e_hat| [um]:" + "  ".join(f"y{k + 1} {v:8.2f}" for k, v in enumerate(m.max_abs_um)))
-        if m.recovery_ms is not None:
-            print(f"  recovery after the fault: {m.recovery_ms:.1f} ms")
+        print(m.summary(f"{args.name} with {args.law} through the graph"))
     return 0
 
 

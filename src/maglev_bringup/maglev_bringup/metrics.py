@@ -39,6 +39,16 @@ class RunMetrics:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def summary(self, title: str) -> str:
+        """The readable report of a run (maglev sim, experiment and analyze print it)."""
+        lines = [f"{title}: {'stable' if self.stable else 'NOT STABLE'}",
+                 "  RMS e_hat [um]:  " + "  ".join(f"y{k + 1} {v:8.2f}" for k, v in enumerate(self.rms_um)),
+                 "  max |e_hat| [um]:" + "  ".join(f"y{k + 1} {v:8.2f}" for k, v in enumerate(self.max_abs_um))]
+        if self.recovery_ms is not None:
+            lines.append(f"  recovery after the fault: {self.recovery_ms:.1f} ms")
+        lines.append(f"  saturation: {self.saturation_ms:.1f} ms")
+        return "\n".join(lines)
+
 
 def window(t, start: float, end: float) -> np.ndarray:
     t = np.asarray(t)
