@@ -41,6 +41,8 @@ def start_experiment(t, scenario, law, graph_stop_at):
     currents = t.subscribe_collect(contract.CURRENTS, JointState, qos.DATA)
     command = t.subscribe_collect(contract.COMMAND, JointState, qos.DATA)
     t.wait_for(lambda: t.node.count_subscribers(contract.REFERENCE) >= 1, 30, "controller subscribed to the reference")
+    for topic in (contract.CONDITIONED, contract.CURRENTS, contract.COMMAND):  # matched before the first block
+        t.wait_for(lambda: t.node.count_publishers(topic) >= 1, 30, f"a publisher of {topic}")
     ok, msg = t.call_trigger(f"{contract.NAMESPACE}/{contract.PLATE_NODE}/start")
     assert ok, msg
     return cond, currents, command
@@ -56,7 +58,9 @@ def test_lockstep_graph_equals_the_in_process_simulator(law):
         graph.wait_ready(t, timeout=90)
         cond, currents, _ = start_experiment(t, scenario, law, stop_at)
         n_expected = int(stop_at * 32000 / 32)
-        t.wait_for(lambda: len(currents) >= n_expected, 240, f"{n_expected} control steps through the graph")
+        t.wait_for(lambda: len(currents) >= n_expected, 240, f"{n_expected} control steps through the graph",
+                   detail=lambda: f"{len(currents)} currents, {len(cond)} conditioned blocks received; first stamps "
+                                  f"{[convert.stamp_ns(m) for m in list(currents)[:3]]}")
         y_graph = blocks(list(cond), contract.CONDITIONED_NAMES)
         i_graph = values(list(currents), contract.CURRENTS_SPEC)
     log = simulate(scenario, law=law).arrays()

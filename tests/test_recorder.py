@@ -160,12 +160,12 @@ def test_recording_the_lockstep_graph(tmp_path):
     print(f"\ngraph: {len(ours)} messages on {len(counts)} topics in {run_s:.1f} s of lockstep "
           f"({len(ours) / run_s:.0f} msg/s, {n_expected / run_s:.0f} control steps/s) recorded, none lost")
 
-    # bag timestamps are receive times in sim time: never before the sample, mostly within two blocks of it
-    # (later while the recorder works off a backlog: its clock has moved on when it takes the message)
+    # bag timestamps are receive times on the recorder's sim clock: in order, and mostly within two blocks
+    # of the sample (either way: the recorder's /clock may run behind or ahead of a backlog of data)
     cur = [(ts, stamp(m)) for tp, ts, m in ours if tp == contract.CURRENTS]
-    assert all(ts >= s - BLOCK_NS for ts, s in cur), [(ts, s) for ts, s in cur if ts < s - BLOCK_NS][:5]
-    late = [(ts, s) for ts, s in cur if ts - s > 2 * BLOCK_NS]
-    assert len(late) <= len(cur) // 5, late[:5]
+    assert all(a[0] <= b[0] for a, b in zip(cur, cur[1:]))
+    far = [(ts, s) for ts, s in cur if abs(ts - s) > 2 * BLOCK_NS]
+    assert len(far) <= len(cur) // 5, far[:5]
 
     # the independent reader sees the same messages
     theirs = mcap_messages(bag_a)
@@ -185,7 +185,7 @@ def test_recording_the_lockstep_graph(tmp_path):
     assert listed[contract.CURRENTS]["topic_metadata"]["type"] == "sensor_msgs/msg/JointState"
     assert listed[contract.ACTIVE_LAW]["topic_metadata"]["offered_qos_profiles"][0]["durability"] == "transient_local"
     data_qos = listed[contract.CURRENTS]["topic_metadata"]["offered_qos_profiles"][0]
-    assert (data_qos["reliability"], data_qos["durability"], data_qos["depth"]) == ("reliable", "volatile", 200)
+    assert (data_qos["reliability"], data_qos["durability"], data_qos["depth"]) == ("reliable", "volatile", contract.QOS_PROFILES["data"][1])
     assert bag.bag_info(bag_a)[contract.CLOCK] == ("rosgraph_msgs/msg/Clock", counts[contract.CLOCK])
 
 

@@ -46,17 +46,11 @@ except ImportError:  # pragma: no cover
 DEFAULT_TOPICS = (contract.NAMESPACE, contract.DIAGNOSTICS, contract.CLOCK)
 COMPRESSIONS = ("none", "zstd")
 #: depth of the recorder's subscriptions (qos.DATA's depth)
-DEPTH = 200
+DEPTH = contract.QOS_PROFILES["data"][1]
 _INFINITE_NS = 9_223_372_036_854_775_807  # RMW_DURATION_INFINITE, as rosbag2 writes it: sec 9223372036, nsec 854775807
 
-# QoS kinds of the contract (maglev_msgs_py.qos, without importing rclpy):
-# name -> (history, depth, reliability, durability)
-PROFILES = {
-    "data": ("keep_last", 200, "reliable", "volatile"),
-    "latched": ("keep_last", 1, "reliable", "transient_local"),
-    "clock": ("keep_last", 10, "reliable", "volatile"),
-    "diagnostics": ("keep_last", 50, "reliable", "volatile"),
-}
+# QoS kinds of the contract: name -> (history, depth, reliability, durability)
+PROFILES = contract.QOS_PROFILES
 
 #: Every topic of the contract: topic -> (type name, QoS kind of its publishers)
 KNOWN_TOPICS: dict[str, tuple[str, str]] = {

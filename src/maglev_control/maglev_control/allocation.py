@@ -61,10 +61,17 @@ class Allocator:
         self.config = config or AllocatorConfig()
         self._V = self.model.plate.V
         self._M = self.model.plate.input_matrix  # P^-1 B of (5)
+        self._a = (None, None)  # (config, its a as an array)
 
     def _fourth(self, x3: np.ndarray) -> np.ndarray:
         """Eq. (18): x_4 = sum a_k x_k, appended to x_1..x_3."""
-        return np.append(x3, np.dot(self.config.a, x3))
+        cfg, a = self._a
+        if cfg is not self.config:
+            cfg, a = self._a = (self.config, np.array(self.config.a, dtype=float))
+        out = np.empty(4)
+        out[:3] = x3
+        out[3] = np.dot(a, x3)
+        return out
 
     def step(self, kind: str, values, h) -> Allocation:
         """Allocate the input `values` (3,) of input choice `kind` at gaps `h` (4,) in m."""
@@ -94,10 +101,12 @@ class Allocator:
     def applied_inputs(self, currents, h_c) -> np.ndarray:
         """(4, 3): the inputs v, F~, u, i that the currents realise at gaps h_c (model inverse)."""
         F = self.model.magnets.force(currents, h_c)  # (2)
-        return np.stack([self._M @ F,  # v = P^-1 B f, (5)
-                         F[:3],
-                         (currents[:3] / h_c[:3]) ** 2,
-                         currents[:3]])
+        out = np.empty((4, 3))
+        out[0] = self._M @ F  # v = P^-1 B f, (5)
+        out[1] = F[:3]
+        out[2] = (currents[:3] / h_c[:3]) ** 2
+        out[3] = currents[:3]
+        return out
 
     def rest(self, h) -> Allocation:
         """Zero currents (plate on its screws)."""

@@ -32,6 +32,7 @@ from .laws import input_scale
 from .observer import DisturbanceObserver
 
 N_KINDS = len(INPUT_KINDS)
+_I = INPUT_KINDS.index("i")
 
 
 def disturbance_estimate(ydd_shifted, g_s, b):
@@ -190,8 +191,9 @@ class EstimatorStage:
 
         The current enters (20) through gamma_i(y) i, so its signal is i y_ref / y at each sample.
         """
-        s = np.repeat(np.asarray(applied, dtype=float)[None], y.shape[0], axis=0)
-        s[:, INPUT_KINDS.index("i")] *= input_scale("i", y)
+        s = np.empty((y.shape[0],) + np.shape(applied))
+        s[:] = applied
+        s[:, _I] *= input_scale("i", y)
         return s
 
     def reset(self, y0, applied0) -> None:
@@ -213,14 +215,16 @@ class EstimatorStage:
         if not self.started:
             self.reset(np.nan_to_num(y[0], nan=5.5e-3), applied)
         M = y.shape[0]
-        v = np.broadcast_to(np.asarray(applied, dtype=float)[0], (M, 3))
+        applied = np.asarray(applied, dtype=float)
+        v = np.empty((M, 3))  # the applied v, held over the block
+        v[:] = applied[0]
         self.bank.push(y, self._signals(applied, y))
         x_mbc = self.observer.process_block(y, v)[-1]
         y_hat, yd_hat, ydd, g_s = self.bank.estimate()
         self._y_last = y[-1].copy()
-        self._v_last = v[-1].copy()
+        self._v_last = applied[0].copy()
         self.n += M
-        ok = valid and bool(np.all(np.isfinite(y_hat)) and np.all(np.isfinite(x_mbc)))
+        ok = valid and bool(np.isfinite(y_hat).all() and np.isfinite(x_mbc).all())
         return Estimates(t=t, y=y[-1].copy(), mfc_y=y_hat.copy(), mfc_yd=yd_hat.copy(), mfc_ydd=ydd.copy(),
                          g_s=g_s.copy(), mbc_y=x_mbc[:, 0].copy(), mbc_yd=x_mbc[:, 1].copy(),
                          mbc_eta=x_mbc[:, 2].copy(), delay=self.delay, valid=ok,

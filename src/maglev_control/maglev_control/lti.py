@@ -287,7 +287,7 @@ class LinearFilter:
         M = u.shape[0]
         if M == 0:
             return np.zeros((0, self.channels, self.n_outputs))
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             raise ValueError("u contains non-finite values")
         ut = u.transpose(1, 0, 2)  # (ch, M, m), a view; _run copies it once
         if M <= self.MAX_LIFT:

@@ -13,6 +13,7 @@ All quantities in SI units (m, kg, N, A, s).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -105,9 +106,18 @@ class MagnetModel:
     d1: tuple = (252.0, 247.0, 255.0, 246.0)  #: A/(sqrt(N) m)
     lam: float = 1.6e-5  #: lambda of F ~ lambda (i/h)^2 (Sec. 3.2.3), N m^2/A^2
 
+    @cached_property
+    def _d01(self) -> tuple[np.ndarray, np.ndarray]:
+        """d0 and d1 as (read-only) arrays, converted once."""
+        d0, d1 = np.array(self.d0, dtype=float), np.array(self.d1, dtype=float)
+        d0.setflags(write=False)
+        d1.setflags(write=False)
+        return d0, d1
+
     def d(self, h: np.ndarray) -> np.ndarray:
         """d_j(h_j) for gaps h (..., 4), A/sqrt(N)."""
-        return np.asarray(self.d0) + np.asarray(self.d1) * np.asarray(h)
+        d0, d1 = self._d01
+        return d0 + d1 * np.asarray(h)
 
     def force(self, i: np.ndarray, h: np.ndarray) -> np.ndarray:
         """Eq. (2): F_j = i_j^2 / d_j(h_j)^2, N."""

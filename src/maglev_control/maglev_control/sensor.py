@@ -83,6 +83,13 @@ class SensorConditioning:
         if not self.started:
             self.reset(np.where(np.isfinite(raw[0]), raw[0], self.config.y_max))
         cfg = self.config
+        if raw.size and cfg.y_min <= raw.min() and raw.max() <= cfg.y_max:  # all valid (NaN fails the tests)
+            self._last = raw[-1].copy()
+            self._bad_run[:] = 0
+            filtered = raw if self._notch is None else self._notch.process_block(raw[:, :, None])[:, :, 0]
+            sel = filtered[:, self._used]
+            return Conditioned(y=sel @ self._Y.T, h=sel @ self._H.T, invalid=np.zeros(raw.shape[1], dtype=int),
+                               valid=True)
         bad = ~np.isfinite(raw) | (raw < cfg.y_min) | (raw > cfg.y_max)
         invalid = bad.sum(axis=0)
         if bad.any():

@@ -87,3 +87,19 @@ def command_spec(kind: str) -> dict:
 
 #: Conditioned blocks carry per-sensor counts of invalid raw samples in JointState.velocity (4 values)
 #: and the block's validity (1.0 or 0.0) in JointState.effort[0].
+
+
+# ---------------------------------------------------------------- QoS
+#: QoS kinds of the graph as plain data (history, depth, reliability, durability), so that code without
+#: rclpy (the bag writer) uses the same numbers; maglev_msgs_py.qos builds the rclpy profiles from it.
+#: "data": reliable and deep, so no sample is dropped while a Python subscriber catches up (shared
+#: notes: KEEP_LAST queues drop past ~5k msg/s). A reliable KEEP_LAST writer overwrites samples a slow
+#: reader has not acknowledged once its history is full, so the depth is also the writer's buffer for
+#: recorders and monitors that fall behind: 2000 blocks are about 4 s of lockstep (2 s of real time at
+#: 1 kHz) on 2 busy cores. "latched": the last value reaches late joiners (status, references).
+QOS_PROFILES = {
+    "data": ("keep_last", 2000, "reliable", "volatile"),
+    "latched": ("keep_last", 1, "reliable", "transient_local"),
+    "clock": ("keep_last", 10, "reliable", "volatile"),
+    "diagnostics": ("keep_last", 50, "reliable", "volatile"),  # as diagnostic_updater publishes it
+}

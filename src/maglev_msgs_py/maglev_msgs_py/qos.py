@@ -1,18 +1,24 @@
-"""QoS profiles of the maglev graph (one place)."""
+"""QoS profiles of the maglev graph, built from the plain table contract.QOS_PROFILES (one place)."""
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-#: Data path (blocks, estimates, commands): reliable and deep, so no sample is dropped
-#: while a Python subscriber catches up (see shared notes: KEEP_LAST queues drop past ~5k msg/s).
-DATA = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
-                  durability=DurabilityPolicy.VOLATILE)
+from .contract import QOS_PROFILES
+
+
+def profile(kind: str) -> QoSProfile:
+    """The rclpy QoSProfile of one kind of contract.QOS_PROFILES."""
+    history, depth, reliability, durability = QOS_PROFILES[kind]
+    return QoSProfile(history=HistoryPolicy[history.upper()], depth=depth,
+                      reliability=ReliabilityPolicy[reliability.upper()],
+                      durability=DurabilityPolicy[durability.upper()])
+
+
+#: Data path (blocks, estimates, commands): reliable, deep.
+DATA = profile("data")
 #: Status topics (active law, faults): the last value is delivered to late joiners.
-LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED = profile("latched")
 #: /clock
-CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                   durability=DurabilityPolicy.VOLATILE)
+CLOCK = profile("clock")
 #: /diagnostics (as diagnostic_updater publishes it)
-DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS = profile("diagnostics")
 #: References: latched, so a reference published before the controller starts still arrives.
 REFERENCE = LATCHED

@@ -2,9 +2,10 @@
 
 Data path::
 
-    /clock (lockstep)            <- sim time of the newest sample of each block
     /maglev/plate/raw            <- block of M raw readings s1..s4 (m), stamp = newest sample
-    /maglev/plate/state          <- truth after the block: coil1..4 (A), gap1..4 (m), same stamp
+    /clock (lockstep)            <- that stamp, after the block (every clock_every-th block; default 1)
+    /maglev/plate/state          <- truth after the block: coil1..4 (A), gap1..4 (m), same stamp,
+                                    published only while it has a subscriber
     /maglev/allocator/currents   -> i1..i4 (A) answering a block (its stamp copied)
     /maglev/plate/faults         <- JSON list of active and scheduled faults (latched)
     /diagnostics                 <- one status "maglev/plate_sim"
@@ -19,12 +20,13 @@ the state at the end of the block, i.e. at the next sample instant.
 Modes
 -----
 lockstep (default)
-    The plate is the only clock. It publishes /clock and block k, then waits
-    for the CURRENTS message with block k's stamp and steps block k+1 inside
-    that callback. Messages with other stamps are reported and ignored. If no
-    matching command arrives within ``lockstep_timeout`` wall seconds the block
-    is republished (ERROR on /diagnostics); after 10 timeouts in a row the node
-    stops stepping (and stays alive).
+    The plate is the only clock. It publishes block k, then /clock (see
+    ``clock_every``), then waits for the CURRENTS message with block k's
+    stamp and steps block k+1 inside that callback. Messages with other
+    stamps are reported and ignored. If no matching command arrives within
+    ``lockstep_timeout`` wall seconds the block is republished (ERROR on
+    /diagnostics); after 10 timeouts in a row the node stops stepping (and
+    stays alive).
 realtime
     A wall timer with period M/f_s steps one block per tick with the most
     recent command (the last one is held when the answer is late); stamps are
@@ -57,7 +59,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from maglev_control.stages import sample_ns, sampling
-from maglev_msgs_py import contract, convert, qos
+from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Diagnostics, run, wall_timer
 from maglev_msgs_py.parameters import Param, declare
 
@@ -164,6 +166,10 @@ PARAMS = [
           "the ~/start service."),
     Param("stop_at", 0.0, "Stop stepping once the newest sample reaches this sim time, s; 0: never.",
           (0.0, 1e9)),
+    Param("clock_every", 1, "Lockstep: /clock carries the stamp of every clock_every-th block (blocks 0, N, 2N, "
+          "...), right after the block. 1: every block. N > 1 makes the lockstep graph faster (each /clock "
+          "message wakes every node) but sim time then advances in steps of N M / f_s: a node's now(), and "
+          "a recorder's receive times, may lag a block's stamp by up to N blocks.", (1, 1000)),
     Param("lockstep_timeout", 2.0, "Wall seconds to wait for the command answering a block before it is "
           "republished (lockstep).", (0.01, 3600.0)),
 ] + _truth_params() + _fault_params()
@@ -240,7 +246,13 @@ class PlateSimNode(Node):
         self.faults_pub = self.create_publisher(String, contract.FAULTS, qos.LATCHED)
         self.clock_pub = (self.create_publisher(Clock, contract.CLOCK, qos.CLOCK)
                           if self.mode == "lockstep" else None)
-        self.create_subscription(JointState, contract.CURRENTS, self._on_currents, qos.DATA)
+        # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
+        self.raw_codec = cdr.JointStateCodec(contract.RAW_NAMES, self.M * len(contract.RAW_NAMES))
+        self.state_codec = cdr.JointStateCodec(convert.flat_names(contract.PLATE_STATE_SPEC),
+                                               sum(contract.PLATE_STATE_SPEC.values()))
+        self.currents_codec = cdr.JointStateCodec(convert.flat_names(contract.CURRENTS_SPEC),
+                                                  sum(contract.CURRENTS_SPEC.values()))
+        self.create_subscription(JointState, contract.CURRENTS, self._on_currents_bytes, qos.DATA, raw=True)
         for kind in contract.FAULT_KINDS:
             self.create_service(Trigger, contract.INJECT_SERVICE[kind],
                                 lambda req, res, k=kind: self._inject(k, res))
@@ -373,20 +385,21 @@ class PlateSimNode(Node):
 
     def _step_and_publish(self) -> None:
         plate = self.plate
+        sim_ns = sample_ns(plate.n + self.M - 1, self.fs)  # the newest sample of the block to compute
+        stamp = sim_ns if self.mode == "lockstep" else self.start_wall_ns + sim_ns
         raw = plate.step_block(self.cmd, self.M)
         self.steps += 1
-        sim_ns = sample_ns(plate.n - 1, self.fs)
-        stamp = sim_ns if self.mode == "lockstep" else self.start_wall_ns + sim_ns
-        t_msg = convert.time_msg(stamp)
-        clock = None
-        if self.clock_pub is not None:
-            clock = Clock()
-            clock.clock = t_msg
-            self.clock_pub.publish(clock)
-        raw_msg = convert.block_to_msg(stamp, contract.RAW_NAMES, raw)
+        # the block first: it is what the next node waits for; /clock and the truth follow
+        raw_msg = self.raw_codec.encode(stamp, raw)
         self.raw_pub.publish(raw_msg)
-        state_msg = convert.values_to_msg(stamp, {"coil": plate.currents, "gap": plate.gaps})
-        self.state_pub.publish(state_msg)
+        clock = None
+        if self.clock_pub is not None and (self.steps - 1) % self.params["clock_every"] == 0:
+            clock = cdr.clock_bytes(stamp)
+            self.clock_pub.publish(clock)
+        state_msg = None
+        if self.state_pub.get_subscription_count() > 0:  # the truth is for recorders: only when one listens
+            state_msg = self.state_codec.encode(stamp, np.concatenate([plate.currents, plate.gaps]))
+            self.state_pub.publish(state_msg)
         self.last_stamp, self.last_sim_ns = stamp, sim_ns
         self._last_msgs = (clock, raw_msg, state_msg)
         if self.mode == "lockstep":
@@ -397,11 +410,28 @@ class PlateSimNode(Node):
 
     def _republish(self) -> None:
         clock, raw_msg, state_msg = self._last_msgs
+        self.raw_pub.publish(raw_msg)
         if clock is not None:
             self.clock_pub.publish(clock)
-        self.raw_pub.publish(raw_msg)
-        self.state_pub.publish(state_msg)
+        if state_msg is not None:
+            self.state_pub.publish(state_msg)
         self.sent_at = time.monotonic()
+
+    def _on_currents_bytes(self, data: bytes) -> None:
+        fast = self.currents_codec.decode(data)
+        if fast is None:  # not the allocator's exact layout: the general, validating path
+            self._on_currents(cdr.joint_state(data))
+            return
+        stamp, x = fast[0], fast[1]
+        cur = [float(v) for v in x[:4]]  # i1..i4 come first (contract.CURRENTS_SPEC)
+        if not all(math.isfinite(v) for v in cur):
+            self.invalid += 1
+            self._report("warn", f"rejected command for t={_fmt_t(stamp)} s: non-finite currents {cur}")
+            return
+        if self.mode == "lockstep":
+            self._lockstep_command(stamp, np.array(cur))
+        else:
+            self._realtime_command(stamp, np.array(cur))
 
     def _on_currents(self, msg: JointState) -> None:
         stamp = convert.stamp_ns(msg)

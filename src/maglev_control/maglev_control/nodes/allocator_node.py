@@ -6,7 +6,7 @@ import sys
 import numpy as np
 from sensor_msgs.msg import JointState
 
-from maglev_msgs_py import contract, convert, qos
+from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Diagnostics, run
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
@@ -35,8 +35,14 @@ class AllocatorNode(Node):
         self.saturated_steps = np.zeros(4, dtype=int)
         self.steps = self.rejected = 0
         self.last_error = ""
+        # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
+        self.in_codecs = {k: cdr.JointStateCodec(convert.flat_names(contract.command_spec(k)),
+                                                 sum(contract.command_spec(k).values())) for k in INPUT_KINDS}
+        self.out_codec = cdr.JointStateCodec(convert.flat_names(contract.CURRENTS_SPEC),
+                                             sum(contract.CURRENTS_SPEC.values()))
+        self._kind = INPUT_KINDS[0]  # the kind of the last command: tried first
         self.pub = self.create_publisher(JointState, contract.CURRENTS, qos.DATA)
-        self.create_subscription(JointState, contract.COMMAND, self._on_command, qos.DATA)
+        self.create_subscription(JointState, contract.COMMAND, self._on_command_bytes, qos.DATA, raw=True)
         self.diag = Diagnostics(self, self._status)
 
     @staticmethod
@@ -49,6 +55,20 @@ class AllocatorNode(Node):
         self.stage = make_allocator(p)
         self.get_logger().info("allocation limits: " + ", ".join(f"{k}={p[k]}" for k in sorted(changed)))
 
+    def _on_command_bytes(self, data: bytes):
+        fast = self.in_codecs[self._kind].decode(data)
+        if fast is None:
+            for kind, codec in self.in_codecs.items():
+                fast = codec.decode(data)
+                if fast is not None:
+                    self._kind = kind
+                    break
+            else:  # not the controller's exact layout: the general, validating path
+                self._on_command(cdr.joint_state(data))
+                return
+        stamp, x = fast[0], fast[1]
+        self._command(stamp, self._kind, x[0:3].copy(), x[3:7].copy())  # contract.command_spec order
+
     def _on_command(self, msg: JointState):
         kind = msg.name[0][:-1] if msg.name else ""
         try:
@@ -60,15 +80,17 @@ class AllocatorNode(Node):
             self.last_error = f"rejected command: {exc}"
             self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
             return
-        stamp = convert.stamp_ns(msg)
+        self._command(convert.stamp_ns(msg), kind, v[kind], v["h"])
+
+    def _command(self, stamp: int, kind: str, values: np.ndarray, h: np.ndarray) -> None:
         if not self.check.accept(stamp):
             return
-        alloc = self.stage.step(kind, v[kind], v["h"])
+        alloc = self.stage.step(kind, values, h)
+        # contract.CURRENTS_SPEC order: i, saturated, applied_v, applied_F, applied_u, applied_i
+        self.pub.publish(self.out_codec.encode(stamp, np.concatenate(
+            [alloc.currents, alloc.saturated.astype(float), alloc.applied.reshape(-1)])))
         self.steps += 1
         self.saturated_steps += alloc.saturated
-        out = {"i": alloc.currents, "saturated": alloc.saturated.astype(float),
-               **{f"applied_{k}": alloc.applied[j] for j, k in enumerate(INPUT_KINDS)}}
-        self.pub.publish(convert.values_to_msg(stamp, out))
 
     def _status(self):
         values = {"steps": self.steps, "rejected_messages": self.rejected,

@@ -13,11 +13,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
-from maglev_msgs_py import contract, convert, qos
+from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Diagnostics, run
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
+from ..allocation import INPUT_KINDS
 from ..estimation import Estimates
 from ..laws import LAWS, Gains
 from ..params import config_from_params
@@ -55,9 +56,14 @@ class ControllerNode(Node):
         self.fallbacks = self.rejected = 0
         self.last_reason = ""
         self.shown_law = None
+        # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
+        self.in_codec = cdr.JointStateCodec(convert.flat_names(contract.ESTIMATES_SPEC),
+                                            sum(contract.ESTIMATES_SPEC.values()))
+        self.out_codecs = {k: cdr.JointStateCodec(convert.flat_names(contract.command_spec(k)),
+                                                  sum(contract.command_spec(k).values())) for k in INPUT_KINDS}
         self.pub = self.create_publisher(JointState, contract.COMMAND, qos.DATA)
         self.law_pub = self.create_publisher(String, contract.ACTIVE_LAW, qos.LATCHED)
-        self.create_subscription(JointState, contract.ESTIMATES, self._on_estimates, qos.DATA)
+        self.create_subscription(JointState, contract.ESTIMATES, self._on_estimates_bytes, qos.DATA, raw=True)
         self.create_subscription(JointTrajectory, contract.REFERENCE, self._on_reference, qos.REFERENCE)
         self.diag = Diagnostics(self, self._status)
         self._show_law(self.stage.law)
@@ -107,6 +113,17 @@ class ControllerNode(Node):
             return
         self.get_logger().info(f"new reference: {len(t)} waypoints from t={t0 + t[0]:.3f} s to {t0 + t[-1]:.3f} s")
 
+    def _on_estimates_bytes(self, data: bytes):
+        fast = self.in_codec.decode(data)
+        if fast is None:  # not the estimator's exact layout: the general, validating path
+            self._on_estimates(cdr.joint_state(data))
+            return
+        stamp, x = fast[0], fast[1]
+        # contract.ESTIMATES_SPEC: y h mfc_y mfc_yd mfc_ydd g_s_v g_s_F g_s_u g_s_i mbc_y mbc_yd mbc_eta delay valid
+        self._estimates(stamp, x[0:3].copy(), x[3:7].copy(), x[7:10].copy(), x[10:13].copy(), x[13:16].copy(),
+                        x[16:28].reshape(4, 3).copy(), x[28:31].copy(), x[31:34].copy(), x[34:37].copy(),
+                        x[37], x[38])
+
     def _on_estimates(self, msg: JointState):
         try:
             v = convert.msg_to_values(msg, contract.ESTIMATES_SPEC)
@@ -114,25 +131,35 @@ class ControllerNode(Node):
             self.rejected += 1
             self.last_reason = f"rejected estimates: {exc}"
             return
-        stamp = convert.stamp_ns(msg)
+        self._estimates(convert.stamp_ns(msg), v["y"], v["h"], v["mfc_y"], v["mfc_yd"], v["mfc_ydd"],
+                        np.stack([v["g_s_v"], v["g_s_F"], v["g_s_u"], v["g_s_i"]]), v["mbc_y"], v["mbc_yd"],
+                        v["mbc_eta"], v["delay"], v["valid"])
+
+    def _estimates(self, stamp, y, h, mfc_y, mfc_yd, mfc_ydd, g_s, mbc_y, mbc_yd, mbc_eta, delay, valid):
         if not self.check.accept(stamp):
             return
         t = stamp * 1e-9
         self.t_last = t
-        est = Estimates(t=t, y=v["y"], mfc_y=v["mfc_y"], mfc_yd=v["mfc_yd"], mfc_ydd=v["mfc_ydd"],
-                        g_s=np.stack([v["g_s_v"], v["g_s_F"], v["g_s_u"], v["g_s_i"]]), mbc_y=v["mbc_y"],
-                        mbc_yd=v["mbc_yd"], mbc_eta=v["mbc_eta"], delay=float(v["delay"]), valid=bool(v["valid"] > 0.5),
-                        reason="" if v["valid"] > 0.5 else "estimator reported invalid estimates")
+        ok = bool(valid > 0.5)
+        est = Estimates(t=t, y=y, mfc_y=mfc_y, mfc_yd=mfc_yd, mfc_ydd=mfc_ydd, g_s=g_s, mbc_y=mbc_y,
+                        mbc_yd=mbc_yd, mbc_eta=mbc_eta, delay=float(delay), valid=ok,
+                        reason="" if ok else "estimator reported invalid estimates")
         cmd = self.stage.step(est)
+        law = float(LAWS.index(cmd.law) if cmd.law in LAWS else -1)
+        codec = self.out_codecs.get(cmd.kind)
+        out = (cmd.values, h, cmd.y_r, cmd.y_hat, cmd.e_hat, cmd.f_hat, (law, float(cmd.fallback)))
+        try:  # contract.command_spec order
+            data = codec.encode(stamp, np.concatenate(out))
+        except (AttributeError, ValueError):  # an unexpected kind or size: the general path names what it got
+            data = convert.values_to_msg(stamp, {cmd.kind: cmd.values, "h": h, "y_r": cmd.y_r, "y_hat": cmd.y_hat,
+                                                 "e_hat": cmd.e_hat, "f_hat": cmd.f_hat, "law": law,
+                                                 "fallback": float(cmd.fallback)})
+        self.pub.publish(data)
         if cmd.fallback:
             self.fallbacks += 1
             self.last_reason = cmd.reason
             self.get_logger().warn(f"{cmd.law} took over from {self.stage.law}: {cmd.reason}", throttle_duration_sec=1.0)
         self._show_law(self.stage.law if not cmd.fallback else f"{cmd.law} (fallback from {self.stage.law})")
-        out = {cmd.kind: cmd.values, "h": v["h"], "y_r": cmd.y_r, "y_hat": cmd.y_hat, "e_hat": cmd.e_hat,
-               "f_hat": cmd.f_hat, "law": float(LAWS.index(cmd.law) if cmd.law in LAWS else -1),
-               "fallback": float(cmd.fallback)}
-        self.pub.publish(convert.values_to_msg(stamp, out))
 
     def _status(self):
         values = {"law": self.stage.law, "fallback_law": self.params["fallback"], "fallback_steps": self.fallbacks,

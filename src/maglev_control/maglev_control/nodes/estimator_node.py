@@ -16,7 +16,7 @@ from collections import deque
 import numpy as np
 from sensor_msgs.msg import JointState
 
-from maglev_msgs_py import contract, convert, qos
+from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Diagnostics, run, wall_timer
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
@@ -64,9 +64,17 @@ class EstimatorNode(Node):
         self.waiting_since = None
         self.pair_timeouts = self.rejected = 0
         self.last_error = ""
+        # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
+        self.cond_codec = cdr.JointStateCodec(contract.CONDITIONED_NAMES, self.M * len(contract.CONDITIONED_NAMES),
+                                              len(contract.RAW_NAMES), 1)
+        self.currents_codec = cdr.JointStateCodec(convert.flat_names(contract.CURRENTS_SPEC),
+                                                  sum(contract.CURRENTS_SPEC.values()))
+        self.out_codec = cdr.JointStateCodec(convert.flat_names(contract.ESTIMATES_SPEC),
+                                             sum(contract.ESTIMATES_SPEC.values()))
+        self._applied_at = sum(n for k, n in contract.CURRENTS_SPEC.items() if not k.startswith("applied_"))
         self.pub = self.create_publisher(JointState, contract.ESTIMATES, qos.DATA)
-        self.create_subscription(JointState, contract.CONDITIONED, self._on_conditioned, qos.DATA)
-        self.create_subscription(JointState, contract.CURRENTS, self._on_currents, qos.DATA)
+        self.create_subscription(JointState, contract.CONDITIONED, self._on_conditioned_bytes, qos.DATA, raw=True)
+        self.create_subscription(JointState, contract.CURRENTS, self._on_currents_bytes, qos.DATA, raw=True)
         self.timer = wall_timer(self, 0.05, self._check_wait)
         self.diag = Diagnostics(self, self._status)
         self.get_logger().info(self._design_text())
@@ -91,6 +99,14 @@ class EstimatorNode(Node):
         if rebuilt:
             self.get_logger().info("rebuilt " + " and ".join(rebuilt) + ": " + self._design_text())
 
+    def _on_conditioned_bytes(self, data: bytes):
+        fast = self.cond_codec.decode(data)
+        if fast is None:  # not the sensor's exact layout: the general, validating path
+            self._on_conditioned(cdr.joint_state(data))
+            return
+        stamp, pos, _, effort = fast
+        self._conditioned(stamp, pos.reshape(self.M, len(contract.CONDITIONED_NAMES)).copy(), effort[0] > 0.5)
+
     def _on_conditioned(self, msg: JointState):
         try:
             stamp, block = convert.msg_to_block(msg, contract.CONDITIONED_NAMES)
@@ -101,12 +117,21 @@ class EstimatorNode(Node):
             self.last_error = f"rejected conditioned message: {exc}"
             self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
             return
+        self._conditioned(stamp, block, len(msg.effort) == 0 or msg.effort[0] > 0.5)
+
+    def _conditioned(self, stamp: int, block: np.ndarray, valid) -> None:
         if not self.check.accept(stamp):
             self.get_logger().warn(self.check.last_problem, throttle_duration_sec=1.0)
             return
-        valid = bool(len(msg.effort) == 0 or msg.effort[0] > 0.5)
-        self.pending.append((stamp, block[:, :3], block[-1, 3:], valid))
+        self.pending.append((stamp, block[:, :3], block[-1, 3:], bool(valid)))
         self._drain()
+
+    def _on_currents_bytes(self, data: bytes):
+        fast = self.currents_codec.decode(data)
+        if fast is None:
+            self._on_currents(cdr.joint_state(data))
+            return
+        self._currents(fast[0], fast[1][self._applied_at:].reshape(4, 3).copy())
 
     def _on_currents(self, msg: JointState):
         try:
@@ -116,11 +141,13 @@ class EstimatorNode(Node):
             self.last_error = f"rejected currents message: {exc}"
             return
         applied = np.stack([v["applied_v"], v["applied_F"], v["applied_u"], v["applied_i"]])
+        self._currents(convert.stamp_ns(msg), applied)
+
+    def _currents(self, stamp: int, applied: np.ndarray) -> None:
         if not np.all(np.isfinite(applied)):
             self.rejected += 1
             self.last_error = "rejected currents message with non-finite applied inputs"
             return
-        stamp = convert.stamp_ns(msg)
         self.applied[stamp] = applied
         self.latest_applied = applied
         self._drain()
@@ -149,13 +176,14 @@ class EstimatorNode(Node):
             self.waiting_since = None
             force = False
             self.first = False
-            for old in [s for s in self.applied if s < stamp - 4 * self.check.period]:
-                del self.applied[old]
             est = self.stage.process_block(y, applied, stamp * 1e-9, valid, "" if valid else "sensor block invalid")
-            out = {"y": est.y, "h": h, "mfc_y": est.mfc_y, "mfc_yd": est.mfc_yd, "mfc_ydd": est.mfc_ydd,
-                   "g_s_v": est.g_s[0], "g_s_F": est.g_s[1], "g_s_u": est.g_s[2], "g_s_i": est.g_s[3],
-                   "mbc_y": est.mbc_y, "mbc_yd": est.mbc_yd, "mbc_eta": est.mbc_eta, "delay": est.delay, "valid": float(est.valid)}
-            self.pub.publish(convert.values_to_msg(stamp, out))
+            # contract.ESTIMATES_SPEC order
+            out = np.concatenate([est.y, h, est.mfc_y, est.mfc_yd, est.mfc_ydd, est.g_s.reshape(-1), est.mbc_y,
+                                  est.mbc_yd, est.mbc_eta, (est.delay, float(est.valid))])
+            self.pub.publish(self.out_codec.encode(stamp, out))
+            if len(self.applied) > 4:
+                for old in [s for s in self.applied if s < stamp - 4 * self.check.period]:
+                    del self.applied[old]
 
     def _check_wait(self):
         if self.waiting_since is not None and time.monotonic() - self.waiting_since > self.params["pair_timeout"]:

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 from sensor_msgs.msg import JointState
 
-from maglev_msgs_py import contract, convert, qos
+from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Diagnostics, run
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
@@ -40,8 +40,12 @@ class SensorNode(Node):
         self.rejected = 0
         self.last_error = ""
         self.last_raw = None
+        # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
+        self.raw_codec = cdr.JointStateCodec(contract.RAW_NAMES, self.M * len(contract.RAW_NAMES))
+        self.out_codec = cdr.JointStateCodec(contract.CONDITIONED_NAMES, self.M * len(contract.CONDITIONED_NAMES),
+                                             len(contract.RAW_NAMES), 1)
         self.pub = self.create_publisher(JointState, contract.CONDITIONED, qos.DATA)
-        self.sub = self.create_subscription(JointState, contract.RAW, self._on_raw, qos.DATA)
+        self.sub = self.create_subscription(JointState, contract.RAW, self._on_raw_bytes, qos.DATA, raw=True)
         self.diag = Diagnostics(self, self._status)
 
     @staticmethod
@@ -60,6 +64,14 @@ class SensorNode(Node):
         self.stage = stage
         self.get_logger().info(f"sensor conditioning rebuilt ({', '.join(sorted(changed))})")
 
+    def _on_raw_bytes(self, data: bytes):
+        fast = self.raw_codec.decode(data)
+        if fast is None:  # not the plate's exact layout: the general, validating path
+            self._on_raw(cdr.joint_state(data))
+            return
+        stamp, pos = fast[0], fast[1]
+        self._process(stamp, pos.reshape(self.M, len(contract.RAW_NAMES)))
+
     def _on_raw(self, msg: JointState):
         try:
             stamp, raw = convert.msg_to_block(msg, contract.RAW_NAMES)
@@ -70,18 +82,19 @@ class SensorNode(Node):
             self.last_error = f"rejected raw message: {exc}"
             self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
             return
+        self._process(stamp, raw)
+
+    def _process(self, stamp: int, raw: np.ndarray):
         if not self.check.accept(stamp):
             self.get_logger().warn(self.check.last_problem, throttle_duration_sec=1.0)
             return
         cond = self.stage.process_block(raw)
-        self.last_raw = raw[-1]
+        self.pub.publish(self.out_codec.encode(stamp, np.hstack([cond.y, cond.h]), cond.invalid.astype(float),
+                                               (1.0 if cond.valid else 0.0,)))
+        self.last_raw = raw[-1].copy()
         self.invalid_total += cond.invalid
-        out = convert.block_to_msg(stamp, contract.CONDITIONED_NAMES, np.hstack([cond.y, cond.h]))
-        out.velocity = cond.invalid.astype(float)
-        out.effort = [1.0 if cond.valid else 0.0]
         if not cond.valid:
             self.last_error = cond.reason
-        self.pub.publish(out)
 
     def _status(self):
         level = "ok"

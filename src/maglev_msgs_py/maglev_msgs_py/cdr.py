@@ -1,0 +1,132 @@
+"""sensor_msgs/JointState and rosgraph_msgs/Clock as CDR bytes, without rclpy message objects.
+
+The data path publishes and takes serialized messages (``publish(bytes)``,
+``create_subscription(..., raw=True)``): building a JointState in Python, and
+rclpy converting it to C and serialising it (and the reverse on the other
+side) costs more than the control law itself. A :class:`JointStateCodec`
+knows the constant part of one message layout (the names, an empty frame_id,
+the array sizes) and only packs the stamp and the doubles in between.
+
+The bytes are what Fast DDS puts on the wire for the same message (XCDR1,
+little endian, encapsulation CDR_LE), so every other subscriber (test nodes,
+the recorder, Foxglove) receives ordinary JointState messages; padding bytes
+are zero. Doubles are copied bit for bit. ``decode`` returns None for any
+message that is not exactly the codec's layout (other names or order, a
+frame_id, other sizes, foreign byte order): callers then deserialise the
+message with rclpy and take their general (validating) path.
+"""
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+NS_PER_S = 1_000_000_000
+_HEAD = b"\x00\x01\x00\x00"  # CDR_LE encapsulation, options 0
+_STAMP = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+_F64 = np.dtype("<f8")
+
+
+def _pad(n: int, align: int) -> int:
+    return -n % align
+
+
+def _strings(values, offset: int) -> tuple[bytes, bytes]:
+    """A sequence<string> at payload offset `offset` (4-aligned), with its padding to 4 after each string;
+    and its mask (0xff where a byte is content, 0 where it is padding)."""
+    out = bytearray(_U32.pack(len(values)))
+    mask = bytearray(b"\xff" * 4)
+    for s in values:
+        b = s.encode("utf-8") + b"\x00"
+        out += _U32.pack(len(b)) + b
+        mask += b"\xff" * (4 + len(b))
+        pad = _pad(offset + len(out), 4)
+        out += b"\x00" * pad
+        mask += b"\x00" * pad
+    return bytes(out), bytes(mask)
+
+
+class JointStateCodec:
+    """CDR of a JointState with these `names`, frame_id "" and fixed array sizes."""
+
+    def __init__(self, names, n_position: int, n_velocity: int = 0, n_effort: int = 0):
+        self.names = tuple(names)
+        self.sizes = (int(n_position), int(n_velocity), int(n_effort))
+        # payload (after the 4-byte encapsulation): stamp (8), frame_id "" (4 + 1 + 3 pad), names
+        fixed = bytearray(_U32.pack(1) + b"\x00\x00\x00\x00")  # frame_id: length 1, NUL, padding
+        mask = bytearray(b"\xff" * 5 + b"\x00" * 3)
+        names_b, names_m = _strings(self.names, 8 + len(fixed))
+        fixed += names_b
+        mask += names_m
+        p = 8 + len(fixed)
+        # three sequences of doubles: count (4-aligned), then the doubles 8-aligned when there are any
+        self._offsets = []  # payload offset of each sequence's doubles
+        self._between = []  # (bytes, mask) from the end of one field to the doubles of the next
+        for n in self.sizes:
+            pad4 = _pad(p, 4)
+            pre, pm = b"\x00" * pad4 + _U32.pack(n), b"\x00" * pad4 + b"\xff" * 4
+            p += len(pre)
+            if n:
+                pad = _pad(p, 8)
+                pre, pm = pre + b"\x00" * pad, pm + b"\x00" * pad
+                p += pad
+            self._between.append((pre, pm))
+            self._offsets.append(p)
+            p += 8 * n
+        self.size = 4 + p  #: bytes of a message
+        # everything after the stamp except the doubles: constant, compared under its mask
+        self._p0 = bytes(fixed) + self._between[0][0]
+        self._p1, self._p2 = self._between[1][0], self._between[2][0]
+        spans = [(12, self._p0, bytes(mask) + self._between[0][1])]
+        for k in (1, 2):
+            start = 4 + self._offsets[k - 1] + 8 * self.sizes[k - 1]
+            spans.append((start, *self._between[k]))
+        # one integer compare per span: (bytes as int) & mask == expected
+        self._spans = [(a, a + len(b), int.from_bytes(m, "little"), int.from_bytes(b, "little"))
+                       for a, b, m in spans]
+
+    def encode(self, stamp_ns: int, position: np.ndarray, velocity=None, effort=None) -> bytes:
+        """The message's bytes; position (and velocity, effort) are float64 arrays of the codec's sizes."""
+        stamp_ns = int(stamp_ns)
+        parts = [_HEAD, _STAMP.pack(stamp_ns // NS_PER_S, stamp_ns % NS_PER_S), self._p0, _f64_bytes(position, self.sizes[0])]
+        if self.sizes[1] or self.sizes[2]:
+            parts += [self._p1, _f64_bytes(velocity, self.sizes[1]), self._p2, _f64_bytes(effort, self.sizes[2])]
+        else:
+            parts += [self._p1, self._p2]
+        return b"".join(parts)
+
+    def decode(self, data: bytes):
+        """(stamp ns, position, velocity, effort) as float64 arrays (read-only views of `data`), or
+        None if the message is not exactly this layout (padding bytes may hold anything)."""
+        if len(data) < self.size or data[:4] != _HEAD:
+            return None
+        for a, b, mask, want in self._spans:
+            if int.from_bytes(data[a:b], "little") & mask != want:
+                return None
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        if nsec >= NS_PER_S:
+            return None
+        (n0, n1, n2), (o0, o1, o2) = self.sizes, self._offsets
+        return (sec * NS_PER_S + nsec, np.frombuffer(data, _F64, n0, 4 + o0),
+                np.frombuffer(data, _F64, n1, 4 + o1), np.frombuffer(data, _F64, n2, 4 + o2))
+
+
+def _f64_bytes(values, n: int) -> bytes:
+    a = np.ascontiguousarray(values, dtype=_F64)
+    if a.size != n:
+        raise ValueError(f"expected {n} values, got {a.size}")
+    return a.tobytes()
+
+
+def clock_bytes(stamp_ns: int) -> bytes:
+    """rosgraph_msgs/Clock at `stamp_ns` (sim time) as CDR."""
+    stamp_ns = int(stamp_ns)
+    return _HEAD + _STAMP.pack(stamp_ns // NS_PER_S, stamp_ns % NS_PER_S)
+
+
+def joint_state(data: bytes):
+    """A JointState from CDR bytes (rclpy's deserialisation: any valid message)."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    return deserialize_message(data, JointState)

@@ -1,0 +1,110 @@
+"""The data path's CDR codec is JointState exactly as rclpy serialises it.
+
+Nodes publish bytes built by maglev_msgs_py.cdr and take bytes with raw
+subscriptions; every other subscriber (test nodes, the recorder, rosbags,
+Foxglove) must see ordinary JointState messages, and any message that is not
+the codec's exact layout must be refused (None) so the node takes its
+general, validating path.
+"""
+import array
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from maglev_msgs_py import cdr, contract, convert
+
+LAYOUTS = {
+    "raw": (contract.RAW_NAMES, 32 * 4, 0, 0),
+    "conditioned": (contract.CONDITIONED_NAMES, 32 * 7, 4, 1),
+    "estimates": (tuple(convert.flat_names(contract.ESTIMATES_SPEC)), sum(contract.ESTIMATES_SPEC.values()), 0, 0),
+    "currents": (tuple(convert.flat_names(contract.CURRENTS_SPEC)), sum(contract.CURRENTS_SPEC.values()), 0, 0),
+    "odd names": (("a", "abcd", "e"), 3, 1, 2),
+    "empty": ((), 0, 0, 0),
+}
+
+
+def rclpy_bytes(names, stamp, pos, vel, eff, frame_id=""):
+    msg = JointState(name=list(names), position=array.array("d", pos), velocity=array.array("d", vel),
+                     effort=array.array("d", eff))
+    msg.header.stamp = convert.time_msg(stamp)
+    msg.header.frame_id = frame_id
+    return serialize_message(msg)
+
+
+def arrays(rng, n0, n1, n2):
+    return rng.standard_normal(n0), rng.standard_normal(n1), rng.standard_normal(n2)
+
+
+@pytest.mark.parametrize("layout", list(LAYOUTS))
+def test_encoded_bytes_are_a_joint_state_rclpy_reads_bit_for_bit(layout):
+    names, *sizes = LAYOUTS[layout]
+    codec = cdr.JointStateCodec(names, *sizes)
+    pos, vel, eff = arrays(np.random.default_rng(1), *sizes)
+    stamp = 1_234_567_890_123
+    data = codec.encode(stamp, pos, vel, eff)
+    assert len(data) == codec.size
+    msg = deserialize_message(data, JointState)
+    assert tuple(msg.name) == names and msg.header.frame_id == "" and convert.stamp_ns(msg) == stamp
+    for got, want in ((msg.position, pos), (msg.velocity, vel), (msg.effort, eff)):
+        assert bytes(memoryview(got)) == want.tobytes()
+
+
+@pytest.mark.parametrize("layout", list(LAYOUTS))
+def test_rclpy_serialised_messages_decode_to_the_same_values(layout):
+    names, *sizes = LAYOUTS[layout]
+    codec = cdr.JointStateCodec(names, *sizes)
+    pos, vel, eff = arrays(np.random.default_rng(2), *sizes)
+    stamp = 7 * 10**9 + 999_999_999
+    decoded = codec.decode(rclpy_bytes(names, stamp, pos, vel, eff))
+    assert decoded is not None
+    assert decoded[0] == stamp
+    for got, want in zip(decoded[1:], (pos, vel, eff)):
+        assert got.tobytes() == want.tobytes()
+
+
+@given(stamp=st.integers(0, 2**31 * 10**9 - 1),
+       values=st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=20, max_size=20))
+@settings(max_examples=200, deadline=None)
+def test_any_stamp_and_any_doubles_round_trip(stamp, values):
+    names, *sizes = LAYOUTS["currents"]
+    codec = cdr.JointStateCodec(names, *sizes)
+    pos = np.array(values)
+    decoded = codec.decode(codec.encode(stamp, pos))
+    assert decoded[0] == stamp and decoded[1].tobytes() == pos.tobytes()
+
+
+@pytest.mark.parametrize("change", ["other names", "names reordered", "frame_id", "more positions",
+                                    "fewer positions", "a velocity", "truncated", "big endian"])
+def test_a_message_of_another_layout_is_refused(change):
+    names, *sizes = LAYOUTS["conditioned"]
+    codec = cdr.JointStateCodec(names, *sizes)
+    pos, vel, eff = arrays(np.random.default_rng(3), *sizes)
+    n2, frame = list(names), ""
+    if change == "other names":
+        n2[0] = "z1"
+    elif change == "names reordered":
+        n2 = n2[::-1]
+    elif change == "frame_id":
+        frame = "plate"
+    elif change == "more positions":
+        pos = np.append(pos, 1.0)
+    elif change == "fewer positions":
+        pos = pos[:-7]
+    elif change == "a velocity":
+        vel = np.append(vel, 0.0)
+    data = rclpy_bytes(n2, 5, pos, vel, eff, frame)
+    if change == "truncated":
+        data = data[:-8]
+    elif change == "big endian":
+        data = b"\x00\x00" + data[2:]
+    assert codec.decode(data) is None
+
+
+def test_clock_bytes_are_a_rosgraph_clock():
+    msg = deserialize_message(cdr.clock_bytes(5_000_000_123), Clock)
+    assert (msg.clock.sec, msg.clock.nanosec) == (5, 123)
