@@ -95,13 +95,19 @@ def table3_cells(fs=None, block=None, seed=None, config=None):
     return [(e, law, fs, block, seed, config) for e in TABLE3_EXPERIMENTS for law in LAWS]
 
 
-def run_table3(fs=None, block=None, seed=None, config=None, jobs=None, progress=None) -> dict:
+def run_table3(fs=None, block=None, seed=None, config=None, jobs=None, progress=None, runs=None) -> dict:
+    """{experiment: {law: metrics dict}}; a dict `runs` also receives {experiment: {law: run}} (for figures)."""
     cells = table3_cells(fs, block, seed, config)
     results: dict = {}
     jobs = jobs or min(2, os.cpu_count() or 1)
+    worker = _run_cell
+    if runs is not None:
+        from .analysis import simulate_cell as worker
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        for i, (e, law, m) in enumerate(pool.map(_run_cell, cells)):
+        for i, (e, law, m, *run) in enumerate(pool.map(worker, cells)):
             results.setdefault(e, {})[law] = m
+            if run:
+                runs.setdefault(e, {})[law] = run[0]
             if progress:
                 progress(i + 1, len(cells))
     return results
@@ -127,8 +133,9 @@ def format_table3(results: dict) -> str:
 
 def cmd_table3(args) -> int:
     t0 = time.perf_counter()
+    runs = {} if getattr(args, "out", None) else None
     results = run_table3(args.fs, args.block, args.seed, args.params,
-                         progress=None if args.json else Progress("table3", None), jobs=args.jobs)
+                         progress=None if args.json else Progress("table3", None), jobs=args.jobs, runs=runs)
     if args.json:
         print(json.dumps({"experiments": {e: {law: m["rms_um"] for law, m in row.items()} for e, row in results.items()},
                           "stable": {e: {law: m["stable"] for law, m in row.items()} for e, row in results.items()},
@@ -136,6 +143,10 @@ def cmd_table3(args) -> int:
     else:
         print(format_table3(results))
         print(f"(25 runs in {time.perf_counter() - t0:.0f} s wall)")
+    if runs is not None:
+        from .report import write_report
+        report = write_report(runs, args.out, table=results, title="maglev sim table3")
+        print(f"report: {report}", file=sys.stderr if args.json else sys.stdout)  # stdout: the JSON alone
     return 0
 
 
@@ -149,8 +160,15 @@ def cmd_launch(args) -> int:
     return launcher.run(args)
 
 
+class _Parser(argparse.ArgumentParser):
+    """A usage error is one line on stderr (exit status 2): `maglev sim: error: argument --law: invalid choice ...`."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="maglev", description="Model-free vs model-based control of a magnetically supported plate.")
+    p = _Parser(prog="maglev", description="Model-free vs model-based control of a magnetically supported plate.")
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("design", help="design an algebraic differentiator (Appendix A)")
     from maglev_control import design_cli
@@ -159,13 +177,15 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("sim", help="in-process closed-loop simulation (`maglev sim table3` for Table 3)")
     s.add_argument("what", nargs="?", help="'table3' runs all 25 cells of Table 3")
     s.add_argument("--law", choices=LAWS)
-    s.add_argument("--experiment", choices=SIM_EXPERIMENTS)
+    s.add_argument("--experiment", metavar="NAME|FILE.yaml",
+                   help=f"a shipped scenario ({', '.join(SIM_EXPERIMENTS)}) or the path of a scenario YAML file")
     s.add_argument("--fs", type=float, help="sample rate, Hz (default from the configuration: 32000)")
     s.add_argument("--block", type=int, help="block size M: samples per control period (default from the configuration)")
     s.add_argument("--seed", type=int, help="noise seed")
     s.add_argument("--params", help="parameters file (default: the package's maglev.yaml)")
     s.add_argument("--jobs", type=int, help="worker processes for table3 (default 2)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("--out", metavar="DIR", help="table3: also write the figures of Sec. 4 and report.md/.html to DIR")
     s.set_defaults(func=cmd_sim)
     from . import launcher
     la = sub.add_parser("launch", help="start the ROS 2 graph, one process per node (no `launch` package needed)",
@@ -179,18 +199,34 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def main(argv=None) -> int:
-    from .config import ConfigError
-    from .scenarios import ScenarioError
+    """Run one command. Errors a user can cause print one line `maglev: error: ...` and exit 2:
+    ConfigError, ScenarioError, BagError and other ValueErrors (what validation raises for a bad
+    file or value), and files that cannot be read or written. Anything else is a bug and keeps its
+    traceback; MAGLEV_DEBUG=1 shows the traceback of the one-line errors too.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
+    debug = os.environ.get("MAGLEV_DEBUG", "") not in ("", "0")
     try:
         return args.func(args) or 0
-    except (ConfigError, ScenarioError) as exc:
-        print(f"maglev: error: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         return 130
+    except ValueError as exc:  # ConfigError, ScenarioError, BagError, validation of values
+        if debug:
+            raise
+        print(f"maglev: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+        if debug:
+            raise
+        what = f"{exc.strerror}: {exc.filename}" if exc.filename else _one_line(exc)
+        print(f"maglev: error: {what}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

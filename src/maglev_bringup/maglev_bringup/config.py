@@ -25,14 +25,31 @@ def default_path() -> Path:
 
 
 def read_yaml(path: Path, what: str = "configuration file", error=None):
-    """Parsed YAML of `path`; a missing or broken file raises `error` (ConfigError) with one line."""
+    """Parsed YAML of `path`; a missing, unreadable or broken file raises `error` (ConfigError) with one line.
+
+    The line names the file and, for a syntax error, where it is:
+    ``bad.yaml:3:5: not valid YAML: expected ',' or ']', but got '<stream end>'``.
+    """
     error = error or ConfigError
     try:
-        return yaml.safe_load(Path(path).read_text())
+        text = Path(path).read_text()
     except FileNotFoundError:
         raise error(f"{what} not found: {path}") from None
+    except IsADirectoryError:
+        raise error(f"{what} {path} is a directory, not a YAML file") from None
+    except OSError as exc:
+        raise error(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise error(f"{what} {path} is not a text (UTF-8) file") from None
+    try:
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise error(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark is not None else str(path)
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        context = getattr(exc, "context", None)
+        detail = f"{problem} ({context})" if context else problem
+        raise error(f"{where}: not valid YAML: {' '.join(str(detail).split())}") from None
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:

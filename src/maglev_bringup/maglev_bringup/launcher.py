@@ -243,6 +243,8 @@ class Graph:
       output      callable(label, stream, line) for every child line and launcher message
                   (default: print "[label] line" to stdout/stderr)
       exit_on_failure  stop the whole graph when a node dies on its own
+      respawn     seconds after which a node that died on its own is started again (None: never),
+                  as ros2 launch's respawn=True / respawn_delay
     start(); stop(sig=SIGINT, timeout) -> {label: exit code}; alive(); wait_ready(node, timeout);
     failures: [(label, exit code)] of nodes that died on their own; lines: recent output.
     """
@@ -251,7 +253,7 @@ class Graph:
                  overrides: Mapping[str, Any] | None = None, nodes: Sequence[NodeSpec | str] | None = None,
                  env: Mapping[str, str] | None = None, domain_id: int | None = None, network: bool = False,
                  output: Callable[[str, str, str], None] | None = None, exit_on_failure: bool = False,
-                 stop_timeout: float = DEFAULT_STOP_TIMEOUT, keep_lines: int = 5000):
+                 stop_timeout: float = DEFAULT_STOP_TIMEOUT, keep_lines: int = 5000, respawn: float | None = None):
         spec = read_graph(params)
         self.params_file = spec.params_file
         self.mode = mode or spec.mode
@@ -267,6 +269,7 @@ class Graph:
         self.env = child_env(env, domain_id, network)
         self.output = output or _print_line
         self.exit_on_failure = exit_on_failure
+        self.respawn = respawn
         self.stop_timeout = stop_timeout
         self.lines: deque[str] = deque(maxlen=keep_lines)
         self.failures: list[tuple[str, int]] = []
@@ -337,12 +340,20 @@ class Graph:
             t.join(timeout=5.0)
         if not stopping:
             self.failures.append((child.spec.label, code))
+            respawn = self.respawn is not None and not self.exit_on_failure
             self.say(f"{child.spec.label} exited on its own with code {code}"
                      + ("; stopping the graph (--exit-on-failure)" if self.exit_on_failure else
-                        "; the other nodes keep running"))
+                        f"; respawning it in {self.respawn:g} s" if respawn else "; the other nodes keep running"))
             self.failed.set()
             if self.exit_on_failure:
                 threading.Thread(target=self.stop, daemon=True).start()
+            elif respawn:
+                time.sleep(self.respawn)
+                with self._lock:
+                    if self._stopping:
+                        return
+                    self._spawn(child)
+                self.say(f"respawned {child.spec.label} (pid {child.proc.pid})")
 
     # -- lifecycle
 
@@ -350,16 +361,19 @@ class Graph:
         if any(c.proc is not None for c in self._children):
             raise RuntimeError("graph already started")
         for child in self._children:
-            # own process group: a terminal's Ctrl-C reaches only the launcher, which forwards it once
-            child.proc = subprocess.Popen(child.argv, env=self.env, stdin=subprocess.DEVNULL,
-                                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, process_group=0)
-            for name, stream in (("stdout", child.proc.stdout), ("stderr", child.proc.stderr)):
-                t = threading.Thread(target=self._reader, args=(child.spec.label, name, stream), daemon=True)
-                t.start()
-                child.threads.append(t)
-            w = threading.Thread(target=self._waiter, args=(child,), daemon=True)
-            w.start()
+            self._spawn(child)
         return self
+
+    def _spawn(self, child: _Child) -> None:
+        # own process group: a terminal's Ctrl-C reaches only the launcher, which forwards it once
+        child.proc = subprocess.Popen(child.argv, env=self.env, stdin=subprocess.DEVNULL,
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, process_group=0)
+        child.threads = []
+        for name, stream in (("stdout", child.proc.stdout), ("stderr", child.proc.stderr)):
+            t = threading.Thread(target=self._reader, args=(child.spec.label, name, stream), daemon=True)
+            t.start()
+            child.threads.append(t)
+        threading.Thread(target=self._waiter, args=(child,), daemon=True).start()
 
     def pids(self) -> dict[str, int]:
         return {c.spec.label: c.proc.pid for c in self._children if c.proc is not None}
@@ -505,6 +519,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="override one parameter of one node (repeatable; VALUE is YAML, e.g. controller.kp=4000.0)")
     p.add_argument("--exit-on-failure", action="store_true", help="stop the whole graph when one node dies")
+    p.add_argument("--respawn", type=float, nargs="?", const=1.0, default=None, metavar="S",
+                   help="start a node that died on its own again after S seconds (default 1; like ros2 launch's "
+                        "respawn=True)")
     p.add_argument("--stop-timeout", type=float, default=DEFAULT_STOP_TIMEOUT, metavar="S",
                    help=f"seconds to wait for the nodes after SIGINT/SIGTERM before SIGKILL (default {DEFAULT_STOP_TIMEOUT:.0f})")
 
@@ -512,7 +529,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     """The `maglev launch` command: start, supervise, forward signals, stop."""
     graph = Graph(mode=args.mode, params=args.params, overrides=parse_overrides(args.overrides),
-                  network=args.network, exit_on_failure=args.exit_on_failure, stop_timeout=args.stop_timeout)
+                  network=args.network, exit_on_failure=args.exit_on_failure, stop_timeout=args.stop_timeout,
+                  respawn=args.respawn)
     env = graph.env
     source = "from the environment" if os.environ.get("ROS_DOMAIN_ID") else "default"
     graph.say(f"ROS_DOMAIN_ID={graph.domain_id} ({source}), {DISCOVERY_ENV}={env[DISCOVERY_ENV]}, "

@@ -13,7 +13,12 @@ A scenario file::
     evaluation: [2.5, 3.9]                # window of the metrics, s
 
 Fault kinds and value units: current_additive (A), current_multiplicative
-(factor K of (1 + K) i), sensor_step (m), magnet_loss (value unused).
+(factor K of (1 + K) i), sensor_step (m), magnet_loss (value unused); the
+other kinds of maglev_msgs_py.contract.FAULT_KINDS as plate_sim takes them.
+
+:func:`parse` validates every key, type and range and raises ScenarioError
+with one line naming the file, the key and the problem, e.g.
+``my.yaml: faults[0]: channel must be 1, 2, 3 or 4, got 5``.
 """
 from __future__ import annotations
 
@@ -24,10 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from maglev_control.trajectory import Trajectory
+from maglev_msgs_py.contract import FAULT_KINDS
 
 from .config import read_yaml
 
-FAULT_KINDS = ("current_additive", "current_multiplicative", "sensor_step", "magnet_loss")
 #: The experiments of Section 4 that make up Table 3, in its row order.
 TABLE3_EXPERIMENTS = ("vertical", "tilt", "actuator_additive", "actuator_multiplicative", "sensor_step")
 
@@ -67,72 +72,114 @@ def available() -> list[str]:
     return sorted(p.stem for p in scenario_dir().glob("*.yaml"))
 
 
-def _num(where: str, value, positive=False) -> float:
+def _num(where: str, value, positive=False, low=None, high=None, unit: str = "") -> float:
+    """A finite number (int or float, not bool) at `where`, optionally positive and inside [low, high]."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-        raise ScenarioError(f"{where}: expected a finite number, got {value!r}")
+        hint = " (YAML reads 1e-3 as a string: write 1.0e-3)" if isinstance(value, str) and "e" in value.lower() \
+            else ""
+        raise ScenarioError(f"{where}: expected a finite number, got {value!r}{hint}")
     if positive and value <= 0:
         raise ScenarioError(f"{where}: must be positive, got {value!r}")
+    if (low is not None and value < low) or (high is not None and value > high):
+        bounds = f"{low:g}..{high:g}" if low is not None and high is not None else \
+            (f">= {low:g}" if low is not None else f"<= {high:g}")
+        raise ScenarioError(f"{where}: {value!r}{unit} is outside {bounds}{unit}")
     return float(value)
 
 
-def parse(data, source: str = "<scenario>") -> Scenario:
-    """Validate a scenario mapping; ScenarioError says what is wrong and where."""
-    if not isinstance(data, dict):
-        raise ScenarioError(f"{source}: a scenario must be a mapping")
-    known = {"name", "description", "initial_mm", "reference", "faults", "duration", "evaluation"}
-    unknown = set(data) - known
+def _list(where: str, value, n: int | None = None, what: str = "numbers") -> list:
+    if not isinstance(value, list) or (n is not None and len(value) != n):
+        size = f"{n} " if n is not None else ""
+        raise ScenarioError(f"{where}: expected a list of {size}{what}, got {value!r}")
+    return value
+
+
+def _keys(where: str, data: dict, allowed, required=()) -> None:
+    unknown = sorted(str(k) for k in data if k not in allowed)
     if unknown:
-        raise ScenarioError(f"{source}: unknown key(s) {', '.join(sorted(unknown))}")
-    for key in ("name", "reference", "duration"):
+        raise ScenarioError(f"{where}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} "
+                            f"(allowed: {', '.join(allowed)})")
+    for key in required:
         if key not in data:
-            raise ScenarioError(f"{source}: missing key '{key}'")
+            raise ScenarioError(f"{where}: missing key '{key}'")
+
+
+#: Keys of a scenario file and of one of its faults.
+KEYS = ("name", "description", "initial_mm", "reference", "faults", "duration", "evaluation")
+FAULT_KEYS = ("kind", "channel", "value", "t", "t_end")
+#: Reference gaps a scenario may ask for, mm (safety limit 0.8 mm; the plate rests on its screws at 5.5 mm).
+GAP_MM = (0.8, 5.5)
+#: Allowed fault values per kind (the range of the plate_sim parameter faults.<kind>.value); others: any finite.
+FAULT_VALUE_RANGE = {"current_additive": (-8.0, 8.0), "current_multiplicative": (-1.0, 10.0),
+                     "sensor_step": (-0.01, 0.01), "sensor_value": (-1.0, 1.0)}
+
+
+def parse(data, source: str = "<scenario>") -> Scenario:
+    """Validate a scenario mapping: keys, types, ranges. ScenarioError names the file, the key and the problem."""
+    if data is None:
+        raise ScenarioError(f"{source}: the file is empty (expected a scenario: {', '.join(KEYS)})")
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: a scenario must be a mapping of {', '.join(KEYS)}, "
+                            f"got a {type(data).__name__}")
+    _keys(source, data, KEYS, ("name", "reference", "duration"))
+    name = data["name"]
+    if not isinstance(name, str) or not name.strip():
+        raise ScenarioError(f"{source}: name must be a non-empty string, got {name!r}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ScenarioError(f"{source}: description must be a string, got {description!r}")
     duration = _num(f"{source}: duration", data["duration"], positive=True)
-    initial = data.get("initial_mm", [5.5, 5.5, 5.5])
-    if not isinstance(initial, list) or len(initial) != 3:
-        raise ScenarioError(f"{source}: initial_mm must be a list of 3 numbers")
-    initial = np.array([_num(f"{source}: initial_mm", x) for x in initial]) * 1e-3
+    initial = _list(f"{source}: initial_mm", data.get("initial_mm", [5.5, 5.5, 5.5]), 3)
+    initial = np.array([_num(f"{source}: initial_mm[{i}]", x, low=GAP_MM[0], high=GAP_MM[1], unit=" mm")
+                        for i, x in enumerate(initial)]) * 1e-3
     ref = data["reference"]
     if not isinstance(ref, dict) or not ref:
-        raise ScenarioError(f"{source}: reference must map 'all' or 'y1'/'y2'/'y3' to lists of [t, duration, mm]")
-    bad = set(ref) - {"all", "y1", "y2", "y3"}
-    if bad:
-        raise ScenarioError(f"{source}: reference has unknown channel(s) {', '.join(sorted(bad))}")
+        raise ScenarioError(f"{source}: reference must map 'all' or 'y1'/'y2'/'y3' to lists of "
+                            f"[t_start_s, duration_s, target_mm], got {ref!r}")
+    _keys(f"{source}: reference", ref, ("all", "y1", "y2", "y3"))
     segments = []
     for ch in ("y1", "y2", "y3"):
-        segs = ref.get(ch, ref.get("all", []))
-        if not isinstance(segs, list):
-            raise ScenarioError(f"{source}: reference.{ch} must be a list")
+        key = ch if ch in ref else "all"
+        segs = ref.get(key) or []
+        where = f"{source}: reference.{key}"
+        _list(where, segs, what="transitions [t_start_s, duration_s, target_mm]")
         parsed = []
-        for seg in segs:
-            if not isinstance(seg, list) or len(seg) != 3:
-                raise ScenarioError(f"{source}: reference.{ch}: each transition is [t_start, duration, target_mm]")
-            t0 = _num(f"{source}: reference.{ch} t_start", seg[0])
-            dur = _num(f"{source}: reference.{ch} duration", seg[1], positive=True)
-            target = _num(f"{source}: reference.{ch} target", seg[2]) * 1e-3
-            if not 0.8e-3 <= target <= 5.5e-3:
-                raise ScenarioError(f"{source}: reference.{ch} target {seg[2]} mm is outside 0.8-5.5 mm")
+        for j, seg in enumerate(segs):
+            at = f"{where}[{j}]"
+            _list(at, seg, 3, "numbers [t_start_s, duration_s, target_mm]")
+            t0 = _num(f"{at} t_start", seg[0], low=0.0, high=duration, unit=" s")
+            dur = _num(f"{at} duration", seg[1], positive=True)
+            target = _num(f"{at} target", seg[2], low=GAP_MM[0], high=GAP_MM[1], unit=" mm") * 1e-3
             parsed.append((t0, dur, target))
         segments.append(tuple(parsed))
     faults = []
-    for i, f in enumerate(data.get("faults") or []):
+    raw_faults = data.get("faults")
+    for i, f in enumerate(_list(f"{source}: faults", raw_faults, what="faults") if raw_faults is not None else []):
         where = f"{source}: faults[{i}]"
-        if not isinstance(f, dict) or not {"kind", "channel", "t"} <= set(f):
-            raise ScenarioError(f"{where}: needs kind, channel, t (and value)")
-        if f["kind"] not in FAULT_KINDS:
-            raise ScenarioError(f"{where}: unknown kind {f['kind']!r}; expected one of {', '.join(FAULT_KINDS)}")
-        if f["channel"] not in (1, 2, 3, 4):
-            raise ScenarioError(f"{where}: channel must be 1..4, got {f['channel']!r}")
+        if not isinstance(f, dict):
+            raise ScenarioError(f"{where}: expected a mapping {{kind, channel, value, t}}, got {f!r}")
+        _keys(where, f, FAULT_KEYS, ("kind", "channel", "t"))
+        kind = f["kind"]
+        if not isinstance(kind, str) or kind not in FAULT_KINDS:
+            raise ScenarioError(f"{where}: unknown kind {kind!r}; expected one of {', '.join(FAULT_KINDS)}")
+        channel = f["channel"]
+        if isinstance(channel, bool) or not isinstance(channel, int) or channel not in (1, 2, 3, 4):
+            raise ScenarioError(f"{where}: channel must be 1, 2, 3 or 4, got {channel!r}")
+        low, high = FAULT_VALUE_RANGE.get(kind, (None, None))
+        value = _num(f"{where}: value", f.get("value", 0.0), low=low, high=high)
+        t = _num(f"{where}: t", f["t"], low=0.0, high=duration, unit=" s")
         t_end = f.get("t_end")
-        faults.append(FaultSpec(f["kind"], int(f["channel"]), _num(f"{where}: value", f.get("value", 0.0)),
-                                _num(f"{where}: t", f["t"]), None if t_end is None else _num(f"{where}: t_end", t_end)))
-    ev = data.get("evaluation", [0.0, duration])
-    if not isinstance(ev, list) or len(ev) != 2:
-        raise ScenarioError(f"{source}: evaluation must be [start, end] in s")
-    ev = (_num(f"{source}: evaluation", ev[0]), _num(f"{source}: evaluation", ev[1]))
+        if t_end is not None:
+            t_end = _num(f"{where}: t_end", t_end)
+            if t_end <= t:
+                raise ScenarioError(f"{where}: t_end {t_end:g} s must be after t {t:g} s")
+        faults.append(FaultSpec(kind, channel, value, t, t_end))
+    ev = _list(f"{source}: evaluation", data.get("evaluation", [0.0, duration]), 2, "times [start_s, end_s]")
+    ev = (_num(f"{source}: evaluation start", ev[0]), _num(f"{source}: evaluation end", ev[1]))
     if not 0 <= ev[0] < ev[1] <= duration:
-        raise ScenarioError(f"{source}: evaluation window {list(ev)} must lie inside [0, duration]")
-    scenario = Scenario(str(data["name"]), str(data.get("description", "")), initial, tuple(segments),
-                        duration, ev, tuple(faults))
+        raise ScenarioError(f"{source}: evaluation window {list(ev)} must lie inside [0, duration = {duration:g}] s "
+                            f"with start < end")
+    scenario = Scenario(name, description, initial, tuple(segments), duration, ev, tuple(faults))
     try:
         scenario.trajectory()
     except ValueError as exc:
@@ -141,10 +188,12 @@ def parse(data, source: str = "<scenario>") -> Scenario:
 
 
 def load(name_or_path: str) -> Scenario:
-    """A scenario by name (shipped) or by path to a YAML file."""
-    path = Path(name_or_path)
-    if not path.suffix:
-        path = scenario_dir() / f"{name_or_path}.yaml"
+    """A scenario by name (shipped: `available()`) or by path to a YAML file (a name with a suffix or a '/')."""
+    text = str(name_or_path)
+    path = Path(text)
+    if not path.suffix and "/" not in text:
+        path = scenario_dir() / f"{text}.yaml"
         if not path.exists():
-            raise ScenarioError(f"unknown experiment {name_or_path!r}; available: {', '.join(available())}")
+            raise ScenarioError(f"unknown experiment {text!r}; available: {', '.join(available())} "
+                                f"(or the path of a scenario YAML file)")
     return parse(read_yaml(path, "scenario file", ScenarioError), str(path))

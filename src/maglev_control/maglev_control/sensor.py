@@ -1,7 +1,9 @@
 """Sensor conditioning: raw gap readings -> controlled outputs y and air gaps h.
 
-Per block of M raw samples of the four sensors: range and NaN checks (an
-invalid sample is replaced by the sensor's last valid value and counted), the
+Per block of M raw samples of the four sensors: range, NaN/Inf and frozen-value
+checks (an invalid sample is replaced by the sensor's last valid value and
+counted; a used sensor invalid for ``hold_limit`` samples is replaced by the
+fourth, redundant sensor (Remark 2), or the block is flagged invalid), the
 notch filter at the plate's bending mode (Sec. 4.2, Fig. 10), the selection of
 three sensors (Remark 2) and the plane geometry (3): the outputs are the plane
 evaluated at sensors 1, 2, 3 (y, the controlled outputs) and at the four
@@ -40,6 +42,8 @@ class SensorConfig:
     y_min: float = -0.5e-3  #: smallest plausible reading, m
     y_max: float = 7.0e-3  #: largest plausible reading, m
     hold_limit: int = 64  #: consecutive invalid samples of a used sensor before the block is invalid
+    frozen_limit: int = 320  #: samples a reading may stay bit-identical before it counts as frozen; 0: off
+    redundancy: bool = True  #: a failed used sensor is replaced by the fourth one (Remark 2)
 
 
 @dataclass
@@ -60,12 +64,14 @@ class SensorConditioning:
         self.config = config or SensorConfig()
         self.plate = plate or PlateModel()
         self.fs = float(fs)
-        self._Y, self._H = plane_maps(self.plate, self.config.sensors)
-        self._used = np.array([s - 1 for s in self.config.sensors])
+        self._select(self.config.sensors)
+        self.note = ""  #: the last change of the sensor selection, if any
         self._notch = notch(self.config.notch_frequency, self.config.notch_q, self.fs, channels=4) \
             if self.config.notch_enabled else None
         self._last = np.full(4, np.nan)
         self._bad_run = np.zeros(4, dtype=int)
+        self._same_run = np.zeros(4, dtype=int)  # samples each reading has not changed
+        self._last_raw = np.full(4, np.nan)
         self.started = False
 
     def reset(self, raw0) -> None:
@@ -74,23 +80,41 @@ class SensorConditioning:
         self.started = True
         self._last = raw0.copy()
         self._bad_run[:] = 0
+        self._same_run[:] = 0
         if self._notch is not None:
             self._notch.reset(raw0.reshape(4, 1))
+
+    def _select(self, sensors) -> None:
+        self.sensors = tuple(sensors)
+        self._Y, self._H = plane_maps(self.plate, self.sensors)
+        self._used = np.array([s - 1 for s in self.sensors])
+
+    def _frozen(self, raw: np.ndarray) -> np.ndarray:
+        """(4,) bool: the sensor's reading has not changed for frozen_limit samples while another
+        sensor's has (a still plate with noise-free sensors freezes all four: that is no fault)."""
+        prev = np.vstack([self._last_raw[None], raw])
+        same = prev[1:] == prev[:-1]  # (M, 4); NaN != NaN: a NaN sensor is caught by the range test
+        changed = ~same
+        M = raw.shape[0]
+        last_change = np.where(changed.any(axis=0), M - 1 - np.argmax(changed[::-1], axis=0), -1)
+        self._same_run = np.where(last_change < 0, self._same_run + M, M - 1 - last_change)
+        self._last_raw = raw[-1].copy()
+        limit = self.config.frozen_limit
+        if limit <= 0:
+            return np.zeros(4, dtype=bool)
+        frozen = self._same_run >= limit
+        return frozen if not frozen.all() else np.zeros(4, dtype=bool)
 
     def process_block(self, raw) -> Conditioned:
         """Condition raw readings (M, 4) in m; the first block also sets the filters' initial state."""
         raw = np.array(raw, dtype=float)
-        if not self.started:
-            self.reset(np.where(np.isfinite(raw[0]), raw[0], self.config.y_max))
         cfg = self.config
-        if raw.size and cfg.y_min <= raw.min() and raw.max() <= cfg.y_max:  # all valid (NaN fails the tests)
-            self._last = raw[-1].copy()
-            self._bad_run[:] = 0
-            filtered = raw if self._notch is None else self._notch.process_block(raw[:, :, None])[:, :, 0]
-            sel = filtered[:, self._used]
-            return Conditioned(y=sel @ self._Y.T, h=sel @ self._H.T, invalid=np.zeros(raw.shape[1], dtype=int),
-                               valid=True)
-        bad = ~np.isfinite(raw) | (raw < cfg.y_min) | (raw > cfg.y_max)
+        if not self.started:
+            self.reset(np.where(np.isfinite(raw[0]), raw[0], cfg.y_max))
+            self._last_raw = raw[0].copy()
+        bad = ~((raw >= cfg.y_min) & (raw <= cfg.y_max))  # NaN and Inf fail the test too
+        frozen = self._frozen(raw)
+        bad[:, frozen] = True
         invalid = bad.sum(axis=0)
         if bad.any():
             for n in range(raw.shape[0]):  # hold the last valid value
@@ -104,9 +128,17 @@ class SensorConditioning:
         reason = ""
         valid = True
         stuck = self._bad_run[self._used] >= cfg.hold_limit
-        if np.any(stuck) or np.any(~np.isfinite(self._last[self._used])):
-            valid = False
-            reason = "sensor(s) " + ", ".join(str(s) for s, x in zip(cfg.sensors, stuck) if x) + " invalid"
+        if np.any(stuck):
+            spare = [s for s in range(1, 5) if s not in self.sensors and self._bad_run[s - 1] == 0]
+            failed = [s for s, x in zip(self.sensors, stuck) if x]
+            what = ", ".join(f"{s} ({'frozen' if frozen[s - 1] else 'NaN, Inf or out of range'})" for s in failed)
+            if cfg.redundancy and len(failed) == 1 and spare:
+                self._select(sorted(set(self.sensors) - set(failed) | {spare[0]}))  # Remark 2
+                self.note = f"sensor {what} invalid: switched to sensors {', '.join(map(str, self.sensors))}"
+                reason = self.note
+            else:
+                valid = False
+                reason = f"sensor(s) {what} invalid"
         filtered = raw if self._notch is None else self._notch.process_block(raw[:, :, None])[:, :, 0]
         sel = filtered[:, self._used]
         return Conditioned(y=sel @ self._Y.T, h=sel @ self._H.T, invalid=invalid, valid=valid, reason=reason)

@@ -16,6 +16,7 @@ topic                            type                            content
 /maglev/allocator/currents       sensor_msgs/JointState          commanded i1..i4, saturation, applied inputs
 /maglev/plate/state              sensor_msgs/JointState          truth: coil currents and air gaps
 /maglev/plate/faults             std_msgs/String (latched)       active and scheduled faults, JSON
+/maglev/plate/driver             std_msgs/String (latched)       current driver: armed, ramping or disarmed
 /diagnostics                     diagnostic_msgs/DiagnosticArray health of every node
 ===============================  ==============================  ===========================================
 
@@ -56,10 +57,13 @@ DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
 
 # services of plate_sim (std_srvs/Trigger; their settings are parameters faults.<kind>.*)
-FAULT_KINDS = ("current_additive", "current_multiplicative", "sensor_step", "magnet_loss")
+FAULT_KINDS = ("current_additive", "current_multiplicative", "sensor_step", "magnet_loss",
+               "sensor_nan", "sensor_inf", "sensor_frozen", "sensor_value")
 INJECT_SERVICE = {k: f"{NAMESPACE}/{PLATE_NODE}/inject_{k}" for k in FAULT_KINDS}
 CLEAR_FAULTS = f"{NAMESPACE}/{PLATE_NODE}/clear_faults"
 REARM = f"{NAMESPACE}/{PLATE_NODE}/rearm"
+#: std_msgs/String (latched): the current driver's state, "armed" | "ramping: why" | "disarmed: why"
+DRIVER = f"{NAMESPACE}/plate/driver"
 
 # channel names of the messages
 RAW_NAMES = ("s1", "s2", "s3", "s4")

@@ -10,11 +10,24 @@ callbacks in rclpy's order:
 3. on-set: the node's ``validate(candidate)`` sees the full candidate set
    (current values with the changes applied) and returns None or a reason;
    a reason rejects the whole request and nothing changes;
-4. post-set: the node's ``apply(candidate, changed)`` takes the new values.
+4. still on-set, as the last step: the node's ``apply(candidate, changed)``
+   takes the new values. If it raises, the request is rejected with the
+   exception's message, the node attributes apply rebound are restored and
+   rclpy stores nothing: a value the node cannot take (a differentiator
+   window longer than the estimator's history, say) is refused, never half
+   applied, and never ends the node (an exception in a parameter callback
+   would end the process). rclpy stores the values right after the on-set
+   callbacks succeed. It calls the newest callback first: one a node adds
+   after :func:`declare` runs before this one; the only one added before it
+   is rclpy's own use_sim_time handler, which refuses nothing that passed the
+   type check. ``apply`` must take every value or raise before changing
+   anything outside the node's attributes; it sees the old values through
+   ``node.get_parameter`` (use ``candidate``).
 """
 from __future__ import annotations
 
 import math
+import traceback
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
@@ -53,6 +66,7 @@ class Param:
         text = self.description
         if self.choices:
             text += f" One of: {', '.join(self.choices)}."
+            desc.additional_constraints = f"one of: {', '.join(self.choices)}"
         desc.description = text
         if self.range is not None and self.type == ParameterType.PARAMETER_DOUBLE:
             desc.floating_point_range = [FloatingPointRange(from_value=float(self.range[0]),
@@ -119,18 +133,23 @@ def declare(node, params: Sequence[Param], overrides: Mapping[str, Any] | None =
         if validate is not None and changed:
             try:
                 reason = validate(candidate)
-            except (ValueError, TypeError) as exc:
-                reason = str(exc)
+            except Exception as exc:  # noqa: BLE001 - an exception here would end the node
+                reason = _reason(node, "validating", exc)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
+        if apply is not None and changed:
+            saved = dict(vars(node))
+            try:
+                apply(candidate, changed)
+            except Exception as exc:  # noqa: BLE001 - refuse the request, keep the node alive
+                now = vars(node)
+                for k in [k for k in now if k not in saved]:
+                    del now[k]
+                for k, v in saved.items():
+                    if now.get(k) is not v:
+                        now[k] = v
+                return SetParametersResult(successful=False, reason=_reason(node, "applying", exc))
         return SetParametersResult(successful=True)
-
-    def post_set(parameters):
-        if apply is None:
-            return
-        names = {p.name for p in parameters if p.name in by_name}
-        if names:
-            apply(values(node, params), names)
 
     node.add_pre_set_parameters_callback(pre_set)
     # A parameters file or `-p name:=5000` gives an INTEGER for a DOUBLE parameter; rclpy would
@@ -165,8 +184,21 @@ def declare(node, params: Sequence[Param], overrides: Mapping[str, Any] | None =
         if reason:
             raise ValueError(f"parameter file: {reason}")
     node.add_on_set_parameters_callback(on_set)
-    node.add_post_set_parameters_callback(post_set)
     return current
+
+
+#: Exceptions a stage raises for values it cannot take: their message is the reason.
+_EXPECTED = (ValueError, TypeError, ArithmeticError)
+
+
+def _reason(node, stage: str, exc: Exception) -> str:
+    """The rejection reason for an exception of validate/apply (unexpected ones are logged with their traceback)."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    if isinstance(exc, _EXPECTED):
+        return text
+    node.get_logger().error(f"unexpected error while {stage} parameters (request refused):\n"
+                            + "".join(traceback.format_exception(exc)))
+    return f"{type(exc).__name__} while {stage} the new values: {text}"
 
 
 def values(node, params: Sequence[Param]) -> dict:

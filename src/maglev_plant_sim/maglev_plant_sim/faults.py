@@ -10,9 +10,17 @@ theta(t, tau) = 1 for t >= tau, and optionally switched off again at ``t_end``
     i_j -> (1 + value) i_j (value = K-bar_i, -). Paper: 0.4 on magnet 1.
 ``sensor_step``
     y_j -> y_j + value (m) on the raw reading. Paper: K_y = 0.2e-3 m on sensor 1.
+``sensor_nan`` / ``sensor_inf``
+    y_j -> NaN / +Inf (a broken cable, an overflowing converter); ``value`` is ignored.
+``sensor_frozen``
+    y_j holds the reading of the fault's first sample (a stuck converter); ``value`` is ignored.
+``sensor_value``
+    y_j -> value (m), e.g. outside the sensor's range.
 ``magnet_loss``
     i_j = 0 (coil open); ``value`` is ignored. Dominates every other current
     fault on the same magnet.
+
+Bad-data faults (NaN, Inf, frozen, out of range) exercise the sensor node's checks (issue 6).
 
 Current faults act on the actual coil current (after the current-loop lag);
 the result is limited to [i_min, i_max] (0..8 A). Several current faults on one
@@ -32,13 +40,14 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
+from maglev_msgs_py.contract import FAULT_KINDS
 
-#: Allowed fault kinds.
-KINDS = ("current_additive", "current_multiplicative", "sensor_step", "magnet_loss")
+#: Allowed fault kinds (the contract's list: one place).
+KINDS = FAULT_KINDS
 #: Kinds acting on the coil currents.
 CURRENT_KINDS = ("current_additive", "current_multiplicative", "magnet_loss")
 #: Kinds acting on the sensor readings.
-SENSOR_KINDS = ("sensor_step",)
+SENSOR_KINDS = ("sensor_step", "sensor_nan", "sensor_inf", "sensor_frozen", "sensor_value")
 #: Time tolerance of the activation test, s.
 T_EPS = 1e-9
 
@@ -114,6 +123,7 @@ class FaultSchedule:
         self.i_max = float(i_max)
         self._faults: dict[int, Fault] = {}
         self._next_id = 1
+        self._frozen: dict[int, float] = {}  # sensor_frozen: fault id -> the held reading, m
         self.version = 0  #: incremented on every change (cache key for users)
 
     # --- editing -----------------------------------------------------------------
@@ -133,6 +143,7 @@ class FaultSchedule:
     def remove(self, fault_id: int) -> bool:
         """Remove the fault with id ``fault_id``; True if it existed."""
         found = self._faults.pop(fault_id, None) is not None
+        self._frozen.pop(fault_id, None)
         if found:
             self.version += 1
         return found
@@ -150,6 +161,7 @@ class FaultSchedule:
                 if (kind is None or f.kind == kind) and (channel is None or f.channel == channel)]
         for fid in drop:
             del self._faults[fid]
+            self._frozen.pop(fid, None)
         if drop:
             self.version += 1
         return len(drop)
@@ -206,15 +218,6 @@ class FaultSchedule:
         b = np.where(dead, 0.0, b)
         return a, b
 
-    def sensor_offset(self, t) -> np.ndarray:
-        """Additive sensor offsets at time(s) t, shape t.shape + (4,), m."""
-        t = np.asarray(t, dtype=float)
-        off = np.zeros(t.shape + (4,))
-        for f in self._faults.values():
-            if f.kind in SENSOR_KINDS:
-                off[..., f.channel - 1] += np.where(f.mask(t), f.value, 0.0)
-        return off
-
     def apply_current(self, t, i) -> np.ndarray:
         """Actual coil currents i (4,) at time t -> faulty currents, limited to [i_min, i_max]."""
         i = np.asarray(i, dtype=float)
@@ -222,6 +225,31 @@ class FaultSchedule:
         return np.clip(a * i + b, self.i_min, self.i_max)
 
     def apply_sensor(self, t, y) -> np.ndarray:
-        """Raw readings y ((4,) at scalar t, or (M, 4) at t of shape (M,)) -> faulty readings."""
-        y = np.asarray(y, dtype=float)
-        return y + self.sensor_offset(t)
+        """Raw readings y ((4,) at scalar t, or (M, 4) at t of shape (M,)) -> faulty readings, m.
+
+        Faults act in the order added: steps add, NaN/Inf/value replace, a frozen sensor holds
+        the reading of its first active sample (kept here, across blocks)."""
+        y = np.array(y, dtype=float)
+        t = np.asarray(t, dtype=float)
+        for fid, f in self._faults.items():
+            if f.kind not in SENSOR_KINDS:
+                continue
+            on = f.mask(t)
+            if not np.any(on):
+                continue
+            j = f.channel - 1
+            col = y[..., j]
+            if f.kind == "sensor_step":
+                y[..., j] = np.where(on, col + f.value, col)
+            elif f.kind == "sensor_nan":
+                y[..., j] = np.where(on, np.nan, col)
+            elif f.kind == "sensor_inf":
+                y[..., j] = np.where(on, np.inf, col)
+            elif f.kind == "sensor_value":
+                y[..., j] = np.where(on, f.value, col)
+            else:  # sensor_frozen
+                if fid not in self._frozen:
+                    first = int(np.argmax(np.atleast_1d(on)))
+                    self._frozen[fid] = float(np.atleast_1d(col)[first])
+                y[..., j] = np.where(on, self._frozen[fid], col)
+        return y

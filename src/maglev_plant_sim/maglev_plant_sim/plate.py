@@ -325,7 +325,7 @@ class Plate:
         if tp.quant > 0.0:
             Y = tp.quant * np.rint(Y * (1.0 / tp.quant))
         if faults._faults and faults.has_sensor_faults:
-            Y += faults.sensor_offset((n0 + np.arange(M)) / self.fs)
+            Y = faults.apply_sensor((n0 + np.arange(M)) / self.fs, Y)
         return Y
 
     def _integrate(self, nsamp: int, ic: tuple, aff: tuple, H: list) -> None:

@@ -63,6 +63,7 @@ from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Diagnostics, run, wall_timer
 from maglev_msgs_py.parameters import Param, declare
 
+from .driver import ARMED, CurrentDriver, DriverConfig
 from .factory import make_plate
 from .faults import T_EPS, Fault
 from .truth import TruthParameters
@@ -73,8 +74,10 @@ MODES = ("lockstep", "realtime")
 DATA_PATH = (contract.RAW, contract.CONDITIONED, contract.ESTIMATES, contract.COMMAND, contract.CURRENTS)
 #: Wall seconds between "graph connected" and block 0 (discovery of the matching endpoints).
 SETTLE_S = 0.5
-#: Lockstep timeouts in a row after which the node stops stepping.
+#: Lockstep timeouts in a row after which the driver trips and the plate lands.
 MAX_TIMEOUTS = 10
+#: Sim seconds the plate keeps stepping after a lockstep trip once the ramp is done (it falls and settles).
+LAND_S = 0.3
 #: Wall seconds a WARN/ERROR event stays visible on /diagnostics.
 HOLD_S = 2.5
 
@@ -119,12 +122,22 @@ FAULT_SPEC = {
     "current_multiplicative": (0.4, "-", (-1.0, 10.0), "magnet"),
     "sensor_step": (0.2e-3, "m", (-0.01, 0.01), "sensor"),
     "magnet_loss": (0.0, "-", (-1e9, 1e9), "magnet"),
+    "sensor_nan": (0.0, "-", (-1e9, 1e9), "sensor"),
+    "sensor_inf": (0.0, "-", (-1e9, 1e9), "sensor"),
+    "sensor_frozen": (0.0, "-", (-1e9, 1e9), "sensor"),
+    "sensor_value": (20e-3, "m", (-1.0, 1.0), "sensor"),
 }
+#: Kinds whose value is ignored.
+NO_VALUE = ("magnet_loss", "sensor_nan", "sensor_inf", "sensor_frozen")
 _VALUE_DOC = {
     "current_additive": "Current offset K_i added to the actual coil current, A (paper: 0.4 A).",
     "current_multiplicative": "Relative current gain error K-bar_i, - (i -> (1 + value) i; paper: 0.4).",
     "sensor_step": "Step K_y added to the raw reading, m (paper: 0.2e-3 m).",
     "magnet_loss": "Ignored (the coil is open, its current is 0).",
+    "sensor_nan": "Ignored (the reading is NaN).",
+    "sensor_inf": "Ignored (the reading is +Inf).",
+    "sensor_frozen": "Ignored (the reading holds its value at the fault's first sample).",
+    "sensor_value": "The reading while the fault is active, m (default 20 mm: out of range).",
 }
 
 
@@ -172,6 +185,11 @@ PARAMS = [
           "a recorder's receive times, may lag a block's stamp by up to N blocks.", (1, 1000)),
     Param("lockstep_timeout", 2.0, "Wall seconds to wait for the command answering a block before it is "
           "republished (lockstep).", (0.01, 3600.0)),
+    Param("driver.timeout", DriverConfig.timeout, "Current driver watchdog: sim seconds without a current "
+          "command (real-time mode) before the currents ramp to zero, s. In lockstep the driver trips after "
+          "10 lockstep timeouts instead.", (0.001, 10.0)),
+    Param("driver.ramp_time", DriverConfig.ramp_time, "Current driver: time of the linear ramp from the last "
+          "command to zero current once it trips, sim s. Re-arm with the ~/rearm service.", (0.001, 10.0)),
 ] + _truth_params() + _fault_params()
 
 _DOUBLE_NAMES = {p.name for p in PARAMS if p.type == Parameter.Type.DOUBLE.value}
@@ -210,6 +228,8 @@ class PlateSimNode(Node):
         self.fs, self.M = sampling(p)
         self.mode = p["mode"]
         self.plate = make_plate(p)
+        self.driver = CurrentDriver(DriverConfig(p["driver.timeout"], p["driver.ramp_time"]))
+        self._driver_shown = None
         self.period_ns = sample_ns(self.M, self.fs)
         log = self.get_logger()
 
@@ -258,6 +278,9 @@ class PlateSimNode(Node):
                                 lambda req, res, k=kind: self._inject(k, res))
         self.create_service(Trigger, contract.CLEAR_FAULTS, self._clear)
         self.create_service(Trigger, "~/start", self._start_srv)
+        self.create_service(Trigger, contract.REARM, self._rearm_srv)
+        self.driver_pub = self.create_publisher(String, contract.DRIVER, qos.LATCHED)
+        self._show_driver()
         self.diag = Diagnostics(self, self._status)
         self.start_timer = wall_timer(self, 0.05, self._start_tick)
         self.watchdog = None
@@ -286,11 +309,14 @@ class PlateSimNode(Node):
     @staticmethod
     def _validate(p: dict):
         sampling(p)
+        DriverConfig(p["driver.timeout"], p["driver.ramp_time"])
         TruthParameters.from_dict({k[len("truth."):]: v for k, v in p.items() if k.startswith("truth.")})
         return None
 
     def _apply(self, p: dict, changed: set):
         self.params = p
+        if changed & {"driver.timeout", "driver.ramp_time"}:
+            self.driver.config = DriverConfig(p["driver.timeout"], p["driver.ramp_time"])
         if "lockstep_timeout" in changed and self.mode == "lockstep":
             self._make_watchdog()
         if "autostart" in changed and p["autostart"] and self.state == "idle":
@@ -387,7 +413,7 @@ class PlateSimNode(Node):
         plate = self.plate
         sim_ns = sample_ns(plate.n + self.M - 1, self.fs)  # the newest sample of the block to compute
         stamp = sim_ns if self.mode == "lockstep" else self.start_wall_ns + sim_ns
-        raw = plate.step_block(self.cmd, self.M)
+        raw = plate.step_block(self.driver.output(plate.t), self.M)
         self.steps += 1
         # the block first: it is what the next node waits for; /clock and the truth follow
         raw_msg = self.raw_codec.encode(stamp, raw)
@@ -407,6 +433,8 @@ class PlateSimNode(Node):
             self.sent_at = time.monotonic()
         if len(plate.faults) or self._faults_key:
             self._publish_faults()
+        if self.driver.state != self._driver_shown:
+            self._show_driver()
 
     def _republish(self) -> None:
         clock, raw_msg, state_msg = self._last_msgs
@@ -447,6 +475,9 @@ class PlateSimNode(Node):
             self._realtime_command(stamp, cur)
 
     def _lockstep_command(self, stamp: int, cur: np.ndarray) -> None:
+        if self.state == "disarmed":  # answers to the landing blocks, or a peer that came back: not applied
+            self.driver.ignored += 1
+            return
         pending, last = self.pending, self.last_stamp
         if pending is not None and stamp == pending:
             pass  # the answer to the pending block
@@ -466,6 +497,7 @@ class PlateSimNode(Node):
         self.pending = None
         self.timeouts_in_row = 0
         self.cmd = cur
+        self.driver.command(cur, self.plate.t)
         if self.state != "running":
             return
         if self._stop_reached():
@@ -491,15 +523,53 @@ class PlateSimNode(Node):
         self.timeouts_in_row += 1
         t = _fmt_t(self.pending)
         if self.timeouts_in_row >= MAX_TIMEOUTS:
-            self.state = "stopped"
-            self._stop_line = (f"no current command for block t={t} s after {MAX_TIMEOUTS} timeouts of "
-                               f"{timeout} s in a row; stopped stepping (node stays alive)")
-            self.get_logger().error(self._stop_line)
-            self._report("error", self._stop_line, publish=True)
+            self._land(f"no current command for block t={t} s after {MAX_TIMEOUTS} timeouts of {timeout} s "
+                       "in a row")
             return
         self._report("error", f"no current command for block t={t} s after {timeout} s; republishing "
                      f"(timeout {self.timeouts_in_row} of {MAX_TIMEOUTS} in a row)", publish=True, log=True)
         self._republish()
+
+    def _land(self, why: str) -> None:
+        """Lockstep, dead peer: trip the driver and step on without waiting (sim time) while the
+        currents ramp to zero and the plate falls onto its screws; then wait for ~/rearm."""
+        self.driver.trip(self.plate.t, why)
+        self.pending = None
+        t_end = self.plate.t + self.driver.config.ramp_time + LAND_S
+        while self.plate.t < t_end:
+            self._step_and_publish()
+        self.pending = None
+        self.state = "disarmed"
+        self._stop_line = (f"{why}: current driver tripped, plate landed at t={_fmt_t(self.last_sim_ns)} s "
+                           f"(gaps {', '.join(f'{g * 1e3:.2f}' for g in self.plate.gaps)} mm); call "
+                           f"{contract.REARM} to step on")
+        self.get_logger().error(self._stop_line)
+        self._report("error", self._stop_line, publish=True)
+        self._show_driver()
+
+    def _show_driver(self) -> None:
+        self._driver_shown = self.driver.state
+        self.driver_pub.publish(String(data=self.driver.status()))
+        if self.driver.state != ARMED:
+            self.get_logger().error(f"current driver {self.driver.status()}")
+
+    def _rearm_srv(self, request, response):
+        was = self.driver.state
+        if was == ARMED and self.state != "disarmed":
+            response.success, response.message = True, "driver already armed"
+            return response
+        response.message = self.driver.rearm(self.plate.t)
+        response.success = True
+        self._stop_line = ""
+        self._events.clear()
+        self._show_driver()
+        if self.state == "disarmed":  # lockstep: step on, waiting for each command again
+            self.timeouts_in_row = 0
+            self.state = "running"
+            self._step_and_publish()
+            response.message += f"; stepping in lockstep from t={_fmt_t(self.last_sim_ns)} s"
+        self.get_logger().info(f"rearm service: {response.message}")
+        return response
 
     # -------------------------------------------------------------- realtime
     def _rt_tick(self) -> None:
@@ -510,7 +580,7 @@ class PlateSimNode(Node):
         if self._tick_prev is not None:
             late = now - self._tick_prev - period
             self._late_max = max(self._late_max, late)
-            if not self.answered:
+            if not self.answered and self.driver.state == ARMED:
                 self.misses += 1
         self._tick_prev = now
         if self._stop_reached():
@@ -533,6 +603,7 @@ class PlateSimNode(Node):
                          f"t={_fmt_t(self.last_applied)} s); ignored")
             return
         self.cmd = cur
+        self.driver.command(cur, self.plate.t)
         self.last_applied = stamp
         if stamp == self.last_stamp:
             self.answered = True
@@ -561,7 +632,7 @@ class PlateSimNode(Node):
             return response
         fid = self.plate.faults.add(fault)
         n_first = self._first_sample(t_start)
-        what_s = "value ignored, coil open" if kind == "magnet_loss" else f"value {value:g} {unit}"
+        what_s = _VALUE_DOC[kind].lower().rstrip(".") if kind in NO_VALUE else f"value {value:g} {unit}"
         until = f" until t={_fmt_t(t_end, False)} s (exclusive)" if t_end is not None else " until cleared"
         response.success = True
         response.message = (f"scheduled fault #{fid}: {kind} on {what} {channel} ({what_s}) from t="
@@ -661,7 +732,9 @@ class PlateSimNode(Node):
                   "miss_ratio": f"{self.misses / max(1, self.steps - 1):.4f}" if self.mode == "realtime" else "0",
                   "lockstep_timeouts": self.timeouts, "rejected_commands": rejected,
                   "invalid_commands": self.invalid, "late_commands": self.late, "future_commands": self.future,
-                  "active_faults": active, "scheduled_faults": len(lst) - active}
+                  "active_faults": active, "scheduled_faults": len(lst) - active,
+                  "driver": self.driver.state, "driver_trips": self.driver.trips,
+                  "commands_ignored_disarmed": self.driver.ignored}
         if self.mode == "realtime":
             values.update({"timer_late_max_ms": f"{self._late_max * 1e3:.3f}",
                            "lag_ms": f"{self._lag * 1e3:.3f}", "lag_max_ms": f"{self._lag_max * 1e3:.3f}"})
@@ -676,8 +749,10 @@ class PlateSimNode(Node):
             ev = self._events.get(lv)
             if ev is not None and now - ev[0] <= HOLD_S:
                 level, message = lv, ev[1]
-        if self.state == "stopped":
+        if self.state in ("stopped", "disarmed"):
             level, message = "error", self._stop_line
+        elif self.driver.state != ARMED:
+            level, message = "error", f"current driver {self.driver.status()}"
         return [convert.diagnostic_status("maglev/plate_sim", level, message, values)]
 
     def _state_message(self) -> str:

@@ -84,10 +84,11 @@ class AllocatorNode(Node):
 
     def _command(self, stamp: int, kind: str, values: np.ndarray, h: np.ndarray) -> None:
         if not self.check.accept(stamp):
+            self.check.resend(stamp, self.pub)
             return
         alloc = self.stage.step(kind, values, h)
         # contract.CURRENTS_SPEC order: i, saturated, applied_v, applied_F, applied_u, applied_i
-        self.pub.publish(self.out_codec.encode(stamp, np.concatenate(
+        self.check.publish(stamp, self.pub, self.out_codec.encode(stamp, np.concatenate(
             [alloc.currents, alloc.saturated.astype(float), alloc.applied.reshape(-1)])))
         self.steps += 1
         self.saturated_steps += alloc.saturated

@@ -14,13 +14,34 @@ def sampling_params() -> list[Param]:
 
 
 class StreamCheck:
-    """Detects lost, repeated and reordered blocks from their stamps (exactly M / f_s apart)."""
+    """Detects lost, repeated and reordered blocks from their stamps (exactly M / f_s apart).
+
+    It also keeps the node's answer to the newest block (`sent`): in lockstep the plate
+    republishes a block whose command did not come back, and each node that has already
+    answered that block sends its answer again (`resend`), so a message lost anywhere on
+    the path is recovered by the first node that did not see it.
+    """
 
     def __init__(self, fs: float, M: int):
         self.period = int(round(M * NS_PER_S / fs))
         self.last = None
-        self.lost = self.repeated = self.reordered = 0
+        self.lost = self.repeated = self.reordered = self.resent = 0
         self.last_problem = ""
+        self._answer = None  # (stamp, message) last published
+
+    def publish(self, stamp: int, publisher, message) -> None:
+        """Publish the answer to block `stamp` and remember it."""
+        publisher.publish(message)
+        self._answer = (stamp, message)
+
+    def resend(self, stamp: int, publisher) -> bool:
+        """A repeat of block `stamp`: publish its answer again if this node has one (True)."""
+        if self._answer is None or self._answer[0] != stamp:
+            return False
+        publisher.publish(self._answer[1])
+        self.resent += 1
+        self.last_problem = f"repeated block t={stamp * 1e-9:.6f} s: answer sent again"
+        return True
 
     def accept(self, stamp: int) -> bool:
         """True if the block is new and should be processed; counts what is wrong otherwise."""
@@ -45,4 +66,5 @@ class StreamCheck:
         return True
 
     def values(self) -> dict:
-        return {"lost_blocks": self.lost, "repeated_blocks": self.repeated, "reordered_blocks": self.reordered}
+        return {"lost_blocks": self.lost, "repeated_blocks": self.repeated, "reordered_blocks": self.reordered,
+                "answers_resent": self.resent}

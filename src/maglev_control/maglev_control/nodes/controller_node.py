@@ -65,12 +65,25 @@ class ControllerNode(Node):
         self.law_pub = self.create_publisher(String, contract.ACTIVE_LAW, qos.LATCHED)
         self.create_subscription(JointState, contract.ESTIMATES, self._on_estimates_bytes, qos.DATA, raw=True)
         self.create_subscription(JointTrajectory, contract.REFERENCE, self._on_reference, qos.REFERENCE)
+        self.create_subscription(String, contract.DRIVER, self._on_driver, qos.LATCHED)
+        self.driver_state = "armed"
+        self.y_last = np.full(3, REST_GAP)
         self.diag = Diagnostics(self, self._status)
         self._show_law(self.stage.law)
 
-    def _liftoff(self) -> Trajectory:
+    def _liftoff(self, y0=(REST_GAP,) * 3, t0: float = 0.0) -> Trajectory:
+        """The default reference: from gaps y0 (m) at t0 (s) to hover_gap in liftoff_time."""
         p = self.params
-        return Trajectory.from_segments([REST_GAP] * 3, [[(0.0, p["liftoff_time"], p["hover_gap"])]] * 3)
+        return Trajectory.from_segments(list(y0), [[(t0, t0 + p["liftoff_time"], p["hover_gap"])]] * 3)
+
+    def _on_driver(self, msg: String):
+        """The plate's current driver re-armed after a trip: lift off again from where the plate lies."""
+        state = msg.data.split(":")[0]
+        if state == "armed" and self.driver_state != "armed":
+            self.stage.set_reference(self._liftoff(self.y_last, self.t_last))
+            self.get_logger().info(f"current driver re-armed: lift-off from {np.round(self.y_last * 1e3, 3)} mm "
+                                   f"at t={self.t_last:.3f} s to {self.params['hover_gap'] * 1e3:g} mm")
+        self.driver_state = state
 
     @staticmethod
     def _validate(p: dict):
@@ -137,9 +150,11 @@ class ControllerNode(Node):
 
     def _estimates(self, stamp, y, h, mfc_y, mfc_yd, mfc_ydd, g_s, mbc_y, mbc_yd, mbc_eta, delay, valid):
         if not self.check.accept(stamp):
+            self.check.resend(stamp, self.pub)
             return
         t = stamp * 1e-9
         self.t_last = t
+        self.y_last = y
         ok = bool(valid > 0.5)
         est = Estimates(t=t, y=y, mfc_y=mfc_y, mfc_yd=mfc_yd, mfc_ydd=mfc_ydd, g_s=g_s, mbc_y=mbc_y,
                         mbc_yd=mbc_yd, mbc_eta=mbc_eta, delay=float(delay), valid=ok,
@@ -154,7 +169,7 @@ class ControllerNode(Node):
             data = convert.values_to_msg(stamp, {cmd.kind: cmd.values, "h": h, "y_r": cmd.y_r, "y_hat": cmd.y_hat,
                                                  "e_hat": cmd.e_hat, "f_hat": cmd.f_hat, "law": law,
                                                  "fallback": float(cmd.fallback)})
-        self.pub.publish(data)
+        self.check.publish(stamp, self.pub, data)
         if cmd.fallback:
             self.fallbacks += 1
             self.last_reason = cmd.reason

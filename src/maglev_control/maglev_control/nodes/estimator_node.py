@@ -63,6 +63,7 @@ class EstimatorNode(Node):
         self.first = True
         self.waiting_since = None
         self.pair_timeouts = self.rejected = 0
+        self.currents_lost = False  # pairing timed out and no currents since: do not wait per block
         self.last_error = ""
         # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
         self.cond_codec = cdr.JointStateCodec(contract.CONDITIONED_NAMES, self.M * len(contract.CONDITIONED_NAMES),
@@ -121,6 +122,7 @@ class EstimatorNode(Node):
 
     def _conditioned(self, stamp: int, block: np.ndarray, valid) -> None:
         if not self.check.accept(stamp):
+            self.check.resend(stamp, self.pub)
             self.get_logger().warn(self.check.last_problem, throttle_duration_sec=1.0)
             return
         self.pending.append((stamp, block[:, :3], block[-1, 3:], bool(valid)))
@@ -150,6 +152,7 @@ class EstimatorNode(Node):
             return
         self.applied[stamp] = applied
         self.latest_applied = applied
+        self.currents_lost = False
         self._drain()
 
     def _drain(self, force: bool = False):
@@ -161,11 +164,13 @@ class EstimatorNode(Node):
                 prev = stamp - self.check.period
                 if prev in self.applied:
                     applied = self.applied.pop(prev)
-                elif force:
+                elif force or self.currents_lost:
+                    # waited pair_timeout once: do not wait again for every queued block until currents return
                     applied = self.latest_applied
                     self.pair_timeouts += 1
+                    self.currents_lost = True
                     self.last_error = f"applied inputs for t={prev * 1e-9:.6f} s never arrived; used the latest"
-                    self.get_logger().error(self.last_error)
+                    self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
                 else:
                     if self.waiting_since is None:
                         self.waiting_since = time.monotonic()
@@ -180,7 +185,7 @@ class EstimatorNode(Node):
             # contract.ESTIMATES_SPEC order
             out = np.concatenate([est.y, h, est.mfc_y, est.mfc_yd, est.mfc_ydd, est.g_s.reshape(-1), est.mbc_y,
                                   est.mbc_yd, est.mbc_eta, (est.delay, float(est.valid))])
-            self.pub.publish(self.out_codec.encode(stamp, out))
+            self.check.publish(stamp, self.pub, self.out_codec.encode(stamp, out))
             if len(self.applied) > 4:
                 for old in [s for s in self.applied if s < stamp - 4 * self.check.period]:
                     del self.applied[old]

@@ -25,7 +25,11 @@ PARAMS = sampling_params() + [
     Param("sensors", list(_D.sensors), "The three sensors used for y and h (Remark 2), e.g. [1, 2, 3]."),
     Param("y_min", _D.y_min, "Smallest plausible raw reading, m; below it a sample is invalid.", (-0.01, 0.01)),
     Param("y_max", _D.y_max, "Largest plausible raw reading, m; above it a sample is invalid.", (0.0, 0.02)),
-    Param("hold_limit", _D.hold_limit, "Consecutive invalid samples of a used sensor before the block is invalid.", (1, 100000)),
+    Param("hold_limit", _D.hold_limit, "Consecutive invalid samples of a used sensor before it counts as failed "
+          "(then the redundant sensor takes over, or the block is invalid).", (1, 100000)),
+    Param("frozen_limit", _D.frozen_limit, "Samples a reading may stay bit-identical while another sensor's "
+          "changes before it counts as frozen; 0: no frozen check.", (0, 10000000)),
+    Param("redundancy", _D.redundancy, "Replace a failed used sensor by the fourth one (Remark 2)."),
 ]
 
 
@@ -86,24 +90,29 @@ class SensorNode(Node):
 
     def _process(self, stamp: int, raw: np.ndarray):
         if not self.check.accept(stamp):
+            self.check.resend(stamp, self.pub)
             self.get_logger().warn(self.check.last_problem, throttle_duration_sec=1.0)
             return
         cond = self.stage.process_block(raw)
-        self.pub.publish(self.out_codec.encode(stamp, np.hstack([cond.y, cond.h]), cond.invalid.astype(float),
-                                               (1.0 if cond.valid else 0.0,)))
+        out = self.out_codec.encode(stamp, np.hstack([cond.y, cond.h]), cond.invalid.astype(float),
+                                    (1.0 if cond.valid else 0.0,))
+        self.check.publish(stamp, self.pub, out)
         self.last_raw = raw[-1].copy()
         self.invalid_total += cond.invalid
-        if not cond.valid:
+        if cond.reason:
             self.last_error = cond.reason
+            self.get_logger().error(cond.reason, throttle_duration_sec=1.0)
 
     def _status(self):
         level = "ok"
         msg = "conditioning"
         if self.invalid_total.any() or self.rejected or self.check.lost or self.check.repeated:
             level, msg = "warn", self.last_error or self.check.last_problem or "invalid samples"
+        if self.stage.note:
+            level, msg = "warn", self.stage.note
         values = {**self.check.values(), "rejected_messages": self.rejected,
                   **{f"invalid_samples_s{j + 1}": int(n) for j, n in enumerate(self.invalid_total)},
-                  "sensors": list(self.params["sensors"]), "notch": self.params["notch_enabled"]}
+                  "sensors": list(self.stage.sensors), "notch": self.params["notch_enabled"]}
         return [convert.diagnostic_status("maglev/sensor", level, msg, values)]
 
 

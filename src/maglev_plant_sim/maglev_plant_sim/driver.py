@@ -1,0 +1,89 @@
+"""The current driver's watchdog: when commands stop, ramp the currents to zero and land the plate.
+
+A real test bed's amplifiers do not hold the last current forever when the
+controller dies: the plate would stay lifted without control and, with an
+unstable plant, fly into a magnet. The driver here holds the last command
+while commands are merely late (up to ``timeout``), then ramps the currents
+linearly from their last value to zero over ``ramp_time``, so the plate lands
+on its screws after at most ``timeout + ramp_time`` plus the fall. After a
+ramp the driver stays disarmed (commands are ignored and counted) until
+:meth:`CurrentDriver.rearm`: a controller that comes back must not snap the
+plate up by surprise.
+
+Times are in seconds of whatever clock the caller passes (wall time in
+real-time mode, sim time in lockstep); currents in A.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+ARMED, RAMPING, DISARMED = "armed", "ramping", "disarmed"
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    timeout: float = 0.25  #: s without a command before the ramp starts (this machine stalls for tens of ms)
+    ramp_time: float = 0.2  #: s from the last current to zero
+
+    def __post_init__(self):
+        if not (self.timeout > 0.0 and self.ramp_time > 0.0):
+            raise ValueError(f"driver timeout and ramp_time must be > 0 s, got {self.timeout}, {self.ramp_time}")
+
+
+class CurrentDriver:
+    """Watchdog between the commands and the coils (see the module docstring)."""
+
+    def __init__(self, config: DriverConfig | None = None):
+        self.config = config or DriverConfig()
+        self.state = ARMED
+        self.reason = ""
+        self.last = np.zeros(4)  #: last commanded currents, A
+        self.t_command = None  #: time of the last accepted command
+        self.t_ramp = None  #: time the ramp started
+        self.ignored = 0  #: commands refused while disarmed
+        self.trips = 0  #: ramps started
+
+    def command(self, currents, t: float) -> bool:
+        """A new command at time t; False (and counted) while ramping or disarmed."""
+        if self.state != ARMED:
+            self.ignored += 1
+            return False
+        self.last = np.asarray(currents, dtype=float).copy()
+        self.t_command = t
+        return True
+
+    def trip(self, t: float, reason: str) -> None:
+        """Start the ramp now (also what a timeout does)."""
+        if self.state == ARMED:
+            self.state, self.t_ramp, self.reason = RAMPING, t, reason
+            self.trips += 1
+
+    def output(self, t: float) -> np.ndarray:
+        """The currents to apply at time t, A."""
+        cfg = self.config
+        if self.state == ARMED:
+            if self.t_command is not None and t - self.t_command > cfg.timeout:
+                self.trip(self.t_command + cfg.timeout,
+                          f"no current command for {t - self.t_command:.3f} s (timeout {cfg.timeout} s)")
+            else:
+                return self.last
+        if self.state == RAMPING:
+            k = 1.0 - (t - self.t_ramp) / cfg.ramp_time
+            if k > 0.0:
+                return self.last * k
+            self.state = DISARMED
+        return np.zeros_like(self.last)
+
+    def rearm(self, t: float) -> str:
+        """Accept commands again (from zero current); returns what changed."""
+        before = self.state
+        self.state, self.reason = ARMED, ""
+        self.last = np.zeros_like(self.last)
+        self.t_command = t
+        return f"driver re-armed (was {before})"
+
+    def status(self) -> str:
+        """One line: 'armed', or 'ramping: <reason>', or 'disarmed: <reason>'."""
+        return self.state if self.state == ARMED else f"{self.state}: {self.reason}"
