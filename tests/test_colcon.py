@@ -99,7 +99,8 @@ def test_ament_index_executables_and_data(workspace):
     for spec in read_graph().nodes:  # every node the launchers start, where `ros2 run` looks
         exe = install / spec.package / "lib" / spec.package / spec.executable
         assert exe.is_file() and os.access(exe, os.X_OK), f"{spec.package}/{spec.executable}: no {exe}"
-    assert os.access(install / "maglev_bringup" / "lib" / "maglev_bringup" / "maglev", os.X_OK)
+    for exe in ("maglev", "recorder", "experiment"):  # ros2 run maglev_bringup <exe>
+        assert os.access(install / "maglev_bringup" / "lib" / "maglev_bringup" / exe, os.X_OK), exe
     share = install / "maglev_bringup" / "share" / "maglev_bringup"
     assert (share / "config" / "maglev.yaml").read_text() == \
         (SRC / "maglev_bringup" / "maglev_bringup" / "config" / "maglev.yaml").read_text()

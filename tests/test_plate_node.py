@@ -370,6 +370,10 @@ def test_bad_commands_are_reported_and_ignored(lockstep):
     assert_bit_identical(proc, graph)  # none of the 7 A commands was applied
 
 
+#: The paper's faults (Sec. 4.4) and magnet loss; the bad-data kinds are tested in test_reliability.py.
+PAPER_FAULTS = ("current_additive", "current_multiplicative", "sensor_step", "magnet_loss")
+
+
 def test_faults_inject_and_clear(lockstep):
     proc, graph = lockstep
     t = graph.t
@@ -388,7 +392,7 @@ def test_faults_inject_and_clear(lockstep):
     assert t.set_params(NODE, {"faults.sensor_step.channel": 1, "faults.sensor_step.delay": 0.005})[0]
     n_faults = len(graph.faults)
     messages = {}
-    for kind in contract.FAULT_KINDS:
+    for kind in PAPER_FAULTS:
         ok, message = t.call_trigger(contract.INJECT_SERVICE[kind])
         assert ok, message
         assert kind in message and "from t=" in message
@@ -406,7 +410,7 @@ def test_faults_inject_and_clear(lockstep):
     wait_for(lambda: len(graph.faults) >= n_faults + 4 and len(graph.last_faults()) == 4, TIMEOUT,
              "4 faults on the faults topic")
     entries = graph.last_faults()
-    assert sorted(e["kind"] for e in entries) == sorted(contract.FAULT_KINDS)
+    assert sorted(e["kind"] for e in entries) == sorted(PAPER_FAULTS)
     assert all(e["state"] == "scheduled" for e in entries)
     by_kind = {e["kind"]: e for e in entries}
     assert by_kind["current_additive"]["t_start"] == now + 0.005
@@ -515,19 +519,25 @@ def test_start_service_timeout_republish_and_stop():
         stamps = graph.unique_stamps()
         assert all(b - a == PERIOD_NS for a, b in zip(stamps, stamps[1:]))
         assert_bit_identical(proc, graph)
-        # 10 timeouts in a row: stops with a clear error, stays alive
+        # 10 timeouts in a row: the current driver trips, the plate steps on in sim time while the currents
+        # ramp to zero and lands, then waits for the rearm service; a clear error, the node stays alive
         waiting = graph.pause()
-        line = proc.wait_output("stopped stepping", timeout=TIMEOUT)
-        assert "10 timeouts" in line
-        level, message, values = graph.wait_diag(lambda lv, m, v: "stopped stepping" in m, "a stop report")
-        assert level == 2
+        line = proc.wait_output("plate landed", timeout=TIMEOUT)
+        assert "10 timeouts" in line and "rearm" in line
+        level, message, values = graph.wait_diag(lambda lv, m, v: "tripped" in m, "a trip report")
+        assert level == 2 and values["driver"] == "disarmed"
         assert sum(1 for s, _ in graph.blocks if s == waiting) == 10  # the block + 9 republished copies
+        wait_for(lambda: graph.blocks[-1][0] >= waiting + 400 * PERIOD_NS, TIMEOUT, "the landing blocks")
+        landed = graph.blocks[-1][0]  # ramp_time + 0.3 s of sim time after the trip
         graph.resume()
         time.sleep(0.5)
-        assert graph.blocks[-1][0] == waiting and proc.proc.poll() is None
+        assert graph.blocks[-1][0] == landed and proc.proc.poll() is None  # answers are ignored: disarmed
         ok, _ = graph.t.call_trigger(f"{contract.NAMESPACE}/{NODE}/start")
         assert not ok
         assert graph.t.get_param(NODE, "mode") == "lockstep"  # still answering
+        ok, message = graph.t.call_trigger(contract.REARM)
+        assert ok and "re-armed" in message, message
+        graph.wait_stamp(landed + 10 * PERIOD_NS)  # lockstep again, one block per answer
     finally:
         graph.close()
         rc = proc.stop()

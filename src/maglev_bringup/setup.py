@@ -27,6 +27,7 @@ setup(
         "console_scripts": [
             "maglev = maglev_bringup.cli:main",
             "recorder = maglev_bringup.recorder_node:main",
+            "experiment = maglev_bringup.experiment:main",
         ],
     },
 )

@@ -161,14 +161,19 @@ def write_outputs(runs: list, out_dir) -> str:
     return str(write_report(runs, out_dir))
 
 
-def cmd_analyze(args) -> int:
+def analyze_bags(bags, out=None, as_json: bool = False) -> int:
+    """`maglev analyze`: metrics of each bag; several bags: Table 3 beside the paper's values (--json: the
+    object `maglev sim table3 --json` prints); out: figures and report. Returns the exit code."""
+    from .cli import table3_json
+    from .figures import group_runs
+    from .report import metrics_table, table3_text
     results, runs = [], []
+    path = None
     try:
-        for path in args.bags:
+        for path in bags:
             run = load_run(path)
             results.append((path, run["info"], metrics_of(run)))
-            if getattr(args, "out", None):
-                runs.append(run)
+            runs.append(run)
     except BagError as exc:
         print(f"maglev: error: {exc}", file=sys.stderr)
         return 2
@@ -176,24 +181,27 @@ def cmd_analyze(args) -> int:
         print(f"maglev: error: bag {path}: unexpected message content: {' '.join(str(exc).split())}",
               file=sys.stderr)
         return 2
-    report = write_outputs(runs, args.out) if getattr(args, "out", None) else None
-    if report is not None and args.json:  # stdout holds the JSON object alone
-        print(f"report: {report}", file=sys.stderr)
-    if args.json:
+    report = write_outputs(runs, out) if out else None
+    table = metrics_table(group_runs(runs)) if len(results) > 1 else None
+    if as_json:
         if len(results) == 1:
             path, info, m = results[0]
             print(json.dumps({"law": info["law"], "experiment": info["experiment"], **m.to_dict()}))
         else:
-            exps: dict = {}
-            for _, info, m in results:
-                exps.setdefault(info["experiment"], {})[info["law"]] = m.rms_um
-            print(json.dumps({"experiments": exps}))
-        return 0
-    for path, info, m in results:
-        print(m.summary(f"{path}: {info['experiment']} with {info['law']}"))
-    if report is not None:
-        print(f"report: {report}")
+            print(json.dumps(table3_json(table)))
+    else:
+        for path, info, m in results:
+            print(m.summary(f"{path}: {info['experiment']} with {info['law']}"))
+        text = table3_text(table) if table else None
+        if text:
+            print(text)
+    if report is not None:  # with --json, stdout holds the JSON object alone
+        print(f"report: {report}", file=sys.stderr if as_json else sys.stdout)
     return 0
+
+
+def cmd_analyze(args) -> int:
+    return analyze_bags(args.bags, getattr(args, "out", None), args.json)
 
 
 def add_arguments(sub) -> None:

@@ -87,6 +87,12 @@ def cmd_sim(args) -> int:
     else:
         print(m.summary(f"{args.experiment} with {law}"))
         print(f"  {scenario.duration:.2f} s simulated in {wall:.1f} s wall")
+    if getattr(args, "out", None):
+        from .analysis import differentiator_delay, run_from_log
+        from .report import write_report
+        run = run_from_log(log, scenario, law, differentiator_delay(cfg, args.fs))
+        report = write_report([run], args.out, title=f"maglev sim {scenario.name} with {law}")
+        print(f"report: {report}", file=sys.stderr if args.json else sys.stdout)
     return 0
 
 
@@ -131,15 +137,21 @@ def format_table3(results: dict) -> str:
     return "\n".join(lines)
 
 
+def table3_json(results: dict) -> dict:
+    """{experiments: {e: {law: rms_um}}, stable: {e: {law: bool}}, paper: Table 3}: the --json object of
+    `maglev sim table3` and of `maglev analyze` over several bags."""
+    return {"experiments": {e: {law: m["rms_um"] for law, m in row.items()} for e, row in results.items()},
+            "stable": {e: {law: m["stable"] for law, m in row.items()} for e, row in results.items()},
+            "paper": PAPER_TABLE3}
+
+
 def cmd_table3(args) -> int:
     t0 = time.perf_counter()
     runs = {} if getattr(args, "out", None) else None
     results = run_table3(args.fs, args.block, args.seed, args.params,
                          progress=None if args.json else Progress("table3", None), jobs=args.jobs, runs=runs)
     if args.json:
-        print(json.dumps({"experiments": {e: {law: m["rms_um"] for law, m in row.items()} for e, row in results.items()},
-                          "stable": {e: {law: m["stable"] for law, m in row.items()} for e, row in results.items()},
-                          "paper": PAPER_TABLE3, "wall_seconds": time.perf_counter() - t0}))
+        print(json.dumps({**table3_json(results), "wall_seconds": time.perf_counter() - t0}))
     else:
         print(format_table3(results))
         print(f"(25 runs in {time.perf_counter() - t0:.0f} s wall)")
@@ -185,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--params", help="parameters file (default: the package's maglev.yaml)")
     s.add_argument("--jobs", type=int, help="worker processes for table3 (default 2)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
-    s.add_argument("--out", metavar="DIR", help="table3: also write the figures of Sec. 4 and report.md/.html to DIR")
+    s.add_argument("--out", metavar="DIR", help="also write the figures of Sec. 4 and report.md/.html of the run(s) to DIR")
     s.set_defaults(func=cmd_sim)
     from . import launcher
     la = sub.add_parser("launch", help="start the ROS 2 graph, one process per node (no `launch` package needed)",
@@ -196,6 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
     ros_cli.add_arguments(sub)
     experiment.add_arguments(sub)
     analysis.add_arguments(sub)
+    from . import monitor
+    monitor.add_arguments(sub)
     return p
 
 

@@ -2,13 +2,23 @@
 
 The runner starts the graph (lockstep, plate waiting for `start`), then drives
 it only through its public interface, as a user with `ros2` would:
-- parameters: the controller's `law`, the plate's `stop_at` and `faults.<kind>.*`;
+- parameters: the controller's `law`, the scenario's node parameters, the
+  plate's `stop_at` and `faults.<kind>.*`;
 - the fault services `inject_<kind>` (each fault scheduled at its sim time);
 - the reference topic (a JointTrajectory of the scenario's waypoints);
 - the plate's `start` service.
+A live law switch of the scenario pauses the plate exactly at the switch time
+(`stop_at`), sets `law`, and resumes (a new `stop_at`): the switch lands between
+the same two control steps as in `maglev sim`.
 It collects the controller's commands (y_r, y_hat, e_hat per control step) and
 the allocator's saturation flags until the scenario's duration, then computes
 the same metrics as `maglev sim` (in lockstep the numbers are identical).
+
+`maglev experiment suite` runs Table 3's experiments (and `switching`) for every
+law, each through its own graph and into its own bag, two at a time on two
+domain ids, then analyses the bags into Table 3, the figures and a report.
+`ros2 run maglev_bringup experiment --ros-args -p name:=vertical -p law:=mfc_v`
+drives a graph that is already running (started with plate_sim.autostart false).
 """
 from __future__ import annotations
 
@@ -22,7 +32,7 @@ import numpy as np
 from maglev_msgs_py import contract
 
 from .metrics import evaluate
-from .scenarios import Scenario, load
+from .scenarios import TABLE3_EXPERIMENTS, Scenario, available, load
 
 
 class ExperimentError(RuntimeError):
@@ -32,7 +42,7 @@ class ExperimentError(RuntimeError):
 class _Client:
     """An rclpy node of the runner on its own context (the graph's domain)."""
 
-    def __init__(self):
+    def __init__(self, args=None):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
@@ -40,7 +50,7 @@ class _Client:
         from maglev_msgs_py import qos
         self.rclpy = rclpy
         self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx)
+        rclpy.init(args=args, context=self.ctx)
         self.node = rclpy.create_node("maglev_experiment", context=self.ctx)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
@@ -111,8 +121,12 @@ def drive(client: _Client, scenario: Scenario, law: str, progress=None, timeout:
     from maglev_msgs_py import convert, qos
     info = client.node.create_publisher(String, contract.EXPERIMENT, qos.LATCHED)
     info.publish(String(data=json.dumps(describe(scenario, law))))
+    for node, values in scenario.parameters.items():
+        client.set_params(node, values)
     client.set_params(contract.CONTROLLER_NODE, {"law": law})
-    client.set_params(contract.PLATE_NODE, {"stop_at": float(scenario.duration)})
+    switches = list(scenario.switches)
+    stop = switches[0][0] if switches else scenario.duration
+    client.set_params(contract.PLATE_NODE, {"stop_at": float(stop)})
     for f in scenario.faults:
         settings = {f"faults.{f.kind}.channel": f.channel, f"faults.{f.kind}.value": float(f.value),
                     f"faults.{f.kind}.at": float(f.t), f"faults.{f.kind}.delay": 0.0,
@@ -141,6 +155,11 @@ def drive(client: _Client, scenario: Scenario, law: str, progress=None, timeout:
             last_progress = time.monotonic()
         if len(client.commands) != n_seen:
             n_seen, t_last = len(client.commands), time.monotonic()
+        if switches and t_sim >= stop - 1e-9:  # the plate pauses at `stop`: switch, then step on
+            client.set_params(contract.CONTROLLER_NODE, {"law": switches.pop(0)[1]})
+            stop = switches[0][0] if switches else scenario.duration
+            client.set_params(contract.PLATE_NODE, {"stop_at": float(stop)})
+            continue
         if t_sim >= scenario.duration - 1e-9 and len(stamps) >= n_seen:
             n_steps = len(stamps)
             break
@@ -154,7 +173,8 @@ def drive(client: _Client, scenario: Scenario, law: str, progress=None, timeout:
     return run_arrays(client.commands, client.saturated, scenario.duration, n_steps)
 
 
-def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, progress=None, bag=None) -> dict:
+def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, progress=None, bag=None,
+                   domain_id: int | None = None) -> dict:
     """Bring up the graph (and a recorder writing `bag`), run one scenario, stop the graph."""
     from .launcher import Graph, read_graph
     if mode != "lockstep":
@@ -168,7 +188,10 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
             raise ExperimentError(f"bag {bag} already exists: refusing to overwrite it")
         nodes.append("maglev_bringup/recorder")
         overrides["recorder.bag"] = str(Path(bag).resolve())
-    with Graph(mode=mode, params=params, nodes=nodes, overrides=overrides, output=lambda *_: None) as graph:
+    with Graph(mode=mode, params=params, nodes=nodes, overrides=overrides, output=lambda *_: None,
+               domain_id=domain_id) as graph:
+        if domain_id is not None:
+            os.environ["ROS_DOMAIN_ID"] = str(domain_id)  # the runner's own node joins the graph's domain
         client = _Client()
         try:
             graph.wait_ready(client.node, timeout=120)
@@ -184,9 +207,94 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
     return {"metrics": m, "run": run, "scenario": scenario}
 
 
+#: What `maglev experiment suite` runs: Table 3's experiments for every law, then the live switching run
+#: once (it starts with the MBC and switches through all five laws itself).
+SUITE = TABLE3_EXPERIMENTS + ("switching",)
+ONCE = {"switching": "mbc"}
+
+
+def run_suite(out_dir, laws=None, experiments=SUITE, jobs: int = 2, domain_ids=None, params=None,
+              say=print) -> list:
+    """Each (experiment, law) through its own graph into out_dir/<experiment>_<law>, `jobs` at a time (each on
+    its own ROS domain, as a `maglev experiment ... --json` process); returns the bag paths of the runs that
+    finished. One line per finished run through `say`."""
+    import subprocess
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+    from pathlib import Path
+
+    from maglev_control.laws import LAWS
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cells = [(e, law) for e in experiments if e not in ONCE for law in (laws or LAWS)]
+    cells += [(e, ONCE[e]) for e in experiments if e in ONCE]
+    base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    domains = list(domain_ids) if domain_ids else [(base + k) % 101 for k in range(jobs)]
+    free = list(domains[:jobs])
+    lock = threading.Lock()
+    total_sim = sum(load(e).duration for e, _ in cells)
+    done = {"sim": 0.0, "runs": 0, "bags": []}
+    t0 = time.monotonic()
+
+    def one(cell):
+        e, law = cell
+        with lock:
+            dom = free.pop()
+        bag = out / f"{e}_{law}"
+        try:
+            if bag.exists():
+                raise ExperimentError(f"bag {bag} already exists")
+            argv = [sys.executable, "-m", "maglev_bringup.cli", "experiment", e, "--law", law, "--bag", str(bag),
+                    "--json"] + (["--params", str(params)] if params else [])
+            env = {**os.environ, "ROS_DOMAIN_ID": str(dom)}
+            proc = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=1200)
+            if proc.returncode != 0:
+                lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("maglev: error")]
+                raise ExperimentError(lines[-1] if lines else proc.stderr.strip().splitlines()[-1:])
+            m = json.loads(proc.stdout.strip().splitlines()[-1])
+            text = "stable" if m["stable"] else "NOT STABLE"
+            rms = " ".join(f"{x:.1f}" for x in m["rms_um"])
+        except (ExperimentError, subprocess.TimeoutExpired, ValueError, IndexError) as exc:
+            text, rms, bag = f"failed: {exc}", "-", None
+        finally:
+            with lock:
+                free.append(dom)
+        with lock:
+            done["runs"] += 1
+            done["sim"] += load(e).duration
+            if bag is not None:
+                done["bags"].append(bag)
+            wall = time.monotonic() - t0
+            eta = wall / done["sim"] * (total_sim - done["sim"])
+            say(f"[{done['runs']:2d}/{len(cells)}] {e}/{law}: {text}, RMS e_hat {rms} um "
+                f"({done['sim']:.1f} of {total_sim:.1f} sim-s, {wall:.0f} s wall, about {eta:.0f} s to go)")
+
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        list(pool.map(one, cells))
+    return sorted(done["bags"])
+
+
+def cmd_suite(args) -> int:
+    from .analysis import analyze_bags
+    out = args.out or time.strftime("runs/suite_%Y%m%d_%H%M%S")
+    t0 = time.monotonic()
+    print(f"maglev experiment suite: {', '.join(args.experiments or SUITE)} for {', '.join(args.laws or ['every law'])} "
+          f"through the graph (lockstep), {args.jobs} at a time; bags and report in {out}", file=sys.stderr)
+    bags = run_suite(out, args.laws, args.experiments or SUITE, jobs=args.jobs, params=args.params,
+                     domain_ids=args.domain_ids, say=lambda line: print(line, file=sys.stderr, flush=True))
+    if not bags:
+        print("maglev: error: no run of the suite finished", file=sys.stderr)
+        return 1
+    code = analyze_bags(bags, out, as_json=args.json)
+    print(f"suite: {len(bags)} runs in {time.monotonic() - t0:.0f} s wall", file=sys.stderr)
+    return code
+
+
 def cmd_experiment(args) -> int:
-    from .cli import Progress
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if args.name == "suite":
+        return cmd_suite(args)
+    from .cli import Progress
     # The middleware (Fast DDS) may log to stdout; keep stdout for the result alone.
     sys.stdout.flush()
     saved = os.dup(1)
@@ -194,7 +302,7 @@ def cmd_experiment(args) -> int:
     try:
         res = run_experiment(args.name, args.law, args.mode, args.params,
                              progress=None if args.json else Progress(f"{args.name}/{args.law} (graph)"), bag=args.bag)
-    except ExperimentError as exc:
+    except (ExperimentError, ValueError) as exc:  # ScenarioError, ConfigError: one line
         print(f"maglev: error: {exc}", file=sys.stderr)
         return 1
     finally:
@@ -211,13 +319,52 @@ def cmd_experiment(args) -> int:
 
 def add_arguments(sub) -> None:
     from maglev_control.laws import LAWS
-
-    from .cli import SIM_EXPERIMENTS
-    e = sub.add_parser("experiment", help="run one of Section 4's experiments through the ROS 2 graph")
-    e.add_argument("name", choices=SIM_EXPERIMENTS)
+    e = sub.add_parser("experiment", help="run one of Section 4's experiments through the ROS 2 graph",
+                       description="NAME: a shipped scenario (" + ", ".join(available()) + "), the path of a "
+                       "scenario YAML file, or `suite`: " + ", ".join(TABLE3_EXPERIMENTS) + " for every law and "
+                       "switching once, each through its own graph and bag, then the analysis (Table 3, "
+                       "figures, report).")
+    e.add_argument("name", help="scenario name or YAML path, or suite")
     e.add_argument("--law", choices=LAWS, default="mbc")
+    e.add_argument("--laws", nargs="+", choices=LAWS, help="suite: only these laws (default: all five)")
+    e.add_argument("--jobs", type=int, default=2, help="suite: graphs at a time, each on its own domain id "
+                   "(ROS_DOMAIN_ID + k; default 2)")
+    e.add_argument("--experiments", nargs="+", choices=SUITE, help="suite: only these experiments")
+    e.add_argument("--domain-ids", type=int, nargs="+", metavar="ID",
+                   help="suite: the ROS domain ids of the parallel graphs (default ROS_DOMAIN_ID, +1, ...)")
+    e.add_argument("--out", help="suite: directory of the bags and the report (default runs/suite_<time>)")
     e.add_argument("--mode", choices=("lockstep",), default="lockstep")
     e.add_argument("--params", help="parameters file (default: the package's maglev.yaml)")
     e.add_argument("--bag", help="record every /maglev topic, /diagnostics and /clock to this rosbag2 (MCAP) directory")
     e.add_argument("--json", action="store_true", help="print one JSON object (the keys of `maglev sim --json`)")
     e.set_defaults(func=cmd_experiment)
+
+
+def main(args=None) -> int:
+    """`ros2 run maglev_bringup experiment --ros-args -p name:=NAME -p law:=LAW`: drive a running graph.
+
+    The graph must have been started with plate_sim.autostart false (the run starts it). Prints the
+    metrics (one JSON line with -p json:=true)."""
+    client = _Client(args=sys.argv if args is None else args)
+    node = client.node
+    name = node.declare_parameter("name", "vertical").value
+    law = node.declare_parameter("law", "mbc").value
+    as_json = node.declare_parameter("json", False).value
+    try:
+        scenario = load(name)
+        node.get_logger().info(f"running {scenario.name} with {law} on the running graph")
+        run = drive(client, scenario, law)
+    except (ExperimentError, ValueError) as exc:
+        print(f"maglev experiment: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        client.close()
+    t_fault = min((f.t for f in scenario.faults), default=None)
+    m = evaluate(run["t"], run["e_hat"], run["saturated"], scenario.evaluation, t_fault, run["law"])
+    print(json.dumps({"law": law, "experiment": scenario.name, **m.to_dict()}) if as_json
+          else m.summary(f"{scenario.name} with {law} through the graph"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -484,6 +484,50 @@ def currents_saturation(runs: dict) -> tuple[Figure, str]:
     return fig, text
 
 
+def fig_switching(runs: dict) -> tuple[Figure, str]:
+    """The live switching run: gaps and reference (mm), e_hat (um) and currents (A), the law in charge shaded."""
+    row = _need(runs, "switching")
+    run = row[next(iter(row))]
+    t, laws = run["t"], np.asarray(run["law"])
+    fig = Figure(figsize=(9.0, 7.0), layout="constrained")
+    ax_y, ax_e, ax_i = fig.subplots(3, 1, sharex=True)
+    for k in range(3):
+        ax_y.plot(t, run["y"][:, k] * 1e3, lw=0.7, label=f"$y_{k + 1}$")
+        ax_e.plot(t, run["e_hat"][:, k] * 1e6, lw=0.6, label=rf"$\hat e_{k + 1}$")
+    ax_y.plot(t, run["y_r"][:, 0] * 1e3, "k--", lw=0.7, label="$y_r$")
+    if "currents" in run:
+        for j in range(run["currents"].shape[1]):
+            ax_i.plot(t, run["currents"][:, j], lw=0.6, label=f"$i_{j + 1}$")
+    change = [0, *(np.flatnonzero(laws[1:] != laws[:-1]) + 1).tolist(), len(laws)]
+    shades = ("0.93", "0.82")
+    spans = []
+    for n, (a, b) in enumerate(zip(change[:-1], change[1:])):
+        t0, t1 = t[a], t[b - 1]
+        spans.append(f"{laws[a]} from {t0:.3f} s")
+        for ax in (ax_y, ax_e, ax_i):
+            ax.axvspan(t0, t1, color=shades[n % 2], zorder=0)
+        ax_y.text((t0 + t1) / 2, 1.02, str(laws[a]), transform=ax_y.get_xaxis_transform(), ha="center", fontsize=7)
+    ev = run["info"]["evaluation"]
+    w = _window(run, ev[0], t[-1] + 1.0)
+    stable_e = run["e_hat"][w] * 1e6
+    lim = float(np.nanmax(np.abs(stable_e))) * 1.1 if stable_e.size else 1.0
+    ax_e.set_ylim(-lim, lim)
+    ax_y.set_ylabel("gap in mm")
+    ax_e.set_ylabel(r"$\hat e$ in µm")
+    ax_i.set_ylabel("i in A")
+    ax_i.set_xlabel("t in s")
+    for ax in (ax_y, ax_e, ax_i):
+        ax.legend(fontsize=7, loc="upper right", ncol=4)
+        ax.grid(alpha=0.3)
+    fig.suptitle("Live law switching, then a current fault injected and cleared")
+    ft = run["info"].get("fault_time")
+    text = (f"One run of the switching scenario: the law in charge per control step (shaded; {'; '.join(spans)}), "
+            f"measured gaps y_k and the reference in mm, the estimated errors ê_k in µm (scaled to the window "
+            f"from {ev[0]:g} s) and the commanded currents in A."
+            + (f" The first fault starts at {ft:g} s." if ft is not None else ""))
+    return fig, text
+
+
 # ---------------------------------------------------------------- all
 
 #: (file, title, function) in report order.
@@ -493,6 +537,7 @@ FIGURES: tuple[tuple[str, str, Callable], ...] = (
     ("fig13_faults.png", "Fig. 13 — fault responses of all laws", fig13_faults),
     ("fig14_disturbance.png", "Fig. 14 — disturbance estimates under an actuator fault", fig14_disturbance),
     ("fig15_sensor_fault.png", "Fig. 15 — sensor fault", fig15_sensor_fault),
+    ("fig_switching.png", "Live law switching", fig_switching),
     ("currents_saturation.png", "Currents and saturation", currents_saturation),
 )
 

@@ -136,6 +136,8 @@ def cmd_fault(s: _Session, args) -> int:
     from std_srvs.srv import Trigger
     if args.action == "clear":
         service = contract.CLEAR_FAULTS
+    elif args.action == "rearm":
+        service = contract.REARM
     else:
         if args.kind not in contract.FAULT_KINDS:
             raise RosCliError(f"fault inject needs a kind: {', '.join(contract.FAULT_KINDS)}")
@@ -170,8 +172,9 @@ def add_arguments(sub) -> None:
     p.add_argument("name", nargs="?")
     p.add_argument("value", nargs="?", help="YAML value, as ros2 param set parses it")
     p.set_defaults(func=run, ros=cmd_param)
-    f = sub.add_parser("fault", help="inject or clear faults on plate_sim (ros2 service call ...)")
-    f.add_argument("action", choices=("inject", "clear"))
+    f = sub.add_parser("fault", help="inject or clear faults on plate_sim, or re-arm its current driver "
+                       "(ros2 service call ...)")
+    f.add_argument("action", choices=("inject", "clear", "rearm"))
     f.add_argument("kind", nargs="?", help=", ".join(contract.FAULT_KINDS))
     f.add_argument("--channel", type=int, help="magnet or sensor 1..4")
     f.add_argument("--value", type=float, help="A (current_additive), factor (current_multiplicative), m (sensor_step)")

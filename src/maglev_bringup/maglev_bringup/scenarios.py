@@ -9,6 +9,10 @@ A scenario file::
       all: [[t_start_s, duration_s, target_mm], ...]    # or y1:, y2:, y3: per channel
     faults:                               # optional, Heaviside steps (26)
       - {kind: current_additive, channel: 1, value: 0.4, t: 3.0}
+    switches:                             # optional: live law switches (the law from this time on)
+      - {t: 2.5, law: mfc_v}
+    parameters:                           # optional: node parameters for this run
+      controller: {gamma_i0: 25.0}
     duration: 3.9                         # s
     evaluation: [2.5, 3.9]                # window of the metrics, s
 
@@ -28,8 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
+from maglev_control.laws import LAWS
 from maglev_control.trajectory import Trajectory
-from maglev_msgs_py.contract import FAULT_KINDS
+from maglev_msgs_py.contract import FAULT_KINDS, NODES
 
 from .config import read_yaml
 
@@ -59,6 +64,8 @@ class Scenario:
     duration: float  #: s
     evaluation: tuple  #: (start, end) s
     faults: tuple = field(default=())
+    switches: tuple = field(default=())  #: ((t s, law), ...) in time order: the law from the first step after t
+    parameters: dict = field(default_factory=dict)  #: {node: {parameter: value}} for this run
 
     def trajectory(self) -> Trajectory:
         return Trajectory.from_segments(self.initial, [list(s) for s in self.segments])
@@ -105,7 +112,9 @@ def _keys(where: str, data: dict, allowed, required=()) -> None:
 
 
 #: Keys of a scenario file and of one of its faults.
-KEYS = ("name", "description", "initial_mm", "reference", "faults", "duration", "evaluation")
+KEYS = ("name", "description", "initial_mm", "reference", "faults", "switches", "parameters", "duration",
+        "evaluation")
+SWITCH_KEYS = ("t", "law")
 FAULT_KEYS = ("kind", "channel", "value", "t", "t_end")
 #: Reference gaps a scenario may ask for, mm (safety limit 0.8 mm; the plate rests on its screws at 5.5 mm).
 GAP_MM = (0.8, 5.5)
@@ -174,12 +183,34 @@ def parse(data, source: str = "<scenario>") -> Scenario:
             if t_end <= t:
                 raise ScenarioError(f"{where}: t_end {t_end:g} s must be after t {t:g} s")
         faults.append(FaultSpec(kind, channel, value, t, t_end))
+    switches = []
+    raw_switches = data.get("switches")
+    for i, sw in enumerate(_list(f"{source}: switches", raw_switches, what="switches") if raw_switches else []):
+        where = f"{source}: switches[{i}]"
+        if not isinstance(sw, dict):
+            raise ScenarioError(f"{where}: expected a mapping {{t, law}}, got {sw!r}")
+        _keys(where, sw, SWITCH_KEYS, SWITCH_KEYS)
+        t = _num(f"{where}: t", sw["t"], low=0.0, high=duration, unit=" s")
+        if sw["law"] not in LAWS:
+            raise ScenarioError(f"{where}: unknown law {sw['law']!r}; expected one of {', '.join(LAWS)}")
+        if switches and t <= switches[-1][0]:
+            raise ScenarioError(f"{where}: t {t:g} s must be after the previous switch ({switches[-1][0]:g} s)")
+        switches.append((t, sw["law"]))
+    parameters = data.get("parameters") or {}
+    if not isinstance(parameters, dict):
+        raise ScenarioError(f"{source}: parameters must map node names to {{parameter: value}}, got {parameters!r}")
+    _keys(f"{source}: parameters", parameters, NODES)
+    for node, values in parameters.items():
+        if not isinstance(values, dict) or not all(isinstance(v, (bool, int, float, str)) for v in values.values()):
+            raise ScenarioError(f"{source}: parameters.{node} must map parameter names to numbers, strings "
+                                f"or booleans, got {values!r}")
     ev = _list(f"{source}: evaluation", data.get("evaluation", [0.0, duration]), 2, "times [start_s, end_s]")
     ev = (_num(f"{source}: evaluation start", ev[0]), _num(f"{source}: evaluation end", ev[1]))
     if not 0 <= ev[0] < ev[1] <= duration:
         raise ScenarioError(f"{source}: evaluation window {list(ev)} must lie inside [0, duration = {duration:g}] s "
                             f"with start < end")
-    scenario = Scenario(name, description, initial, tuple(segments), duration, ev, tuple(faults))
+    scenario = Scenario(name, description, initial, tuple(segments), duration, ev, tuple(faults),
+                        tuple(switches), {k: dict(v) for k, v in parameters.items()})
     try:
         scenario.trajectory()
     except ValueError as exc:

@@ -110,10 +110,13 @@ class ClosedLoop:
         n_steps = int(round(scenario.duration * s.fs / s.M))
         log = Log()
         every = max(1, n_steps // 100)
+        switches = list(scenario.switches)
         for k in range(n_steps):
             rec = self.step()
             for key, value in rec.items():
                 getattr(log, key).append(value)
+            while switches and rec["t"] >= switches[0][0] - 1e-12:  # as the graph: between two steps
+                s.controller.set_law(switches.pop(0)[1])
             if progress is not None and (k % every == 0 or k == n_steps - 1):
                 progress(rec["t"], scenario.duration)
         return log
@@ -130,6 +133,8 @@ def simulate(scenario: Scenario, law: str | None = None, cfg: dict | None = None
             cfg[node]["block_size"] = int(block)
     if seed is not None:
         cfg["plate_sim"]["seed"] = int(seed)
+    for node, values in scenario.parameters.items():
+        cfg[node].update(values)
     if law is not None:
         cfg["controller"]["law"] = law
     return ClosedLoop(cfg).run(scenario, progress)
