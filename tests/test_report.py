@@ -49,6 +49,8 @@ def runs():
     for experiment, law in CELLS:
         scenario = short(experiment)
         out.append(analysis.run_from_log(simulate(scenario, law=law), scenario, law))
+    switching = load("switching")  # the live switching run, whole (6 s)
+    out.append(analysis.run_from_log(simulate(switching, law="mbc"), switching, "mbc"))
     return out
 
 
@@ -73,7 +75,7 @@ def test_run_dicts_hold_what_the_figures_need(runs):
 
 def test_group_runs_takes_a_list_a_law_map_or_the_nested_map(runs):
     g = figures.group_runs(runs)
-    assert list(g) == ["vertical", "tilt", "actuator_additive", "sensor_step"]
+    assert list(g) == ["vertical", "tilt", "actuator_additive", "sensor_step", "switching"]
     assert list(g["actuator_additive"]) == list(LAWS)
     assert figures.group_runs(g) == g
     assert figures.group_runs({"mbc": g["sensor_step"]["mbc"]}) == {"sensor_step": {"mbc": g["sensor_step"]["mbc"]}}

@@ -229,7 +229,7 @@ def run_suite(out_dir, laws=None, experiments=SUITE, jobs: int = 2, domain_ids=N
     cells = [(e, law) for e in experiments if e not in ONCE for law in (laws or LAWS)]
     cells += [(e, ONCE[e]) for e in experiments if e in ONCE]
     base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    domains = list(domain_ids) if domain_ids else [(base + k) % 101 for k in range(jobs)]
+    domains = list(domain_ids) if domain_ids else [(base + k) % 233 for k in range(jobs)]  # valid ids: 0..232
     free = list(domains[:jobs])
     lock = threading.Lock()
     total_sim = sum(load(e).duration for e, _ in cells)

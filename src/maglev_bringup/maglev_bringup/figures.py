@@ -37,7 +37,8 @@ from maglev_control.laws import LAWS
 
 MM, UM = 1e3, 1e6  #: m -> mm, m -> um (at the axes only)
 #: Experiments in the order of Section 4 (the rows of Table 3 after lift_off).
-EXPERIMENTS = ("lift_off", "vertical", "tilt", "actuator_additive", "actuator_multiplicative", "sensor_step")
+EXPERIMENTS = ("lift_off", "vertical", "tilt", "actuator_additive", "actuator_multiplicative", "sensor_step",
+               "switching")
 FAULT_EXPERIMENTS = ("actuator_additive", "actuator_multiplicative", "sensor_step")
 FAULT_TITLES = {"actuator_additive": "additive fault i_1 (+0.4 A)",
                 "actuator_multiplicative": "multiplicative fault (1 + 0.4) i_1",

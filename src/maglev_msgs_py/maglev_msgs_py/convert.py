@@ -53,14 +53,17 @@ def block_to_msg(stamp: int, names: Sequence[str], block: np.ndarray, frame_id: 
     return msg
 
 
-def msg_to_block(msg: JointState, names: Sequence[str]) -> tuple[int, np.ndarray]:
-    """(stamp ns, block (M, C)); ValueError if the channels or the size do not match."""
+def msg_to_block(msg: JointState, names: Sequence[str], samples: int | None = None) -> tuple[int, np.ndarray]:
+    """(stamp ns, block (M, C)); ValueError if the channels or the size (M = `samples`, if given) do not match."""
     if list(msg.name) != list(names):
         raise ValueError(f"expected channels {list(names)}, got {list(msg.name)}")
     data = np.asarray(msg.position, dtype=float)
     if data.size == 0 or data.size % len(names):
         raise ValueError(f"{data.size} values are not a whole block of {len(names)} channels")
-    return stamp_ns(msg), data.reshape(-1, len(names))
+    block = data.reshape(-1, len(names))
+    if samples is not None and block.shape[0] != samples:
+        raise ValueError(f"block of {block.shape[0]} samples, expected {samples}")
+    return stamp_ns(msg), block
 
 
 def flat_names(spec: Mapping[str, int]) -> list[str]:

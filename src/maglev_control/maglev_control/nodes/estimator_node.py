@@ -110,9 +110,7 @@ class EstimatorNode(Node):
 
     def _on_conditioned(self, msg: JointState):
         try:
-            stamp, block = convert.msg_to_block(msg, contract.CONDITIONED_NAMES)
-            if block.shape[0] != self.M:
-                raise ValueError(f"block of {block.shape[0]} samples, expected {self.M}")
+            stamp, block = convert.msg_to_block(msg, contract.CONDITIONED_NAMES, self.M)
         except ValueError as exc:
             self.rejected += 1
             self.last_error = f"rejected conditioned message: {exc}"

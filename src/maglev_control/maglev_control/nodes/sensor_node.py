@@ -78,9 +78,7 @@ class SensorNode(Node):
 
     def _on_raw(self, msg: JointState):
         try:
-            stamp, raw = convert.msg_to_block(msg, contract.RAW_NAMES)
-            if raw.shape[0] != self.M:
-                raise ValueError(f"block of {raw.shape[0]} samples, expected {self.M}")
+            stamp, raw = convert.msg_to_block(msg, contract.RAW_NAMES, self.M)
         except ValueError as exc:
             self.rejected += 1
             self.last_error = f"rejected raw message: {exc}"
