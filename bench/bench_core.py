@@ -1,71 +1,77 @@
-"""Benchmark of the core (prints numbers; not a test).
+"""Benchmark 4 of issue #5: the in-process closed loop (prints numbers; not a test).
 
-    .venv/bin/python bench/bench_core.py [--quick]
+    .venv/bin/python bench/bench_core.py [--quick | --full] [--no-table3]
 
-1. Per-sample cost of the streaming estimators (alpha = beta = 4, wc = 840 rad/s,
-   f_s = 32 kHz, three channels, the estimates of all five laws at once:
-   differentiator sums for v, F~, u, i and the MBC observer chain), fed one
-   sample at a time (M = 1) and in blocks of M = 32 (cost per sample).
-2. The in-process closed loop's simulated seconds per wall second, for each
-   law at the configured block size and at M = 1 (control at 32 kHz).
-The last line is one JSON object with every number.
+1. Simulated seconds per wall second of the in-process closed loop (maglev_bringup.simulation:
+   plate, sensor, estimator, controller, allocator; f_s = 32 kHz) for one law (mfc_v) on the
+   lift_off experiment at the configured block size M = 32, and at M = 1 (control at 32 kHz);
+   --full: every law at M = 32.
+2. Wall time of ``.venv/bin/maglev sim table3`` (25 runs, two worker processes).
+
+The estimator's own cost is benchmark 1 (bench/bench_estimator.py).  The last line is one JSON object.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
+import sys
 import time
-
-import numpy as np
+from dataclasses import replace
+from pathlib import Path
 
 from maglev_bringup.scenarios import load
 from maglev_bringup.simulation import simulate
-from maglev_control.estimation import EstimatorStage
 from maglev_control.laws import LAWS
 
-FS = 32000.0
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def estimator_cost(M: int, seconds: float) -> float:
-    """Wall time per sample, s, of EstimatorStage.process_block in blocks of M."""
-    stage = EstimatorStage(fs=FS)
-    rng = np.random.default_rng(0)
-    n = int(seconds * FS) // M * M
-    y = 2e-3 + 1e-6 * rng.standard_normal((n, 3))
-    applied = rng.uniform(0.5, 2, (4, 3))
-    stage.process_block(y[:M], applied, 0.0)
-    best = np.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for k in range(n // M):
-            stage.process_block(y[k * M:(k + 1) * M], applied, k * M / FS)
-        best = min(best, (time.perf_counter() - t0) / n)
-    return best
-
-
-def sim_factor(law: str, block: int | None, experiment: str = "lift_off") -> float:
+def sim_factor(law: str, block: int | None, experiment: str = "lift_off", seconds: float | None = None) -> float:
+    """Simulated seconds per wall second of one in-process run (seconds: shorten the experiment)."""
     sc = load(experiment)
+    if seconds is not None and seconds < sc.duration:
+        sc = replace(sc, duration=seconds)
     t0 = time.perf_counter()
     simulate(sc, law=law, block=block)
     return sc.duration / (time.perf_counter() - t0)
 
 
+def table3_seconds(extra=()) -> float:
+    exe = ROOT / ".venv" / "bin" / "maglev"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "maglev_bringup.cli"]
+    t0 = time.perf_counter()
+    out = subprocess.run(cmd + ["sim", "table3", "--json", *extra], capture_output=True, text=True, timeout=1800)
+    wall = time.perf_counter() - t0
+    if out.returncode != 0:
+        raise RuntimeError(f"maglev sim table3 failed: {out.stderr.strip()[-400:]}")
+    json.loads(out.stdout)
+    return wall
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="fewer samples and laws")
+    ap.add_argument("--quick", action="store_true", help="shorter M = 1 run")
+    ap.add_argument("--full", action="store_true", help="every law at M = 32, the whole lift_off at M = 1")
+    ap.add_argument("--no-table3", action="store_true", help="skip maglev sim table3")
     args = ap.parse_args()
-    secs = 0.25 if args.quick else 1.0
-    res = {"estimator_us_per_sample_M1": estimator_cost(1, secs / 4) * 1e6,
-           "estimator_us_per_sample_M32": estimator_cost(32, secs) * 1e6,
-           "sample_period_us": 1e6 / FS}
-    print(f"estimator, all five laws, per sample: M=1 {res['estimator_us_per_sample_M1']:.2f} us, "
-          f"M=32 {res['estimator_us_per_sample_M32']:.3f} us (sample period {res['sample_period_us']:.2f} us)")
-    for law in (LAWS[:2] if args.quick else LAWS):
-        res[f"sim_realtime_factor_{law}"] = sim_factor(law, None)
-        print(f"closed loop {law:6s} at the configured M: {res[f'sim_realtime_factor_{law}']:.2f} sim-s per wall-s")
-    res["sim_realtime_factor_M1_mfc_v"] = sim_factor("mfc_v", 1) if not args.quick else None
-    if res["sim_realtime_factor_M1_mfc_v"]:
-        print(f"closed loop mfc_v at M=1 (32 kHz control): {res['sim_realtime_factor_M1_mfc_v']:.3f} sim-s per wall-s")
+    res = {}
+    res["sim_realtime_factor"] = sim_factor("mfc_v", None)
+    print(f"[4] closed loop mfc_v, lift_off, M = 32 (f_s = 32 kHz, control at 1 kHz): "
+          f"{res['sim_realtime_factor']:.2f} sim-s per wall-s")
+    secs = None if args.full else (0.05 if args.quick else 0.2)
+    res["sim_realtime_factor_M1"] = sim_factor("mfc_v", 1, seconds=secs)
+    print(f"[4] closed loop mfc_v at M = 1 (control at 32 kHz, first {secs or 'all'} s of lift_off): "
+          f"{res['sim_realtime_factor_M1']:.3f} sim-s per wall-s")
+    if args.full:
+        for law in LAWS:
+            res[f"sim_realtime_factor_{law}"] = sim_factor(law, None)
+            print(f"[4] closed loop {law:6s} at M = 32: {res[f'sim_realtime_factor_{law}']:.2f} sim-s per wall-s")
+    if not args.no_table3:
+        res["table3_seconds"] = table3_seconds()
+        print(f"[4] maglev sim table3 (25 runs, M = 32, {min(2, os.cpu_count() or 1)} workers): "
+              f"{res['table3_seconds']:.1f} s wall")
     print(json.dumps(res))
 
 

@@ -1,12 +1,20 @@
-"""Benchmark of the node graph (prints numbers; not a test).
+"""Benchmark 5 of issue #5: the node graph (prints numbers; not a test).
 
-    .venv/bin/python bench/bench_graph.py [--seconds S] [--blocks 32,8]
+    .venv/bin/python bench/bench_graph.py [--seconds S] [--blocks 32,8] [--rt-blocks 1024,512,256,64,32]
+                                          [--rt-seconds S | --full] [--no-realtime]
+
+Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine only.
 
 1. Transport floor: a bare rclpy ping-pong between two processes
    (JointState of 8 doubles, EventsExecutor), one-hop latency = round trip / 2.
 2. Lockstep graph: wall time per control step for each block size M, read
    from plate_sim's diagnostics, against 5 x the one-hop latency (a control
    step is five hops: plate, sensor, estimator, controller, allocator).
+3. Real-time mode: for control rates f_s / M in increasing order (f_s = 32 kHz), the share of
+   deadline misses (plate_sim's diagnostics: a tick whose previous block was not answered)
+   over --rt-seconds (default 10 s; --full: 60 s, the issue's minute); the highest rate with
+   fewer than 0.1 % misses.  The search stops at the first rate that fails.  For reference,
+   the share of ticks a bare rclpy timer gets a whole period late on this machine.
 The last line is one JSON object.
 """
 from __future__ import annotations
@@ -79,17 +87,24 @@ def ping_pong(n: int) -> float:
     return rtts[len(rtts) // 2] / 2
 
 
-def lockstep_rate(M: int, seconds: float) -> dict:
-    """Run the graph in lockstep with block size M for `seconds` wall seconds; plate_sim's numbers."""
+DOMAIN = os.environ.get("BENCH_DOMAIN_ID", "150")
+MISS_LIMIT = 1e-3  #: real-time mode: largest share of deadline misses that passes
+
+
+def bench_env() -> dict:
+    return dict(os.environ, ROS_DOMAIN_ID=DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+
+
+def lockstep_rate(M: int, seconds: float, mode: str = "lockstep") -> dict:
+    """Run the graph with block size M for `seconds` wall seconds; plate_sim's numbers."""
     from maglev_bringup import config
     src = yaml.safe_load(config.default_path().read_text())
     src["/**"]["ros__parameters"]["block_size"] = M
     tmp = Path(tempfile.mkdtemp()) / "bench.yaml"
     tmp.write_text(yaml.safe_dump(src))
-    env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("BENCH_DOMAIN_ID", "97"),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "launch", "--params", str(tmp)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    env = bench_env()
+    proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", mode,
+                             "--params", str(tmp)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -121,20 +136,62 @@ def lockstep_rate(M: int, seconds: float) -> dict:
     node.destroy_node()
     rclpy.shutdown(context=ctx)
     if not start or end is start:
-        return {"M": M, "error": "no diagnostics from plate_sim"}
+        return {"M": M, "mode": mode, "error": "no diagnostics from plate_sim"}
     steps = int(end[1]["steps"]) - int(start[1]["steps"])
     wall = end[0] - start[0]
     sim = float(end[1]["sim_time"]) - float(start[1]["sim_time"])
-    return {"M": M, "steps_per_s": steps / wall, "wall_ms_per_step": 1e3 * wall / max(steps, 1),
-            "sim_per_wall": sim / wall}
+    out = {"M": M, "mode": mode, "steps_per_s": steps / wall, "wall_ms_per_step": 1e3 * wall / max(steps, 1),
+           "sim_per_wall": sim / wall, "wall_s": wall, "steps": steps}
+    if mode == "realtime":
+        misses = int(end[1]["deadline_misses"]) - int(start[1]["deadline_misses"])
+        out.update({"deadline_misses": misses, "miss_ratio": misses / max(steps, 1),
+                    "timer_late_max_ms": float(end[1].get("timer_late_max_ms", "nan"))})
+    return out
+
+
+def timer_floor(period: float, seconds: float) -> dict:
+    """A bare rclpy wall timer (EventsExecutor, steady clock, nothing else to do) in this process:
+    the share of ticks that come at least one period late -- what the machine's scheduling alone
+    does to a real-time deadline (plate_sim counts a miss when the answer is not back by the next tick)."""
+    import rclpy
+    from rclpy.clock import Clock, ClockType
+    from rclpy.experimental import EventsExecutor
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("bench_timer", context=ctx)
+    late, prev = [], [None]
+
+    def tick():
+        now = time.monotonic()
+        if prev[0] is not None:
+            late.append(now - prev[0] - period)
+        prev[0] = now
+    node.create_timer(period, tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    ex = EventsExecutor(context=ctx)
+    ex.add_node(node)
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+    late.sort()
+    n = max(1, len(late))
+    return {"ticks": len(late), "late_share": sum(1 for x in late if x >= period) / n,
+            "late_max_ms": 1e3 * (late[-1] if late else 0.0), "late_p99_ms": 1e3 * late[int(0.99 * (n - 1))] if late else 0.0}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--blocks", default="32,8")
+    ap.add_argument("--seconds", type=float, default=10.0, help="lockstep: wall seconds per block size")
+    ap.add_argument("--blocks", default="32,8", help="lockstep block sizes (the first one gives the headline ratio)")
     ap.add_argument("--pings", type=int, default=2000)
+    ap.add_argument("--rt-blocks", default="1024,512,256,64,32",
+                    help="real time: block sizes (tried from the slowest control rate up)")
+    ap.add_argument("--rt-seconds", type=float, default=10.0, help="real time: wall seconds per rate")
+    ap.add_argument("--full", action="store_true", help="a minute per real-time rate")
+    ap.add_argument("--no-realtime", action="store_true")
     args = ap.parse_args()
+    os.environ.update(bench_env())  # the ping-pong too
     hop = ping_pong(args.pings)
     print(f"transport floor: one hop {hop * 1e6:.0f} us (median of {args.pings} round trips / 2); "
           f"5 hops {5 * hop * 1e3:.3f} ms")
@@ -148,6 +205,34 @@ def main() -> None:
         else:
             print(f"lockstep M={M}: {r['error']}")
         out["lockstep"].append(r)
+    first = out["lockstep"][0] if out["lockstep"] else {}
+    out["lockstep_ratio_to_transport"] = first.get("ratio_to_transport")
+    if not args.no_realtime:
+        rt_seconds = 60.0 if args.full else args.rt_seconds
+        out["realtime"], out["realtime_max_rate_hz"] = [], None
+        from maglev_control.stages import sampling
+        from maglev_bringup import config
+        fs = sampling(config.load()["plate_sim"])[0]
+        for M in sorted((int(x) for x in args.rt_blocks.split(",")), reverse=True):
+            r = lockstep_rate(M, rt_seconds, mode="realtime")
+            r["rate_hz"] = fs / M
+            r["bare_timer"] = timer_floor(M / fs, min(rt_seconds, 5.0))
+            out["realtime"].append(r)
+            if "error" in r:
+                print(f"real time {fs / M:.0f} Hz (M={M}): {r['error']}")
+                break
+            ok = r["miss_ratio"] < MISS_LIMIT
+            bt = r["bare_timer"]
+            print(f"real time {fs / M:.0f} Hz (M={M}): {r['deadline_misses']} deadline misses in {r['steps']} blocks "
+                  f"({100 * r['miss_ratio']:.3f} %) over {r['wall_s']:.0f} s, plate_sim's timer up to "
+                  f"{r['timer_late_max_ms']:.0f} ms late in the last report -> {'pass' if ok else 'fail'}; a bare "
+                  f"rclpy timer alone: {100 * bt['late_share']:.2f} % of {bt['ticks']} ticks a period late "
+                  f"(max {bt['late_max_ms']:.0f} ms)")
+            if not ok:
+                break
+            out["realtime_max_rate_hz"] = fs / M
+        print(f"real time: highest control rate with < {100 * MISS_LIMIT:.1f} % misses: {out['realtime_max_rate_hz']} Hz "
+              f"({rt_seconds:.0f} s per rate)")
     print(json.dumps(out))
 
 

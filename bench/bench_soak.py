@@ -6,7 +6,8 @@ Starts the whole graph (`maglev_bringup.launcher.Graph`, realtime, its own domai
 samples every node's resident memory (VmRSS from /proc) and plate_sim's diagnostics (steps, deadline
 misses) every `interval` seconds, and prints one line per sample, then per node the RSS at the first
 sample after warm-up, at the end and the growth rate (MiB per hour, least squares over the samples after
-the first minute). The last line is one JSON object.
+the first minute), and whether the current driver tripped (deadline misses are not counted while it is
+disarmed). The last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -72,7 +73,8 @@ def main() -> int:
             rss = {label: rss_mib(pid) for label, pid in pids.items()}
             steps, misses = int(plate.get("steps", 0)), int(plate.get("deadline_misses", 0))
             samples.append((time.monotonic() - t0, rss, steps, misses))
-            print(f"t={samples[-1][0]:7.1f} s  steps {steps:8d}  misses {misses:7d}  RSS MiB " +
+            driver = plate.get("driver", "?")
+            print(f"t={samples[-1][0]:7.1f} s  steps {steps:8d}  misses {misses:7d}  driver {driver}  RSS MiB " +
                   " ".join(f"{k}={v:.1f}" for k, v in rss.items()), flush=True)
             if not graph.alive():
                 print("soak: a node died: " + str(graph.returncodes()), file=sys.stderr)
@@ -93,8 +95,12 @@ def main() -> int:
     _, _, steps1, misses1 = samples[-1]
     ratio = (misses1 - misses0) / max(1, steps1 - steps0)
     print(f"deadline misses after warm-up: {misses1 - misses0} of {steps1 - steps0} steps ({100 * ratio:.2f} %)")
+    trips = int(plate.get("driver_trips", 0))
+    if trips:  # a disarmed driver ignores commands: misses are not counted while it is disarmed
+        print(f"the current driver tripped {trips} time(s) (state {plate.get('driver')}): the plate landed")
     print(json.dumps({"minutes": args.minutes, "block_size": args.block, "alive": alive, "nodes": growth,
-                      "steps": steps1, "deadline_misses": misses1, "miss_ratio_after_warmup": ratio}))
+                      "steps": steps1, "deadline_misses": misses1, "miss_ratio_after_warmup": ratio,
+                      "driver_trips": trips, "sim_per_wall": float(plate.get("sim_per_wall", "nan"))}))
     return 0 if alive else 1
 
 

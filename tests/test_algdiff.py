@@ -451,3 +451,50 @@ def test_cli_subprocess():
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert proc.stderr.count("\n") == 1
+
+
+# -- batch (offline) differentiation --------------------------------------------------------------
+def _gap_signal(n, seed=0):
+    """A 2 mm gap moving by micrometres, with sensor noise: large offset, small variation."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * TS
+    return 2e-3 + 1e-4 * np.sin(2 * np.pi * 3 * t) + 2e-5 * np.sin(2 * np.pi * 40 * t) + 1e-6 * rng.standard_normal(n)
+
+
+@pytest.mark.parametrize("alpha,wc,method", [(4, 840.0, "midpoint"), (2, 1440.0, "trapezoidal"),
+                                             (8, 540.0, "midpoint"), (3.5, 700.0, "simpson")])
+def test_apply_fft_equals_np_convolve(alpha, wc, method):
+    """Overlap-save batch estimates equal np.convolve (AlgDiff's estimateDer) to 1e-12 of their range."""
+    D = DiscreteDifferentiator(AlgebraicDifferentiator.from_cutoff(alpha, alpha, 0, wc, ts=TS), TS, method)
+    x = _gap_signal(150_000)
+    orders = [n for n in range(3) if D.allows(n)]
+    got = D.apply(x, orders, algorithm="fft")
+    assert got.shape == (len(orders), x.size)
+    for i, n in enumerate(orders):
+        ref = D.estimate(x, n)
+        assert np.array_equal(np.isnan(got[i]), np.isnan(ref))
+        valid = ~np.isnan(ref)
+        err = np.abs(got[i][valid] - ref[valid]).max() / np.abs(ref[valid]).max()
+        assert err <= 1e-12, (n, err)
+        assert np.array_equal(D.apply(x, n, algorithm="direct"), ref, equal_nan=True)
+
+
+def test_apply_shapes_axes_and_short_signals():
+    D = DiscreteDifferentiator(AlgebraicDifferentiator.from_cutoff(4, 4, 0, 840.0, ts=TS), TS)
+    x = np.stack([_gap_signal(20_000, s) for s in range(3)], axis=1)  # (samples, channels)
+    ref = np.stack([D.estimate(x[:, c], 1) for c in range(3)], axis=1)
+    for alg in ("auto", "fft", "direct"):
+        got = D.apply(x, 1, axis=0, algorithm=alg)
+        assert got.shape == x.shape
+        np.testing.assert_allclose(got[D.L - 1:], ref[D.L - 1:], rtol=0, atol=1e-12 * np.abs(ref[D.L - 1:]).max())
+    both = D.apply(x.T, (0, 2))  # (channels, samples), last axis
+    assert both.shape == (2, 3, 20_000)
+    ref2 = D.estimate(x[:, 2], 2)[D.L - 1:]
+    np.testing.assert_allclose(both[1, 2, D.L - 1:], ref2, rtol=0, atol=1e-12 * np.abs(ref2).max())
+    assert np.isnan(D.apply(x[:100, 0], 0)).all() and D.apply(x[:100, 0], 0).shape == (100,)
+    first = D.apply(x[:D.L, 0], 0, algorithm="fft")  # exactly one valid sample
+    assert np.isnan(first[:-1]).all() and first[-1] == pytest.approx(D.estimate(x[:D.L, 0], 0)[-1], rel=1e-12)
+    with pytest.raises(ValueError):
+        D.apply(x[:, 0], 0, algorithm="fast")
+    with pytest.raises(ValueError):
+        D.apply(x[:, 0], 5)  # needs min(alpha, beta) > 4

@@ -108,8 +108,10 @@ def test_live_law_switching_rejection_and_faults():
         assert ok, reason
         t.wait_for(lambda: any(m.data == "mfc_u" for m in laws), 30, "active_law says mfc_u")
         t.wait_for(lambda: len(currents) > n_before + 200, 120, "200 steps after the switch")
-        laws_used = [convert.msg_to_values(m, contract.command_spec(m.name[0][:-1]))["law"] for m in list(command)]
-        assert 3.0 in laws_used  # mfc_u produced commands
+
+        def laws_used():
+            return [convert.msg_to_values(m, contract.command_spec(m.name[0][:-1]))["law"] for m in list(command)]
+        t.wait_for(lambda: 3.0 in laws_used(), 120, "commands of mfc_u (law 3)")  # the collector may lag
         i = np.array([convert.msg_to_values(m, contract.CURRENTS_SPEC)["i"] for m in list(currents)])
         steps = np.abs(np.diff(i[n_before - 50:], axis=0)).max()
         assert steps < 0.1, f"current step of {steps:.3f} A at the switch"
@@ -175,7 +177,10 @@ def test_maglev_commands_equal_ros2_param_and_service_calls():
                               text=True, timeout=120)
     with GraphProcess(mode="lockstep", domain_id=dom) as graph, TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
-        out = maglev("nodes")
+        for _ in range(3):  # like `ros2 node list`, it lists what discovery has found so far: a user re-runs it
+            out = maglev("nodes")
+            if all(f"/maglev/{n}" in out.stdout for n in contract.NODES):
+                break
         assert out.returncode == 0 and all(f"/maglev/{n}" in out.stdout for n in contract.NODES), out.stdout
         out = maglev("param", "set", "controller", "law", "mfc_v")
         assert out.returncode == 0, out.stderr

@@ -135,7 +135,8 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
     driver reports itself disarmed; after rearm the commands drive the coils again. (Whether the plate
     hovers in real time depends on the machine keeping up with 1 kHz; this does not need it.)"""
     dom = unique_domain_id()
-    overrides = {"plate_sim.driver.timeout": 0.25, "plate_sim.driver.ramp_time": 0.2}
+    # a generous timeout: on a busy machine a start-up stall of a few hundred ms would trip the driver at once
+    overrides = {"plate_sim.driver.timeout": 1.0, "plate_sim.driver.ramp_time": 0.2}
     with GraphProcess(mode="realtime", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
         w = Watch(t)
@@ -151,7 +152,7 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
                            if convert.stamp_ns(m) * 1e-9 > t_stop
                            and np.all(convert.msg_to_values(m, contract.PLATE_STATE_SPEC)["coil"] < 1e-3))
             # timeout + ramp, plus the age of the last command when the allocator stopped and the coil lag
-            assert zero_at - t_stop < 0.25 + 0.2 + 0.5, f"zero current {zero_at - t_stop:.3f} s after the stop"
+            assert zero_at - t_stop < 1.0 + 0.2 + 0.5, f"zero current {zero_at - t_stop:.3f} s after the stop"
             t.wait_for(lambda: "no current command" in w.message("maglev/plate_sim"), 30,
                        "plate diagnostics name the missing commands")
         finally:

@@ -64,6 +64,8 @@ KNOWN_TOPICS: dict[str, tuple[str, str]] = {
     contract.CURRENTS: ("sensor_msgs/msg/JointState", "data"),
     contract.PLATE_STATE: ("sensor_msgs/msg/JointState", "data"),
     contract.FAULTS: ("std_msgs/msg/String", "latched"),
+    contract.DRIVER: ("std_msgs/msg/String", "latched"),
+    contract.EXPERIMENT: ("std_msgs/msg/String", "latched"),
     contract.DIAGNOSTICS: ("diagnostic_msgs/msg/DiagnosticArray", "diagnostics"),
 }
 

@@ -6,6 +6,9 @@
     maglev launch [--mode M] [--network]  the ROS 2 graph, one process per node
     maglev nodes | topics | param ... | fault ...   ros2 node/topic/param/service for machines without ros2
     maglev experiment NAME --law L        one of Section 4's experiments through the graph
+    maglev experiment suite               every experiment and law through the graph, bags, report (the demo)
+    maglev analyze BAG... [--out DIR]     the paper's metrics, Table 3, figures and a report from bags
+    maglev monitor [--once]               a live terminal view of the running graph
 
 Errors a user can cause (bad file, unknown law or experiment) print one line
 `maglev: error: ...` and exit with status 2, never a traceback.

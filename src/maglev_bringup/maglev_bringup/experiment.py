@@ -54,19 +54,33 @@ class _Client:
         self.node = rclpy.create_node("maglev_experiment", context=self.ctx)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
+        from maglev_control.allocation import INPUT_KINDS
+        from maglev_msgs_py import cdr
         self.commands: dict[int, dict] = {}
         self.saturated: dict[int, np.ndarray] = {}
-        self.node.create_subscription(JointState, contract.COMMAND, self._on_command, qos.DATA)
-        self.node.create_subscription(JointState, contract.CURRENTS, self._on_currents, qos.DATA)
+        # raw subscriptions decoded by the contract's layouts (cheap: this runs beside the lockstep graph)
+        self._command_codecs = [cdr.ValuesCodec(contract.command_spec(k)) for k in INPUT_KINDS]
+        self._currents_codec = cdr.ValuesCodec(contract.CURRENTS_SPEC)
+        self.node.create_subscription(JointState, contract.COMMAND, self._on_command, qos.DATA, raw=True)
+        self.node.create_subscription(JointState, contract.CURRENTS, self._on_currents, qos.DATA, raw=True)
 
-    def _on_command(self, msg):
-        from maglev_msgs_py import convert
-        kind = msg.name[0][:-1]
-        self.commands[convert.stamp_ns(msg)] = convert.msg_to_values(msg, contract.command_spec(kind))
+    def _on_command(self, data: bytes):
+        from maglev_msgs_py import cdr, convert
+        for codec in self._command_codecs:
+            got = codec.decode(data)
+            if got is not None:
+                self.commands[got[0]] = got[1]
+                return
+        msg = cdr.joint_state(data)  # another layout: the general path names what is wrong
+        self.commands[convert.stamp_ns(msg)] = convert.msg_to_values(msg, contract.command_spec(msg.name[0][:-1]))
 
-    def _on_currents(self, msg):
-        from maglev_msgs_py import convert
-        self.saturated[convert.stamp_ns(msg)] = convert.msg_to_values(msg, contract.CURRENTS_SPEC)["saturated"]
+    def _on_currents(self, data: bytes):
+        from maglev_msgs_py import cdr, convert
+        got = self._currents_codec.decode(data)
+        if got is None:
+            msg = cdr.joint_state(data)
+            got = convert.stamp_ns(msg), convert.msg_to_values(msg, contract.CURRENTS_SPEC)
+        self.saturated[got[0]] = got[1]["saturated"]
 
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -173,6 +187,20 @@ def drive(client: _Client, scenario: Scenario, law: str, progress=None, timeout:
     return run_arrays(client.commands, client.saturated, scenario.duration, n_steps)
 
 
+def _wait_recorder(client: _Client, timeout: float = 30.0) -> None:
+    """Until the recorder's subscriptions to the data path are visible (then the first block is recorded)."""
+    topics = (contract.RAW, contract.CONDITIONED, contract.ESTIMATES, contract.COMMAND, contract.CURRENTS,
+              contract.EXPERIMENT)
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if all(any(i.node_name == "recorder" for i in client.node.get_subscriptions_info_by_topic(t))
+               for t in topics):
+            client.spin(0.2)  # discovery of the endpoints goes both ways
+            return
+        client.spin(0.05)
+    raise ExperimentError(f"the recorder did not subscribe to the data path within {timeout:g} s")
+
+
 def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, progress=None, bag=None,
                    domain_id: int | None = None) -> dict:
     """Bring up the graph (and a recorder writing `bag`), run one scenario, stop the graph."""
@@ -195,11 +223,11 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
         client = _Client()
         try:
             graph.wait_ready(client.node, timeout=120)
-            if bag is not None:  # the recorder discovers the experiment topic within its discovery period
-                client.spin(1.5)
+            if bag is not None:  # the recorder subscribes to every contract topic in its constructor: matched?
+                _wait_recorder(client)
             run = drive(client, scenario, law, progress)
-            if bag is not None:
-                client.spin(1.0)
+            if bag is not None:  # the last messages reach the recorder before it is stopped
+                client.spin(0.5)
         finally:
             client.close()
     t_fault = min((f.t for f in scenario.faults), default=None)

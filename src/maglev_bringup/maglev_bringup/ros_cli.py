@@ -68,8 +68,8 @@ def _value_text(pv) -> str:
 def cmd_nodes(s: _Session, args) -> int:
     seen: set = set()
     s.discover(1.5)
-    for _ in range(10):  # discovery takes a moment: wait until the list stops growing
-        s.discover(0.5)
+    for _ in range(10):  # discovery takes a moment (longer on a busy machine): until the list is stable for 1 s
+        s.discover(1.0)
         now = {f"{ns.rstrip('/')}/{name}" for name, ns in s.node.get_node_names_and_namespaces()
                if name != "maglev_cli"}
         if now and now == seen:

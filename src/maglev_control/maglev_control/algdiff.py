@@ -97,6 +97,16 @@ J_n -> (1/3)^2, i.e. -19.1 dB for every n and alpha.  AlgDiff 2.4's off-grid
 Simpson gives -17.5/-19.1/-18.9 dB (640 rad/s); the paper's Simpson row matches
 neither, but every variant confirms the ranking mid-point < trapezoidal <<
 Simpson and the paper's choice of the mid-point rule.
+
+Batch evaluation (:meth:`DiscreteDifferentiator.apply`).  The sums above over a
+whole recorded signal, by overlap-save FFT convolution (scipy.fft, real
+transforms) with the kernels' spectra cached and the forward transforms shared
+by all requested orders; the signal's mean is taken out before the transforms
+so their rounding error scales with its variation.  Equal to np.convolve (the
+direct sums, as in AlgDiff's ``estimateDer``) to about 1e-13 of the estimate's
+range, and 2x (one order) to 3.5x (orders 0, 1, 2 together) faster than it on
+1e6 samples with n_s = 261 (bench/bench_estimator.py).  For streaming, see
+:mod:`.recursive_fir` and :class:`.estimation.DifferentiatorBank`.
 """
 from __future__ import annotations
 
@@ -104,6 +114,8 @@ import math
 from functools import lru_cache
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy import fft as sfft
 from scipy import special
 
 #: Discretisation methods and their shift theta_m (in samples, Appendix A).
@@ -116,6 +128,10 @@ DESIGN_ORDERS = (0, 1, 2)
 _J_NODES_PER_PANEL = 12
 #: Work-array budget (complex entries) for chunked spectrum evaluation.
 _CHUNK = 1 << 21
+#: Windows shorter than this are convolved directly by :meth:`DiscreteDifferentiator.apply`.
+_FFT_MIN_TAPS = 32
+#: Samples per overlap-save batch (bounds the work arrays of :func:`_overlap_save`).
+_OLS_BATCH = 1 << 16
 
 
 def _real(value, name: str) -> float:
@@ -504,6 +520,49 @@ class DiscreteDifferentiator:
             out[w.size - 1:] = np.convolve(x, w, mode="valid")
         return out
 
+    def apply(self, x, n=0, axis: int = -1, algorithm: str = "auto") -> np.ndarray:
+        """Batch (offline) estimates xhat^(n)[k] = sum_j w[j] x[k-j] along `axis` (NaN for k < L-1).
+
+        The same sums as :meth:`estimate` (np.convolve, which AlgDiff's ``estimateDer`` also uses)
+        for signals of any shape and several orders at once: n an int gives an array shaped like
+        x, a sequence of orders an array (len(n),) + x.shape.  Delayed by :attr:`delay`.
+
+        ``algorithm``: ``"direct"`` (np.convolve per lane), ``"fft"`` (overlap-save, see
+        :func:`_overlap_save`), ``"auto"`` (fft unless the window or the signal is short).  The
+        fft result equals the direct one to about 1e-13 of the estimate's range (bench/bench_estimator.py).
+        """
+        orders = [n] if np.ndim(n) == 0 else list(n)
+        ws = [self.weights(k) for k in orders]
+        x = np.asarray(x, dtype=float)
+        lanes = np.moveaxis(x, axis, -1)
+        N = lanes.shape[-1]
+        flat = lanes.reshape(-1, N)
+        L = self.L
+        if algorithm not in ("auto", "direct", "fft"):
+            raise ValueError(f"algorithm must be auto, direct or fft, got {algorithm!r}")
+        if algorithm == "auto":
+            algorithm = "fft" if L >= _FFT_MIN_TAPS and N >= 4 * L else "direct"
+        out = np.full((len(orders),) + flat.shape, np.nan)
+        if N >= L:
+            if algorithm == "direct":
+                for i, w in enumerate(ws):
+                    for r in range(flat.shape[0]):
+                        out[i, r, L - 1:] = np.convolve(flat[r], w, mode="valid")
+            else:
+                nfft = _fft_length(N, L)
+                spectra = [self._spectrum_cache(k, nfft) for k in orders]
+                _overlap_save(flat, spectra, [float(np.sum(w)) for w in ws], L, nfft, out[:, :, L - 1:])
+        out = np.moveaxis(out.reshape((len(orders),) + lanes.shape), -1, axis if axis < 0 else axis + 1)
+        return out[0] if np.ndim(n) == 0 else out
+
+    def _spectrum_cache(self, n: int, nfft: int) -> np.ndarray:
+        key = ("rfft", n, nfft)
+        if key not in self._cache:
+            spec = sfft.rfft(self.weights(n), nfft)
+            spec.setflags(write=False)
+            self._cache[key] = spec
+        return self._cache[key]
+
     @property
     def delay(self) -> float:
         """Delay of the discrete estimate in s: delta_t - theta_m t_s."""
@@ -534,6 +593,54 @@ class DiscreteDifferentiator:
         """20 log10(J_n) in dB, as in Table 1 (-inf if J_n == 0)."""
         J = self.discretisation_error(n)
         return float(20.0 * np.log10(J)) if J > 0 else -math.inf
+
+
+def _fft_length(N: int, L: int) -> int:
+    """Overlap-save transform length: the power of two >= 4 L (at least 1024), or one block for
+    short signals.  Measured on 1e6 samples in batches of _OLS_BATCH: L = 86, 261, 754 are fastest
+    at 1024, 1024..4096 and 4096 (8192 and up are 1.3..1.5x slower, 1024 at L = 754 2.7x)."""
+    size = max(1024, 1 << math.ceil(math.log2(4 * L)))
+    return size if size < N + L - 1 else sfft.next_fast_len(N + L - 1, real=True)
+
+
+def _overlap_save(x, spectra, gains, L: int, nfft: int, out) -> None:
+    """Linear convolutions, valid part, of the rows of x (lanes, N) with the kernels whose nfft-point
+    rfft are `spectra` (sum of each kernel: `gains`), written to out (len(spectra), lanes, N - L + 1).
+
+    Overlap-save: blocks of nfft samples advancing by nfft - L + 1; each block is transformed once
+    for all kernels (scipy.fft, real transforms), multiplied by each spectrum and transformed back;
+    the last nfft - L + 1 samples of each block are the valid outputs.  Each lane's mean c is
+    removed first and c sum(w) added back (in the DC bin), so the rounding error of the transforms
+    scales with the signal's variation rather than with its offset (a gap of 2 mm moving by
+    micrometres).  The signal is processed in batches of about _OLS_BATCH samples, which keeps
+    the work arrays in cache.  scipy.signal.oaconvolve does the same convolution but per kernel,
+    with the kernel's transform recomputed and the whole signal's blocks in memory at once.
+    """
+    step = nfft - L + 1
+    n_out = out.shape[-1]
+    per = max(1, _OLS_BATCH // step)  # blocks per batch
+    seg = np.empty((per - 1) * step + nfft)
+    last = len(spectra) - 1
+    for r in range(x.shape[0]):
+        lane = x[r]
+        c = float(np.mean(lane))
+        for b0 in range(0, n_out, per * step):
+            n_here = min(per * step, n_out - b0)
+            nb = -(-n_here // step)
+            need = (nb - 1) * step + nfft
+            stop = min(lane.size - b0, need)
+            np.subtract(lane[b0:b0 + stop], c, out=seg[:stop])
+            seg[stop:need] = 0.0
+            spec = sfft.rfft(sliding_window_view(seg[:need], nfft)[::step], axis=1)
+            for i, (S, g) in enumerate(zip(spectra, gains)):
+                prod = np.multiply(spec, S, out=spec if i == last else None)
+                prod[:, 0] += c * g * nfft
+                y = sfft.irfft(prod, nfft, axis=1)
+                o = out[i, r, b0:b0 + n_here]
+                full = n_here // step
+                o[:full * step].reshape(full, step)[:] = y[:full, L - 1:]
+                if full < nb:
+                    o[full * step:] = y[full, L - 1:L - 1 + n_here - full * step]
 
 
 def _panel_grid(upper: float, width: float, nodes: int = _J_NODES_PER_PANEL):

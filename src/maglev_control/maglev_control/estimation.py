@@ -15,9 +15,11 @@ acts on the law and the estimate at once.
 MBC path (Fig. 10a): the disturbance observer (10) with its low-pass filters,
 driven by the applied v.
 
-All windows come from one contiguous history, so the per-sample and the
-per-block paths compute the estimate at a sample with the same arithmetic on
-the same data: their results are identical.
+All windows come from one contiguous history, and the estimate at a sample is
+a fixed function of the samples (DifferentiatorBank: direct sums, or for long
+windows fed sample by sample the recursion of recursive_fir), so the
+per-sample and the per-block paths give identical results on the same
+evaluation path (and agree to about 1e-11 of the range across paths).
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from . import recursive_fir
 from .algdiff import AlgebraicDifferentiator, DiscreteDifferentiator
 from .allocation import INPUT_KINDS
 from .laws import input_scale
@@ -33,6 +36,7 @@ from .observer import DisturbanceObserver
 
 N_KINDS = len(INPUT_KINDS)
 _I = INPUT_KINDS.index("i")
+_dot = np.dot
 
 
 def disturbance_estimate(ydd_shifted, g_s, b):
@@ -91,20 +95,45 @@ class DifferentiatorBank:
 
     Columns of the history: y_1..y_3, then s[kind, channel] for the four input
     kinds. Rows: samples, oldest first.
+
+    Two evaluations of the same sums (Sec. 3.3.1, Appendix A):
+
+    * ``direct``: one product of the stacked weights (4, L+1) with the window (L+1, 15) per
+      estimate, O(L) per estimate;
+    * ``recursive``: the moment recursion of :mod:`.recursive_fir` for weights that are
+      polynomials in the tap index (integer alpha, beta), O(alpha + beta) per sample whatever L,
+      equal to the direct sums within about 1e-11 of their range.
+
+    ``path="auto"`` (default) picks the one that :func:`.recursive_fir.modelled_cost_us` predicts
+    faster for the block size M of the first push (the recursion wins for estimates every sample
+    and long windows; with blocks of M >= 32 the single direct product is cheaper across the
+    Fig. 6 grid), keeping the direct path unless the recursion is predicted at least
+    RECURSIVE_GAIN cheaper. ``path`` reports the choice (None before the first push).
+    On either path an estimate is a fixed function of the samples and the sample index, so
+    feeding samples one at a time or in blocks gives identical results when the path is the same.
     """
 
-    def __init__(self, diff: DiscreteDifferentiator, channels: int = 3, capacity: int | None = None):
+    def __init__(self, diff: DiscreteDifferentiator, channels: int = 3, capacity: int | None = None,
+                 path: str = "auto"):
+        if path not in ("auto", "direct", "recursive"):
+            raise ValueError(f"path must be auto, direct or recursive, got {path!r}")
         self.diff = diff
         self.channels = channels
         self.L = diff.L
         self.width = channels * (1 + N_KINDS)
         self.capacity = max(capacity or 0, 4 * (self.L + 1), 8192)
         self._hist = np.zeros((self.capacity, self.width))
-        self._w = 0  # rows written
+        hist3 = self._hist.reshape(self.capacity, 1 + N_KINDS, channels)
+        self._hy, self._hs = hist3[:, 0], hist3[:, 1:]  # views: y (cap, 3), s (cap, 4, 3)
+        self._w = self.capacity // 2  # rows written (the first half: zeros, as after reset)
+        self._n = 0  # samples pushed since the reset; the newest has index _n - 1
+        self.requested_path = path
+        self.block = None  # M of the first push
         self._build(diff)
 
     def _build(self, diff: DiscreteDifferentiator) -> None:
-        """Stacked coefficient rows over a window of L+1 samples (newest last)."""
+        """Stacked coefficient rows over a window of L+1 samples (newest last), and the recursion
+        where the weights are polynomials; raises (changing nothing) if the requested path is impossible."""
         L = diff.L
         w0, w1, w2 = diff.weights(0), diff.weights(1), diff.weights(2)
         C = np.zeros((4, L + 1))
@@ -112,7 +141,57 @@ class DifferentiatorBank:
         C[1, 1:] = w1[::-1]  # y'_hat[k]
         C[2, :-1] = w2[::-1]  # eps = t_s: samples k-L..k-1
         C[3, :-1] = w0[::-1]  # input sums, eps = t_s
-        self.diff, self.L, self._C = diff, L, C
+        structure = recursive_fir.kernel_structure(diff, shift=1)
+        fir = self._recursion(C, structure) if self.requested_path == "recursive" else None
+        if self.requested_path == "recursive" and fir is None:
+            raise ValueError(f"the recursive path needs integer alpha, beta (polynomial kernels); got "
+                             f"alpha={diff.diff.alpha}, beta={diff.diff.beta}")
+        self.diff, self.L, self._C, self._span = diff, L, C, L + 1
+        self._structure, self._fir = structure, fir
+        self.path = None
+        self._recursive = False
+        self._out = np.zeros((4, self.width))
+        self._views(self._out)
+        if self.block is not None:
+            self._choose(self.block)
+
+    def _views(self, out) -> None:
+        c = self.channels
+        self._result = (out[0, :c], out[1, :c], out[2, :c], out[3, c:].reshape(N_KINDS, c))
+
+    @staticmethod
+    def _recursion(C, structure):
+        """The recursion for the stacked weights C, or None if they are not polynomials (checked by the fit)."""
+        if structure is None:
+            return None
+        try:
+            return recursive_fir.SlidingPolynomialFIR(recursive_fir.WindowPolynomial.fit(C[:, ::-1], *structure))
+        except recursive_fir.NotPolynomialError:
+            return None
+
+    def modelled_costs(self, block: int) -> dict:
+        """Modelled us per estimate of both paths for estimates every `block` samples (None: not polynomial)."""
+        if self._structure is None:
+            return {"direct": None, "recursive": None}
+        shape = recursive_fir.engine_shape(self.L + 1, *self._structure)
+        return recursive_fir.modelled_cost_us(self.L + 1, 4, self.width, block, shape["nz"], shape["K"],
+                                              shape["S"], shape["e1"])
+
+    def _choose(self, block: int) -> None:
+        self.block = int(block)
+        if self.requested_path != "auto":
+            self.path = self.requested_path
+        elif self._structure is None:
+            self.path = "direct"
+        else:
+            cost = self.modelled_costs(self.block)
+            faster = cost["recursive"] < recursive_fir.RECURSIVE_GAIN * cost["direct"]
+            if faster and self._fir is None:
+                self._fir = self._recursion(self._C, self._structure)  # built only when it is used
+            self.path = "recursive" if faster and self._fir is not None else "direct"
+        self._recursive = self.path == "recursive"
+        if self._recursive:
+            self._fir.reset()
 
     def redesign(self, diff: DiscreteDifferentiator) -> None:
         """New weights on the same history (a design change keeps the past samples)."""
@@ -125,23 +204,47 @@ class DifferentiatorBank:
         row = np.concatenate([np.asarray(y0, float).reshape(-1), np.asarray(s0, float).reshape(-1)])
         self._hist[:] = row
         self._w = self.capacity // 2
+        self._n = 0
+        if self._fir is not None:
+            self._fir.reset()
 
     def push(self, y, s) -> None:
         """Append samples: y (M, 3), s (M, 4, 3)."""
-        M = y.shape[0]
-        if self._w + M > self.capacity:
+        M = len(y)
+        w = self._w
+        end = w + M
+        if end > self.capacity or self.path is None:
+            w = self._prepare(M)
+            end = w + M
+        self._hy[w:end] = y
+        self._hs[w:end] = s
+        self._w = end
+        self._n += M
+
+    def _prepare(self, M: int) -> int:
+        """Before a push of M rows: choose the path (first push) and compact the history if full."""
+        if self.path is None:
+            self._choose(M)
+        w = self._w
+        if w + M > self.capacity:
             keep = self.capacity // 2
-            self._hist[:keep] = self._hist[self._w - keep:self._w]
-            self._w = keep
-        self._hist[self._w:self._w + M, :self.channels] = y
-        self._hist[self._w:self._w + M, self.channels:] = s.reshape(M, -1)
-        self._w += M
+            self._hist[:keep] = self._hist[w - keep:w]
+            w = self._w = keep
+        return w
 
     def estimate(self):
-        """(y_hat, y'_hat, y''-sum, g_s (4, 3)) at the newest sample."""
-        out = self._C @ self._hist[self._w - self.L - 1:self._w]
-        c = self.channels
-        return out[0, :c], out[1, :c], out[2, :c], out[3, c:].reshape(N_KINDS, c)
+        """(y_hat, y'_hat, y''-sum, g_s (4, 3)) at the newest sample.
+
+        Views of an internal buffer: valid until the next call (copy to keep them)."""
+        w = self._w
+        if self._recursive:
+            out = self._fir.estimate(self._hist, w, self._n - 1)
+            if out is not self._out:
+                self._out = out
+                self._views(out)
+            return self._result
+        _dot(self._C, self._hist[w - self._span:w], self._out)
+        return self._result
 
 
 class EstimatorStage:

@@ -19,7 +19,6 @@ from __future__ import annotations
 from numbers import Integral, Real
 
 import numpy as np
-import scipy.signal
 
 from .lti import LinearFilter, _check_channels, _check_frequency, _check_fs, ss_series, tustin
 
@@ -43,6 +42,7 @@ def notch_continuous(omega0: float = 942.0, Q: float = NOTCH_Q_DEFAULT):
     frequency-scaled by ``s -> s/w0`` (``A = w0 A1``, ``B = w0 B1``), which keeps all matrix
     entries of order ``w0`` instead of ``w0^2``.
     """
+    import scipy.signal  # here, not at import time: it costs ~1 s of start-up per process
     if isinstance(omega0, bool) or not isinstance(omega0, Real) or not np.isfinite(omega0) or omega0 <= 0:
         raise ValueError(f"notch frequency omega0 must be a finite number > 0 rad/s, got {omega0!r}")
     Q = _check_Q(Q)
@@ -81,6 +81,7 @@ def butterworth_continuous(order: int, wc: float):
     of the whole polynomial for higher orders); it is frequency-scaled by ``wc`` (``A = wc A1``,
     ``B = wc B1``) for well-scaled matrices. ``order = 0`` is the identity (D = 1, no states).
     """
+    import scipy.signal  # here, not at import time: it costs ~1 s of start-up per process
     order = _check_order(order)
     if isinstance(wc, bool) or not isinstance(wc, Real) or not np.isfinite(wc) or wc <= 0:
         raise ValueError(f"cutoff wc must be a finite number > 0 rad/s, got {wc!r}")

@@ -20,7 +20,6 @@ from numbers import Integral, Real
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 __all__ = [
     "tustin",
@@ -124,6 +123,7 @@ def tustin(A, B, C, D, fs: float, prewarp: float | None = None
     ``(0, pi fs)``, or a continuous system with an eigenvalue at ``s = 2/h`` (it would be
     mapped to ``z = infinity``).
     """
+    import scipy.signal  # here, not at import time: it costs ~1 s of start-up per process
     A, B, C, D = _as_ss(A, B, C, D)
     h = prewarp_step(fs, prewarp)
     n = A.shape[0]

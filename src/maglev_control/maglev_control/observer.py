@@ -55,7 +55,6 @@ from numbers import Real
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 from .filters import butterworth_continuous
 from .lti import (LinearFilter, _check_channels, _check_frequency, _check_fs, prewarp_step,
@@ -99,6 +98,7 @@ def _check_poles(poles) -> np.ndarray:
 
 def observer_gain(poles=(-820.0, -840.0, -860.0)) -> np.ndarray:
     """Gain ``l`` (3,) of (10) with ``eig(A - l c^T) = poles``, via scipy.signal.place_poles on ``(A^T, c)``."""
+    import scipy.signal  # here, not at import time: it costs ~1 s of start-up per process
     p = _check_poles(poles)
     A, _, c = model_matrices()
     # coefficients of prod (s - p_i) = s^3 + l1 s^2 + l2 s + l3 (observability form)
@@ -267,6 +267,7 @@ class DisturbanceObserver:
 
     def continuous_response(self, omega, *, lowpass: bool = True) -> np.ndarray:
         """The continuous-time counterpart of :meth:`frequency_response` (analysis/tests)."""
+        import scipy.signal  # here, not at import time: it costs ~1 s of start-up per process
         omega = np.atleast_1d(np.asarray(omega, dtype=float))
         s = 1j * omega
         l1, l2, l3 = self._gain

@@ -112,6 +112,27 @@ class JointStateCodec:
                 np.frombuffer(data, _F64, n1, 4 + o1), np.frombuffer(data, _F64, n2, 4 + o2))
 
 
+class ValuesCodec:
+    """A JointState of named values laid out by a spec {key: length} (convert.values_to_msg's layout)."""
+
+    def __init__(self, spec):
+        from .convert import flat_names
+        self.spec = dict(spec)
+        self.codec = JointStateCodec(flat_names(self.spec), sum(self.spec.values()))
+        self._slices, i = {}, 0
+        for key, n in self.spec.items():
+            self._slices[key] = i if n == 1 else slice(i, i + n)
+            i += n
+
+    def decode(self, data: bytes):
+        """(stamp ns, {key: value or array copy}), or None if the message is not this layout."""
+        fast = self.codec.decode(data)
+        if fast is None:
+            return None
+        x = fast[1]
+        return fast[0], {k: (float(x[s]) if isinstance(s, int) else x[s].copy()) for k, s in self._slices.items()}
+
+
 def _f64_bytes(values, n: int) -> bytes:
     a = np.ascontiguousarray(values, dtype=_F64)
     if a.size != n:
