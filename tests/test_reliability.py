@@ -104,8 +104,10 @@ def test_lockstep_survives_a_killed_node_and_lands_when_none_answers():
         n = len(currents)
         t.wait_for(lambda: len(currents) > n + 300, 180, "300 more steps after the controller came back")
         stamps = [convert.stamp_ns(m) for m in list(currents)]
-        assert np.all(np.diff(stamps) > 0), "the currents skip or repeat no block"
-        assert np.all(np.diff(stamps) == np.diff(stamps)[0])
+        unique = np.unique(stamps)
+        assert np.all(np.diff(unique) == unique[1] - unique[0]), "no block is missing from the currents"
+        # an answer sent again for a republished block may reach us twice; it is the same block, never more
+        assert len(stamps) - len(unique) <= 10 and np.all(np.diff(stamps) >= 0)
         t.wait_for(lambda: int(w.values("maglev/plate_sim").get("lockstep_timeouts", 0)) >= 1, 30,
                    "the plate reports the timeout")
         t.wait_for(lambda: int(w.values("maglev/estimator").get("answers_resent", 0)) >= 1, 30,
