@@ -163,7 +163,7 @@ def render(snapshot: dict) -> str:
     # law, driver, faults
     law = s.get("active_law")
     extra = []
-    if ctrl.get("fallback_law"):
+    if ctrl.get("fallback_law") and ctrl["fallback_law"] != (law or "").split(" ")[0]:
         extra.append(f"fallback law {ctrl['fallback_law']}")
     if _num(ctrl.get("fallback_steps"), 0.0):
         extra.append(f"{int(_num(ctrl['fallback_steps']))} fallback steps")
