@@ -15,6 +15,7 @@ from collections import deque
 
 import numpy as np
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Diagnostics, run, wall_timer
@@ -76,6 +77,8 @@ class EstimatorNode(Node):
         self.pub = self.create_publisher(JointState, contract.ESTIMATES, qos.DATA)
         self.create_subscription(JointState, contract.CONDITIONED, self._on_conditioned_bytes, qos.DATA, raw=True)
         self.create_subscription(JointState, contract.CURRENTS, self._on_currents_bytes, qos.DATA, raw=True)
+        self.driver_state = "armed"
+        self.create_subscription(String, contract.DRIVER, self._on_driver, qos.LATCHED)
         self.timer = wall_timer(self, 0.05, self._check_wait)
         self.diag = Diagnostics(self, self._status)
         self.get_logger().info(self._design_text())
@@ -99,6 +102,16 @@ class EstimatorNode(Node):
         rebuilt = self.stage.reconfigure(config_from_params(EstimatorConfig, stage_params(p)))
         if rebuilt:
             self.get_logger().info("rebuilt " + " and ".join(rebuilt) + ": " + self._design_text())
+
+    def _on_driver(self, msg: String):
+        """The plate's current driver re-armed after a trip: the inputs applied meanwhile were not the commanded
+        ones (the coils carried no current), so start again as at the first block (plate at rest, no input)."""
+        state = msg.data.split(":")[0]
+        if state == "armed" and self.driver_state != "armed":
+            self.first = True
+            self.stage.started = False
+            self.get_logger().info("current driver re-armed: estimators restart from the next block")
+        self.driver_state = state
 
     def _on_conditioned_bytes(self, data: bytes):
         fast = self.cond_codec.decode(data)
