@@ -323,20 +323,15 @@ def cmd_experiment(args) -> int:
     if args.name == "suite":
         return cmd_suite(args)
     from .cli import Progress
-    # The middleware (Fast DDS) may log to stdout; keep stdout for the result alone.
-    sys.stdout.flush()
-    saved = os.dup(1)
-    os.dup2(2, 1)
-    try:
-        res = run_experiment(args.name, args.law, args.mode, args.params,
-                             progress=None if args.json else Progress(f"{args.name}/{args.law} (graph)"), bag=args.bag)
-    except (ExperimentError, ValueError) as exc:  # ScenarioError, ConfigError: one line
-        print(f"maglev: error: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
+    from .stdout import answers_only
+    with answers_only():  # the middleware (Fast DDS) may log to stdout; keep stdout for the result alone
+        try:
+            res = run_experiment(args.name, args.law, args.mode, args.params,
+                                 progress=None if args.json else Progress(f"{args.name}/{args.law} (graph)"),
+                                 bag=args.bag)
+        except (ExperimentError, ValueError) as exc:  # ScenarioError, ConfigError: one line
+            print(f"maglev: error: {exc}", file=sys.stderr)
+            return 1
     m = res["metrics"]
     if args.json:
         print(json.dumps({"law": args.law, "experiment": args.name, **m.to_dict()}))

@@ -411,38 +411,28 @@ def _loop(mon: Monitor, args, out, stop) -> int:
 
 
 def run(args) -> int:
-    """The middleware may log to stdout at any time: fd 1 goes to stderr and only the view reaches the real stdout."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    os.dup2(2, 1)
-    out = os.fdopen(saved, "w", buffering=1)
+    """The middleware may log to stdout at any time: only the view reaches the real stdout (stdout.answers_only)."""
+    from .stdout import answers_only
     stopped: list = []
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
         previous[sig] = signal.signal(sig, lambda *_: stopped.append(True))
     mon = None
     try:
-        try:
-            mon = Monitor()
-        except Exception as exc:  # noqa: BLE001 - rclpy missing or broken: one line
-            print(f"maglev: error: cannot start rclpy: {' '.join(str(exc).split())}", file=sys.stderr)
-            return 2
-        return _loop(mon, args, out, lambda: bool(stopped))
+        with answers_only() as out:
+            try:
+                mon = Monitor()
+            except Exception as exc:  # noqa: BLE001 - rclpy missing or broken: one line
+                print(f"maglev: error: cannot start rclpy: {' '.join(str(exc).split())}", file=sys.stderr)
+                return 2
+            try:
+                return _loop(mon, args, out, lambda: bool(stopped))
+            finally:
+                mon.close()
     except KeyboardInterrupt:
         return 0
     except BrokenPipeError:  # `maglev monitor | head`
         return 0
     finally:
-        if mon is not None:
-            mon.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        try:
-            out.flush()
-        except BrokenPipeError:
-            pass
-        os.dup2(out.fileno(), 1)
-        try:
-            out.close()
-        except BrokenPipeError:
-            pass

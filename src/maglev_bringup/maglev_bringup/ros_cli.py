@@ -187,12 +187,8 @@ def add_arguments(sub) -> None:
 def run(args) -> int:
     """Run one command; the middleware may log to stdout at any time, so fd 1 goes to stderr and
     only the answer reaches the real stdout (args.out)."""
-    import os
-    sys.stdout.flush()
-    saved = os.dup(1)
-    os.dup2(2, 1)
-    args.out = os.fdopen(saved, "w", buffering=1)
-    try:
+    from .stdout import answers_only
+    with answers_only() as args.out:
         try:
             s = _Session()
         except Exception as exc:  # noqa: BLE001 - rclpy missing or broken: one line
@@ -205,8 +201,3 @@ def run(args) -> int:
             return 2
         finally:
             s.close()
-    finally:
-        sys.stdout.flush()
-        args.out.flush()
-        os.dup2(args.out.fileno(), 1)
-        args.out.close()
