@@ -140,7 +140,9 @@ def test_recording_the_lockstep_graph(tmp_path):
     assert before and before <= got_b, f"missing after SIGTERM: {sorted(before - got_b)[:10]}"
     assert f"to {bag_b}" in summary_line(rec_b)
 
-    # recorder A: every block from 0 on, nothing lost, nothing repeated
+    # recorder A: every block from 0 on, nothing lost, nothing repeated (a block the plate republished after a
+    # lockstep timeout, e.g. the first one on a busy machine, is recorded as often as it was sent)
+    republished = "republishing" in graph.output()
     assert stop_s < 5.0
     line = summary_line(rec_a)
     assert line, rec_a.output()
@@ -151,8 +153,10 @@ def test_recording_the_lockstep_graph(tmp_path):
                   contract.PLATE_STATE):
         stamps = [stamp(m) for tp, _, m in ours if tp == topic]
         assert stamps[0] == FIRST_STAMP, (topic, stamps[:3])
-        assert len(stamps) == len(set(stamps)) >= n_expected, (topic, len(stamps))
-        diffs = {b - a for a, b in zip(stamps, stamps[1:])}
+        unique = sorted(set(stamps))
+        assert len(unique) >= n_expected, (topic, len(unique))
+        assert len(stamps) == len(unique) or (republished and len(stamps) - len(unique) <= 10), (topic, len(stamps))
+        diffs = {b - a for a, b in zip(unique, unique[1:])}
         assert diffs == {BLOCK_NS}, (topic, sorted(diffs)[:5])
     assert set(seen_stamps) <= {stamp(m) for tp, _, m in ours if tp == contract.CURRENTS}
     for topic in (contract.CLOCK, contract.ACTIVE_LAW, contract.FAULTS, contract.DIAGNOSTICS):
