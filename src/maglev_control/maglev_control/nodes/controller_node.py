@@ -57,8 +57,7 @@ class ControllerNode(Node):
         self.last_reason = ""
         self.shown_law = None
         # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
-        self.in_codec = cdr.JointStateCodec(convert.flat_names(contract.ESTIMATES_SPEC),
-                                            sum(contract.ESTIMATES_SPEC.values()))
+        self.in_codec = cdr.ValuesCodec(contract.ESTIMATES_SPEC)
         self.out_codecs = {k: cdr.JointStateCodec(convert.flat_names(contract.command_spec(k)),
                                                   sum(contract.command_spec(k).values())) for k in INPUT_KINDS}
         self.pub = self.create_publisher(JointState, contract.COMMAND, qos.DATA)
@@ -127,15 +126,11 @@ class ControllerNode(Node):
         self.get_logger().info(f"new reference: {len(t)} waypoints from t={t0 + t[0]:.3f} s to {t0 + t[-1]:.3f} s")
 
     def _on_estimates_bytes(self, data: bytes):
-        fast = self.in_codec.decode(data)
+        fast = self.in_codec.decode(data)  # the layout of contract.ESTIMATES_SPEC, or None
         if fast is None:  # not the estimator's exact layout: the general, validating path
             self._on_estimates(cdr.joint_state(data))
             return
-        stamp, x = fast[0], fast[1]
-        # contract.ESTIMATES_SPEC: y h mfc_y mfc_yd mfc_ydd g_s_v g_s_F g_s_u g_s_i mbc_y mbc_yd mbc_eta delay valid
-        self._estimates(stamp, x[0:3].copy(), x[3:7].copy(), x[7:10].copy(), x[10:13].copy(), x[13:16].copy(),
-                        x[16:28].reshape(4, 3).copy(), x[28:31].copy(), x[31:34].copy(), x[34:37].copy(),
-                        x[37], x[38])
+        self._from_values(*fast)
 
     def _on_estimates(self, msg: JointState):
         try:
@@ -144,7 +139,10 @@ class ControllerNode(Node):
             self.rejected += 1
             self.last_reason = f"rejected estimates: {exc}"
             return
-        self._estimates(convert.stamp_ns(msg), v["y"], v["h"], v["mfc_y"], v["mfc_yd"], v["mfc_ydd"],
+        self._from_values(convert.stamp_ns(msg), v)
+
+    def _from_values(self, stamp: int, v: dict) -> None:
+        self._estimates(stamp, v["y"], v["h"], v["mfc_y"], v["mfc_yd"], v["mfc_ydd"],
                         np.stack([v["g_s_v"], v["g_s_F"], v["g_s_u"], v["g_s_i"]]), v["mbc_y"], v["mbc_yd"],
                         v["mbc_eta"], v["delay"], v["valid"])
 
