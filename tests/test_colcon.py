@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from graph_harness import GraphProcess, TestNode, ros_env, unique_domain_id
+from graph_harness import GraphProcess, TestNode, descendants, ros_env, unique_domain_id
 
 from maglev_bringup.launcher import read_graph
 
@@ -99,7 +99,7 @@ def test_ament_index_executables_and_data(workspace):
     for spec in read_graph().nodes:  # every node the launchers start, where `ros2 run` looks
         exe = install / spec.package / "lib" / spec.package / spec.executable
         assert exe.is_file() and os.access(exe, os.X_OK), f"{spec.package}/{spec.executable}: no {exe}"
-    for exe in ("maglev", "recorder", "experiment"):  # ros2 run maglev_bringup <exe>
+    for exe in ("maglev", "recorder", "experiment", "maglev_container"):  # ros2 run maglev_bringup <exe>
         assert os.access(install / "maglev_bringup" / "lib" / "maglev_bringup" / exe, os.X_OK), exe
     share = install / "maglev_bringup" / "share" / "maglev_bringup"
     assert (share / "config" / "maglev.yaml").read_text() == \
@@ -156,6 +156,37 @@ def test_installed_executable_joins_the_graph(workspace, setup_env):
             code = proc.wait(timeout=30)
             assert code in (0, -signal.SIGINT), code
             t.wait_for(lambda: "/maglev/sensor" not in t.node_names(), 30, "the sensor to leave the graph")
+    except BaseException:
+        if proc.poll() is None:
+            proc.kill()
+        print(proc.communicate(timeout=10)[0].decode(errors="replace"), file=sys.stderr)
+        raise
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_installed_container_hosts_nodes_in_one_process(workspace, setup_env):
+    """`ros2 run maglev_bringup maglev_container PKG/EXE ...`: the nodes, their parameters, one process."""
+    install = workspace["install"]
+    exe = install / "maglev_bringup" / "lib" / "maglev_bringup" / "maglev_container"
+    params = install / "maglev_bringup" / "share" / "maglev_bringup" / "config" / "maglev.yaml"
+    dom = unique_domain_id()
+    proc = subprocess.Popen([str(exe), "--mode", "lockstep", "maglev_control/sensor", "maglev_control/allocator",
+                             "--ros-args", "-r", "__ns:=/maglev", "--params-file", str(params)],
+                            env=ros_env(dom, setup_env), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    try:
+        with TestNode(dom) as t:
+            t.wait_nodes(["/maglev/sensor", "/maglev/allocator"], timeout=60)
+            t.wait_responsive(["sensor", "allocator"], timeout=60)
+            assert t.get_param("sensor", "notch_frequency") == 942.0  # the file, for each hosted node
+            assert t.get_param("allocator", "i_max") == 8.0
+            assert t.get_param("allocator", "use_sim_time") is True  # --mode lockstep
+            assert descendants(proc.pid) == []  # no child processes: both nodes live in this one
+            proc.send_signal(signal.SIGINT)
+            assert proc.wait(timeout=30) in (0, -signal.SIGINT)
     except BaseException:
         if proc.poll() is None:
             proc.kill()

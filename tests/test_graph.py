@@ -48,14 +48,19 @@ def start_experiment(t, scenario, law, graph_stop_at):
     return cond, currents, command
 
 
-@pytest.mark.parametrize("law", ["mfc_v"])
-def test_lockstep_graph_equals_the_in_process_simulator(law):
+@pytest.mark.parametrize("law,composition", [("mfc_v", "processes"), ("mfc_F", "container")])
+def test_lockstep_graph_equals_the_in_process_simulator(law, composition):
+    """A process per node, or every node in one container process: the same trajectories as `maglev sim`."""
     scenario = load("lift_off")
     stop_at = 1.0
     dom = unique_domain_id()
     overrides = {"plate_sim.autostart": False, "plate_sim.stop_at": stop_at}
-    with GraphProcess(mode="lockstep", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
+    args = ["--container"] if composition == "container" else []
+    with GraphProcess(mode="lockstep", overrides=overrides, domain_id=dom, args=args) as graph, \
+            TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
+        started = graph.wait_output("[launch] started")
+        assert started.count("(pid") == (1 if composition == "container" else 5), started
         cond, currents, _ = start_experiment(t, scenario, law, stop_at)
         n_expected = int(stop_at * 32000 / 32)
         t.wait_for(lambda: len(currents) >= n_expected, 240, f"{n_expected} control steps through the graph",

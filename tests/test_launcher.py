@@ -167,7 +167,7 @@ def test_launch_file_compiles_and_names_the_yaml_nodes(monkeypatch, tmp_path):
             made.append(self)
 
     class LaunchConfiguration:
-        values = {"params_file": str(default_path()), "mode": ""}
+        values = {"params_file": str(default_path()), "mode": "", "container": ""}
 
         def __init__(self, name):
             self.name = name
@@ -196,7 +196,7 @@ def test_launch_file_compiles_and_names_the_yaml_nodes(monkeypatch, tmp_path):
 
     entities = module.generate_launch_description()
     args = {e.args[0]: e.kwargs for e in entities if e.args}
-    assert set(args) == {"params_file", "mode"}
+    assert set(args) == {"params_file", "mode", "container"}
     assert args["params_file"]["default_value"] == str(default_path())
     opaque = [e for e in entities if "function" in e.kwargs]
     assert len(opaque) == 1
@@ -213,6 +213,11 @@ def test_launch_file_compiles_and_names_the_yaml_nodes(monkeypatch, tmp_path):
             assert n.kwargs["parameters"][1] == launcher.node_parameters(s, effective)
             assert n.kwargs["parameters"][1]["use_sim_time"] == (effective == "lockstep")
             assert ("mode" in n.kwargs["parameters"][1]) == (s.executable == "plate_sim")
+    LaunchConfiguration.values.update(mode="realtime", container="true")  # one process: the container
+    (node,) = opaque[0].kwargs["function"](object())
+    assert (node.kwargs["package"], node.kwargs["executable"]) == ("maglev_bringup", "maglev_container")
+    assert node.kwargs["arguments"] == ["--mode", "realtime", *(f"{s.package}/{s.executable}" for s in graph.nodes)]
+    assert node.kwargs["parameters"] == [str(default_path())] and node.kwargs["namespace"] == "maglev"
 
 
 # ---------------------------------------------------------------- with ROS (dummy graph)

@@ -28,6 +28,7 @@ setup(
             "maglev = maglev_bringup.cli:main",
             "recorder = maglev_bringup.recorder_node:main",
             "experiment = maglev_bringup.experiment:main",
+            "maglev_container = maglev_bringup.container:main",
         ],
     },
 )

@@ -1,12 +1,15 @@
 """The maglev graph for a full ROS 2 install (colcon workspace, `launch` and `launch_ros` present).
 
     ros2 launch maglev_bringup maglev.launch.py [mode:=lockstep|realtime] [params_file:=FILE]
+                                                [container:=true|false]
 
 Starts the same nodes as `maglev launch`: the "package/executable" entries of
 the parameters file's /maglev/launcher section (default:
 share/maglev_bringup/config/maglev.yaml), each in namespace /maglev with the
 file as its parameters, use_sim_time true in lockstep mode and `mode` for
 plate_sim (maglev_bringup.launcher decides both, for both launchers).
+container:=true (or `container: true` in the file) starts them all in one
+process instead: `maglev_bringup maglev_container`, as `maglev launch --container`.
 """
 import os
 
@@ -25,12 +28,19 @@ def default_params_file() -> str:
     return os.path.join(get_package_share_directory("maglev_bringup"), "config", "maglev.yaml")
 
 
-def graph_nodes(params_file, mode=""):
-    """launch_ros Node actions for the graph in `params_file` (mode "" = the file's mode)."""
+def graph_nodes(params_file, mode="", container=""):
+    """launch_ros Node actions for the graph in `params_file` (mode/container "" = the file's)."""
     graph = read_graph(params_file)
     mode = mode or graph.mode
     if mode not in MODES:
         raise RuntimeError(f"mode must be one of {', '.join(MODES)}; got {mode!r}")
+    if container not in ("", "true", "false"):
+        raise RuntimeError(f"container must be true or false; got {container!r}")
+    if (container == "true") if container else graph.container:
+        # one process; the container adds each node's use_sim_time/mode for `mode` itself
+        return [Node(package="maglev_bringup", executable="maglev_container", name="container",
+                     namespace=NAMESPACE, output="screen", parameters=[str(graph.params_file)],
+                     arguments=["--mode", mode, *(f"{s.package}/{s.executable}" for s in graph.nodes)])]
     return [
         # name given: launch_ros files the dict under /maglev/<name>, which wins over the file's
         # sections (under /** it could lose to the node's own section of the file)
@@ -43,7 +53,8 @@ def graph_nodes(params_file, mode=""):
 def _launch_setup(context, *args, **kwargs):
     params_file = LaunchConfiguration("params_file").perform(context)
     mode = LaunchConfiguration("mode").perform(context)
-    return graph_nodes(params_file, mode)
+    container = LaunchConfiguration("container").perform(context)
+    return graph_nodes(params_file, mode, container)
 
 
 def generate_launch_description():
@@ -53,5 +64,8 @@ def generate_launch_description():
                                           "section lists the nodes)"),
         DeclareLaunchArgument("mode", default_value="",
                               description="lockstep | realtime (empty: the file's /maglev/launcher mode)"),
+        DeclareLaunchArgument("container", default_value="",
+                              description="true: every node in one process (maglev_container); false: a process "
+                                          "per node (empty: the file's /maglev/launcher container)"),
         OpaqueFunction(function=_launch_setup),
     ])

@@ -22,6 +22,7 @@ drives a graph that is already running (started with plate_sim.autostart false).
 """
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
@@ -202,8 +203,11 @@ def _wait_recorder(client: _Client, timeout: float = 30.0) -> None:
 
 
 def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, progress=None, bag=None,
-                   domain_id: int | None = None) -> dict:
-    """Bring up the graph (and a recorder writing `bag`), run one scenario, stop the graph."""
+                   domain_id: int | None = None, container: bool = True) -> dict:
+    """Bring up the graph (and a recorder writing `bag`), run one scenario, stop the graph.
+
+    container: every node (and the recorder) in one process, which steps about 3.5x faster than a
+    process per node (False) and gives the same trajectories."""
     from .launcher import Graph, read_graph
     if mode != "lockstep":
         raise ExperimentError("experiments run in lockstep mode (real-time runs are not reproducible)")
@@ -217,7 +221,7 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
         nodes.append("maglev_bringup/recorder")
         overrides["recorder.bag"] = str(Path(bag).resolve())
     with Graph(mode=mode, params=params, nodes=nodes, overrides=overrides, output=lambda *_: None,
-               domain_id=domain_id) as graph:
+               domain_id=domain_id, container=container) as graph:
         if domain_id is not None:
             os.environ["ROS_DOMAIN_ID"] = str(domain_id)  # the runner's own node joins the graph's domain
         client = _Client()
@@ -242,7 +246,7 @@ ONCE = {"switching": "mbc"}
 
 
 def run_suite(out_dir, laws=None, experiments=SUITE, jobs: int = 2, domain_ids=None, params=None,
-              say=print) -> list:
+              say=print, container: bool = True) -> list:
     """Each (experiment, law) through its own graph into out_dir/<experiment>_<law>, `jobs` at a time (each on
     its own ROS domain, as a `maglev experiment ... --json` process); returns the bag paths of the runs that
     finished. One line per finished run through `say`."""
@@ -273,7 +277,8 @@ def run_suite(out_dir, laws=None, experiments=SUITE, jobs: int = 2, domain_ids=N
             if bag.exists():
                 raise ExperimentError(f"bag {bag} already exists")
             argv = [sys.executable, "-m", "maglev_bringup.cli", "experiment", e, "--law", law, "--bag", str(bag),
-                    "--json"] + (["--params", str(params)] if params else [])
+                    "--json", "--container" if container else "--no-container"] + \
+                (["--params", str(params)] if params else [])
             env = {**os.environ, "ROS_DOMAIN_ID": str(dom)}
             proc = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=1200)
             if proc.returncode != 0:
@@ -309,7 +314,8 @@ def cmd_suite(args) -> int:
     print(f"maglev experiment suite: {', '.join(args.experiments or SUITE)} for {', '.join(args.laws or ['every law'])} "
           f"through the graph (lockstep), {args.jobs} at a time; bags and report in {out}", file=sys.stderr)
     bags = run_suite(out, args.laws, args.experiments or SUITE, jobs=args.jobs, params=args.params,
-                     domain_ids=args.domain_ids, say=lambda line: print(line, file=sys.stderr, flush=True))
+                     domain_ids=args.domain_ids, say=lambda line: print(line, file=sys.stderr, flush=True),
+                     container=args.container)
     if not bags:
         print("maglev: error: no run of the suite finished", file=sys.stderr)
         return 1
@@ -328,7 +334,7 @@ def cmd_experiment(args) -> int:
         try:
             res = run_experiment(args.name, args.law, args.mode, args.params,
                                  progress=None if args.json else Progress(f"{args.name}/{args.law} (graph)"),
-                                 bag=args.bag)
+                                 bag=args.bag, container=args.container)
         except (ExperimentError, ValueError) as exc:  # ScenarioError, ConfigError: one line
             print(f"maglev: error: {exc}", file=sys.stderr)
             return 1
@@ -360,6 +366,9 @@ def add_arguments(sub) -> None:
     e.add_argument("--params", help="parameters file (default: the package's maglev.yaml)")
     e.add_argument("--bag", help="record every /maglev topic, /diagnostics and /clock to this rosbag2 (MCAP) directory")
     e.add_argument("--json", action="store_true", help="print one JSON object (the keys of `maglev sim --json`)")
+    e.add_argument("--container", action=argparse.BooleanOptionalAction, default=True,
+                   help="the graph's nodes and the recorder in one process (default; about 3.5x faster in "
+                        "lockstep, same results); --no-container: a process per node, as `maglev launch`")
     e.set_defaults(func=cmd_experiment)
 
 

@@ -1,7 +1,7 @@
 """`maglev launch`: start the maglev graph without the `launch` package.
 
-    maglev launch [--mode lockstep|realtime] [--params FILE] [--network]
-                  [--set NODE.PARAM=VALUE ...] [--exit-on-failure]
+    maglev launch [--mode lockstep|realtime] [--params FILE] [--network] [--container]
+                  [--set NODE.PARAM=VALUE ...] [--exit-on-failure] [--respawn [S]]
 
 The graph is described by the `/maglev/launcher` section of the parameters
 file (the package's maglev.yaml by default)::
@@ -17,6 +17,11 @@ console_scripts entry point `executable` of the installed distribution
 in a colcon install alike). Each node runs as its own process::
 
     sys.executable -m <module> --ros-args -r __ns:=/maglev --params-file FILE --params-file NODE.yaml
+
+or, with --container (or `container: true` in the section), all of them in one::
+
+    sys.executable -m maglev_bringup.container PKG/EXE ... --ros-args -r __ns:=/maglev --params-file FILE \
+        --params-file NODE1.yaml --params-file NODE2.yaml ...
 
 NODE.yaml is generated (in a temporary directory removed at stop) with the
 node's own section `/maglev/<node>` holding use_sim_time (true in lockstep),
@@ -62,6 +67,8 @@ MODES = ("lockstep", "realtime")
 MODE_NODE = "plate_sim"
 DISCOVERY_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 DEFAULT_STOP_TIMEOUT = 10.0
+#: the label of the one process of a graph started with container=True
+CONTAINER_LABEL = "container"
 #: exit statuses of a node that count as a clean stop after SIGINT/SIGTERM
 _CLEAN_CODES = (0, -signal.SIGINT, -signal.SIGTERM, 128 + signal.SIGINT, 128 + signal.SIGTERM)
 
@@ -105,14 +112,15 @@ class GraphSpec:
     mode: str
     nodes: list[NodeSpec]
     params_file: Path
+    container: bool = False  #: every node in one process (maglev_bringup.container)
 
 
 def _normalise(dist_name: str) -> str:
     return re.sub(r"[-_.]+", "_", dist_name).lower()
 
 
-def resolve_module(package: str, executable: str) -> str:
-    """The module of console script `executable` of distribution `package` (as `ros2 run` names it)."""
+def entry_point(package: str, executable: str) -> metadata.EntryPoint:
+    """The console_scripts entry point `executable` of distribution `package` (as `ros2 run` names it)."""
     candidates = []
     for ep in metadata.entry_points(group="console_scripts"):
         if ep.name != executable:
@@ -120,12 +128,17 @@ def resolve_module(package: str, executable: str) -> str:
         dist = getattr(ep, "dist", None)
         dist_name = dist.metadata["Name"] if dist is not None else None
         if dist_name is not None and _normalise(dist_name) == _normalise(package):
-            return ep.value.split(":", 1)[0].strip()
+            return ep
         candidates.append(dist_name or "?")
     hint = f" (it exists in {', '.join(sorted(set(candidates)))})" if candidates else ""
     raise ConfigError(f"no executable {executable!r} in package {package!r}{hint}: not among the installed "
                       "console_scripts entry points; after adding it to setup.py re-run scripts/setup.sh "
                       "(or colcon build)")
+
+
+def resolve_module(package: str, executable: str) -> str:
+    """The module of console script `executable` of distribution `package`."""
+    return entry_point(package, executable).value.split(":", 1)[0].strip()
 
 
 def _launcher_section(data: Any) -> dict | None:
@@ -162,7 +175,10 @@ def read_graph(params_file: str | Path | None = None) -> GraphSpec:
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:
         raise ConfigError(f"{path}: /maglev/launcher nodes lists {', '.join(dup)} more than once")
-    return GraphSpec(mode=mode, nodes=nodes, params_file=path)
+    container = section.get("container", False)
+    if not isinstance(container, bool):
+        raise ConfigError(f"{path}: /maglev/launcher container must be true or false; got {container!r}")
+    return GraphSpec(mode=mode, nodes=nodes, params_file=path, container=container)
 
 
 def node_parameters(spec: NodeSpec, mode: str) -> dict[str, Any]:
@@ -224,7 +240,8 @@ def child_env(env: Mapping[str, str] | None = None, domain_id: int | None = None
 
 @dataclass
 class _Child:
-    spec: NodeSpec
+    """One process of the graph: a node, or (container) every node."""
+    label: str
     argv: list[str]
     proc: subprocess.Popen | None = None
     threads: list[threading.Thread] = field(default_factory=list)
@@ -245,6 +262,9 @@ class Graph:
       exit_on_failure  stop the whole graph when a node dies on its own
       respawn     seconds after which a node that died on its own is started again (None: never),
                   as ros2 launch's respawn=True / respawn_delay
+      container   True: every node in one process (maglev_bringup.container; labels and pids then
+                  name the one process "container"); False: a process per node; None: the file's
+                  /maglev/launcher container (default false)
     start(); stop(sig=SIGINT, timeout) -> {label: exit code}; alive(); wait_ready(node, timeout);
     failures: [(label, exit code)] of nodes that died on their own; lines: recent output.
     """
@@ -253,7 +273,8 @@ class Graph:
                  overrides: Mapping[str, Any] | None = None, nodes: Sequence[NodeSpec | str] | None = None,
                  env: Mapping[str, str] | None = None, domain_id: int | None = None, network: bool = False,
                  output: Callable[[str, str, str], None] | None = None, exit_on_failure: bool = False,
-                 stop_timeout: float = DEFAULT_STOP_TIMEOUT, keep_lines: int = 5000, respawn: float | None = None):
+                 stop_timeout: float = DEFAULT_STOP_TIMEOUT, keep_lines: int = 5000, respawn: float | None = None,
+                 container: bool | None = None):
         spec = read_graph(params)
         self.params_file = spec.params_file
         self.mode = mode or spec.mode
@@ -286,19 +307,28 @@ class Graph:
                 raise ConfigError(f"--set {key}=...: no node {node!r} in the graph ({', '.join(labels)})")
             self.parameters[node][param] = text = format_value(value)
             _check_value(key, text)
+        self.container = spec.container if container is None else bool(container)
         modules = {s.label: s.module or resolve_module(s.package, s.executable) for s in specs}
         self._dir = Path(tempfile.mkdtemp(prefix="maglev-launch-"))
         atexit.register(self._cleanup)
-        self._children = []
+        node_files = {}
         for s in specs:
-            node_file = self._dir / f"{s.label}.yaml"
+            node_files[s.label] = node_file = self._dir / f"{s.label}.yaml"
             lines = [f"# generated by maglev launch: {NAMESPACE}/{s.node_name} parameters over {self.params_file}",
                      f"{NAMESPACE}/{s.node_name}:", "  ros__parameters:"]
             lines += [f"    {k}: {v}" for k, v in self.parameters[s.label].items()]
             node_file.write_text("\n".join(lines) + "\n")
-            argv = [sys.executable, "-m", modules[s.label], "--ros-args", "-r", f"__ns:={NAMESPACE}",
-                    "--params-file", str(self.params_file), "--params-file", str(node_file)]
-            self._children.append(_Child(s, argv))
+
+        def ros_args(labels):
+            files = [a for label in labels for a in ("--params-file", str(node_files[label]))]
+            return ["--ros-args", "-r", f"__ns:={NAMESPACE}", "--params-file", str(self.params_file), *files]
+        if self.container:
+            argv = [sys.executable, "-m", "maglev_bringup.container", *(f"{s.package}/{s.executable}" for s in specs),
+                    *ros_args(labels)]
+            self._children = [_Child(CONTAINER_LABEL, argv)]
+        else:
+            self._children = [_Child(s.label, [sys.executable, "-m", modules[s.label], *ros_args([s.label])])
+                              for s in specs]
 
     # -- command lines
 
@@ -307,7 +337,7 @@ class Graph:
         shutil.rmtree(self._dir, ignore_errors=True)
 
     def commands(self) -> dict[str, list[str]]:
-        return {c.spec.label: list(c.argv) for c in self._children}
+        return {c.label: list(c.argv) for c in self._children}
 
     @property
     def domain_id(self) -> str:
@@ -339,9 +369,9 @@ class Graph:
         for t in child.threads:  # its last lines come before the report
             t.join(timeout=5.0)
         if not stopping:
-            self.failures.append((child.spec.label, code))
+            self.failures.append((child.label, code))
             respawn = self.respawn is not None and not self.exit_on_failure
-            self.say(f"{child.spec.label} exited on its own with code {code}"
+            self.say(f"{child.label} exited on its own with code {code}"
                      + ("; stopping the graph (--exit-on-failure)" if self.exit_on_failure else
                         f"; respawning it in {self.respawn:g} s" if respawn else "; the other nodes keep running"))
             self.failed.set()
@@ -353,7 +383,7 @@ class Graph:
                     if self._stopping:
                         return
                     self._spawn(child)
-                self.say(f"respawned {child.spec.label} (pid {child.proc.pid})")
+                self.say(f"respawned {child.label} (pid {child.proc.pid})")
 
     # -- lifecycle
 
@@ -370,16 +400,16 @@ class Graph:
                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, process_group=0)
         child.threads = []
         for name, stream in (("stdout", child.proc.stdout), ("stderr", child.proc.stderr)):
-            t = threading.Thread(target=self._reader, args=(child.spec.label, name, stream), daemon=True)
+            t = threading.Thread(target=self._reader, args=(child.label, name, stream), daemon=True)
             t.start()
             child.threads.append(t)
         threading.Thread(target=self._waiter, args=(child,), daemon=True).start()
 
     def pids(self) -> dict[str, int]:
-        return {c.spec.label: c.proc.pid for c in self._children if c.proc is not None}
+        return {c.label: c.proc.pid for c in self._children if c.proc is not None}
 
     def returncodes(self) -> dict[str, int | None]:
-        return {c.spec.label: (c.proc.poll() if c.proc else None) for c in self._children}
+        return {c.label: (c.proc.poll() if c.proc else None) for c in self._children}
 
     def alive(self) -> bool:
         """True while every node process is running."""
@@ -391,7 +421,7 @@ class Graph:
     def missing(self, node) -> list[str]:
         """Nodes not (yet) visible in the ROS graph as seen by the rclpy `node`."""
         seen = {(ns.rstrip("/") or "/", name) for name, ns in node.get_node_names_and_namespaces()}
-        return [c.spec.node_name for c in self._children if (NAMESPACE, c.spec.node_name) not in seen]
+        return [n.node_name for n in self.nodes if (NAMESPACE, n.node_name) not in seen]
 
     def wait_ready(self, node, timeout: float = 60.0, poll: float = 0.2) -> None:
         """Wait until every process runs and every node is in the ROS graph seen by rclpy `node`.
@@ -452,7 +482,7 @@ class Graph:
             late = [c for c in self._children if c.proc is not None and c.proc.poll() is None]
             if first and late and not last:
                 self.say(f"still running after {fraction * timeout:.0f} s: "
-                         f"{', '.join(c.spec.label for c in late)}; sending SIGTERM")
+                         f"{', '.join(c.label for c in late)}; sending SIGTERM")
                 for c in late:
                     try:
                         c.proc.send_signal(signal.SIGTERM)
@@ -461,7 +491,7 @@ class Graph:
         killed = []
         for c in self._children:
             if c.proc is not None and c.proc.poll() is None:
-                killed.append(c.spec.label)
+                killed.append(c.label)
                 c.proc.kill()
         for c in self._children:
             if c.proc is not None:
@@ -518,6 +548,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "instead of this machine only")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="override one parameter of one node (repeatable; VALUE is YAML, e.g. controller.kp=4000.0)")
+    p.add_argument("--container", action=argparse.BooleanOptionalAction, default=None,
+                   help="every node in one process on one executor, as a component container (lockstep runs "
+                        "about 3.5x faster); --no-container: a process per node (default: the file's "
+                        "/maglev/launcher container, false)")
     p.add_argument("--exit-on-failure", action="store_true", help="stop the whole graph when one node dies")
     p.add_argument("--respawn", type=float, nargs="?", const=1.0, default=None, metavar="S",
                    help="start a node that died on its own again after S seconds (default 1; like ros2 launch's "
@@ -530,11 +564,12 @@ def run(args) -> int:
     """The `maglev launch` command: start, supervise, forward signals, stop."""
     graph = Graph(mode=args.mode, params=args.params, overrides=parse_overrides(args.overrides),
                   network=args.network, exit_on_failure=args.exit_on_failure, stop_timeout=args.stop_timeout,
-                  respawn=args.respawn)
+                  respawn=args.respawn, container=args.container)
     env = graph.env
     source = "from the environment" if os.environ.get("ROS_DOMAIN_ID") else "default"
     graph.say(f"ROS_DOMAIN_ID={graph.domain_id} ({source}), {DISCOVERY_ENV}={env[DISCOVERY_ENV]}, "
-              f"mode {graph.mode}, params {graph.params_file}")
+              f"mode {graph.mode}, params {graph.params_file}"
+              + (f", {len(graph.nodes)} nodes in one container process" if graph.container else ""))
     received: list[int] = []
 
     def on_signal(signum, frame):  # noqa: ARG001

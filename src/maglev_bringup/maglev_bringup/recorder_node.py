@@ -52,7 +52,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from maglev_msgs_py import convert
-from maglev_msgs_py.node_tools import Diagnostics, run, wall_timer
+from maglev_msgs_py.node_tools import Diagnostics, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare
 
 from . import bag as bagmod
@@ -261,8 +261,7 @@ class RecorderNode(Node):
         return [convert.diagnostic_status("maglev/recorder", level, msg, values)]
 
 
-def main(args=None) -> int:
-    return run(RecorderNode, args)
+main = node_main(RecorderNode)
 
 
 if __name__ == "__main__":

@@ -31,34 +31,39 @@ def make_executor():
         return SingleThreadedExecutor()
 
 
-def run(node_factory: Callable, args=None) -> int:
-    """Create the node, spin until SIGINT/SIGTERM, shut down cleanly (exit status 0).
+def run(node_factories, args=None) -> int:
+    """Create the node(s), spin until SIGINT/SIGTERM, shut down cleanly (exit status 0).
 
-    The EventsExecutor's spin() never returns to Python, so neither rclpy's nor
-    Python's signal handling can stop it; the node is spun with spin_once in a
-    loop instead, and Python's handlers (rclpy's are switched off) end the loop.
-    A node that cannot start (bad parameter file) prints one line and exits 2.
+    `node_factories`: one node class (a process per node, as `ros2 run` starts it) or a
+    list of them (a container: every node in this process on one executor; see
+    maglev_bringup.container). The EventsExecutor's spin() never returns to Python, so
+    neither rclpy's nor Python's signal handling can stop it; the nodes are spun with
+    spin_once in a loop instead, and Python's handlers (rclpy's are switched off) end
+    the loop. A node that cannot start (bad parameter file) prints one line and exits 2.
     """
+    factories = list(node_factories) if isinstance(node_factories, (list, tuple)) else [node_factories]
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(True))
-    node = None
+    nodes = []
     executor = None
     try:
         try:
-            node = node_factory()
+            for factory in factories:
+                nodes.append(factory())
         except ValueError as exc:
             print(f"maglev: error: {exc}", file=sys.stderr)
             return 2
         executor = make_executor()
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             close = getattr(node, "close", None)
             if close is not None:
                 try:
@@ -67,10 +72,23 @@ def run(node_factory: Callable, args=None) -> int:
                     print(f"maglev: error while closing {node.get_name()}: {exc}", file=sys.stderr)
         if executor is not None:
             executor.shutdown()
-        if node is not None:
+        for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def node_main(node_class) -> Callable:
+    """The console-script `main` of a node module: runs `node_class` alone in its process.
+
+    The class stays reachable as ``main.node_class``, so a container can host the node
+    through the same entry point `ros2 run` uses (maglev_bringup.container).
+    """
+    def main(args=None) -> int:
+        return run(node_class, args)
+    main.node_class = node_class
+    main.__doc__ = f"Run {node_class.__name__} in this process until SIGINT/SIGTERM."
+    return main
 
 
 def wall_timer(node, period: float, callback):

@@ -60,7 +60,7 @@ from std_srvs.srv import Trigger
 
 from maglev_control.stages import sample_ns, sampling
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, run, wall_timer
+from maglev_msgs_py.node_tools import Diagnostics, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare
 
 from .driver import ARMED, CurrentDriver, DriverConfig
@@ -775,8 +775,7 @@ class PlateSimNode(Node):
                 tm.cancel()
 
 
-def main(args=None) -> int:
-    return run(PlateSimNode, args)
+main = node_main(PlateSimNode)
 
 
 if __name__ == "__main__":

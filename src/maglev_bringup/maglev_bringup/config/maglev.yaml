@@ -53,6 +53,9 @@
 /maglev/launcher:
   ros__parameters:
     mode: lockstep         # lockstep | realtime
+    # false: a process per node (ros2 run); true: every node in one process, one
+    # executor (maglev_bringup.container; lockstep steps ~3.5x faster)
+    container: false
     # the graph `maglev launch` and maglev.launch.py start: "package/executable"
     # (as `ros2 run` names them), in start order
     nodes:

@@ -7,7 +7,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, run
+from maglev_msgs_py.node_tools import Diagnostics, node_main
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
@@ -102,8 +102,7 @@ class AllocatorNode(Node):
         return [convert.diagnostic_status("maglev/allocator", level, msg, values)]
 
 
-def main(args=None) -> int:
-    return run(AllocatorNode, args)
+main = node_main(AllocatorNode)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, run
+from maglev_msgs_py.node_tools import Diagnostics, node_main
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
@@ -183,8 +183,7 @@ class ControllerNode(Node):
                                           self.last_reason or f"law {self.stage.law} active", values)]
 
 
-def main(args=None) -> int:
-    return run(ControllerNode, args)
+main = node_main(ControllerNode)
 
 
 if __name__ == "__main__":

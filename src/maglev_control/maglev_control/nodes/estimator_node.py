@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, run, wall_timer
+from maglev_msgs_py.node_tools import Diagnostics, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
@@ -216,8 +216,7 @@ class EstimatorNode(Node):
                                           self.last_error or self.check.last_problem or "estimating", values)]
 
 
-def main(args=None) -> int:
-    return run(EstimatorNode, args)
+main = node_main(EstimatorNode)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, run
+from maglev_msgs_py.node_tools import Diagnostics, node_main
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
@@ -114,8 +114,7 @@ class SensorNode(Node):
         return [convert.diagnostic_status("maglev/sensor", level, msg, values)]
 
 
-def main(args=None) -> int:
-    return run(SensorNode, args)
+main = node_main(SensorNode)
 
 
 if __name__ == "__main__":
