@@ -1,19 +1,24 @@
 """Benchmark 5 of issue #5: the node graph (prints numbers; not a test).
 
     .venv/bin/python bench/bench_graph.py [--seconds S] [--blocks 32,8] [--rt-blocks 1024,512,256,64,32]
-                                          [--rt-seconds S | --full] [--no-realtime]
+                                          [--rt-seconds S | --full] [--no-realtime] [--no-rt-container]
 
 Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine only.
 
-1. Transport floor: a bare rclpy ping-pong between two processes
-   (JointState of 8 doubles, EventsExecutor), one-hop latency = round trip / 2.
+1. Transport floor: a bare rclpy ping-pong (JointState of 8 doubles, EventsExecutor),
+   one-hop latency = round trip / 2, between two processes and between two nodes of one
+   process (the hop inside a container).
 2. Lockstep graph: wall time per control step for each block size M, read
    from plate_sim's diagnostics, against 5 x the one-hop latency (a control
-   step is five hops: plate, sensor, estimator, controller, allocator).
+   step is five hops: plate, sensor, estimator, controller, allocator), for the
+   graph in one container process (against the in-process hop and against the
+   inter-process hop) and with a
+   process per node (against the inter-process hop; the headline `lockstep_ratio_to_transport`).
 3. Real-time mode: for control rates f_s / M in increasing order (f_s = 32 kHz), the share of
    deadline misses (plate_sim's diagnostics: a tick whose previous block was not answered)
    over --rt-seconds (default 10 s; --full: 60 s, the issue's minute); the highest rate with
-   fewer than 0.1 % misses.  The search stops at the first rate that fails.  For reference,
+   fewer than 0.1 % misses (the graph in one container process unless --no-rt-container).
+   The search stops at the first rate that fails.  For reference,
    the share of ticks a bare rclpy timer gets a whole period late on this machine.
 The last line is one JSON object.
 """
@@ -87,6 +92,45 @@ def ping_pong(n: int) -> float:
     return rtts[len(rtts) // 2] / 2
 
 
+def ping_pong_in_process(n: int) -> float:
+    """Median one-hop latency between two nodes of one process on one executor (a container's hop), s."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from sensor_msgs.msg import JointState
+
+    from maglev_msgs_py import qos
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ping = rclpy.create_node("bench_ping_in", context=ctx)
+    echo = rclpy.create_node("bench_echo_in", context=ctx)
+    got = []
+    pub = ping.create_publisher(JointState, "/bench/in_ping", qos.DATA)
+    back = echo.create_publisher(JointState, "/bench/in_pong", qos.DATA)
+    echo.create_subscription(JointState, "/bench/in_ping", back.publish, qos.DATA)
+    ping.create_subscription(JointState, "/bench/in_pong", lambda m: got.append(time.perf_counter()), qos.DATA)
+    ex = EventsExecutor(context=ctx)
+    ex.add_node(ping)
+    ex.add_node(echo)
+    msg = JointState(name=[f"x{i}" for i in range(8)], position=[0.0] * 8)
+    t_end = time.monotonic() + 30
+    while (pub.get_subscription_count() < 1 or back.get_subscription_count() < 1) and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    rtts = []
+    for _ in range(n):
+        k = len(got)
+        t0 = time.perf_counter()
+        pub.publish(msg)
+        while len(got) == k and time.perf_counter() - t0 < 1.0:
+            ex.spin_once(timeout_sec=0.01)
+        if len(got) > k:
+            rtts.append(got[-1] - t0)
+    ping.destroy_node()
+    echo.destroy_node()
+    rclpy.shutdown(context=ctx)
+    rtts.sort()
+    return rtts[len(rtts) // 2] / 2
+
+
 DOMAIN = os.environ.get("BENCH_DOMAIN_ID", "150")
 MISS_LIMIT = 1e-3  #: real-time mode: largest share of deadline misses that passes
 
@@ -95,8 +139,9 @@ def bench_env() -> dict:
     return dict(os.environ, ROS_DOMAIN_ID=DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
-def lockstep_rate(M: int, seconds: float, mode: str = "lockstep") -> dict:
-    """Run the graph with block size M for `seconds` wall seconds; plate_sim's numbers."""
+def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: bool = False) -> dict:
+    """Run the graph (a process per node, or all in one container process) with block size M for
+    `seconds` wall seconds; plate_sim's numbers."""
     from maglev_bringup import config
     src = yaml.safe_load(config.default_path().read_text())
     src["/**"]["ros__parameters"]["block_size"] = M
@@ -104,7 +149,7 @@ def lockstep_rate(M: int, seconds: float, mode: str = "lockstep") -> dict:
     tmp.write_text(yaml.safe_dump(src))
     env = bench_env()
     proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", mode,
-                             "--params", str(tmp)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             "--params", str(tmp), "--container" if container else "--no-container"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -136,11 +181,11 @@ def lockstep_rate(M: int, seconds: float, mode: str = "lockstep") -> dict:
     node.destroy_node()
     rclpy.shutdown(context=ctx)
     if not start or end is start:
-        return {"M": M, "mode": mode, "error": "no diagnostics from plate_sim"}
+        return {"M": M, "mode": mode, "container": container, "error": "no diagnostics from plate_sim"}
     steps = int(end[1]["steps"]) - int(start[1]["steps"])
     wall = end[0] - start[0]
     sim = float(end[1]["sim_time"]) - float(start[1]["sim_time"])
-    out = {"M": M, "mode": mode, "steps_per_s": steps / wall, "wall_ms_per_step": 1e3 * wall / max(steps, 1),
+    out = {"M": M, "mode": mode, "container": container, "steps_per_s": steps / wall, "wall_ms_per_step": 1e3 * wall / max(steps, 1),
            "sim_per_wall": sim / wall, "wall_s": wall, "steps": steps}
     if mode == "realtime":
         misses = int(end[1]["deadline_misses"]) - int(start[1]["deadline_misses"])
@@ -190,23 +235,39 @@ def main() -> None:
     ap.add_argument("--rt-seconds", type=float, default=10.0, help="real time: wall seconds per rate")
     ap.add_argument("--full", action="store_true", help="a minute per real-time rate")
     ap.add_argument("--no-realtime", action="store_true")
+    ap.add_argument("--rt-container", action=argparse.BooleanOptionalAction, default=True,
+                    help="real time: the graph in one container process (default) or a process per node")
     args = ap.parse_args()
     os.environ.update(bench_env())  # the ping-pong too
     hop = ping_pong(args.pings)
-    print(f"transport floor: one hop {hop * 1e6:.0f} us (median of {args.pings} round trips / 2); "
-          f"5 hops {5 * hop * 1e3:.3f} ms")
-    out = {"one_hop_us": hop * 1e6, "lockstep": []}
+    hop_in = ping_pong_in_process(args.pings)
+    floors = {False: hop, True: hop_in}
+    print(f"transport floor: one hop {hop * 1e6:.0f} us between two processes, {hop_in * 1e6:.0f} us between two "
+          f"nodes of one process (medians of {args.pings} round trips / 2); 5 hops {5 * hop * 1e3:.3f} ms and "
+          f"{5 * hop_in * 1e3:.3f} ms")
+    out = {"one_hop_us": hop * 1e6, "one_hop_in_process_us": hop_in * 1e6, "lockstep": []}
     for M in (int(x) for x in args.blocks.split(",")):
-        r = lockstep_rate(M, args.seconds)
-        if "error" not in r:
-            r["ratio_to_transport"] = r["wall_ms_per_step"] / (5 * hop * 1e3)
-            print(f"lockstep M={M}: {r['steps_per_s']:.0f} steps/s, {r['wall_ms_per_step']:.3f} ms per step "
-                  f"({r['ratio_to_transport']:.2f} x 5 hops), {r['sim_per_wall']:.2f} sim-s per wall-s")
-        else:
-            print(f"lockstep M={M}: {r['error']}")
-        out["lockstep"].append(r)
-    first = out["lockstep"][0] if out["lockstep"] else {}
-    out["lockstep_ratio_to_transport"] = first.get("ratio_to_transport")
+        for container in (True, False):
+            r = lockstep_rate(M, args.seconds, container=container)
+            what = "container" if container else "a process per node"
+            if "error" not in r:
+                floor = floors[container]
+                r["ratio_to_transport"] = r["wall_ms_per_step"] / (5 * floor * 1e3)
+                r["ratio_to_interprocess_transport"] = r["wall_ms_per_step"] / (5 * hop * 1e3)
+                print(f"lockstep M={M}, {what}: {r['steps_per_s']:.0f} steps/s, {r['wall_ms_per_step']:.3f} ms per "
+                      f"step = {r['ratio_to_transport']:.2f} x its floor (5 hops of {floor * 1e6:.0f} us), "
+                      f"{r['sim_per_wall']:.2f} sim-s per wall-s")
+            else:
+                print(f"lockstep M={M}, {what}: {r['error']}")
+            out["lockstep"].append(r)
+    first = {r["container"]: r for r in out["lockstep"][:2]}
+    # headline: the issue's graph (a process per node) against the inter-process hop; then the container
+    # against its own (in-process) hop and against the inter-process one
+    out["lockstep_ratio_to_transport"] = first.get(False, {}).get("ratio_to_transport")
+    out["lockstep_container_ratio_to_transport"] = first.get(True, {}).get("ratio_to_transport")
+    out["lockstep_container_ratio_to_interprocess_transport"] = \
+        first.get(True, {}).get("ratio_to_interprocess_transport")
+    out["lockstep_sim_per_wall"] = {("container" if c else "processes"): r.get("sim_per_wall") for c, r in first.items()}
     if not args.no_realtime:
         rt_seconds = 60.0 if args.full else args.rt_seconds
         out["realtime"], out["realtime_max_rate_hz"] = [], None
@@ -214,7 +275,7 @@ def main() -> None:
         from maglev_bringup import config
         fs = sampling(config.load()["plate_sim"])[0]
         for M in sorted((int(x) for x in args.rt_blocks.split(",")), reverse=True):
-            r = lockstep_rate(M, rt_seconds, mode="realtime")
+            r = lockstep_rate(M, rt_seconds, mode="realtime", container=args.rt_container)
             r["rate_hz"] = fs / M
             r["bare_timer"] = timer_floor(M / fs, min(rt_seconds, 5.0))
             out["realtime"].append(r)

@@ -3,6 +3,7 @@
     .venv/bin/python bench/profile.py estimator [--block M] [--seconds S]   # EstimatorStage alone
     .venv/bin/python bench/profile.py loop [--law mfc_v] [--block M]         # in-process closed loop (lift_off)
     .venv/bin/python bench/profile.py node [--node estimator] [--seconds S]  # one node of the lockstep graph
+    .venv/bin/python bench/profile.py node --node container                  # the graph in one process
     .venv/bin/python bench/profile.py summary FILE                            # a py-spy raw file as a table
 
 Each command records with ``.venv/bin/py-spy record --nonblocking --format raw`` (the blocking mode
@@ -80,13 +81,16 @@ def drive_loop(law: str, block: int | None) -> None:
 def profile_node(node: str, seconds: float, out: str) -> None:
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("BENCH_DOMAIN_ID", "151"),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    launcher = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", "lockstep"], env=env,
+    container = node == "container"
+    launcher = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", "lockstep",
+                                 "--container" if container else "--no-container"], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(15)  # start-up and discovery; the plate is stepping by then
         kids = subprocess.run(["ps", "--ppid", str(launcher.pid), "-o", "pid=,args="], capture_output=True,
                               text=True).stdout.splitlines()
-        pid = next((line.split()[0] for line in kids if f"{node}_node" in line), None)
+        key = "maglev_bringup.container" if container else f"{node}_node"
+        pid = next((line.split()[0] for line in kids if key in line), None)
         if pid is None:
             raise SystemExit(f"no {node} node among the launcher's children: {kids}")
         subprocess.run([str(PYSPY), "record", "--nonblocking", "-d", str(int(seconds)), "-r", "250", "-f", "raw",
@@ -103,7 +107,8 @@ def main() -> None:
     ap.add_argument("--block", type=int, default=None)
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--law", default="mfc_v")
-    ap.add_argument("--node", default="estimator", help="plate (plate_sim), sensor, estimator, controller, allocator")
+    ap.add_argument("--node", default="estimator", help="plate (plate_sim), sensor, estimator, controller, allocator, or container (the whole graph "
+                         "in one process)")
     ap.add_argument("--out", default=None, help="raw py-spy output (default: a temporary file)")
     args = ap.parse_args()
     if args.what == "summary":

@@ -58,8 +58,12 @@ def run(node_factories, args=None) -> int:
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
-        while not stop and rclpy.ok():
+        spins = 0
+        while not stop:
             executor.spin_once(timeout_sec=0.1)
+            spins += 1
+            if not spins % 64 and not rclpy.ok():  # checked now and then: at every event it cost 5 % of a container
+                break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
