@@ -14,6 +14,8 @@ Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine onl
    graph in one container process (against the in-process hop and against the
    inter-process hop) and with a
    process per node (against the inter-process hop; the headline `lockstep_ratio_to_transport`).
+   And the container against what its step must at least cost: the five stages' arithmetic
+   (the same stages in-process, `maglev sim`) plus five in-process hops.
 3. Real-time mode: for control rates f_s / M in increasing order (f_s = 32 kHz), the share of
    deadline misses (plate_sim's diagnostics: a tick whose previous block was not answered)
    over --rt-seconds (default 10 s; --full: 60 s, the issue's minute); the highest rate with
@@ -267,13 +269,25 @@ def main() -> None:
     out["lockstep_container_ratio_to_transport"] = first.get(True, {}).get("ratio_to_transport")
     out["lockstep_container_ratio_to_interprocess_transport"] = \
         first.get(True, {}).get("ratio_to_interprocess_transport")
+    # the container's limit with the stages' arithmetic included: the same five stages in-process
+    # (maglev sim, the graph's default law and M, best of 3) plus five in-process hops
+    from bench_core import sim_factor
+
+    from maglev_bringup import config
+    from maglev_control.stages import sampling
+    fs = sampling(config.load()["plate_sim"])[0]
+    M0 = int(args.blocks.split(",")[0])
+    core_ms = min(1e3 * (M0 / fs) / sim_factor("mbc", M0, seconds=2.0) for _ in range(3))
+    out["core_ms_per_step"] = core_ms
+    if True in first and "wall_ms_per_step" in first[True]:
+        limit = core_ms + 5 * hop_in * 1e3
+        out["lockstep_container_ratio_to_compute_and_transport"] = first[True]["wall_ms_per_step"] / limit
+        print(f"lockstep M={M0}, container against its stages in-process ({core_ms:.3f} ms per step) + 5 in-process "
+              f"hops: {out['lockstep_container_ratio_to_compute_and_transport']:.2f} x")
     out["lockstep_sim_per_wall"] = {("container" if c else "processes"): r.get("sim_per_wall") for c, r in first.items()}
     if not args.no_realtime:
         rt_seconds = 60.0 if args.full else args.rt_seconds
         out["realtime"], out["realtime_max_rate_hz"] = [], None
-        from maglev_control.stages import sampling
-        from maglev_bringup import config
-        fs = sampling(config.load()["plate_sim"])[0]
         for M in sorted((int(x) for x in args.rt_blocks.split(",")), reverse=True):
             r = lockstep_rate(M, rt_seconds, mode="realtime", container=args.rt_container)
             r["rate_hz"] = fs / M
