@@ -56,25 +56,32 @@ ECHO = textwrap.dedent('''
 ''')
 
 
-def ping_pong(n: int) -> float:
-    """Median one-hop latency, s."""
+def ping_pong(n: int, in_process: bool = False) -> float:
+    """Median one-hop latency (round trip / 2), s: to an echo in another process, or (in_process) to an
+    echo node in this process on the same executor (the hop inside a container)."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
 
     from maglev_msgs_py import qos
-    echo = subprocess.Popen([sys.executable, "-c", ECHO])
+    echo_proc = None if in_process else subprocess.Popen([sys.executable, "-c", ECHO])
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    node = rclpy.create_node("bench_ping", context=ctx)
+    nodes = [rclpy.create_node("bench_ping", context=ctx)]
     got = []
-    pub = node.create_publisher(JointState, "/bench/ping", qos.DATA)
-    node.create_subscription(JointState, "/bench/pong", lambda m: got.append(time.perf_counter()), qos.DATA)
+    pub = nodes[0].create_publisher(JointState, "/bench/ping", qos.DATA)
+    nodes[0].create_subscription(JointState, "/bench/pong", lambda m: got.append(time.perf_counter()), qos.DATA)
     ex = EventsExecutor(context=ctx)
-    ex.add_node(node)
+    if in_process:
+        nodes.append(rclpy.create_node("bench_echo", context=ctx))
+        back = nodes[1].create_publisher(JointState, "/bench/pong", qos.DATA)
+        nodes[1].create_subscription(JointState, "/bench/ping", back.publish, qos.DATA)
+    for node in nodes:
+        ex.add_node(node)
     msg = JointState(name=[f"x{i}" for i in range(8)], position=[0.0] * 8)
     t_end = time.monotonic() + 30
-    while (pub.get_subscription_count() < 1 or node.count_publishers("/bench/pong") < 1) and time.monotonic() < t_end:
+    while (pub.get_subscription_count() < 1 or nodes[0].count_publishers("/bench/pong") < 1) \
+            and time.monotonic() < t_end:
         ex.spin_once(timeout_sec=0.05)
     time.sleep(1.0)
     rtts = []
@@ -86,48 +93,11 @@ def ping_pong(n: int) -> float:
             ex.spin_once(timeout_sec=0.01)
         if len(got) > k:
             rtts.append(got[-1] - t0)
-    echo.terminate()
-    echo.wait(10)
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
-    rtts.sort()
-    return rtts[len(rtts) // 2] / 2
-
-
-def ping_pong_in_process(n: int) -> float:
-    """Median one-hop latency between two nodes of one process on one executor (a container's hop), s."""
-    import rclpy
-    from rclpy.experimental import EventsExecutor
-    from sensor_msgs.msg import JointState
-
-    from maglev_msgs_py import qos
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    ping = rclpy.create_node("bench_ping_in", context=ctx)
-    echo = rclpy.create_node("bench_echo_in", context=ctx)
-    got = []
-    pub = ping.create_publisher(JointState, "/bench/in_ping", qos.DATA)
-    back = echo.create_publisher(JointState, "/bench/in_pong", qos.DATA)
-    echo.create_subscription(JointState, "/bench/in_ping", back.publish, qos.DATA)
-    ping.create_subscription(JointState, "/bench/in_pong", lambda m: got.append(time.perf_counter()), qos.DATA)
-    ex = EventsExecutor(context=ctx)
-    ex.add_node(ping)
-    ex.add_node(echo)
-    msg = JointState(name=[f"x{i}" for i in range(8)], position=[0.0] * 8)
-    t_end = time.monotonic() + 30
-    while (pub.get_subscription_count() < 1 or back.get_subscription_count() < 1) and time.monotonic() < t_end:
-        ex.spin_once(timeout_sec=0.05)
-    rtts = []
-    for _ in range(n):
-        k = len(got)
-        t0 = time.perf_counter()
-        pub.publish(msg)
-        while len(got) == k and time.perf_counter() - t0 < 1.0:
-            ex.spin_once(timeout_sec=0.01)
-        if len(got) > k:
-            rtts.append(got[-1] - t0)
-    ping.destroy_node()
-    echo.destroy_node()
+    if echo_proc is not None:
+        echo_proc.terminate()
+        echo_proc.wait(10)
+    for node in nodes:
+        node.destroy_node()
     rclpy.shutdown(context=ctx)
     rtts.sort()
     return rtts[len(rtts) // 2] / 2
@@ -242,7 +212,7 @@ def main() -> None:
     args = ap.parse_args()
     os.environ.update(bench_env())  # the ping-pong too
     hop = ping_pong(args.pings)
-    hop_in = ping_pong_in_process(args.pings)
+    hop_in = ping_pong(args.pings, in_process=True)
     floors = {False: hop, True: hop_in}
     print(f"transport floor: one hop {hop * 1e6:.0f} us between two processes, {hop_in * 1e6:.0f} us between two "
           f"nodes of one process (medians of {args.pings} round trips / 2); 5 hops {5 * hop * 1e3:.3f} ms and "

@@ -12,6 +12,7 @@ install/setup.bash joins the ROS graph and stops on SIGINT.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -139,23 +140,14 @@ def test_setup_bash_environment_and_ros2_run_lookup(workspace, setup_env):
             assert ln[5:].startswith(str(install)), ln
 
 
-def test_installed_executable_joins_the_graph(workspace, setup_env):
-    install = workspace["install"]
-    exe = install / "maglev_control" / "lib" / "maglev_control" / "sensor"
-    params = install / "maglev_bringup" / "share" / "maglev_bringup" / "config" / "maglev.yaml"
-    dom = unique_domain_id()
-    proc = subprocess.Popen([str(exe), "--ros-args", "-r", "__ns:=/maglev", "--params-file", str(params)],
-                            env=ros_env(dom, setup_env), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+@contextlib.contextmanager
+def installed(argv, env):
+    """An installed executable as its own process (own session); killed if still running at the end, and its
+    output printed to stderr if the test failed."""
+    proc = subprocess.Popen([str(a) for a in argv], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True)
     try:
-        with TestNode(dom) as t:
-            t.wait_nodes(["/maglev/sensor"], timeout=60)
-            t.wait_responsive(["sensor"], timeout=60)
-            assert t.get_param("sensor", "notch_frequency") == 942.0  # from the installed maglev.yaml
-            proc.send_signal(signal.SIGINT)
-            code = proc.wait(timeout=30)
-            assert code in (0, -signal.SIGINT), code
-            t.wait_for(lambda: "/maglev/sensor" not in t.node_names(), 30, "the sensor to leave the graph")
+        yield proc
     except BaseException:
         if proc.poll() is None:
             proc.kill()
@@ -165,6 +157,22 @@ def test_installed_executable_joins_the_graph(workspace, setup_env):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_installed_executable_joins_the_graph(workspace, setup_env):
+    install = workspace["install"]
+    exe = install / "maglev_control" / "lib" / "maglev_control" / "sensor"
+    params = install / "maglev_bringup" / "share" / "maglev_bringup" / "config" / "maglev.yaml"
+    dom = unique_domain_id()
+    with installed([exe, "--ros-args", "-r", "__ns:=/maglev", "--params-file", params], ros_env(dom, setup_env)) \
+            as proc, TestNode(dom) as t:
+        t.wait_nodes(["/maglev/sensor"], timeout=60)
+        t.wait_responsive(["sensor"], timeout=60)
+        assert t.get_param("sensor", "notch_frequency") == 942.0  # from the installed maglev.yaml
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(timeout=30)
+        assert code in (0, -signal.SIGINT), code
+        t.wait_for(lambda: "/maglev/sensor" not in t.node_names(), 30, "the sensor to leave the graph")
 
 
 def test_installed_container_hosts_nodes_in_one_process(workspace, setup_env):
@@ -173,29 +181,17 @@ def test_installed_container_hosts_nodes_in_one_process(workspace, setup_env):
     exe = install / "maglev_bringup" / "lib" / "maglev_bringup" / "maglev_container"
     params = install / "maglev_bringup" / "share" / "maglev_bringup" / "config" / "maglev.yaml"
     dom = unique_domain_id()
-    proc = subprocess.Popen([str(exe), "--mode", "lockstep", "maglev_control/sensor", "maglev_control/allocator",
-                             "--ros-args", "-r", "__ns:=/maglev", "--params-file", str(params)],
-                            env=ros_env(dom, setup_env), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            start_new_session=True)
-    try:
-        with TestNode(dom) as t:
-            t.wait_nodes(["/maglev/sensor", "/maglev/allocator"], timeout=60)
-            t.wait_responsive(["sensor", "allocator"], timeout=60)
-            assert t.get_param("sensor", "notch_frequency") == 942.0  # the file, for each hosted node
-            assert t.get_param("allocator", "i_max") == 8.0
-            assert t.get_param("allocator", "use_sim_time") is True  # --mode lockstep
-            assert descendants(proc.pid) == []  # no child processes: both nodes live in this one
-            proc.send_signal(signal.SIGINT)
-            assert proc.wait(timeout=30) in (0, -signal.SIGINT)
-    except BaseException:
-        if proc.poll() is None:
-            proc.kill()
-        print(proc.communicate(timeout=10)[0].decode(errors="replace"), file=sys.stderr)
-        raise
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    argv = [exe, "--mode", "lockstep", "maglev_control/sensor", "maglev_control/allocator",
+            "--ros-args", "-r", "__ns:=/maglev", "--params-file", params]
+    with installed(argv, ros_env(dom, setup_env)) as proc, TestNode(dom) as t:
+        t.wait_nodes(["/maglev/sensor", "/maglev/allocator"], timeout=60)
+        t.wait_responsive(["sensor", "allocator"], timeout=60)
+        assert t.get_param("sensor", "notch_frequency") == 942.0  # the file, for each hosted node
+        assert t.get_param("allocator", "i_max") == 8.0
+        assert t.get_param("allocator", "use_sim_time") is True  # --mode lockstep
+        assert descendants(proc.pid) == []  # no child processes: both nodes live in this one
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) in (0, -signal.SIGINT)
 
 
 def test_maglev_launch_from_the_install(workspace, setup_env):
