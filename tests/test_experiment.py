@@ -42,3 +42,14 @@ def test_analyze_gives_one_clear_line_for_a_missing_bag_or_missing_topics(tmp_pa
     w.close()
     out = maglev("analyze", str(bag))
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "/maglev/experiment" in out.stderr
+
+
+def test_a_run_with_lost_control_steps_is_refused_not_measured():
+    """The runner counts the steps between the first and the last stamp: a gap means lost messages."""
+    import numpy as np
+
+    from maglev_bringup.experiment import lost_steps
+    t = np.arange(1000) * 1e-3  # the stamps of 1000 blocks of M = 32 at 32 kHz
+    assert lost_steps(t) == 0
+    assert lost_steps(np.delete(t, [10, 500, 501])) == 3
+    assert lost_steps(t[:2]) == 0

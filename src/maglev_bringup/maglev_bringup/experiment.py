@@ -185,7 +185,21 @@ def drive(client: _Client, scenario: Scenario, law: str, progress=None, timeout:
     if progress is not None:
         progress(scenario.duration, scenario.duration)
     from .analysis import run_arrays
-    return run_arrays(client.commands, client.saturated, scenario.duration, n_steps)
+    run = run_arrays(client.commands, client.saturated, scenario.duration, n_steps)
+    lost = lost_steps(run["t"])
+    if lost:
+        raise ExperimentError(f"{lost} control step(s) of the run did not reach the runner (the graph went on in "
+                              "lockstep; the runner's subscriptions fell behind): refusing metrics over a partial run")
+    return run
+
+
+def lost_steps(t) -> int:
+    """Control steps missing between the first and the last of the equally spaced stamps t (s)."""
+    if len(t) < 3:
+        return 0
+    d = np.diff(np.asarray(t, dtype=float))
+    step = float(np.min(d))
+    return int(np.sum(np.rint(d / step) - 1)) if step > 0 else 0
 
 
 def _wait_recorder(client: _Client, timeout: float = 30.0) -> None:
