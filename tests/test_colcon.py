@@ -159,20 +159,30 @@ def installed(argv, env):
             proc.wait()
 
 
-def test_installed_executable_joins_the_graph(workspace, setup_env):
+def test_installed_executables_form_the_graph_as_ros2_run_starts_them(workspace, setup_env):
+    """Each node from install/<pkg>/lib/<pkg>/<exe> (where `ros2 run` finds it): together they step in lockstep."""
+    from sensor_msgs.msg import JointState
+
+    from maglev_msgs_py import contract, qos
     install = workspace["install"]
-    exe = install / "maglev_control" / "lib" / "maglev_control" / "sensor"
     params = install / "maglev_bringup" / "share" / "maglev_bringup" / "config" / "maglev.yaml"
     dom = unique_domain_id()
-    with installed([exe, "--ros-args", "-r", "__ns:=/maglev", "--params-file", params], ros_env(dom, setup_env)) \
-            as proc, TestNode(dom) as t:
-        t.wait_nodes(["/maglev/sensor"], timeout=60)
-        t.wait_responsive(["sensor"], timeout=60)
+    nodes = read_graph().nodes
+    with contextlib.ExitStack() as stack, TestNode(dom) as t:
+        procs = [stack.enter_context(installed(
+            [install / spec.package / "lib" / spec.package / spec.executable, "--ros-args", "-r", "__ns:=/maglev",
+             "--params-file", params, "-p", "use_sim_time:=true"], ros_env(dom, setup_env))) for spec in nodes]
+        t.wait_nodes([f"/maglev/{spec.node_name}" for spec in nodes], timeout=90)
+        t.wait_responsive([spec.node_name for spec in nodes], timeout=90)
         assert t.get_param("sensor", "notch_frequency") == 942.0  # from the installed maglev.yaml
-        proc.send_signal(signal.SIGINT)
-        code = proc.wait(timeout=30)
-        assert code in (0, -signal.SIGINT), code
-        t.wait_for(lambda: "/maglev/sensor" not in t.node_names(), 30, "the sensor to leave the graph")
+        currents = t.subscribe_collect(contract.CURRENTS, JointState, qos.DATA)
+        t.wait_for(lambda: len(currents) >= 200, 120, "200 control steps of the installed graph")
+        for proc in procs:
+            proc.send_signal(signal.SIGINT)
+        codes = [proc.wait(timeout=30) for proc in procs]
+        assert all(code in (0, -signal.SIGINT) for code in codes), codes
+        t.wait_for(lambda: not any(f"/maglev/{s.node_name}" in t.node_names() for s in nodes), 30,
+                   "the nodes to leave the graph")
 
 
 def test_installed_container_hosts_nodes_in_one_process(workspace, setup_env):
