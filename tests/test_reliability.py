@@ -138,7 +138,9 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
     hovers in real time depends on the machine keeping up with 1 kHz; this does not need it.)"""
     dom = unique_domain_id()
     # a generous timeout: on a busy machine a start-up stall of a few hundred ms would trip the driver at once
-    overrides = {"plate_sim.driver.timeout": 1.0, "plate_sim.driver.ramp_time": 0.2}
+    # max_age off: a process per node cannot keep up with 1 kHz here, its estimates grow stale and the
+    # controller would land the plate (tested below); this test needs currents to flow
+    overrides = {"plate_sim.driver.timeout": 1.0, "plate_sim.driver.ramp_time": 0.2, "controller.max_age": 0.0}
     with GraphProcess(mode="realtime", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
         w = Watch(t)
@@ -164,6 +166,26 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
         ok, msg = t.call_trigger(contract.REARM)
         assert ok and "re-armed" in msg, msg
         t.wait_for(lambda: np.any(w.truth()[1] > 0.1), 60, "current in the coils again after rearm")
+        assert w.driver_state() == "armed"
+
+
+def test_realtime_stale_estimates_give_the_landing_command():
+    """Real time: the estimator stalls for 0.4 s (less than driver.timeout); the estimates of its backlog are
+    older than the controller's max_age (0.1 s) when they arrive, and each such step commands the landing,
+    named on the log and /diagnostics; the driver stays armed."""
+    dom = unique_domain_id()
+    overrides = {"plate_sim.driver.timeout": 5.0}
+    with GraphProcess(mode="realtime", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
+        graph.wait_ready(t, timeout=90)
+        w = Watch(t)
+        t.wait_for(lambda: w.state and w.status("maglev/controller") is not None, 60, "controller diagnostics")
+        pid = node_pid(graph, "maglev_control.nodes.estimator_node")
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(0.4)
+        os.kill(pid, signal.SIGCONT)
+        line = graph.wait_output("estimates stale", timeout=30)
+        assert "land took over from mbc" in line and "ms old (max_age 100 ms)" in line, line
+        t.wait_for(lambda: "estimates stale" in w.message("maglev/controller"), 30, "controller diagnostics name it")
         assert w.driver_state() == "armed"
 
 

@@ -124,3 +124,24 @@ def test_the_plate_keeps_hovering_through_a_nan_sensor():
     t = log["t"]
     after = t > spec.t + 0.05
     assert np.max(np.abs(log["y"][after] - 2e-3)) < 50e-6
+
+
+def test_stale_estimates_give_the_landing_command_in_the_same_step():
+    """Estimates older than max_age when the step is taken: no current (like invalid estimates), reason named;
+    fresh estimates give the active law again."""
+    from maglev_bringup.simulation import ClosedLoop
+    loop = ClosedLoop()
+    loop.stages.controller.set_reference(load("lift_off").trajectory())
+    for _ in range(5):
+        loop.step()
+    s = loop.stages
+    est = s.estimator.process_block(s.sensor.process_block(s.plate.step_block(loop.currents, s.M)).y,
+                                    loop.applied, 0.2)
+    assert s.controller.max_age == 0.1  # the default of maglev.yaml
+    fresh = s.controller.step(est, now=0.2 + 0.05)
+    assert not fresh.fallback and fresh.law == "mbc"
+    stale = s.controller.step(est, now=0.2 + 0.15)
+    assert stale.fallback and stale.law == "land" and np.all(stale.values == 0.0)
+    assert "estimates stale: 150.0 ms old (max_age 100 ms)" in stale.reason
+    s.controller.max_age = 0.0  # off
+    assert not s.controller.step(est, now=10.0).fallback

@@ -97,8 +97,9 @@ class ControllerStage:
     """
 
     def __init__(self, gains: Gains | None = None, law: str = "mbc", reference: Trajectory | None = None,
-                 reference_delay: bool = False, g: float = 9.81, fallback: str = "mbc"):
+                 reference_delay: bool = False, g: float = 9.81, fallback: str = "mbc", max_age: float = 0.1):
         self.gains = gains or Gains()
+        self.max_age = float(max_age)  #: estimates older than this (s) at step(est, now) are stale; 0: no check
         self._law = self._check_law(law)
         self._fallback = self._check_law(fallback)
         self.reference = reference or Trajectory.hold([2e-3, 2e-3, 2e-3])
@@ -147,18 +148,25 @@ class ControllerStage:
         e, ed = y_hat - y_r, yd_hat - yd_r
         return kind, ultra_local_law(ydd_r, e, ed, f_hat, b, self.gains.kp, self.gains.kd), y_hat, f_hat
 
-    def step(self, est) -> LawCommand:
-        """One control step at the estimates' time est.t."""
+    def step(self, est, now: float | None = None) -> LawCommand:
+        """One control step at the estimates' time est.t.
+
+        now: the time the step is taken (s, same clock as est.t); estimates older than
+        max_age are stale and, like invalid ones, give the landing command (no current).
+        """
         ref = self.reference_at(est.t, est.delay)
         law, reason = self._law, ""
+        stale = now is not None and self.max_age > 0 and now - est.t > self.max_age
         if not est.valid:
             reason = f"estimates invalid: {est.reason}"
+        elif stale:
+            reason = f"estimates stale: {(now - est.t) * 1e3:.1f} ms old (max_age {self.max_age * 1e3:g} ms)"
         else:
             kind, values, y_hat, f_hat = self.evaluate(law, est, ref)
             if np.all(np.isfinite(values)):
                 return LawCommand(law, kind, values, ref[0], y_hat - ref[0], y_hat, f_hat)
             reason = f"law {law} gave a non-finite input"
-        if est.valid and self._fallback != law:
+        if est.valid and not stale and self._fallback != law:
             kind, values, y_hat, f_hat = self.evaluate(self._fallback, est, ref)
             if np.all(np.isfinite(values)):
                 return LawCommand(self._fallback, kind, values, ref[0], y_hat - ref[0], y_hat, f_hat, True, reason)

@@ -48,7 +48,7 @@ def make_estimator(params: dict) -> EstimatorStage:
 def make_controller(params: dict) -> ControllerStage:
     return ControllerStage(config_from_params(Gains, params), law=params.get("law", "mbc"),
                            reference_delay=bool(params.get("reference_delay", False)),
-                           fallback=params.get("fallback", "mbc"))
+                           fallback=params.get("fallback", "mbc"), max_age=float(params.get("max_age", 0.1)))
 
 
 def make_allocator(params: dict) -> Allocator:

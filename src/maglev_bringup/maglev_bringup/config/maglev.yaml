@@ -35,6 +35,7 @@
   ros__parameters:
     law: mbc               # mbc | mfc_v | mfc_F | mfc_u | mfc_i
     fallback: mbc
+    max_age: 0.1           # s: older estimates are stale -> that step lands (real time)
     kp: 5000.0             # 1/s^2
     kd: 195.0              # 1/s
     gamma_v: 1.0

@@ -30,6 +30,9 @@ _G = Gains()
 PARAMS = sampling_params() + [
     Param("law", "mbc", "Active control law: mbc (7), mfc_v (14), mfc_F (17), mfc_u (19), mfc_i (21).", choices=LAWS),
     Param("fallback", "mbc", "Law that takes over in the same step when the active law's output is not finite.", choices=LAWS),
+    Param("max_age", 0.1, "Estimates older than this when they arrive (node clock: sim time in lockstep, wall "
+          "time in real time) are stale: that step commands the landing (no current), as for invalid "
+          "estimates; s, 0: no check.", (0.0, 10.0)),
     Param("kp", _G.kp, "k_p = c_P, 1/s^2.", (1.0, 1.0e6)),
     Param("kd", _G.kd, "k_d = c_D, 1/s.", (0.1, 1.0e4)),
     Param("gamma_v", _G.gamma_v, "Input gain of (13), dimensionless.", (0.01, 100.0)),
@@ -103,6 +106,8 @@ class ControllerNode(Node):
             self.stage.reference_delay = bool(p["reference_delay"])
         if "fallback" in changed:
             self.stage._fallback = p["fallback"]
+        if "max_age" in changed:
+            self.stage.max_age = float(p["max_age"])
         if changed & {"hover_gap", "liftoff_time"}:
             self.get_logger().info("default lift-off reference changed (applies until a reference arrives)")
 
@@ -157,7 +162,7 @@ class ControllerNode(Node):
         est = Estimates(t=t, y=y, mfc_y=mfc_y, mfc_yd=mfc_yd, mfc_ydd=mfc_ydd, g_s=g_s, mbc_y=mbc_y,
                         mbc_yd=mbc_yd, mbc_eta=mbc_eta, delay=float(delay), valid=ok,
                         reason="" if ok else "estimator reported invalid estimates")
-        cmd = self.stage.step(est)
+        cmd = self.stage.step(est, self.get_clock().now().nanoseconds * 1e-9)
         law = float(LAWS.index(cmd.law) if cmd.law in LAWS else -1)
         codec = self.out_codecs.get(cmd.kind)
         out = (cmd.values, h, cmd.y_r, cmd.y_hat, cmd.e_hat, cmd.f_hat, (law, float(cmd.fallback)))
