@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import time
 from typing import Callable
 
 import rclpy
@@ -58,12 +59,14 @@ def run(node_factories, args=None) -> int:
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
-        spins = 0
+        checked = time.monotonic()
         while not stop:
             executor.spin_once(timeout_sec=0.1)
-            spins += 1
-            if not spins % 64 and not rclpy.ok():  # checked now and then: at every event it cost 5 % of a container
-                break
+            now = time.monotonic()
+            if now - checked > 0.05:  # rclpy.ok() at every event cost 5 % of a container's time
+                checked = now
+                if not rclpy.ok():
+                    break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
