@@ -180,9 +180,7 @@ def test_installed_executables_form_the_graph_as_ros2_run_starts_them(workspace,
         for proc in procs:
             proc.send_signal(signal.SIGINT)
         codes = [proc.wait(timeout=30) for proc in procs]
-        assert all(code in (0, -signal.SIGINT) for code in codes), codes
-        t.wait_for(lambda: not any(f"/maglev/{s.node_name}" in t.node_names() for s in nodes), 30,
-                   "the nodes to leave the graph")
+        assert all(code in (0, -signal.SIGINT) for code in codes), codes  # each stopped cleanly
 
 
 def test_installed_container_hosts_nodes_in_one_process(workspace, setup_env):

@@ -11,7 +11,7 @@ topics, and the ROS arguments (namespace, parameter files) apply to every
 node in the process. Messages between the nodes still go through DDS, but
 Fast DDS delivers them inside the process without a transport and one thread
 runs every callback, so a lockstep control step costs no context switches:
-about 3.5x the step rate of a process per node on this machine (README,
+about 3x the step rate of a process per node on this machine (README,
 "Performance"). The price: a node that dies takes the others with it, and the
 nodes share one core.
 
@@ -27,7 +27,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .launcher import MODES, NAMESPACE, ConfigError, NodeSpec, entry_point, format_value, node_parameters
+from .launcher import MODES, NAMESPACE, ConfigError, NodeSpec, entry_point, format_value, node_parameters, parse_nodes
 
 
 def node_class(spec: NodeSpec):
@@ -38,20 +38,6 @@ def node_class(spec: NodeSpec):
         raise ConfigError(f"{spec.label}: its entry point is not a maglev node (no main.node_class); "
                           "a container hosts nodes whose main is node_tools.node_main(NodeClass)")
     return cls
-
-
-def parse_specs(entries) -> list[NodeSpec]:
-    specs = []
-    for entry in entries:
-        package, sep, exe = str(entry).partition("/")
-        if not (sep and package and exe) or "/" in exe:
-            raise ConfigError(f"container: {entry!r} is not 'package/executable'")
-        specs.append(NodeSpec(package, exe))
-    labels = [s.label for s in specs]
-    dup = sorted({x for x in labels if labels.count(x) > 1})
-    if dup:
-        raise ConfigError(f"container: {', '.join(dup)} given more than once")
-    return specs
 
 
 def mode_file(specs, mode: str, directory: Path) -> Path:
@@ -78,7 +64,7 @@ def main(args=None) -> int:
     parser.add_argument("nodes", nargs="+", metavar="PACKAGE/EXECUTABLE")
     opts, rest = parser.parse_known_args(own)  # launch_ros may add arguments of its own after ours
     try:
-        specs = parse_specs(opts.nodes)
+        specs = parse_nodes(opts.nodes, "maglev_container")
         classes = [node_class(s) for s in specs]
     except ConfigError as exc:
         print(f"maglev: error: {exc}", file=sys.stderr)

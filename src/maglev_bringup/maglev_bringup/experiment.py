@@ -220,7 +220,7 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
                    domain_id: int | None = None, container: bool = True) -> dict:
     """Bring up the graph (and a recorder writing `bag`), run one scenario, stop the graph.
 
-    container: every node (and the recorder) in one process, which steps about 3.5x faster than a
+    container: every node (and the recorder) in one process, which steps about 3x faster than a
     process per node (False) and gives the same trajectories."""
     from .launcher import Graph, read_graph
     if mode != "lockstep":
@@ -381,7 +381,7 @@ def add_arguments(sub) -> None:
     e.add_argument("--bag", help="record every /maglev topic, /diagnostics and /clock to this rosbag2 (MCAP) directory")
     e.add_argument("--json", action="store_true", help="print one JSON object (the keys of `maglev sim --json`)")
     e.add_argument("--container", action=argparse.BooleanOptionalAction, default=True,
-                   help="the graph's nodes and the recorder in one process (default; about 3.5x faster in "
+                   help="the graph's nodes and the recorder in one process (default; about 3x faster in "
                         "lockstep, same results); --no-container: a process per node, as `maglev launch`")
     e.set_defaults(func=cmd_experiment)
 

@@ -165,20 +165,26 @@ def read_graph(params_file: str | Path | None = None) -> GraphSpec:
     entries = section.get("nodes")
     if not isinstance(entries, list) or not entries:
         raise ConfigError(f"{path}: /maglev/launcher nodes must be a non-empty list of 'package/executable'")
-    nodes = []
-    for entry in entries:
-        parts = str(entry).split("/")
-        if len(parts) != 2 or not all(parts):
-            raise ConfigError(f"{path}: /maglev/launcher nodes entry {entry!r} is not 'package/executable'")
-        nodes.append(NodeSpec(parts[0], parts[1]))
-    labels = [n.label for n in nodes]
-    dup = sorted({x for x in labels if labels.count(x) > 1})
-    if dup:
-        raise ConfigError(f"{path}: /maglev/launcher nodes lists {', '.join(dup)} more than once")
+    nodes = parse_nodes(entries, f"{path}: /maglev/launcher nodes")
     container = section.get("container", False)
     if not isinstance(container, bool):
         raise ConfigError(f"{path}: /maglev/launcher container must be true or false; got {container!r}")
     return GraphSpec(mode=mode, nodes=nodes, params_file=path, container=container)
+
+
+def parse_nodes(entries: Iterable, where: str) -> list[NodeSpec]:
+    """NodeSpecs of "package/executable" entries; ConfigError (prefixed `where`) for a bad or repeated one."""
+    nodes = []
+    for entry in entries:
+        parts = str(entry).split("/")
+        if len(parts) != 2 or not all(parts):
+            raise ConfigError(f"{where}: entry {entry!r} is not 'package/executable'")
+        nodes.append(NodeSpec(parts[0], parts[1]))
+    labels = [n.label for n in nodes]
+    dup = sorted({x for x in labels if labels.count(x) > 1})
+    if dup:
+        raise ConfigError(f"{where}: {', '.join(dup)} more than once")
+    return nodes
 
 
 def node_parameters(spec: NodeSpec, mode: str) -> dict[str, Any]:
@@ -550,7 +556,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="override one parameter of one node (repeatable; VALUE is YAML, e.g. controller.kp=4000.0)")
     p.add_argument("--container", action=argparse.BooleanOptionalAction, default=None,
                    help="every node in one process on one executor, as a component container (lockstep runs "
-                        "about 3.5x faster); --no-container: a process per node (default: the file's "
+                        "about 3x faster); --no-container: a process per node (default: the file's "
                         "/maglev/launcher container, false)")
     p.add_argument("--exit-on-failure", action="store_true", help="stop the whole graph when one node dies")
     p.add_argument("--respawn", type=float, nargs="?", const=1.0, default=None, metavar="S",
