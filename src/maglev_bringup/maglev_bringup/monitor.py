@@ -412,7 +412,7 @@ def _loop(mon: Monitor, args, out, stop) -> int:
 
 def run(args) -> int:
     """The middleware may log to stdout at any time: only the view reaches the real stdout (stdout.answers_only)."""
-    from .stdout import answers_only
+    from .stdout import answers_only, start_ros
     stopped: list = []
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -420,10 +420,8 @@ def run(args) -> int:
     mon = None
     try:
         with answers_only() as out:
-            try:
-                mon = Monitor()
-            except Exception as exc:  # noqa: BLE001 - rclpy missing or broken: one line
-                print(f"maglev: error: cannot start rclpy: {' '.join(str(exc).split())}", file=sys.stderr)
+            mon = start_ros(Monitor)
+            if mon is None:
                 return 2
             try:
                 return _loop(mon, args, out, lambda: bool(stopped))

@@ -187,12 +187,10 @@ def add_arguments(sub) -> None:
 def run(args) -> int:
     """Run one command; the middleware may log to stdout at any time, so fd 1 goes to stderr and
     only the answer reaches the real stdout (args.out)."""
-    from .stdout import answers_only
+    from .stdout import answers_only, start_ros
     with answers_only() as args.out:
-        try:
-            s = _Session()
-        except Exception as exc:  # noqa: BLE001 - rclpy missing or broken: one line
-            print(f"maglev: error: cannot start rclpy: {exc}", file=sys.stderr)
+        s = start_ros(_Session)
+        if s is None:
             return 2
         try:
             return args.ros(s, args)

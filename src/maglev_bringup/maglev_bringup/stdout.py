@@ -31,3 +31,15 @@ def answers_only():
             out.close()
         except BrokenPipeError:
             pass
+
+
+def start_ros(factory):
+    """factory() (an object that starts rclpy); on failure one `maglev: error:` line and None.
+
+    For commands that need the middleware: a missing or broken rclpy is a one-line error, not a traceback.
+    """
+    try:
+        return factory()
+    except Exception as exc:  # noqa: BLE001 - rclpy missing or broken: one line
+        print(f"maglev: error: cannot start rclpy: {' '.join(str(exc).split())}", file=sys.stderr)
+        return None

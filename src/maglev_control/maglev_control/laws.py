@@ -36,6 +36,7 @@ LAW_INPUT = {"mbc": "v", "mfc_v": "v", "mfc_F": "F", "mfc_u": "u", "mfc_i": "i"}
 
 Y_REF_I = 1e-3  #: y_ref of gamma_i(y) = gamma_i0 y_ref / y, m
 Y_MIN_I = 0.8e-3  #: smallest y used in gamma_i(y) (the safety limit of Sec. 3.2.4), m
+MAX_AGE = 0.1  #: default age (s) beyond which the controller takes estimates as stale
 
 
 @dataclass(frozen=True)
@@ -97,7 +98,7 @@ class ControllerStage:
     """
 
     def __init__(self, gains: Gains | None = None, law: str = "mbc", reference: Trajectory | None = None,
-                 reference_delay: bool = False, g: float = 9.81, fallback: str = "mbc", max_age: float = 0.1):
+                 reference_delay: bool = False, g: float = 9.81, fallback: str = "mbc", max_age: float = MAX_AGE):
         self.gains = gains or Gains()
         self.max_age = float(max_age)  #: estimates older than this (s) at step(est, now) are stale; 0: no check
         self._law = self._check_law(law)

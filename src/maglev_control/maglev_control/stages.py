@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from .allocation import Allocator, AllocatorConfig
 from .estimation import EstimatorConfig, EstimatorStage
-from .laws import ControllerStage, Gains
+from .laws import MAX_AGE, ControllerStage, Gains
 from .model import ControllerModel
 from .params import config_from_params
 from .sensor import SensorConditioning, SensorConfig
@@ -48,7 +48,7 @@ def make_estimator(params: dict) -> EstimatorStage:
 def make_controller(params: dict) -> ControllerStage:
     return ControllerStage(config_from_params(Gains, params), law=params.get("law", "mbc"),
                            reference_delay=bool(params.get("reference_delay", False)),
-                           fallback=params.get("fallback", "mbc"), max_age=float(params.get("max_age", 0.1)))
+                           fallback=params.get("fallback", "mbc"), max_age=float(params.get("max_age", MAX_AGE)))
 
 
 def make_allocator(params: dict) -> Allocator:

@@ -20,7 +20,7 @@ from rclpy.node import Node
 
 from ..allocation import INPUT_KINDS
 from ..estimation import Estimates
-from ..laws import LAWS, Gains
+from ..laws import LAWS, MAX_AGE, Gains
 from ..params import config_from_params
 from ..stages import make_controller, sampling
 from ..trajectory import Trajectory
@@ -30,7 +30,7 @@ _G = Gains()
 PARAMS = sampling_params() + [
     Param("law", "mbc", "Active control law: mbc (7), mfc_v (14), mfc_F (17), mfc_u (19), mfc_i (21).", choices=LAWS),
     Param("fallback", "mbc", "Law that takes over in the same step when the active law's output is not finite.", choices=LAWS),
-    Param("max_age", 0.1, "Estimates older than this when they arrive (node clock: sim time in lockstep, wall "
+    Param("max_age", MAX_AGE, "Estimates older than this when they arrive (node clock: sim time in lockstep, wall "
           "time in real time) are stale: that step commands the landing (no current), as for invalid "
           "estimates; s, 0: no check.", (0.0, 10.0)),
     Param("kp", _G.kp, "k_p = c_P, 1/s^2.", (1.0, 1.0e6)),
