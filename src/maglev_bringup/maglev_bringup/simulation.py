@@ -72,9 +72,10 @@ class Log:
     saturated: list = field(default_factory=list)
     gaps: list = field(default_factory=list)  #: true air gaps, m
     law: list = field(default_factory=list)
+    aborted: str = ""  #: why the run stopped before the scenario's end ("" when it ran to the end)
 
     def arrays(self) -> dict:
-        return {k: np.asarray(v) for k, v in self.__dict__.items()}
+        return {k: np.asarray(v) for k, v in self.__dict__.items() if k != "aborted"}
 
 
 class ClosedLoop:
@@ -101,8 +102,12 @@ class ClosedLoop:
                     currents=alloc.currents, coil=s.plate.currents, saturated=alloc.saturated,
                     gaps=s.plate.gaps, law=cmd.law)
 
-    def run(self, scenario: Scenario, progress=None) -> Log:
-        """Run a scenario from rest; `progress(t, duration)` is called now and then."""
+    def run(self, scenario: Scenario, progress=None, abort=None) -> Log:
+        """Run a scenario from rest; `progress(t, duration)` is called now and then.
+
+        `abort(t, log)`, when given, is called at the same points (about 100 times per run) with the
+        log so far; a non-empty string it returns stops the run there and is kept as `log.aborted`.
+        """
         s = self.stages
         s.controller.set_reference(scenario.trajectory())
         for spec in scenario.faults:
@@ -117,14 +122,19 @@ class ClosedLoop:
                 getattr(log, key).append(value)
             while switches and rec["t"] >= switches[0][0] - 1e-12:  # as the graph: between two steps
                 s.controller.set_law(switches.pop(0)[1])
-            if progress is not None and (k % every == 0 or k == n_steps - 1):
-                progress(rec["t"], scenario.duration)
+            if k % every == 0 or k == n_steps - 1:
+                if progress is not None:
+                    progress(rec["t"], scenario.duration)
+                if abort is not None:
+                    log.aborted = abort(rec["t"], log) or ""
+                    if log.aborted:
+                        break
         return log
 
 
 def simulate(scenario: Scenario, law: str | None = None, cfg: dict | None = None, fs: float | None = None,
-             block: int | None = None, seed: int | None = None, progress=None) -> Log:
-    """Run one scenario in-process with optional overrides of law, f_s, M and seed."""
+             block: int | None = None, seed: int | None = None, progress=None, abort=None) -> Log:
+    """Run one scenario in-process with optional overrides of law, f_s, M and seed (`abort`: see ClosedLoop.run)."""
     cfg = {k: dict(v) for k, v in (cfg or configuration.load()).items()}
     for node in cfg:
         if fs is not None:
@@ -137,4 +147,4 @@ def simulate(scenario: Scenario, law: str | None = None, cfg: dict | None = None
         cfg[node].update(values)
     if law is not None:
         cfg["controller"]["law"] = law
-    return ClosedLoop(cfg).run(scenario, progress)
+    return ClosedLoop(cfg).run(scenario, progress, abort)

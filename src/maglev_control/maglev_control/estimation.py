@@ -308,6 +308,17 @@ class EstimatorStage:
         self.n = 0
         self.started = True
 
+    def restart(self) -> None:
+        """Start again as at the first block: the next block sets the initial state (plate at rest at its
+        first sample, no input). Used after the current driver re-arms: the inputs applied meanwhile were
+        not the commanded ones."""
+        self.started = False
+
+    @property
+    def differentiator(self) -> DiscreteDifferentiator:
+        """The discrete differentiator in use (design, n_s, delay)."""
+        return self.bank.diff
+
     def process_block(self, y, applied, t: float, valid: bool = True, reason: str = "") -> Estimates:
         """Process M conditioned samples y (M, 3) that saw the held inputs `applied` (4, 3).
 

@@ -121,6 +121,15 @@ class ControllerStage:
         """Select the active law; an unknown name raises and leaves the active law."""
         self._law = self._check_law(law)
 
+    @property
+    def fallback(self) -> str:
+        """The law that takes over in the same step when the active law's input is not finite."""
+        return self._fallback
+
+    def set_fallback(self, law: str) -> None:
+        """Select the fallback law; an unknown name raises and leaves the fallback."""
+        self._fallback = self._check_law(law)
+
     def set_gains(self, **changes) -> None:
         """Change gains atomically: all or none (ValueError names the bad one)."""
         unknown = set(changes) - {f.name for f in fields(Gains)}

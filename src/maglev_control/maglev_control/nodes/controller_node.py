@@ -105,7 +105,7 @@ class ControllerNode(Node):
         if "reference_delay" in changed:
             self.stage.reference_delay = bool(p["reference_delay"])
         if "fallback" in changed:
-            self.stage._fallback = p["fallback"]
+            self.stage.set_fallback(p["fallback"])
         if "max_age" in changed:
             self.stage.max_age = float(p["max_age"])
         if changed & {"hover_gap", "liftoff_time"}:

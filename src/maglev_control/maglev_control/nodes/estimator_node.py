@@ -84,7 +84,7 @@ class EstimatorNode(Node):
         self.get_logger().info(self._design_text())
 
     def _design_text(self) -> str:
-        d = self.stage.bank.diff
+        d = self.stage.differentiator
         return (f"differentiator alpha={d.diff.alpha:g} beta={d.diff.beta:g} N={d.diff.N} n_s={d.n_samples} "
                 f"T={d.diff.T * 1e3:.4f} ms wc={d.diff.cutoff_frequency:.1f} rad/s delay={d.delay * 1e3:.4f} ms "
                 f"({d.method}); observer poles {list(self.stage.config.observer_poles)}")
@@ -109,7 +109,7 @@ class EstimatorNode(Node):
         state = msg.data.split(":")[0]
         if state == "armed" and self.driver_state != "armed":
             self.first = True
-            self.stage.started = False
+            self.stage.restart()
             self.get_logger().info("current driver re-armed: estimators restart from the next block")
         self.driver_state = state
 
@@ -206,7 +206,7 @@ class EstimatorNode(Node):
             self._drain(force=True)
 
     def _status(self):
-        d = self.stage.bank.diff
+        d = self.stage.differentiator
         problems = self.pair_timeouts or self.rejected or self.check.lost or self.check.repeated
         values = {**self.check.values(), "pair_timeouts": self.pair_timeouts, "rejected_messages": self.rejected,
                   "n_samples": d.n_samples, "delay_ms": round(d.delay * 1e3, 6),
