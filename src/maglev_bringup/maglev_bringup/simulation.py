@@ -12,22 +12,30 @@ One control step (the plate's block k of M samples):
 The ROS nodes wrap exactly these stage objects, built from the same
 parameters file by the same functions (:func:`build_stages`), so a lockstep
 graph and this loop compute the same numbers.
+
+Each stage's per-sample arithmetic is a compiled kernel (:mod:`maglev_control.jit`).
+:meth:`ClosedLoop.step` calls the stages one by one, as the nodes do;
+:meth:`ClosedLoop.run` calls the same kernels in the same order inside one
+compiled loop (:func:`closed_loop_steps`), which is what makes the paper's
+rate (M = 1, control at 32 kHz) affordable. Both give the same bits
+(tests/test_kernels.py).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from maglev_control.allocation import Allocator
-from maglev_control.estimation import EstimatorStage
-from maglev_control.laws import ControllerStage
-from maglev_control.sensor import SensorConditioning
-from maglev_control.stages import (make_allocator, make_controller, make_estimator, make_sensor, sample_time,
-                                  sampling)
+from maglev_control.allocation import Allocator, allocate
+from maglev_control.estimation import EST_SIZE, EstimatorStage, estimate_block
+from maglev_control.jit import kernel
+from maglev_control.laws import LAW_CODES, LAWS, ControllerStage, control_step
+from maglev_control.sensor import INVALID, SensorConditioning, condition_block
+from maglev_control.stages import make_allocator, make_controller, make_estimator, make_sensor, sample_time, sampling
+from maglev_control.trajectory import reference_at
 from maglev_plant_sim.factory import make_plate
-from maglev_plant_sim.faults import Fault
-from maglev_plant_sim.plate import Plate
+from maglev_plant_sim.faults import Fault, current_map, faulty_current
+from maglev_plant_sim.plate import Plate, plate_block
 
 from . import config as configuration
 from .scenarios import Scenario
@@ -57,25 +65,102 @@ def to_fault(spec) -> Fault:
     return Fault(kind=spec.kind, channel=spec.channel, value=spec.value, t_start=spec.t, t_end=spec.t_end)
 
 
-@dataclass
-class Log:
-    """Per control step records (rows), SI units."""
+#: Per control step records of a run: name -> values per step (SI units).
+LOG_FIELDS = {
+    "t": (),  #: time of the step's newest sample, s
+    "y": (3,),  #: conditioned measurement y_1..y_3, m
+    "y_hat": (3,),  #: the active law's filtered measurement, m
+    "y_r": (3,),  #: reference, m
+    "e_hat": (3,),  #: y_hat - y_r, m
+    "f_hat": (3,),  #: the active law's f_hat (g + eta_hat for the MBC), m/s^2
+    "currents": (4,),  #: commanded, A
+    "coil": (4,),  #: actual coil currents, A
+    "saturated": (4,),  #: 1 where a limit changed the command
+    "gaps": (4,),  #: true air gaps, m
+    "law": (),  #: code of the law in charge (laws.LAW_CODES)
+}
 
-    t: list = field(default_factory=list)
-    y: list = field(default_factory=list)  #: conditioned measurement y_1..y_3
-    y_hat: list = field(default_factory=list)  #: the active law's filtered measurement
-    y_r: list = field(default_factory=list)
-    e_hat: list = field(default_factory=list)
-    f_hat: list = field(default_factory=list)  #: the active law's f_hat (g + eta_hat for the MBC)
-    currents: list = field(default_factory=list)  #: commanded, A
-    coil: list = field(default_factory=list)  #: actual coil currents, A
-    saturated: list = field(default_factory=list)
-    gaps: list = field(default_factory=list)  #: true air gaps, m
-    law: list = field(default_factory=list)
-    aborted: str = ""  #: why the run stopped before the scenario's end ("" when it ran to the end)
+
+class Log:
+    """The records of a run, one row per control step (arrays preallocated for `steps` rows).
+
+    Each field of :data:`LOG_FIELDS` is an attribute holding the rows so far; ``law`` holds the
+    laws' names. ``aborted`` says why the run stopped before the scenario's end ("" when it ran
+    to the end).
+    """
+
+    def __init__(self, steps: int):
+        self.buffers = {k: np.zeros((steps,) + shape) for k, shape in LOG_FIELDS.items()}
+        self.n = 0  #: rows written
+        self.aborted = ""
+
+    def __getattr__(self, name):
+        buffers = self.__dict__.get("buffers")
+        if buffers is None or name not in buffers:
+            raise AttributeError(name)
+        if name == "law":
+            return np.array(LAW_CODES)[buffers["law"][:self.n].astype(int)]
+        if name == "saturated":
+            return buffers[name][:self.n] > 0.5
+        return buffers[name][:self.n]
+
+    def append(self, record: dict) -> None:
+        """One step's records (the dict :meth:`ClosedLoop.step` returns)."""
+        for key, value in record.items():
+            self.buffers[key][self.n] = LAW_CODES.index(value) if key == "law" else value
+        self.n += 1
 
     def arrays(self) -> dict:
-        return {k: np.asarray(v) for k, v in self.__dict__.items() if k != "aborted"}
+        return {k: getattr(self, k).copy() for k in LOG_FIELDS}
+
+
+@kernel
+def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controller, allocator, currents, applied,
+                      noise, log, row):
+    """``steps`` control steps of the five stages' kernels in the graph's order (ClosedLoop.step).
+
+    The arguments are the stages' kernel arguments (each stage's ``kernel_args()``, see
+    :meth:`ClosedLoop.run`; ``est`` is the estimates vector the estimator's kernel fills);
+    ``currents`` (4,) and ``applied`` (4, 3) carry the allocator's
+    output from step to step, ``noise`` holds the plate's sensor noise of all ``steps * M``
+    samples, and the records go to the rows ``row, row + 1, ...`` of the log buffers
+    (:data:`LOG_FIELDS`, in its order).
+    """
+    state, substeps, faults, plate_consts, noise_std, quant = plate
+    law, fallback, valid_ref, gains, g, reference, delay = controller
+    t_log, y_log, yhat_log, yr_log, ehat_log, fhat_log, cur_log, coil_log, sat_log, gaps_log, law_log = log
+    raw, y, h = np.empty((M, 4)), np.empty((M, 3)), np.empty((M, 4))
+    invalid, frozen, failed = np.zeros(4, np.int64), np.zeros(4, np.int64), np.zeros(4, np.int64)
+    ref, values, y_hat, f_hat = np.empty((3, 3)), np.empty(3), np.empty(3), np.empty(3)
+    saturated, h_c, a, b, command = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    for k in range(steps):
+        n = n0 + k * M
+        for j in range(4):  # Plate.command: the driver's limits
+            command[j] = min(max(currents[j], plate_consts[0]), plate_consts[1])
+        plate_block(state, n, fs, substeps, command, faults, *plate_consts, noise[k * M:(k + 1) * M], noise_std,
+                    quant, raw)
+        status = condition_block(raw, *sensor, y, h, invalid, frozen, failed)
+        t = round((n + M - 1) * 1_000_000_000 / fs) * 1e-9  # the graph's stamp (stages.sample_time)
+        finite = estimate_block(y, applied, *estimator)
+        reference_at(*reference, t - delay, ref)
+        used, kind, _ = control_step(law, fallback, status != INVALID and finite, False, est, y[M - 1], ref,
+                                     gains, g, values, y_hat, f_hat)
+        allocate(kind, values, h[M - 1], *allocator, currents, saturated, h_c, applied)
+        r = row + k
+        t_log[r] = t
+        current_map(faults, (n + M) / fs, a, b)
+        for j in range(4):
+            cur_log[r, j] = currents[j]
+            coil_log[r, j] = faulty_current(state[8 + j], a[j], b[j], plate_consts[0], plate_consts[1])
+            sat_log[r, j] = saturated[j]
+            gaps_log[r, j] = state[j]
+        for c in range(3):
+            y_log[r, c] = y[M - 1, c]
+            yhat_log[r, c] = y_hat[c]
+            yr_log[r, c] = ref[0, c]
+            ehat_log[r, c] = y_hat[c] - ref[0, c]
+            fhat_log[r, c] = f_hat[c]
+        law_log[r] = used
 
 
 class ClosedLoop:
@@ -102,6 +187,42 @@ class ClosedLoop:
                     currents=alloc.currents, coil=s.plate.currents, saturated=alloc.saturated,
                     gaps=s.plate.gaps, law=cmd.law)
 
+    def compiled(self) -> bool:
+        """Whether :meth:`steps` can run the compiled loop: every stage started, the direct differentiator."""
+        s = self.stages
+        return s.sensor.started and s.estimator.started and s.estimator.bank.path == "direct"
+
+    def steps(self, n: int, log: Log) -> None:
+        """n control steps into `log`, in the compiled loop when :meth:`compiled`, else step by step."""
+        if not self.compiled():
+            for _ in range(n):
+                log.append(self.step())
+            return
+        s = self.stages
+        ctl = s.controller
+        delay = s.estimator.delay if ctl.reference_delay else 0.0  # ControllerStage.reference_at
+        plate = (s.plate.state, s.plate.substeps, s.plate.faults.table, s.plate.kernel_args(), s.plate.truth.noise_std,
+                 s.plate.truth.quant)
+        controller = (LAWS.index(ctl.law), LAWS.index(ctl.fallback), True, ctl.gain_vector, ctl.g,
+                      ctl.reference.kernel_args(), delay)
+        self.currents = np.array(self.currents, dtype=float)
+        self.applied = np.array(self.applied, dtype=float)
+        closed_loop_steps(n, s.plate.n, s.M, s.fs, plate, s.sensor.kernel_args(s.M), s.estimator.kernel_args(s.M),
+                          s.estimator.bank.out, controller, s.allocator.kernel_args(), self.currents, self.applied,
+                          s.plate.noise(n * s.M), tuple(log.buffers.values()), log.n)
+        s.plate._n += n * s.M
+        s.estimator.n += n * s.M
+        log.n += n
+        self.k += n
+
+    def first_step_at(self, t: float, k: int) -> int:
+        """The first step index >= k whose time (its newest sample's stamp) is >= t."""
+        s = self.stages
+        k = max(k, int(np.floor((t * s.fs - s.M + 1) / s.M)) - 1)
+        while sample_time(k * s.M + s.M - 1, s.fs) < t:
+            k += 1
+        return k
+
     def run(self, scenario: Scenario, progress=None, abort=None) -> Log:
         """Run a scenario from rest; `progress(t, duration)` is called now and then.
 
@@ -113,20 +234,27 @@ class ClosedLoop:
         for spec in scenario.faults:
             s.plate.faults.add(to_fault(spec))
         n_steps = int(round(scenario.duration * s.fs / s.M))
-        log = Log()
+        log = Log(n_steps)
         every = max(1, n_steps // 100)
         switches = list(scenario.switches)
-        for k in range(n_steps):
-            rec = self.step()
-            for key, value in rec.items():
-                getattr(log, key).append(value)
-            while switches and rec["t"] >= switches[0][0] - 1e-12:  # as the graph: between two steps
+        while log.n < n_steps:
+            if log.n == 0:
+                log.append(self.step())  # the first block also sets the stages' initial states
+            else:
+                # up to the next progress point, or the step after which a switch takes effect
+                end = min(n_steps, (log.n // every + 1) * every + 1)
+                if switches:
+                    end = min(end, self.first_step_at(switches[0][0] - 1e-12, log.n) + 1)
+                self.steps(end - log.n, log)
+            t = float(log.buffers["t"][log.n - 1])
+            while switches and t >= switches[0][0] - 1e-12:  # as the graph: between two steps
                 s.controller.set_law(switches.pop(0)[1])
+            k = log.n - 1
             if k % every == 0 or k == n_steps - 1:
                 if progress is not None:
-                    progress(rec["t"], scenario.duration)
+                    progress(t, scenario.duration)
                 if abort is not None:
-                    log.aborted = abort(rec["t"], log) or ""
+                    log.aborted = abort(t, log) or ""
                     if log.aborted:
                         break
         return log

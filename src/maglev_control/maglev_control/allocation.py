@@ -18,10 +18,69 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .model import ControllerModel
+from .jit import kernel
+from .model import ControllerModel, magnet_current, magnet_force
 
 #: The four input choices of Sec. 3, in a fixed order used by every array below.
 INPUT_KINDS = ("v", "F", "u", "i")
+
+
+@kernel
+def applied_inputs(currents, h_c, Minp, d0, d1, out):
+    """(4, 3) into out: the inputs v, F~, u, i that the currents (4, A) realise at the gaps h_c (4, m).
+
+    v = P^-1 B F (5) with F by (2); F~ = F_1..3; u = (i / h)^2 (Sec. 3.2.3); i itself.
+    """
+    F0, F1, F2, F3 = (magnet_force(currents[0], h_c[0], d0[0], d1[0]), magnet_force(currents[1], h_c[1], d0[1], d1[1]),
+                      magnet_force(currents[2], h_c[2], d0[2], d1[2]), magnet_force(currents[3], h_c[3], d0[3], d1[3]))
+    for k in range(3):
+        out[0, k] = Minp[k, 0] * F0 + Minp[k, 1] * F1 + Minp[k, 2] * F2 + Minp[k, 3] * F3
+    out[1, 0], out[1, 1], out[1, 2] = F0, F1, F2
+    for k in range(3):
+        out[2, k] = (currents[k] / h_c[k]) ** 2
+        out[3, k] = currents[k]
+
+
+@kernel
+def allocate(kind, values, h, V, a, Minp, d0, d1, limits, currents, saturated, h_c, applied):
+    """The allocation stage's arithmetic: a law's input (3,) of input choice ``kind`` -> currents (4,).
+
+    Parameters
+    ----------
+    kind : int
+        Index in INPUT_KINDS: v (11) and (12); F~ (18) and (12); u (18) and i = sqrt(u) h; i (18).
+    values : ndarray, shape (3,)
+        The law's input for channels 1..3, in the units of its kind.
+    h : ndarray, shape (4,)
+        Measured gaps, m; non-finite ones count as h_max, all are clamped to [h_min, h_max].
+    V, a, Minp : ndarray
+        V = B^+ P (4, 3) of (11); the weights a_k (3,) of (18); P^-1 B (3, 4) of (5).
+    d0, d1 : ndarray, shape (4,)
+        The identified force law (2).
+    limits : ndarray, shape (3,)
+        h_min, h_max (m), i_max (A).
+    currents, saturated, h_c, applied : ndarray
+        Filled with the commanded currents (4, A, after the limits), 1.0 where a limit changed the
+        command, the gaps used (4, m), and the applied inputs (4, 3) (:func:`applied_inputs`).
+    """
+    h_min, h_max, i_max = limits[0], limits[1], limits[2]
+    for j in range(4):
+        x = h[j] if np.isfinite(h[j]) else h_max
+        h_c[j] = min(max(x, h_min), h_max)
+        if kind == 0:  # (11)
+            raw = V[j, 0] * values[0] + V[j, 1] * values[1] + V[j, 2] * values[2]
+        else:  # (18): x_4 = sum_k a_k x_k
+            raw = values[j] if j < 3 else a[0] * values[0] + a[1] * values[1] + a[2] * values[2]
+        if kind <= 1:
+            i_des = magnet_current(raw, h_c[j], d0[j], d1[j])  # (12)
+        elif kind == 2:
+            i_des = np.sqrt(max(raw, 0.0)) * h_c[j]  # i = sqrt(u) h, Sec. 3.2.3
+        else:
+            i_des = max(raw, 0.0)
+        finite = np.isfinite(i_des)
+        currents[j] = min(max(i_des if finite else 0.0, 0.0), i_max)
+        saturated[j] = 1.0 if (raw < 0 or not finite or i_des > i_max) else 0.0
+    applied_inputs(currents, h_c, Minp, d0, d1, applied)
 
 
 @dataclass(frozen=True)
@@ -54,58 +113,35 @@ class Allocation:
 
 
 class Allocator:
-    """The allocation stage: law input + gaps -> currents (+ the applied inputs)."""
+    """The allocation stage: law input + gaps -> currents (+ the applied inputs); kernel :func:`allocate`."""
 
     def __init__(self, model: ControllerModel | None = None, config: AllocatorConfig | None = None):
         self.model = model or ControllerModel()
         self.config = config or AllocatorConfig()
-        self._V = self.model.plate.V
-        self._M = self.model.plate.input_matrix  # P^-1 B of (5)
-        self._a = (None, None)  # (config, its a as an array)
+        self.V = np.ascontiguousarray(self.model.plate.V)
+        self.Minp = np.ascontiguousarray(self.model.plate.input_matrix)  # P^-1 B of (5)
+        self.d0, self.d1 = (np.array(x, dtype=float) for x in (self.model.magnets.d0, self.model.magnets.d1))
 
-    def _fourth(self, x3: np.ndarray) -> np.ndarray:
-        """Eq. (18): x_4 = sum a_k x_k, appended to x_1..x_3."""
-        cfg, a = self._a
-        if cfg is not self.config:
-            cfg, a = self._a = (self.config, np.array(self.config.a, dtype=float))
-        out = np.empty(4)
-        out[:3] = x3
-        out[3] = np.dot(a, x3)
-        return out
+    def kernel_args(self) -> tuple:
+        """The constants :func:`allocate` takes after (kind, values, h) (for the compiled loop)."""
+        cfg = self.config
+        return (self.V, np.array(cfg.a, dtype=float), self.Minp, self.d0, self.d1,
+                np.array([cfg.h_min, cfg.h_max, cfg.i_max]))
 
     def step(self, kind: str, values, h) -> Allocation:
         """Allocate the input `values` (3,) of input choice `kind` at gaps `h` (4,) in m."""
-        values = np.asarray(values, dtype=float)
-        cfg = self.config
-        h_raw = np.asarray(h, dtype=float)
-        h_c = np.clip(np.where(np.isfinite(h_raw), h_raw, cfg.h_max), cfg.h_min, cfg.h_max)
-        if kind == "v":
-            raw = self._V @ values  # (11)
-            i_des = self.model.magnets.current(raw, h_c)  # (12)
-        elif kind == "F":
-            raw = self._fourth(values)  # (18)
-            i_des = self.model.magnets.current(raw, h_c)  # (12)
-        elif kind == "u":
-            raw = self._fourth(values)
-            i_des = np.sqrt(np.maximum(raw, 0.0)) * h_c  # i = sqrt(u) h, Sec. 3.2.3
-        elif kind == "i":
-            raw = self._fourth(values)
-            i_des = np.maximum(raw, 0.0)
-        else:
+        if kind not in INPUT_KINDS:
             raise ValueError(f"allocator: unknown input kind {kind!r}; expected one of {INPUT_KINDS}")
-        finite = np.isfinite(i_des)
-        i_cmd = np.clip(np.where(finite, i_des, 0.0), 0.0, cfg.i_max)
-        saturated = (raw < 0) | ~finite | (i_des > cfg.i_max)
-        return Allocation(currents=i_cmd, saturated=saturated, h=h_c, applied=self.applied_inputs(i_cmd, h_c))
+        currents, saturated, h_c, applied = np.empty(4), np.empty(4), np.empty(4), np.empty((4, 3))
+        allocate(INPUT_KINDS.index(kind), np.ascontiguousarray(values, dtype=float),
+                 np.ascontiguousarray(h, dtype=float), *self.kernel_args(), currents, saturated, h_c, applied)
+        return Allocation(currents=currents, saturated=saturated > 0.5, h=h_c, applied=applied)
 
     def applied_inputs(self, currents, h_c) -> np.ndarray:
-        """(4, 3): the inputs v, F~, u, i that the currents realise at gaps h_c (model inverse)."""
-        F = self.model.magnets.force(currents, h_c)  # (2)
+        """(4, 3): the inputs v, F~, u, i that the currents realise at gaps h_c (:func:`applied_inputs`)."""
         out = np.empty((4, 3))
-        out[0] = self._M @ F  # v = P^-1 B f, (5)
-        out[1] = F[:3]
-        out[2] = (currents[:3] / h_c[:3]) ** 2
-        out[3] = currents[:3]
+        applied_inputs(np.ascontiguousarray(currents, dtype=float), np.ascontiguousarray(h_c, dtype=float),
+                       self.Minp, self.d0, self.d1, out)
         return out
 
     def rest(self, h) -> Allocation:

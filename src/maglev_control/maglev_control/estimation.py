@@ -31,17 +31,152 @@ import numpy as np
 from . import recursive_fir
 from .algdiff import AlgebraicDifferentiator, DiscreteDifferentiator
 from .allocation import INPUT_KINDS
-from .laws import input_scale
+from .jit import kernel
+from .laws import current_scale, disturbance_estimate
+from .lti import filter_block
 from .observer import DisturbanceObserver
 
 N_KINDS = len(INPUT_KINDS)
 _I = INPUT_KINDS.index("i")
-_dot = np.dot
+#: Layout of the estimates vector the kernels fill (the fields of :class:`Estimates`, in this order).
+EST_FIELDS = (("mfc_y", 3), ("mfc_yd", 3), ("mfc_ydd", 3), ("g_s", 12), ("mbc_y", 3), ("mbc_yd", 3),
+              ("mbc_eta", 3))
+EST_SIZE = sum(n for _, n in EST_FIELDS)
 
 
-def disturbance_estimate(ydd_shifted, g_s, b):
-    """Eq. (24b) discretised (Sec. 3.3.1): f_hat = (g'' * y) - b (g * s), eps = t_s."""
-    return ydd_shifted - b * g_s
+@kernel
+def input_signals(applied, y, s):
+    """Input signals s (M, 4, 3) of the MFC estimators: the applied inputs (4, 3) held over the
+    samples y (M, 3). The current enters (20) through gamma_i(y) i, so its signal is
+    i y_ref / y at each sample (:func:`.laws.current_scale`)."""
+    for k in range(y.shape[0]):
+        for kind in range(4):
+            for c in range(3):
+                s[k, kind, c] = applied[kind, c]
+        for c in range(3):
+            s[k, 3, c] = applied[3, c] * current_scale(y[k, c])
+
+
+@kernel
+def push_samples(hist, pos, y, s):
+    """Append M samples to the estimators' history (the columns of :class:`DifferentiatorBank`).
+
+    Parameters
+    ----------
+    hist : ndarray, shape (capacity, 15)
+        Rows of samples, oldest first: y_1..y_3, then the input signals s[kind, channel] of the
+        kinds v, F~, u, i (allocation.INPUT_KINDS). When full, the newest half moves to the front.
+    pos : ndarray of int64, shape (2,)
+        (rows written, samples pushed since the reset); both advance by M.
+    y : ndarray, shape (M, 3)
+        Conditioned measurements, m.
+    s : ndarray, shape (M, 4, 3)
+        Input signals (:func:`input_signals`).
+    """
+    M = y.shape[0]
+    capacity = hist.shape[0]
+    w = pos[0]
+    if w + M > capacity:
+        keep = capacity // 2
+        hist[:keep] = hist[w - keep:w]
+        w = keep
+    for k in range(M):
+        for c in range(3):
+            hist[w, c] = y[k, c]
+        for kind in range(4):
+            for c in range(3):
+                hist[w, 3 + 3 * kind + c] = s[k, kind, c]
+        w += 1
+    pos[0] = w
+    pos[1] += M
+
+
+@kernel
+def direct_sums(C, hist, end, out):
+    """The MFC sums of Sec. 3.3.1 and (24b) at the newest sample, by the direct FIR.
+
+    ``out[0:3]`` = y_hat, ``out[3:6]`` = y'_hat, ``out[6:9]`` = sum_j w_2[j] y[k-1-j],
+    ``out[9:21]`` = sum_j w_0[j] s[k-1-j] per input kind and channel, over the window of
+    ``C.shape[1]`` rows of ``hist`` that ends at row ``end - 1`` (C: the stacked weights of
+    :class:`DifferentiatorBank`, newest tap last). The 21 sums run in scalar accumulators (kept in
+    registers; accumulating into an array would store at every tap and cost about 30 times more).
+    """
+    base = end - C.shape[1]
+    y0 = y1 = y2 = d0 = d1 = d2 = a0 = a1 = a2 = 0.0
+    v0 = v1 = v2 = f0 = f1 = f2 = u0 = u1 = u2 = i0 = i1 = i2 = 0.0
+    for j in range(C.shape[1]):
+        r = hist[base + j]
+        w0, w1, w2, ws = C[0, j], C[1, j], C[2, j], C[3, j]
+        y0 += w0 * r[0]
+        y1 += w0 * r[1]
+        y2 += w0 * r[2]
+        d0 += w1 * r[0]
+        d1 += w1 * r[1]
+        d2 += w1 * r[2]
+        a0 += w2 * r[0]
+        a1 += w2 * r[1]
+        a2 += w2 * r[2]
+        v0 += ws * r[3]
+        v1 += ws * r[4]
+        v2 += ws * r[5]
+        f0 += ws * r[6]
+        f1 += ws * r[7]
+        f2 += ws * r[8]
+        u0 += ws * r[9]
+        u1 += ws * r[10]
+        u2 += ws * r[11]
+        i0 += ws * r[12]
+        i1 += ws * r[13]
+        i2 += ws * r[14]
+    out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7], out[8] = y0, y1, y2, d0, d1, d2, a0, a1, a2
+    out[9], out[10], out[11], out[12], out[13], out[14] = v0, v1, v2, f0, f1, f2
+    out[15], out[16], out[17], out[18], out[19], out[20] = u0, u1, u2, i0, i1, i2
+
+
+@kernel
+def estimate_block(y, applied, g, hist, pos, C, oA, oB, oC, oD, ox, out, s, u, x, scratch):
+    """The estimation stage's arithmetic for one block (direct path): history, observer, sums.
+
+    Parameters
+    ----------
+    y : ndarray, shape (M, 3)
+        Conditioned measurements, m.
+    applied : ndarray, shape (4, 3)
+        Inputs applied over the block, rows v, F~, u, i (allocation.INPUT_KINDS).
+    g : float
+        Gravity of model (9), m/s^2.
+    hist, pos, C
+        The bank's history, its positions and stacked weights (:func:`push_samples`,
+        :func:`direct_sums`).
+    oA, oB, oC, oD, ox
+        The MBC chain (observer (10) and its low-passes, Fig. 10a) and its state (3, n).
+    out : ndarray, shape (30,)
+        Filled with the estimates in the order of :data:`EST_FIELDS`.
+    s, u, x, scratch : ndarray, shapes (M, 4, 3), (M, 3, 2), (M, 3, 3), (n,)
+        Scratch space (input signals, the observer's inputs and outputs, the observer's).
+
+    Returns
+    -------
+    bool
+        True if every estimate is finite.
+    """
+    M = y.shape[0]
+    input_signals(applied, y, s)
+    push_samples(hist, pos, y, s)
+    for k in range(M):
+        for c in range(3):
+            u[k, c, 0] = y[k, c]
+            u[k, c, 1] = applied[0, c] + g
+    filter_block(oA, oB, oC, oD, ox, u, x, scratch)
+    direct_sums(C, hist, pos[0], out)
+    finite = True
+    for c in range(3):
+        for n in range(3):
+            out[21 + 3 * n + c] = x[M - 1, c, n]
+    for i in (0, 1, 2, 21, 22, 23, 24, 25, 26, 27, 28, 29):  # y_hat and the MBC chain's outputs
+        if not np.isfinite(out[i]):
+            finite = False
+    return finite
 
 
 @dataclass
@@ -60,6 +195,11 @@ class Estimates:
     delay: float = 0.0  #: discrete delay of the differentiator estimates, s
     valid: bool = True
     reason: str = ""
+
+    def vector(self) -> np.ndarray:
+        """The estimates as one vector in the order of :data:`EST_FIELDS` (what the kernels take)."""
+        return np.concatenate([self.mfc_y, self.mfc_yd, self.mfc_ydd, np.ravel(self.g_s), self.mbc_y, self.mbc_yd,
+                               self.mbc_eta]).astype(float)
 
     def f_hat(self, kind: str, b: float) -> np.ndarray:
         """f_hat of the ultra-local model with input choice `kind` and signed gain b."""
@@ -94,21 +234,20 @@ class DifferentiatorBank:
     """Sliding-window FIR sums of the MFC path over one contiguous history.
 
     Columns of the history: y_1..y_3, then s[kind, channel] for the four input
-    kinds. Rows: samples, oldest first.
+    kinds. Rows: samples, oldest first (:func:`push_samples`).
 
     Two evaluations of the same sums (Sec. 3.3.1, Appendix A):
 
-    * ``direct``: one product of the stacked weights (4, L+1) with the window (L+1, 15) per
-      estimate, O(L) per estimate;
+    * ``direct``: the kernel :func:`direct_sums`, O(L) per estimate; the path of the
+      compiled loop;
     * ``recursive``: the moment recursion of :mod:`.recursive_fir` for weights that are
       polynomials in the tap index (integer alpha, beta), O(alpha + beta) per sample whatever L,
       equal to the direct sums within about 1e-11 of their range.
 
     ``path="auto"`` (default) picks the one that :func:`.recursive_fir.modelled_cost_us` predicts
-    faster for the block size M of the first push (the recursion wins for estimates every sample
-    and long windows; with blocks of M >= 32 the single direct product is cheaper across the
-    Fig. 6 grid), keeping the direct path unless the recursion is predicted at least
-    RECURSIVE_GAIN cheaper. ``path`` reports the choice (None before the first push).
+    faster for the block size M of the first push, keeping the direct path unless the recursion
+    is predicted at least RECURSIVE_GAIN cheaper (with the compiled direct sums that is beyond
+    every window of the paper's grids). ``path`` reports the choice (None before the first push).
     On either path an estimate is a fixed function of the samples and the sample index, so
     feeding samples one at a time or in blocks gives identical results when the path is the same.
     """
@@ -117,18 +256,18 @@ class DifferentiatorBank:
                  path: str = "auto"):
         if path not in ("auto", "direct", "recursive"):
             raise ValueError(f"path must be auto, direct or recursive, got {path!r}")
+        if channels != 3:
+            raise ValueError(f"the estimators run on the three decoupled channels, got channels={channels}")
         self.diff = diff
         self.channels = channels
         self.L = diff.L
         self.width = channels * (1 + N_KINDS)
         self.capacity = max(capacity or 0, 4 * (self.L + 1), 8192)
-        self._hist = np.zeros((self.capacity, self.width))
-        hist3 = self._hist.reshape(self.capacity, 1 + N_KINDS, channels)
-        self._hy, self._hs = hist3[:, 0], hist3[:, 1:]  # views: y (cap, 3), s (cap, 4, 3)
-        self._w = self.capacity // 2  # rows written (the first half: zeros, as after reset)
-        self._n = 0  # samples pushed since the reset; the newest has index _n - 1
+        self.hist = np.zeros((self.capacity, self.width))
+        self.pos = np.array([self.capacity // 2, 0], dtype=np.int64)  # rows written (the first half: zeros), samples
         self.requested_path = path
         self.block = None  # M of the first push
+        self.out = np.zeros(EST_SIZE)
         self._build(diff)
 
     def _build(self, diff: DiscreteDifferentiator) -> None:
@@ -146,18 +285,12 @@ class DifferentiatorBank:
         if self.requested_path == "recursive" and fir is None:
             raise ValueError(f"the recursive path needs integer alpha, beta (polynomial kernels); got "
                              f"alpha={diff.diff.alpha}, beta={diff.diff.beta}")
-        self.diff, self.L, self._C, self._span = diff, L, C, L + 1
+        self.diff, self.L, self.C = diff, L, C
         self._structure, self._fir = structure, fir
         self.path = None
         self._recursive = False
-        self._out = np.zeros((4, self.width))
-        self._views(self._out)
         if self.block is not None:
             self._choose(self.block)
-
-    def _views(self, out) -> None:
-        c = self.channels
-        self._result = (out[0, :c], out[1, :c], out[2, :c], out[3, c:].reshape(N_KINDS, c))
 
     @staticmethod
     def _recursion(C, structure):
@@ -187,7 +320,7 @@ class DifferentiatorBank:
             cost = self.modelled_costs(self.block)
             faster = cost["recursive"] < recursive_fir.RECURSIVE_GAIN * cost["direct"]
             if faster and self._fir is None:
-                self._fir = self._recursion(self._C, self._structure)  # built only when it is used
+                self._fir = self._recursion(self.C, self._structure)  # built only when it is used
             self.path = "recursive" if faster and self._fir is not None else "direct"
         self._recursive = self.path == "recursive"
         if self._recursive:
@@ -201,50 +334,28 @@ class DifferentiatorBank:
 
     def reset(self, y0, s0) -> None:
         """Fill the history with constant y0 (3,) and inputs s0 (4, 3)."""
-        row = np.concatenate([np.asarray(y0, float).reshape(-1), np.asarray(s0, float).reshape(-1)])
-        self._hist[:] = row
-        self._w = self.capacity // 2
-        self._n = 0
+        self.hist[:] = np.concatenate([np.asarray(y0, float).reshape(-1), np.asarray(s0, float).reshape(-1)])
+        self.pos[:] = (self.capacity // 2, 0)
         if self._fir is not None:
             self._fir.reset()
 
     def push(self, y, s) -> None:
-        """Append samples: y (M, 3), s (M, 4, 3)."""
-        M = len(y)
-        w = self._w
-        end = w + M
-        if end > self.capacity or self.path is None:
-            w = self._prepare(M)
-            end = w + M
-        self._hy[w:end] = y
-        self._hs[w:end] = s
-        self._w = end
-        self._n += M
-
-    def _prepare(self, M: int) -> int:
-        """Before a push of M rows: choose the path (first push) and compact the history if full."""
+        """Append samples: y (M, 3) and their input signals s (M, 4, 3) (:func:`push_samples`)."""
+        y = np.ascontiguousarray(y, dtype=float)
         if self.path is None:
-            self._choose(M)
-        w = self._w
-        if w + M > self.capacity:
-            keep = self.capacity // 2
-            self._hist[:keep] = self._hist[w - keep:w]
-            w = self._w = keep
-        return w
+            self._choose(len(y))
+        push_samples(self.hist, self.pos, y, np.ascontiguousarray(s, dtype=float))
 
     def estimate(self):
         """(y_hat, y'_hat, y''-sum, g_s (4, 3)) at the newest sample.
 
         Views of an internal buffer: valid until the next call (copy to keep them)."""
-        w = self._w
         if self._recursive:
-            out = self._fir.estimate(self._hist, w, self._n - 1)
-            if out is not self._out:
-                self._out = out
-                self._views(out)
-            return self._result
-        _dot(self._C, self._hist[w - self._span:w], self._out)
-        return self._result
+            w, n = int(self.pos[0]), int(self.pos[1])
+            out = self._fir.estimate(self.hist, w, n - 1)
+            return out[0, :3], out[1, :3], out[2, :3], out[3, 3:].reshape(N_KINDS, 3)
+        direct_sums(self.C, self.hist, self.pos[0], self.out)
+        return self.out[0:3], self.out[3:6], self.out[6:9], self.out[9:21].reshape(N_KINDS, 3)
 
 
 class EstimatorStage:
@@ -260,6 +371,7 @@ class EstimatorStage:
         self._v_last = np.zeros(3)
         self.n = 0  # samples processed
         self.started = False
+        self._work = (np.zeros((0, N_KINDS, 3)),)
 
     def _observer(self, cfg: EstimatorConfig) -> DisturbanceObserver:
         return DisturbanceObserver(fs=self.fs, poles=tuple(cfg.observer_poles), g=self.g,
@@ -290,13 +402,10 @@ class EstimatorStage:
 
     @staticmethod
     def _signals(applied, y) -> np.ndarray:
-        """Input signals s (M, 4, 3) of the MFC estimators: applied inputs (4, 3) held over samples y (M, 3).
-
-        The current enters (20) through gamma_i(y) i, so its signal is i y_ref / y at each sample.
-        """
-        s = np.empty((y.shape[0],) + np.shape(applied))
-        s[:] = applied
-        s[:, _I] *= input_scale("i", y)
+        """Input signals s (M, 4, 3) of the MFC estimators for samples y (M, 3) (:func:`input_signals`)."""
+        y = np.ascontiguousarray(y, dtype=float)
+        s = np.empty((y.shape[0], N_KINDS, 3))
+        input_signals(np.ascontiguousarray(applied, dtype=float), y, s)
         return s
 
     def reset(self, y0, applied0) -> None:
@@ -319,27 +428,45 @@ class EstimatorStage:
         """The discrete differentiator in use (design, n_s, delay)."""
         return self.bank.diff
 
+    def kernel_args(self, M: int) -> tuple:
+        """The state, constants and scratch space :func:`estimate_block` takes after (y, applied) for blocks of M."""
+        f = self.observer.filter
+        if self._work[0].shape[0] != M:
+            self._work = (np.zeros((M, N_KINDS, 3)), np.zeros((M, 3, 2)), np.zeros((M, 3, 3)))
+        return (self.g, self.bank.hist, self.bank.pos, self.bank.C, *f.kernel_args(), self.bank.out, *self._work,
+                f.scratch)
+
     def process_block(self, y, applied, t: float, valid: bool = True, reason: str = "") -> Estimates:
         """Process M conditioned samples y (M, 3) that saw the held inputs `applied` (4, 3).
 
         t is the time of the newest sample (the control instant), s. The first
         block also sets the initial state (plate at rest at its first sample).
         """
-        y = np.asarray(y, dtype=float)
+        y = np.ascontiguousarray(y, dtype=float)
+        applied = np.ascontiguousarray(applied, dtype=float)
         if not self.started:
             self.reset(np.nan_to_num(y[0], nan=5.5e-3), applied)
-        M = y.shape[0]
-        applied = np.asarray(applied, dtype=float)
-        v = np.empty((M, 3))  # the applied v, held over the block
-        v[:] = applied[0]
-        self.bank.push(y, self._signals(applied, y))
-        x_mbc = self.observer.process_block(y, v)[-1]
-        y_hat, yd_hat, ydd, g_s = self.bank.estimate()
+        bank = self.bank
+        if bank.path is None:
+            bank._choose(y.shape[0])
+        if bank.path == "direct":
+            finite = estimate_block(y, applied, *self.kernel_args(y.shape[0]))
+            out = bank.out
+        else:  # the recursion of recursive_fir on the same history
+            bank.push(y, self._signals(applied, y))
+            x_mbc = self.observer.process_block(y, np.broadcast_to(applied[0], y.shape))[-1]
+            out = np.concatenate([np.ravel(a) for a in bank.estimate()] + [x_mbc.T.ravel()])
+            finite = bool(np.isfinite(out[:3]).all() and np.isfinite(out[21:]).all())
         self._y_last = y[-1].copy()
         self._v_last = applied[0].copy()
-        self.n += M
-        ok = valid and bool(np.isfinite(y_hat).all() and np.isfinite(x_mbc).all())
-        return Estimates(t=t, y=y[-1].copy(), mfc_y=y_hat.copy(), mfc_yd=yd_hat.copy(), mfc_ydd=ydd.copy(),
-                         g_s=g_s.copy(), mbc_y=x_mbc[:, 0].copy(), mbc_yd=x_mbc[:, 1].copy(),
-                         mbc_eta=x_mbc[:, 2].copy(), delay=self.delay, valid=ok,
+        self.n += y.shape[0]
+        return self.estimates(t, y[-1], out, valid, reason, finite)
+
+    def estimates(self, t: float, y_last, out, valid: bool, reason: str, finite: bool) -> Estimates:
+        """The :class:`Estimates` record of the estimates vector `out` (layout :data:`EST_FIELDS`)."""
+        ok = valid and finite
+        return Estimates(t=t, y=np.array(y_last, dtype=float), mfc_y=out[0:3].copy(), mfc_yd=out[3:6].copy(),
+                         mfc_ydd=out[6:9].copy(), g_s=out[9:21].reshape(N_KINDS, 3).copy(),
+                         mbc_y=out[21:24].copy(), mbc_yd=out[24:27].copy(), mbc_eta=out[27:30].copy(),
+                         delay=self.delay, valid=ok,
                          reason=reason if not valid else ("" if ok else "non-finite estimate"))

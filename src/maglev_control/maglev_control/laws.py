@@ -28,11 +28,20 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from .jit import kernel
 from .trajectory import Trajectory
 
 LAWS = ("mbc", "mfc_v", "mfc_F", "mfc_u", "mfc_i")
 #: Which input choice of allocation.INPUT_KINDS each law commands.
 LAW_INPUT = {"mbc": "v", "mfc_v": "v", "mfc_F": "F", "mfc_u": "u", "mfc_i": "i"}
+#: The last resort after the laws: no current at all, the plate lands on its screws.
+LAND = "land"
+#: Law codes of the kernels: the index in LAWS, and LAND after them.
+LAW_CODES = LAWS + (LAND,)
+_KINDS = "vFui"  # allocation.INPUT_KINDS, in its order
+_LAW_KIND = np.array([_KINDS.index(LAW_INPUT[law]) for law in LAWS], dtype=np.int64)
+#: Why the requested law did not give the step's input (codes of :func:`control_step`).
+NO_REASON, INVALID_ESTIMATES, STALE_ESTIMATES, NON_FINITE = 0, 1, 2, 3
 
 Y_REF_I = 1e-3  #: y_ref of gamma_i(y) = gamma_i0 y_ref / y, m
 Y_MIN_I = 0.8e-3  #: smallest y used in gamma_i(y) (the safety limit of Sec. 3.2.4), m
@@ -61,16 +70,112 @@ class Gains:
         return {"v": self.gamma_v, "F": -self.gamma_F, "u": -self.gamma_u, "i": -self.gamma_i0}[kind]
 
 
+@kernel
+def current_scale(y):
+    """gamma_i(y) / gamma_i0 = y_ref / y of (20), with y limited to >= Y_MIN_I (Sec. 3.2.4); y in m."""
+    return Y_REF_I / np.maximum(y, Y_MIN_I)
+
+
 def input_scale(kind: str, y) -> np.ndarray:
     """Position-dependent factor of b: y_ref / y for the current input (20), else 1."""
     if kind == "i":
-        return Y_REF_I / np.maximum(np.asarray(y, dtype=float), Y_MIN_I)
+        return current_scale(np.asarray(y, dtype=float))
     return np.ones(np.shape(y))
 
 
+@kernel
 def ultra_local_law(ydd_r, e, ed, f_hat, b, kp, kd):
     """u = (y_r'' - k_p e - k_d e' - f_hat) / b: eqs. (7), (14), (17), (19), (21), (25)."""
     return (ydd_r - kp * e - kd * ed - f_hat) / b
+
+
+@kernel
+def disturbance_estimate(ydd_shifted, g_s, b):
+    """Eq. (24b) discretised (Sec. 3.3.1): f_hat = (g'' * y) - b (g * s), eps = t_s."""
+    return ydd_shifted - b * g_s
+
+
+@kernel
+def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat):
+    """Input of law ``law`` (code, index in LAWS) on the estimates: the table above, eq. (25).
+
+    Parameters
+    ----------
+    law : int
+        Index in LAWS.
+    est : ndarray, shape (30,)
+        Estimates in the order of estimation.EST_FIELDS (mfc_y, mfc_yd, mfc_ydd, g_s (4 x 3),
+        mbc_y, mbc_yd, mbc_eta).
+    y : ndarray, shape (3,)
+        Latest conditioned measurement, m (for gamma_i(y)).
+    ref : ndarray, shape (3, 3)
+        y_r, y_r', y_r'' (m, m/s, m/s^2).
+    gains : ndarray, shape (6,)
+        kp, kd, gamma_v, gamma_F, gamma_u, gamma_i0 (the fields of :class:`Gains`).
+    g : float
+        Gravity, m/s^2.
+    values, y_hat, f_hat : ndarray, shape (3,)
+        Filled with the input (units of the law's input choice), its filtered measurement (m) and
+        its estimate of f (m/s^2).
+
+    Returns
+    -------
+    int
+        The input choice (index in allocation.INPUT_KINDS).
+    """
+    kind = _LAW_KIND[law]
+    kp, kd = gains[0], gains[1]
+    for c in range(3):
+        if law == 0:  # mbc (7): f = g + eta_hat, b = 1
+            y_hat[c] = est[21 + c]
+            yd_hat = est[24 + c]
+            f_hat[c] = g + est[27 + c]
+            b = 1.0
+        else:
+            gain = gains[2] if kind == 0 else -gains[2 + kind]  # signed constant part of b
+            y_hat[c] = est[c]
+            yd_hat = est[3 + c]
+            f_hat[c] = disturbance_estimate(est[6 + c], est[9 + 3 * kind + c], gain)
+            b = gain * current_scale(y[c]) if kind == 3 else gain
+        values[c] = ultra_local_law(ref[2, c], y_hat[c] - ref[0, c], yd_hat - ref[1, c], f_hat[c], b, kp, kd)
+    return kind
+
+
+@kernel
+def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_hat, f_hat):
+    """The controller stage's choice for one step: the active law, else the fallback law, else landing.
+
+    The requested law gives the input when the estimates are valid and fresh and its input is
+    finite; otherwise the fallback law does, if it differs and its input is finite; otherwise
+    no current at all (LAND: the plate lands on its screws). Arguments as :func:`law_input`,
+    plus the codes ``law`` and ``fallback`` and the flags ``valid``, ``stale``.
+
+    Returns
+    -------
+    tuple of int
+        (law that gave the input, LAND included; input choice; reason code: NO_REASON,
+        INVALID_ESTIMATES, STALE_ESTIMATES or NON_FINITE).
+    """
+    reason = NO_REASON
+    if not valid:
+        reason = INVALID_ESTIMATES
+    elif stale:
+        reason = STALE_ESTIMATES
+    else:
+        kind = law_input(law, est, y, ref, gains, g, values, y_hat, f_hat)
+        if np.all(np.isfinite(values)):
+            return law, kind, NO_REASON
+        reason = NON_FINITE
+    if reason == NON_FINITE and fallback != law:
+        kind = law_input(fallback, est, y, ref, gains, g, values, y_hat, f_hat)
+        if np.all(np.isfinite(values)):
+            return fallback, kind, reason
+    finite = np.all(np.isfinite(est[0:3]))
+    for c in range(3):
+        values[c] = 0.0
+        y_hat[c] = est[c] if finite else np.nan
+        f_hat[c] = np.nan
+    return len(LAWS), 3, reason
 
 
 @dataclass
@@ -144,42 +249,36 @@ class ControllerStage:
         """(y_r, y_r', y_r'') at t; with reference_delay, delayed by the estimates' delay (Fig. 11)."""
         return self.reference(t - delay if self.reference_delay else t)
 
+    @property
+    def gain_vector(self) -> np.ndarray:
+        """kp, kd, gamma_v, gamma_F, gamma_u, gamma_i0 as the kernels take them."""
+        gains = self.gains
+        return np.array([gains.kp, gains.kd, gains.gamma_v, gains.gamma_F, gains.gamma_u, gains.gamma_i0])
+
     def evaluate(self, law: str, est, ref):
         """Input of `law` on estimates `est` (estimation.Estimates) and reference ref = (y_r, y_r', y_r'')."""
-        y_r, yd_r, ydd_r = ref
-        kind = LAW_INPUT[law]
-        if law == "mbc":
-            y_hat, yd_hat, f_hat = est.mbc_y, est.mbc_yd, self.g + est.mbc_eta
-            b = 1.0
-        else:
-            gain = self.gains.input_gain(kind)
-            y_hat, yd_hat, f_hat = est.mfc_y, est.mfc_yd, est.f_hat(kind, gain)
-            b = gain * input_scale(kind, est.y)
-        e, ed = y_hat - y_r, yd_hat - yd_r
-        return kind, ultra_local_law(ydd_r, e, ed, f_hat, b, self.gains.kp, self.gains.kd), y_hat, f_hat
+        values, y_hat, f_hat = np.empty(3), np.empty(3), np.empty(3)
+        kind = law_input(LAWS.index(law), est.vector(), np.ascontiguousarray(est.y, dtype=float), np.array(ref),
+                         self.gain_vector, self.g, values, y_hat, f_hat)
+        return _KINDS[kind], values, y_hat, f_hat
 
     def step(self, est, now: float | None = None) -> LawCommand:
-        """One control step at the estimates' time est.t.
+        """One control step at the estimates' time est.t (kernel :func:`control_step`).
 
         now: the time the step is taken (s, same clock as est.t); estimates older than
         max_age are stale and, like invalid ones, give the landing command (no current).
         """
-        ref = self.reference_at(est.t, est.delay)
-        law, reason = self._law, ""
+        ref = np.array(self.reference_at(est.t, est.delay))
         stale = now is not None and self.max_age > 0 and now - est.t > self.max_age
-        if not est.valid:
+        values, y_hat, f_hat = np.empty(3), np.empty(3), np.empty(3)
+        law, kind, why = control_step(LAWS.index(self._law), LAWS.index(self._fallback), bool(est.valid), stale,
+                                      est.vector(), np.ascontiguousarray(est.y, dtype=float), ref,
+                                      self.gain_vector, self.g, values, y_hat, f_hat)
+        if why == INVALID_ESTIMATES:
             reason = f"estimates invalid: {est.reason}"
-        elif stale:
+        elif why == STALE_ESTIMATES:
             reason = f"estimates stale: {(now - est.t) * 1e3:.1f} ms old (max_age {self.max_age * 1e3:g} ms)"
         else:
-            kind, values, y_hat, f_hat = self.evaluate(law, est, ref)
-            if np.all(np.isfinite(values)):
-                return LawCommand(law, kind, values, ref[0], y_hat - ref[0], y_hat, f_hat)
-            reason = f"law {law} gave a non-finite input"
-        if est.valid and not stale and self._fallback != law:
-            kind, values, y_hat, f_hat = self.evaluate(self._fallback, est, ref)
-            if np.all(np.isfinite(values)):
-                return LawCommand(self._fallback, kind, values, ref[0], y_hat - ref[0], y_hat, f_hat, True, reason)
-        # Last resort: no current at all; the plate lands on its screws.
-        y_hat = est.mfc_y if np.all(np.isfinite(est.mfc_y)) else np.full(3, np.nan)
-        return LawCommand("land", "i", np.zeros(3), ref[0], y_hat - ref[0], y_hat, np.full(3, np.nan), True, reason)
+            reason = f"law {self._law} gave a non-finite input" if why == NON_FINITE else ""
+        return LawCommand(LAW_CODES[law], _KINDS[kind], values, ref[0], y_hat - ref[0], y_hat, f_hat,
+                          law != LAWS.index(self._law), reason)

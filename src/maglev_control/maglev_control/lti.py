@@ -9,17 +9,18 @@ Pure numpy/scipy (no rclpy). Conventions:
 
 :func:`tustin` implements the prewarped bilinear transform of Sec. 4.2 of the paper
 ("Tustin's method with frequency prewarp of their respective cutoff frequency").
-:class:`LinearFilter` runs a discrete system on several identical, independent channels
-and processes blocks of samples with precomputed *lifted* block matrices, so a block of
-``M`` samples costs one small matrix product instead of ``M`` Python-level steps.
+:class:`LinearFilter` runs a discrete system on several identical, independent channels; a
+block of samples is one call of the compiled recursion :func:`filter_block` (a kernel, see
+:mod:`maglev_control.jit`).
 """
 from __future__ import annotations
 
-from collections import OrderedDict
 from numbers import Integral, Real
 
 import numpy as np
 import scipy.linalg
+
+from .jit import kernel
 
 __all__ = [
     "tustin",
@@ -27,6 +28,7 @@ __all__ = [
     "ss_series",
     "ss_append",
     "LinearFilter",
+    "filter_block",
 ]
 
 
@@ -186,39 +188,71 @@ def ss_append(*systems) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 # ------------------------------------------------------------------------- the filter
 
+@kernel
+def filter_block(A, B, C, D, x, u, y, xn):
+    """Run ``x[k+1] = A x[k] + B u[k]``, ``y[k] = C x[k] + D u[k]`` over a block, channel by channel.
+
+    Parameters
+    ----------
+    A, B, C, D : ndarray
+        The discrete realisation, (n, n), (n, m), (p, n), (p, m).
+    x : ndarray, shape (channels, n)
+        The state at the block's first sample; replaced by the state after its last sample.
+    u : ndarray, shape (M, channels, m)
+        The inputs, sample by sample.
+    y : ndarray, shape (M, channels, p)
+        Filled with the outputs (it must not be ``u``).
+    xn : ndarray, shape (n,)
+        Scratch space.
+    """
+    M, channels, m = u.shape
+    n = A.shape[0]
+    p = C.shape[0]
+    for k in range(M):
+        for c in range(channels):
+            for i in range(p):
+                acc = 0.0
+                for j in range(n):
+                    acc += C[i, j] * x[c, j]
+                for j in range(m):
+                    acc += D[i, j] * u[k, c, j]
+                y[k, c, i] = acc
+            for i in range(n):
+                acc = 0.0
+                for j in range(n):
+                    acc += A[i, j] * x[c, j]
+                for j in range(m):
+                    acc += B[i, j] * u[k, c, j]
+                xn[i] = acc
+            for i in range(n):
+                x[c, i] = xn[i]
+
+
 class LinearFilter:
     """Discrete LTI state-space filter x[k+1] = Ad x[k] + Bd u[k], y[k] = Cd x[k] + Dd u[k], applied to `channels` independent channels with identical dynamics.
 
-    Block processing uses lifted matrices: for a block of ``M`` samples
-
-        [Y_0 .. Y_{M-1}, x_M] = [x_0, u_0 .. u_{M-1}] @ G_M
-
-    with ``G_M`` built once from ``C A^k``, ``A^M``, ``A^(M-1-j) B`` and the Markov
-    parameters ``C A^(i-1) B``, ``D`` (a block Toeplitz matrix). ``G_M`` is cached per
-    block length (blocks longer than :attr:`MAX_LIFT` are processed in chunks of that
-    length), so the steady-state cost of a call is one matrix product. The result equals
-    the sample-by-sample recursion up to floating-point rounding (block length does not
-    change the mathematics, only the association of the sums), and is deterministic.
+    A block of samples is one call of the compiled recursion :func:`filter_block`, so feeding a
+    signal in one block or in many smaller blocks gives the same bits.
 
     Attributes ``n_states``, ``n_inputs``, ``n_outputs``, ``channels``; ``fs`` (Hz, optional,
-    informational: used as the default of :meth:`frequency_response`).
+    informational: used as the default of :meth:`frequency_response`); ``state`` (channels,
+    n_states), the array the kernel updates in place.
     """
 
-    MAX_LIFT = 128  #: longest block processed by a single lifted product
-    MAX_CACHE = 8  #: number of block lengths whose lifted matrices are kept
-
     def __init__(self, Ad, Bd, Cd, Dd, channels: int, *, fs: float | None = None):
-        Ad, Bd, Cd, Dd = _as_ss(Ad, Bd, Cd, Dd)
+        Ad, Bd, Cd, Dd = (np.ascontiguousarray(M) for M in _as_ss(Ad, Bd, Cd, Dd))
         self.Ad, self.Bd, self.Cd, self.Dd = Ad, Bd, Cd, Dd
-        for M in (self.Ad, self.Bd, self.Cd, self.Dd):
-            M.setflags(write=False)
         self.n_states = Ad.shape[0]
         self.n_inputs = Bd.shape[1]
         self.n_outputs = Cd.shape[0]
         self.channels = _check_channels(channels)
         self.fs = None if fs is None else _check_fs(fs)
-        self._x = np.zeros((self.channels, self.n_states))
-        self._lifted: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.state = np.zeros((self.channels, self.n_states))
+        self.scratch = np.zeros(self.n_states)  #: the kernel's scratch space
+
+    def kernel_args(self) -> tuple:
+        """(Ad, Bd, Cd, Dd, state) as :func:`filter_block` takes them before (u, y), and its scratch after."""
+        return self.Ad, self.Bd, self.Cd, self.Dd, self.state
 
     def __repr__(self) -> str:
         return (f"LinearFilter(n_states={self.n_states}, n_inputs={self.n_inputs}, "
@@ -226,7 +260,7 @@ class LinearFilter:
 
     @property
     def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The discrete realisation ``(Ad, Bd, Cd, Dd)`` (read-only arrays)."""
+        """The discrete realisation ``(Ad, Bd, Cd, Dd)``."""
         return self.Ad, self.Bd, self.Cd, self.Dd
 
     @property
@@ -234,72 +268,21 @@ class LinearFilter:
         """Eigenvalues of ``Ad`` (discrete poles, not necessarily minimal)."""
         return np.linalg.eigvals(self.Ad) if self.n_states else np.zeros(0, complex)
 
-    # --------------------------------------------------------------- lifted matrices
-    def _lift(self, M: int) -> np.ndarray:
-        G = self._lifted.get(M)
-        if G is not None:
-            self._lifted.move_to_end(M)
-            return G
-        A, B, C, D = self.Ad, self.Bd, self.Cd, self.Dd
-        n, m, p = self.n_states, self.n_inputs, self.n_outputs
-        G = np.zeros((n + M * m, M * p + n))
-        # powers A^0 .. A^M by repeated multiplication (as the recursion would apply them)
-        P = [np.eye(n)]
-        for _ in range(M):
-            P.append(A @ P[-1])
-        # Markov parameters h[0] = D, h[i] = C A^(i-1) B
-        h = [D] + [C @ P[i - 1] @ B for i in range(1, M)]
-        for k in range(M):
-            G[:n, k * p:(k + 1) * p] = (C @ P[k]).T
-            for j in range(k + 1):
-                G[n + j * m:n + (j + 1) * m, k * p:(k + 1) * p] = h[k - j].T
-        G[:n, M * p:] = P[M].T
-        for j in range(M):
-            G[n + j * m:n + (j + 1) * m, M * p:] = (P[M - 1 - j] @ B).T
-        G.setflags(write=False)
-        self._lifted[M] = G
-        if len(self._lifted) > self.MAX_CACHE:
-            self._lifted.popitem(last=False)
-        return G
-
-    def _run(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """x (ch, n), u (ch, M, m) with M <= MAX_LIFT -> y (ch, M, p), x_M (ch, n)."""
-        ch, M, m = u.shape
-        n, p = self.n_states, self.n_outputs
-        G = self._lift(M)
-        xu = np.empty((ch, n + M * m))
-        xu[:, :n] = x
-        xu[:, n:] = u.reshape(ch, M * m)
-        out = xu @ G
-        return out[:, :M * p].reshape(ch, M, p), out[:, M * p:]
-
     # ------------------------------------------------------------------ processing
     def process_block(self, u: np.ndarray) -> np.ndarray:
         """Filter a block: ``u`` (M, channels, n_inputs) -> ``y`` (M, channels, n_outputs).
 
         The state is carried across calls, so feeding a signal in one block or in many
-        smaller blocks gives the same output (to rounding, ~1e-15 relative).
+        smaller blocks gives the same output.
         """
-        u = np.asarray(u, dtype=float)
+        u = np.ascontiguousarray(u, dtype=float)
         if u.ndim != 3 or u.shape[1:] != (self.channels, self.n_inputs):
             raise ValueError(
                 f"u must have shape (M, channels={self.channels}, n_inputs={self.n_inputs}), got {u.shape}")
-        M = u.shape[0]
-        if M == 0:
-            return np.zeros((0, self.channels, self.n_outputs))
         if not np.isfinite(u).all():
             raise ValueError("u contains non-finite values")
-        ut = u.transpose(1, 0, 2)  # (ch, M, m), a view; _run copies it once
-        if M <= self.MAX_LIFT:
-            y, self._x = self._run(self._x, ut)
-            return np.ascontiguousarray(y.transpose(1, 0, 2))
-        y = np.empty((M, self.channels, self.n_outputs))
-        x = self._x
-        for s in range(0, M, self.MAX_LIFT):
-            e = min(s + self.MAX_LIFT, M)
-            yb, x = self._run(x, ut[:, s:e])
-            y[s:e] = yb.transpose(1, 0, 2)
-        self._x = x
+        y = np.empty((u.shape[0], self.channels, self.n_outputs))
+        filter_block(*self.kernel_args(), u, y, self.scratch)
         return y
 
     def step(self, u: np.ndarray) -> np.ndarray:
@@ -333,14 +316,11 @@ class LinearFilter:
 
     def reset(self, u0: np.ndarray | None = None) -> None:
         """Zero state, or the steady state for the constant input ``u0`` (channels, n_inputs)."""
-        if u0 is None:
-            self._x = np.zeros((self.channels, self.n_states))
-        else:
-            self._x = self.steady_state(u0)
+        self.state[:] = 0.0 if u0 is None else self.steady_state(u0)
 
     def get_state(self) -> np.ndarray:
         """Copy of the state, shape (channels, n_states)."""
-        return self._x.copy()
+        return self.state.copy()
 
     def set_state(self, x) -> None:
         """Set the state, shape (channels, n_states)."""
@@ -350,7 +330,7 @@ class LinearFilter:
                 f"state must have shape (channels={self.channels}, n_states={self.n_states}), got {x.shape}")
         if not np.all(np.isfinite(x)):
             raise ValueError("state contains non-finite values")
-        self._x = x.copy()
+        self.state[:] = x
 
     # ----------------------------------------------------------------- analysis
     def frequency_response(self, omega, fs: float | None = None) -> np.ndarray:

@@ -17,6 +17,8 @@ from functools import cached_property
 
 import numpy as np
 
+from .jit import kernel
+
 #: Corner signs (x, y) of magnets and sensors 1..4, as eq. (4) numbers them.
 CORNER_SIGNS = np.array([[-1.0, 1.0], [-1.0, -1.0], [1.0, 1.0], [1.0, -1.0]])
 
@@ -94,6 +96,24 @@ class PlateModel:
                                [-kx - ky, 1 + ky, 1 + kx]])
 
 
+@kernel
+def magnet_d(h, d0, d1):
+    """The identified d(h) = d0 + d1 h of (2) (Fig. 3), A/sqrt(N), for a gap h in m (scalars or arrays)."""
+    return d0 + d1 * h
+
+
+@kernel
+def magnet_force(i, h, d0, d1):
+    """Eq. (2): F = i^2 / d(h)^2, N for i in A, h in m (scalars or arrays)."""
+    return i ** 2 / magnet_d(h, d0, d1) ** 2
+
+
+@kernel
+def magnet_current(F, h, d0, d1):
+    """Inverse of (2), eq. (12): i = d(h) sqrt(F), A (F clamped at 0)."""
+    return magnet_d(h, d0, d1) * np.sqrt(np.maximum(F, 0.0))
+
+
 @dataclass(frozen=True)
 class MagnetModel:
     """Identified force law (2): F_j = i_j^2 / d_j(h_j)^2 with affine d_j.
@@ -108,24 +128,20 @@ class MagnetModel:
 
     @cached_property
     def _d01(self) -> tuple[np.ndarray, np.ndarray]:
-        """d0 and d1 as (read-only) arrays, converted once."""
-        d0, d1 = np.array(self.d0, dtype=float), np.array(self.d1, dtype=float)
-        d0.setflags(write=False)
-        d1.setflags(write=False)
-        return d0, d1
+        """d0 and d1 as arrays, converted once."""
+        return np.array(self.d0, dtype=float), np.array(self.d1, dtype=float)
 
     def d(self, h: np.ndarray) -> np.ndarray:
-        """d_j(h_j) for gaps h (..., 4), A/sqrt(N)."""
-        d0, d1 = self._d01
-        return d0 + d1 * np.asarray(h)
+        """d_j(h_j) for gaps h (..., 4), A/sqrt(N) (:func:`magnet_d`)."""
+        return magnet_d(np.asarray(h, dtype=float), *self._d01)
 
     def force(self, i: np.ndarray, h: np.ndarray) -> np.ndarray:
-        """Eq. (2): F_j = i_j^2 / d_j(h_j)^2, N."""
-        return np.asarray(i) ** 2 / self.d(h) ** 2
+        """Eq. (2): F_j = i_j^2 / d_j(h_j)^2 for currents and gaps (..., 4), N (:func:`magnet_force`)."""
+        return magnet_force(np.asarray(i, dtype=float), np.asarray(h, dtype=float), *self._d01)
 
     def current(self, F: np.ndarray, h: np.ndarray) -> np.ndarray:
-        """Inverse of (2), eq. (12): i_j = d_j(h_j) sqrt(F_j), A (F clamped at 0)."""
-        return self.d(h) * np.sqrt(np.maximum(F, 0.0))
+        """Inverse of (2), eq. (12): i_j = d_j(h_j) sqrt(F_j) for forces and gaps (..., 4), A (F clamped at 0)."""
+        return magnet_current(np.asarray(F, dtype=float), np.asarray(h, dtype=float), *self._d01)
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,10 @@ notch filter at the plate's bending mode (Sec. 4.2, Fig. 10), the selection of
 three sensors (Remark 2) and the plane geometry (3): the outputs are the plane
 evaluated at sensors 1, 2, 3 (y, the controlled outputs) and at the four
 magnets (h). With sensors (1, 2, 3) selected this is exactly the gap map (4).
+
+The per-sample arithmetic is the kernel :func:`condition_block`; the
+:class:`SensorConditioning` stage holds its state arrays and turns the kernel's
+status codes into the messages a user reads.
 """
 from __future__ import annotations
 
@@ -16,7 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .filters import notch
+from .jit import kernel
+from .lti import filter_block
 from .model import PlateModel
+
+#: Status codes of :func:`condition_block`.
+OK, SWITCHED, INVALID = 0, 1, 2
 
 
 def plane_maps(plate: PlateModel, sensors=(1, 2, 3)):
@@ -24,6 +33,7 @@ def plane_maps(plate: PlateModel, sensors=(1, 2, 3)):
     sensors = tuple(int(s) for s in sensors)
     if len(set(sensors)) != 3 or not all(1 <= s <= 4 for s in sensors):
         raise ValueError(f"sensor selection must be three different sensors of 1..4, got {sensors}")
+
     def rows(xy):
         return np.column_stack([np.ones(len(xy)), xy])
     A_S = rows(plate.sensor_positions[[s - 1 for s in sensors]])
@@ -57,88 +67,187 @@ class Conditioned:
     reason: str = ""
 
 
+@kernel
+def condition_block(raw, limits, rules, last, last_raw, bad_run, same_run, selection, notch_on, nA, nB, nC, nD,
+                    nx, Ymaps, Hmaps, filtered, scratch, y, h, invalid, frozen, failed):
+    """Condition one block of raw readings (the sensor stage's arithmetic).
+
+    Parameters
+    ----------
+    raw : ndarray, shape (M, 4)
+        Raw readings of sensors 1..4, m. Invalid samples are replaced in place by the sensor's
+        last valid reading.
+    limits : ndarray, shape (2,)
+        Plausible range (y_min, y_max) of a reading, m.
+    rules : ndarray of int64, shape (3,)
+        (hold_limit, frozen_limit, redundancy): samples a used sensor may stay invalid, samples a
+        reading may stay bit-identical (0: no check), 1 if the fourth sensor may replace a failed one.
+    last, last_raw : ndarray, shape (4,)
+        State: the last valid reading, and the last raw reading (for the frozen test), m.
+    bad_run, same_run : ndarray of int64, shape (4,)
+        State: consecutive invalid samples, and samples since a reading last changed.
+    selection : ndarray of int64, shape (1,)
+        State: index (0..3) of the sensor not used; the other three, in ascending order, are.
+    notch_on : int
+        1: the notch (nA, nB, nC, nD; state nx (4, 2)) filters the readings; 0: it is bypassed.
+    Ymaps, Hmaps : ndarray, shapes (4, 3, 3) and (4, 4, 3)
+        Plane maps of eq. (3)/(4) for each excluded sensor: y = Y y_S, h = H y_S.
+    filtered, scratch : ndarray, shapes (M, 4, 1) and (2,)
+        Scratch space (the notched readings, the notch's).
+    y, h : ndarray, shapes (M, 3) and (M, 4)
+        Filled with the controlled outputs and the magnet gaps, m.
+    invalid, frozen, failed : ndarray of int64, shape (4,)
+        Filled with the invalid samples per sensor in this block, 1 where a reading counts as
+        frozen, and 1 where a used sensor has been invalid for hold_limit samples.
+
+    Returns
+    -------
+    int
+        OK, SWITCHED (a failed used sensor was replaced by the spare: ``selection`` changed) or
+        INVALID (the block cannot be used).
+    """
+    M = raw.shape[0]
+    hold_limit, frozen_limit, redundancy = rules[0], rules[1], rules[2]
+    # frozen readings: bit-identical for frozen_limit samples while another sensor's changes
+    for j in range(4):
+        prev = last_raw[j]
+        change = -1
+        for k in range(M):
+            if raw[k, j] != prev:  # NaN != NaN: a NaN sensor is caught by the range test
+                change = k
+            prev = raw[k, j]
+        same_run[j] = same_run[j] + M if change < 0 else M - 1 - change
+        last_raw[j] = raw[M - 1, j]
+    n_frozen = 0
+    for j in range(4):
+        frozen[j] = 1 if frozen_limit > 0 and same_run[j] >= frozen_limit else 0
+        n_frozen += frozen[j]
+    if n_frozen == 4:  # a still plate with noise-free sensors freezes all four: that is no fault
+        frozen[:] = 0
+    # range test, hold the last valid value
+    invalid[:] = 0
+    for k in range(M):
+        for j in range(4):
+            x = raw[k, j]
+            if frozen[j] == 1 or not (x >= limits[0] and x <= limits[1]):  # NaN and Inf fail too
+                invalid[j] += 1
+                raw[k, j] = last[j]
+                bad_run[j] += 1
+            else:
+                last[j] = x
+                bad_run[j] = 0
+    # Remark 2: a used sensor that failed is replaced by the fourth, if that one is fine
+    status = OK
+    n_failed = 0
+    for j in range(4):
+        failed[j] = 1 if j != selection[0] and bad_run[j] >= hold_limit else 0
+        n_failed += failed[j]
+    if n_failed > 0:
+        spare = selection[0]
+        if redundancy == 1 and n_failed == 1 and bad_run[spare] == 0:
+            for j in range(4):
+                if failed[j] == 1:
+                    selection[0] = j
+            status = SWITCHED
+        else:
+            status = INVALID
+    # notch (Sec. 4.2), then the plane through the selected sensors (3)
+    if notch_on == 1:
+        filter_block(nA, nB, nC, nD, nx, raw.reshape((M, 4, 1)), filtered, scratch)
+    else:
+        filtered[:, :, 0] = raw
+    Y, H = Ymaps[selection[0]], Hmaps[selection[0]]
+    for k in range(M):
+        for i in range(3):
+            acc = 0.0
+            c = 0
+            for j in range(4):
+                if j != selection[0]:
+                    acc += filtered[k, j, 0] * Y[i, c]
+                    c += 1
+            y[k, i] = acc
+        for i in range(4):
+            acc = 0.0
+            c = 0
+            for j in range(4):
+                if j != selection[0]:
+                    acc += filtered[k, j, 0] * H[i, c]
+                    c += 1
+            h[k, i] = acc
+    return status
+
+
 class SensorConditioning:
-    """The sensor stage."""
+    """The sensor stage: raw readings (M, 4) -> :class:`Conditioned` blocks (kernel :func:`condition_block`)."""
 
     def __init__(self, config: SensorConfig | None = None, plate: PlateModel | None = None, fs: float = 32000.0):
         self.config = config or SensorConfig()
         self.plate = plate or PlateModel()
         self.fs = float(fs)
-        self._select(self.config.sensors)
+        cfg = self.config
+        plane_maps(self.plate, cfg.sensors)  # validates the selection
+        self.Ymaps = np.empty((4, 3, 3))
+        self.Hmaps = np.empty((4, 4, 3))
+        for j in range(4):
+            self.Ymaps[j], self.Hmaps[j] = plane_maps(self.plate, [s for s in (1, 2, 3, 4) if s != j + 1])
+        self.limits = np.array([cfg.y_min, cfg.y_max], dtype=float)
+        self.rules = np.array([cfg.hold_limit, cfg.frozen_limit, int(cfg.redundancy)], dtype=np.int64)
+        self.selection = np.array([({1, 2, 3, 4} - set(cfg.sensors)).pop() - 1], dtype=np.int64)
         self.note = ""  #: the last change of the sensor selection, if any
-        self._notch = notch(self.config.notch_frequency, self.config.notch_q, self.fs, channels=4) \
-            if self.config.notch_enabled else None
-        self._last = np.full(4, np.nan)
-        self._bad_run = np.zeros(4, dtype=int)
-        self._same_run = np.zeros(4, dtype=int)  # samples each reading has not changed
-        self._last_raw = np.full(4, np.nan)
+        self.notch = notch(cfg.notch_frequency, cfg.notch_q, self.fs, channels=4) if cfg.notch_enabled else None
+        self.last = np.full(4, np.nan)
+        self.last_raw = np.full(4, np.nan)
+        self.bad_run = np.zeros(4, dtype=np.int64)
+        self.same_run = np.zeros(4, dtype=np.int64)
+        self._filtered = np.zeros((0, 4, 1))
         self.started = False
+
+    @property
+    def sensors(self) -> tuple:
+        """The three sensors in use (Remark 2)."""
+        return tuple(s for s in (1, 2, 3, 4) if s != self.selection[0] + 1)
 
     def reset(self, raw0) -> None:
         """Steady state for constant raw readings raw0 (4,), m."""
         raw0 = np.asarray(raw0, dtype=float)
         self.started = True
-        self._last = raw0.copy()
-        self._bad_run[:] = 0
-        self._same_run[:] = 0
-        if self._notch is not None:
-            self._notch.reset(raw0.reshape(4, 1))
+        self.last[:] = raw0
+        self.bad_run[:] = 0
+        self.same_run[:] = 0
+        if self.notch is not None:
+            self.notch.reset(raw0.reshape(4, 1))
 
-    def _select(self, sensors) -> None:
-        self.sensors = tuple(sensors)
-        self._Y, self._H = plane_maps(self.plate, self.sensors)
-        self._used = np.array([s - 1 for s in self.sensors])
-
-    def _frozen(self, raw: np.ndarray) -> np.ndarray:
-        """(4,) bool: the sensor's reading has not changed for frozen_limit samples while another
-        sensor's has (a still plate with noise-free sensors freezes all four: that is no fault)."""
-        prev = np.vstack([self._last_raw[None], raw])
-        same = prev[1:] == prev[:-1]  # (M, 4); NaN != NaN: a NaN sensor is caught by the range test
-        changed = ~same
-        M = raw.shape[0]
-        last_change = np.where(changed.any(axis=0), M - 1 - np.argmax(changed[::-1], axis=0), -1)
-        self._same_run = np.where(last_change < 0, self._same_run + M, M - 1 - last_change)
-        self._last_raw = raw[-1].copy()
-        limit = self.config.frozen_limit
-        if limit <= 0:
-            return np.zeros(4, dtype=bool)
-        frozen = self._same_run >= limit
-        return frozen if not frozen.all() else np.zeros(4, dtype=bool)
+    def kernel_args(self, M: int) -> tuple:
+        """The state, constants and scratch space :func:`condition_block` takes after ``raw`` for blocks of M."""
+        n = self.notch
+        notch_args = (1, *n.kernel_args()) if n is not None else \
+            (0, np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.zeros((1, 1)), np.zeros((4, 0)))
+        if self._filtered.shape[0] != M:
+            self._filtered = np.zeros((M, 4, 1))
+        return (self.limits, self.rules, self.last, self.last_raw, self.bad_run, self.same_run, self.selection,
+                *notch_args, self.Ymaps, self.Hmaps, self._filtered, np.zeros(2) if n is None else n.scratch)
 
     def process_block(self, raw) -> Conditioned:
         """Condition raw readings (M, 4) in m; the first block also sets the filters' initial state."""
-        raw = np.array(raw, dtype=float)
-        cfg = self.config
+        raw = np.array(raw, dtype=float, order="C")
+        if raw.ndim != 2 or raw.shape[1] != 4:
+            raise ValueError(f"raw readings must have shape (M, 4), got {raw.shape}")
         if not self.started:
-            self.reset(np.where(np.isfinite(raw[0]), raw[0], cfg.y_max))
-            self._last_raw = raw[0].copy()
-        bad = ~((raw >= cfg.y_min) & (raw <= cfg.y_max))  # NaN and Inf fail the test too
-        frozen = self._frozen(raw)
-        bad[:, frozen] = True
-        invalid = bad.sum(axis=0)
-        if bad.any():
-            for n in range(raw.shape[0]):  # hold the last valid value
-                row_bad = bad[n]
-                raw[n, row_bad] = self._last[row_bad]
-                self._last[~row_bad] = raw[n, ~row_bad]
-                self._bad_run = np.where(row_bad, self._bad_run + 1, 0)
-        else:
-            self._last = raw[-1].copy()
-            self._bad_run[:] = 0
+            self.reset(np.where(np.isfinite(raw[0]), raw[0], self.config.y_max))
+            self.last_raw[:] = raw[0]
+        M = raw.shape[0]
+        y, h = np.empty((M, 3)), np.empty((M, 4))
+        invalid, frozen, failed = (np.zeros(4, dtype=np.int64) for _ in range(3))
+        before = self.sensors
+        status = condition_block(raw, *self.kernel_args(M), y, h, invalid, frozen, failed)
         reason = ""
-        valid = True
-        stuck = self._bad_run[self._used] >= cfg.hold_limit
-        if np.any(stuck):
-            spare = [s for s in range(1, 5) if s not in self.sensors and self._bad_run[s - 1] == 0]
-            failed = [s for s, x in zip(self.sensors, stuck) if x]
-            what = ", ".join(f"{s} ({'frozen' if frozen[s - 1] else 'NaN, Inf or out of range'})" for s in failed)
-            if cfg.redundancy and len(failed) == 1 and spare:
-                self._select(sorted(set(self.sensors) - set(failed) | {spare[0]}))  # Remark 2
+        if status != OK:
+            what = ", ".join(f"{s} ({'frozen' if frozen[s - 1] else 'NaN, Inf or out of range'})"
+                             for s in before if failed[s - 1])
+            if status == SWITCHED:
                 self.note = f"sensor {what} invalid: switched to sensors {', '.join(map(str, self.sensors))}"
                 reason = self.note
             else:
-                valid = False
                 reason = f"sensor(s) {what} invalid"
-        filtered = raw if self._notch is None else self._notch.process_block(raw[:, :, None])[:, :, 0]
-        sel = filtered[:, self._used]
-        return Conditioned(y=sel @ self._Y.T, h=sel @ self._H.T, invalid=invalid, valid=valid, reason=reason)
+        return Conditioned(y=y, h=h, invalid=invalid, valid=status != INVALID, reason=reason)
+

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .jit import kernel
+
 
 def _quintic_coefficients(dt, p0, v0, a0, p1, v1, a1):
     """Coefficients c0..c5 (arrays over channels) of p(s) = sum c_k s^k, s in [0, dt]."""
@@ -32,6 +34,34 @@ def _quintic_coefficients(dt, p0, v0, a0, p1, v1, a1):
     c4 = (-15 * d0 + 7 * d1 * dt - d2 * dt**2) / dt**4
     c5 = (6 * d0 - 3 * d1 * dt + 0.5 * d2 * dt**2) / dt**5
     return np.stack([c0, c1, c2, c3, c4, c5])
+
+
+@kernel
+def reference_at(t_knots, coef, pos, vel, acc, t, out):
+    """(y_r, y_r', y_r'') at time t (s) into out (3, channels): the quintic of the segment holding t,
+    in Horner form; before the first waypoint its values, after the last one the last."""
+    n = t_knots.shape[0]
+    if t <= t_knots[0]:
+        out[0], out[1], out[2] = pos[0], vel[0], acc[0]
+        return
+    if t >= t_knots[n - 1]:
+        out[0], out[1], out[2] = pos[n - 1], vel[n - 1], acc[n - 1]
+        return
+    k = np.searchsorted(t_knots, t, side="right") - 1
+    s = t - t_knots[k]
+    for ch in range(out.shape[1]):
+        c0, c1, c2, c3, c4, c5 = coef[0, k, ch], coef[1, k, ch], coef[2, k, ch], coef[3, k, ch], \
+            coef[4, k, ch], coef[5, k, ch]
+        out[0, ch] = c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
+        out[1, ch] = c1 + s * (2 * c2 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5)))
+        out[2, ch] = 2 * c2 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))
+
+
+@kernel
+def reference_series(t_knots, coef, pos, vel, acc, times, out):
+    """:func:`reference_at` at every time of ``times`` (n,) into out (n, 3, channels)."""
+    for i in range(times.shape[0]):
+        reference_at(t_knots, coef, pos, vel, acc, times[i], out[i])
 
 
 @dataclass(frozen=True)
@@ -63,10 +93,12 @@ class Trajectory:
             raise ValueError("trajectory: waypoints must be finite")
         if np.any(np.diff(t) <= 0):
             raise ValueError("trajectory: waypoint times must be strictly increasing")
+        pos, vel, acc = (np.ascontiguousarray(a) for a in (pos, vel, acc))
         self.waypoints = Waypoints(t, pos, vel, acc)
         dt = np.diff(t)[:, None]
-        self._coef = _quintic_coefficients(dt, pos[:-1], vel[:-1], acc[:-1], pos[1:], vel[1:], acc[1:]) \
-            if t.size > 1 else np.zeros((6, 0, pos.shape[1]))
+        self._coef = np.ascontiguousarray(
+            _quintic_coefficients(dt, pos[:-1], vel[:-1], acc[:-1], pos[1:], vel[1:], acc[1:])
+            if t.size > 1 else np.zeros((6, 0, pos.shape[1])))
 
     @property
     def channels(self) -> int:
@@ -76,39 +108,21 @@ class Trajectory:
     def t_end(self) -> float:
         return float(self.waypoints.t[-1])
 
+    def kernel_args(self) -> tuple:
+        """(knot times, coefficients, positions, velocities, accelerations) for :func:`reference_at`."""
+        wp = self.waypoints
+        return wp.t, self._coef, wp.pos, wp.vel, wp.acc
+
     def __call__(self, t):
         """(y_r, y_r', y_r'') at time(s) t; each (3,) for scalar t, else (len(t), 3)."""
-        scalar = np.ndim(t) == 0
-        wp = self.waypoints
-        if scalar:  # the control loop's case: no masks, one segment
-            t = float(t)
-            if t <= wp.t[0]:
-                return wp.pos[0].copy(), wp.vel[0].copy(), wp.acc[0].copy()
-            if t >= wp.t[-1]:
-                return wp.pos[-1].copy(), wp.vel[-1].copy(), wp.acc[-1].copy()
-            k = int(np.searchsorted(wp.t, t, side="right")) - 1
-            s = t - wp.t[k]
-            c0, c1, c2, c3, c4, c5 = self._coef[:, k, :]
-            return (c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5)))),
-                    c1 + s * (2 * c2 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5))),
-                    2 * c2 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5)))
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        out = np.empty((3, t.size, self.channels))
-        before = t <= wp.t[0]
-        after = t >= wp.t[-1]
-        out[0, before], out[1, before], out[2, before] = wp.pos[0], wp.vel[0], wp.acc[0]
-        out[0, after], out[1, after], out[2, after] = wp.pos[-1], wp.vel[-1], wp.acc[-1]
-        inside = ~(before | after)
-        if np.any(inside):
-            k = np.searchsorted(wp.t, t[inside], side="right") - 1
-            s = (t[inside] - wp.t[k])[:, None]
-            c = self._coef[:, k, :]
-            out[0, inside] = c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))
-            out[1, inside] = c[1] + s * (2 * c[2] + s * (3 * c[3] + s * (4 * c[4] + s * 5 * c[5])))
-            out[2, inside] = 2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))
-        if scalar:
-            return out[0, 0], out[1, 0], out[2, 0]
-        return out[0], out[1], out[2]
+        if np.ndim(t) == 0:
+            out = np.empty((3, self.channels))
+            reference_at(*self.kernel_args(), float(t), out)
+            return out[0], out[1], out[2]
+        times = np.ascontiguousarray(np.atleast_1d(t), dtype=float)
+        out = np.empty((times.size, 3, self.channels))
+        reference_series(*self.kernel_args(), times, out)
+        return out[:, 0], out[:, 1], out[:, 2]
 
     def delayed(self, delay: float) -> "Trajectory":
         """The same reference shifted later by `delay` s (Fig. 11's delay compensation)."""

@@ -40,6 +40,7 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
+from maglev_control.jit import kernel
 from maglev_msgs_py.contract import FAULT_KINDS
 
 #: Allowed fault kinds (the contract's list: one place).
@@ -50,6 +51,80 @@ CURRENT_KINDS = ("current_additive", "current_multiplicative", "magnet_loss")
 SENSOR_KINDS = ("sensor_step", "sensor_nan", "sensor_inf", "sensor_frozen", "sensor_value")
 #: Time tolerance of the activation test, s.
 T_EPS = 1e-9
+
+# Codes of the kinds in the fault table the kernels read (the index in KINDS), and its columns.
+ADDITIVE, MULTIPLICATIVE, STEP, LOSS, NAN, INF, FROZEN, VALUE = range(len(KINDS))
+KIND, CHANNEL, VALUE_COL, START, END, HELD, HELD_VALUE = range(7)
+_CURRENT_CODES = tuple(KINDS.index(k) for k in CURRENT_KINDS)
+
+
+@kernel
+def fault_active(row, t):
+    """Whether the fault of table row ``row`` is active at time t (s): t_start <= t < t_end, within T_EPS."""
+    return t >= row[START] - T_EPS and t < row[END] - T_EPS
+
+
+@kernel
+def current_map(table, t, a, b):
+    """The affine map i -> a i + b (4,) of the current faults active at time t; True if any is.
+
+    In the order added: additive i + K, multiplicative (1 + K) i; a lost magnet gives 0.
+    """
+    any_on = False
+    dead = 0  # bit j: magnet j + 1 is lost
+    for j in range(4):
+        a[j], b[j] = 1.0, 0.0
+    for r in range(table.shape[0]):
+        kind = int(table[r, KIND])
+        if (kind != ADDITIVE and kind != MULTIPLICATIVE and kind != LOSS) or not fault_active(table[r], t):
+            continue
+        any_on = True
+        j = int(table[r, CHANNEL])
+        if kind == LOSS:
+            dead |= 1 << j
+        elif kind == ADDITIVE:
+            b[j] = b[j] + table[r, VALUE_COL]
+        else:
+            k = 1.0 + table[r, VALUE_COL]
+            a[j] = a[j] * k
+            b[j] = b[j] * k
+    for j in range(4):
+        if dead & (1 << j):
+            a[j], b[j] = 0.0, 0.0
+    return any_on
+
+
+@kernel
+def faulty_current(x, a, b, lo, hi):
+    """The actual coil current under the current map: a x + b limited to [lo, hi], A."""
+    return min(max(a * x + b, lo), hi)
+
+
+@kernel
+def sensor_faults(table, t, y):
+    """Apply the sensor faults active at time t to one row of raw readings y (4,), m, in the order added.
+
+    Steps add; NaN, Inf and a value replace; a frozen sensor holds the reading of its first active
+    sample (kept in the table's HELD columns, across blocks).
+    """
+    for r in range(table.shape[0]):
+        kind = int(table[r, KIND])
+        if kind == ADDITIVE or kind == MULTIPLICATIVE or kind == LOSS or not fault_active(table[r], t):
+            continue
+        j = int(table[r, CHANNEL])
+        if kind == STEP:
+            y[j] = y[j] + table[r, VALUE_COL]
+        elif kind == NAN:
+            y[j] = np.nan
+        elif kind == INF:
+            y[j] = np.inf
+        elif kind == VALUE:
+            y[j] = table[r, VALUE_COL]
+        else:  # FROZEN
+            if table[r, HELD] == 0.0:
+                table[r, HELD] = 1.0
+                table[r, HELD_VALUE] = y[j]
+            y[j] = table[r, HELD_VALUE]
 
 
 def _check_kind(kind) -> str:
@@ -123,8 +198,23 @@ class FaultSchedule:
         self.i_max = float(i_max)
         self._faults: dict[int, Fault] = {}
         self._next_id = 1
-        self._frozen: dict[int, float] = {}  # sensor_frozen: fault id -> the held reading, m
+        self.table = np.zeros((0, 7))  #: the faults as the kernels read them, one row each, in the order added
+        self._rows: list[int] = []  # fault id of each row of the table
         self.version = 0  #: incremented on every change (cache key for users)
+
+    def _changed(self) -> None:
+        """Rebuild the table after a change; a frozen sensor that stays keeps its held reading."""
+        held = {fid: self.table[r, HELD:] for r, fid in enumerate(self._rows)}
+        rows = []
+        for fid, f in self._faults.items():
+            row = [KINDS.index(f.kind), f.channel - 1, f.value, f.t_start, math.inf if f.t_end is None else f.t_end,
+                   0.0, 0.0]
+            if fid in held:
+                row[HELD:] = held[fid]
+            rows.append(row)
+        self.table = np.array(rows, dtype=float).reshape(-1, 7)
+        self._rows = list(self._faults)
+        self.version += 1
 
     # --- editing -----------------------------------------------------------------
     def add(self, fault) -> int:
@@ -137,15 +227,14 @@ class FaultSchedule:
         fid = self._next_id
         self._next_id += 1
         self._faults[fid] = fault
-        self.version += 1
+        self._changed()
         return fid
 
     def remove(self, fault_id: int) -> bool:
         """Remove the fault with id ``fault_id``; True if it existed."""
         found = self._faults.pop(fault_id, None) is not None
-        self._frozen.pop(fault_id, None)
         if found:
-            self.version += 1
+            self._changed()
         return found
 
     def clear(self, kind=None, channel=None) -> int:
@@ -161,9 +250,8 @@ class FaultSchedule:
                 if (kind is None or f.kind == kind) and (channel is None or f.channel == channel)]
         for fid in drop:
             del self._faults[fid]
-            self._frozen.pop(fid, None)
         if drop:
-            self.version += 1
+            self._changed()
         return len(drop)
 
     # --- queries -------------------------------------------------------------------
@@ -193,63 +281,30 @@ class FaultSchedule:
         return [f for f in self._faults.values() if f.mask(t)]
 
     def current_affine(self, t):
-        """Affine current map at time(s) t: i_faulty = clip(a * i + b).
+        """Affine current map at time(s) t: i_faulty = clip(a * i + b) (:func:`current_map`).
 
         Returns (a, b), each of shape t.shape + (4,).
         """
         t = np.asarray(t, dtype=float)
-        a = np.ones(t.shape + (4,))
-        b = np.zeros(t.shape + (4,))
-        dead = np.zeros(t.shape + (4,), dtype=bool)
-        for f in self._faults.values():
-            if not f.acts_on_current:
-                continue
-            on = f.mask(t)
-            j = f.channel - 1
-            if f.kind == "magnet_loss":
-                dead[..., j] |= on
-            elif f.kind == "current_additive":
-                b[..., j] = np.where(on, b[..., j] + f.value, b[..., j])
-            else:  # current_multiplicative
-                k = 1.0 + f.value
-                a[..., j] = np.where(on, a[..., j] * k, a[..., j])
-                b[..., j] = np.where(on, b[..., j] * k, b[..., j])
-        a = np.where(dead, 0.0, a)
-        b = np.where(dead, 0.0, b)
+        a, b = np.empty(t.shape + (4,)), np.empty(t.shape + (4,))
+        for idx in np.ndindex(t.shape):
+            current_map(self.table, float(t[idx]), a[idx], b[idx])
         return a, b
 
     def apply_current(self, t, i) -> np.ndarray:
         """Actual coil currents i (4,) at time t -> faulty currents, limited to [i_min, i_max]."""
         i = np.asarray(i, dtype=float)
         a, b = self.current_affine(t)
-        return np.clip(a * i + b, self.i_min, self.i_max)
+        return np.array([faulty_current(x, p, q, self.i_min, self.i_max)
+                         for x, p, q in zip(np.ravel(i), np.ravel(a), np.ravel(b))]).reshape(np.shape(a))
 
     def apply_sensor(self, t, y) -> np.ndarray:
-        """Raw readings y ((4,) at scalar t, or (M, 4) at t of shape (M,)) -> faulty readings, m.
+        """Raw readings y ((4,) at scalar t, or (M, 4) at t of shape (M,)) -> faulty readings, m (:func:`sensor_faults`).
 
-        Faults act in the order added: steps add, NaN/Inf/value replace, a frozen sensor holds
-        the reading of its first active sample (kept here, across blocks)."""
+        A frozen sensor holds the reading of its first active sample (kept in the table, across blocks)."""
         y = np.array(y, dtype=float)
-        t = np.asarray(t, dtype=float)
-        for fid, f in self._faults.items():
-            if f.kind not in SENSOR_KINDS:
-                continue
-            on = f.mask(t)
-            if not np.any(on):
-                continue
-            j = f.channel - 1
-            col = y[..., j]
-            if f.kind == "sensor_step":
-                y[..., j] = np.where(on, col + f.value, col)
-            elif f.kind == "sensor_nan":
-                y[..., j] = np.where(on, np.nan, col)
-            elif f.kind == "sensor_inf":
-                y[..., j] = np.where(on, np.inf, col)
-            elif f.kind == "sensor_value":
-                y[..., j] = np.where(on, f.value, col)
-            else:  # sensor_frozen
-                if fid not in self._frozen:
-                    first = int(np.argmax(np.atleast_1d(on)))
-                    self._frozen[fid] = float(np.atleast_1d(col)[first])
-                y[..., j] = np.where(on, self._frozen[fid], col)
-        return y
+        rows = y.reshape(-1, 4)
+        times = np.broadcast_to(np.asarray(t, dtype=float), rows.shape[:1])
+        for k in range(rows.shape[0]):
+            sensor_faults(self.table, float(times[k]), rows[k])
+        return rows.reshape(y.shape)

@@ -38,9 +38,12 @@ actual current (affine map evaluated at the sample instant, limited again to
 
 Timing: sample n is taken at t_n = n ts (readings of the state at t_n), then the
 state is integrated over [t_n, t_n + ts) with the held command, by classical
-RK4 with ``substeps`` steps per sample. The inner loop works on plain Python
-floats (no small numpy arrays); noise, quantisation and sensor faults are
-vectorised per block.
+RK4 with ``substeps`` steps per sample.
+
+The equations above are the kernels :func:`corner_forces` and :func:`gap_accelerations`,
+integrated by :func:`rk4_substep`; :func:`plate_block` steps a block of samples and
+reads the sensors (noise, quantisation, sensor faults). The :class:`Plate` stage holds
+the state (h, h', i) in one array the kernels update in place.
 """
 from __future__ import annotations
 
@@ -48,14 +51,122 @@ import math
 
 import numpy as np
 
-from maglev_control.model import CORNER_SIGNS
+from maglev_control.jit import kernel
+from maglev_control.model import CORNER_SIGNS, magnet_force
 
-from .faults import FaultSchedule
+from .faults import FaultSchedule, current_map, faulty_current, sensor_faults
 from .truth import SADDLE, TruthParameters
+
+#: Indices of the scalar constants of the equations of motion in the kernels' parameter vector.
+H_REST, K_STOP, C_STOP, K_FACE, C_FACE, OMEGA2, C2, GRAVITY, INV_F_SAT = range(9)
+
+
+@kernel
+def truth_force(x, h, d0, d1, inv_f_sat):
+    """Magnet force at current x (A) and gap h (m): eq. (2) at max(h, 0) with the true d_j, then the
+    iron saturation F = F0 / (1 + F0 / f_sat); N."""
+    F0 = magnet_force(x, max(h, 0.0), d0, d1)
+    return F0 / (1.0 + F0 * inv_f_sat)
+
+
+@kernel
+def contact_force(h, v, P):
+    """Upward force of the stops at a corner with gap h (m) and rate v (m/s): the screw pushes up for
+    h > h_rest, the magnet face pushes down for h <= 0 (unilateral spring-dampers); N."""
+    if h > P[H_REST]:
+        return max(0.0, P[K_STOP] * (h - P[H_REST]) + P[C_STOP] * v)
+    if h <= 0.0:
+        return -max(0.0, -P[K_FACE] * h - P[C_FACE] * v)
+    return 0.0
+
+
+@kernel
+def gap_accelerations(h, v, x, G, w, phi, D0, D1, P, acc):
+    """h'' = g 1 + phi (-2 zeta w a' - w^2 a) - G U (the module docstring), m/s^2, into acc (4,).
+
+    h, v, x: gaps (m), gap rates (m/s) and coil currents (A) at the corners; U_j = F_j + the stops.
+    """
+    U0 = truth_force(x[0], h[0], D0[0], D1[0], P[INV_F_SAT]) + contact_force(h[0], v[0], P)
+    U1 = truth_force(x[1], h[1], D0[1], D1[1], P[INV_F_SAT]) + contact_force(h[1], v[1], P)
+    U2 = truth_force(x[2], h[2], D0[2], D1[2], P[INV_F_SAT]) + contact_force(h[2], v[2], P)
+    U3 = truth_force(x[3], h[3], D0[3], D1[3], P[INV_F_SAT]) + contact_force(h[3], v[3], P)
+    mode = -(P[C2] * (w[0] * v[0] + w[1] * v[1] + w[2] * v[2] + w[3] * v[3])
+             + P[OMEGA2] * (w[0] * h[0] + w[1] * h[1] + w[2] * h[2] + w[3] * h[3]))  # the mode's own force
+    for j in range(4):
+        acc[j] = P[GRAVITY] + phi[j] * mode - (G[j, 0] * U0 + G[j, 1] * U1 + G[j, 2] * U2 + G[j, 3] * U3)
+
+
+@kernel
+def rk4_substep(state, command, a, b, faulted, lo, hi, dt, Eh, Ef, G, w, phi, D0, D1, P, work):
+    """One classical RK4 step of dt (s) of the gaps and rates, with the exact first-order current lag.
+
+    state (12,) = (h, h', i) in m, m/s, A, updated in place; command (4,) the held coil command, A;
+    (a, b, faulted) the current faults' map (:func:`.faults.current_map`) acting on the lagged current.
+    The currents at the step's start, middle and end are the lag's exact values there. ``work``
+    (12, 4) is scratch space.
+    """
+    h, v, i = state[0:4], state[4:8], state[8:12]
+    xa, xm, xe, k1, k2, k3, k4, v2, v3, v4, hs = (work[0], work[1], work[2], work[3], work[4], work[5], work[6],
+                                                   work[7], work[8], work[9], work[10])
+    for j in range(4):
+        c = command[j]
+        mid = c + (i[j] - c) * Eh
+        xa[j] = faulty_current(i[j], a[j], b[j], lo, hi) if faulted else i[j]
+        xm[j] = faulty_current(mid, a[j], b[j], lo, hi) if faulted else mid
+        i[j] = c + (i[j] - c) * Ef
+        xe[j] = faulty_current(i[j], a[j], b[j], lo, hi) if faulted else i[j]
+    hdt, dt6 = 0.5 * dt, dt / 6.0
+    gap_accelerations(h, v, xa, G, w, phi, D0, D1, P, k1)
+    for j in range(4):
+        v2[j] = v[j] + hdt * k1[j]
+        hs[j] = h[j] + hdt * v[j]
+    gap_accelerations(hs, v2, xm, G, w, phi, D0, D1, P, k2)
+    for j in range(4):
+        v3[j] = v[j] + hdt * k2[j]
+        hs[j] = h[j] + hdt * v2[j]
+    gap_accelerations(hs, v3, xm, G, w, phi, D0, D1, P, k3)
+    for j in range(4):
+        v4[j] = v[j] + dt * k3[j]
+        hs[j] = h[j] + dt * v3[j]
+    gap_accelerations(hs, v4, xe, G, w, phi, D0, D1, P, k4)
+    for j in range(4):
+        h[j] += dt6 * (v[j] + 2.0 * (v2[j] + v3[j]) + v4[j])
+        v[j] += dt6 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
+
+
+@kernel
+def plate_block(state, n0, fs, substeps, command, faults, lo, hi, dt, Eh, Ef, G, w, phi, D0, D1, P, S, noise,
+                noise_std, quant, Y):
+    """Hold the coil command (4, A, already limited) for the M = Y.shape[0] samples n0, n0 + 1, ...
+
+    Row k of Y (M, 4) is the raw reading of sample n0 + k at t = (n0 + k) / fs, taken before the
+    state is integrated over that sample period: the sensors S h (rigid and bending), plus
+    noise_std * noise[k], quantised to quant (0: not), then the sensor faults. ``faults`` is the
+    fault table (:class:`.faults.FaultSchedule`); the current map is evaluated at each sample
+    instant and held over the period.
+    """
+    M = Y.shape[0]
+    work = np.empty((13, 4))
+    a, b = work[11], work[12]
+    for k in range(M):
+        t = (n0 + k) / fs
+        for i in range(4):
+            Y[k, i] = S[i, 0] * state[0] + S[i, 1] * state[1] + S[i, 2] * state[2] + S[i, 3] * state[3]
+        faulted = current_map(faults, t, a, b)
+        for _ in range(substeps):
+            rk4_substep(state, command, a, b, faulted, lo, hi, dt, Eh, Ef, G, w, phi, D0, D1, P, work)
+    for k in range(M):
+        t = (n0 + k) / fs
+        for i in range(4):
+            if noise_std > 0.0:
+                Y[k, i] += noise_std * noise[k, i]
+            if quant > 0.0:
+                Y[k, i] = quant * np.rint(Y[k, i] * (1.0 / quant))
+        sensor_faults(faults, t, Y[k])
 
 
 class Plate:
-    """Simulated plate stage, stepped in blocks of samples at fs."""
+    """Simulated plate stage, stepped in blocks of samples at fs (kernel :func:`plate_block`)."""
 
     def __init__(self, truth: TruthParameters | None = None, fs: float = 32000.0,
                  seed: int = 0, substeps: int = 1):
@@ -76,6 +187,7 @@ class Plate:
         self.seed = seed
         self.substeps = int(substeps)
         self.faults = FaultSchedule(truth.i_min, truth.i_max)
+        self.state = np.zeros(12)  #: (h_1..4 m, h'_1..4 m/s, i_1..4 A): the kernels update it in place
         self._build()
         self.reset()
 
@@ -98,39 +210,30 @@ class Plate:
         # h'' = g 1 + phi (mode) - G U: compliance of the corners to corner forces
         self._Gr = 1.0 / m + np.outer(xf, xf) / Jy + np.outer(yf, yf) / Jx  # rigid part
         G = self._Gr + np.outer(phi_f, phi_f) / tp.bend_mass if bend else self._Gr
-        self._T, self._Tinv, self._G = T, Tinv, G
-        self._S = Ts @ Tinv  # sensors = S h
-        self._St = np.ascontiguousarray(self._S.T)
+        self._T, self._Tinv, self._G = T, Tinv, np.ascontiguousarray(G)
+        self._S = np.ascontiguousarray(Ts @ Tinv)  # sensors = S h
         self._w = Tinv[3].copy()  # a = w . h
         self._phi = phi_f if bend else np.zeros(4)
-        self._om2 = tp.bend_omega ** 2 if bend else 0.0
-        self._c2 = 2.0 * tp.bend_zeta * tp.bend_omega if bend else 0.0
         self._D0 = np.array(tp.d0_true)
         self._D1 = np.array(tp.d1_true)
-        self._ifs = 1.0 / tp.f_sat if tp.f_sat > 0.0 else 0.0
+        self._P = np.zeros(9)
+        self._P[[H_REST, K_STOP, C_STOP, K_FACE, C_FACE]] = tp.h_rest, tp.k_stop, tp.c_stop, tp.k_face, tp.c_face
+        self._P[OMEGA2] = tp.bend_omega ** 2 if bend else 0.0
+        self._P[C2] = 2.0 * tp.bend_zeta * tp.bend_omega if bend else 0.0
+        self._P[GRAVITY] = tp.g
+        self._P[INV_F_SAT] = 1.0 / tp.f_sat if tp.f_sat > 0.0 else 0.0
         dt = self.ts / self.substeps
         self._dt = dt
         self._Eh = math.exp(-0.5 * dt / tp.tau_i)
         self._Ef = math.exp(-dt / tp.tau_i)
-        self._kernels = (_kernel(bend, False), _kernel(bend, True))
-        # constants of the inner loop as one flat tuple of Python floats
-        self._consts = (tuple(float(v) for v in G.ravel())
-                        + tuple(float(v) for v in self._w)
-                        + tuple(float(v) for v in self._phi)
-                        + tuple(float(v) for v in self._D0)
-                        + tuple(float(v) for v in self._D1)
-                        + (float(tp.h_rest), float(tp.k_stop), float(tp.c_stop),
-                           float(tp.k_face), float(tp.c_face), float(self._om2),
-                           float(self._c2), float(tp.g), float(self._ifs)))
 
     def reset(self) -> None:
         """Plate resting on the screws (static equilibrium), currents 0, t = 0, RNG re-seeded.
 
         The fault schedule is configuration and is kept (use ``faults.clear()``)."""
         self._n = 0
-        self._h = [float(v) for v in self.rest_gaps()]
-        self._v = [0.0, 0.0, 0.0, 0.0]
-        self._i = [0.0, 0.0, 0.0, 0.0]
+        self.state[:] = 0.0
+        self.state[0:4] = self.rest_gaps()
         self._rng = np.random.default_rng(self.seed)
 
     def rest_gaps(self) -> np.ndarray:
@@ -142,7 +245,7 @@ class Plate:
         g1 = np.full(4, tp.g)
         if tp.bend_enabled:
             # 0 = g 1 - G k (h - hs 1) - w^2 phi (w . h)
-            A = self._G * k + self._om2 * np.outer(self._phi, self._w)
+            A = self._G * k + self._P[OMEGA2] * np.outer(self._phi, self._w)
             return np.linalg.solve(A, g1 + self._G @ np.full(4, k * hs))
         # rigid: h = hs 1 + T_r c, G k T_r c = g 1 (consistent, rank 3)
         Tr = self._T[:, :3]
@@ -163,10 +266,11 @@ class Plate:
         U = np.linalg.pinv(self._Gr) @ np.full(4, tp.g)
         a = -(self._phi @ U) / (tp.bend_mass * tp.bend_omega ** 2) if tp.bend_enabled else 0.0
         h = float(gap) + self._phi * a
-        if self._ifs > 0.0:
-            if np.any(U * self._ifs >= 1.0):
+        ifs = self._P[INV_F_SAT]
+        if ifs > 0.0:
+            if np.any(U * ifs >= 1.0):
                 raise ValueError("hover force exceeds the saturation force f_sat")
-            U = U / (1.0 - U * self._ifs)
+            U = U / (1.0 - U * ifs)
         d = self._D0 + self._D1 * np.maximum(h, 0.0)
         return h, d * np.sqrt(np.maximum(U, 0.0))
 
@@ -191,9 +295,7 @@ class Plate:
             raise ValueError("set_state: gaps, rates and currents must be finite")
         if np.any(i < self.truth.i_min) or np.any(i > self.truth.i_max):
             raise ValueError(f"set_state: currents must lie in [{self.truth.i_min}, {self.truth.i_max}] A")
-        self._h = [float(x) for x in h]
-        self._v = [float(x) for x in v]
-        self._i = [float(x) for x in i]
+        self.state[:] = np.concatenate([h, v, i])
 
     # ------------------------------------------------------------ properties
     @property
@@ -209,45 +311,44 @@ class Plate:
     @property
     def currents(self) -> np.ndarray:
         """Actual coil currents (after lag, faults and limits) at t, A."""
-        return self.faults.apply_current(self.t, np.array(self._i))
+        return self.faults.apply_current(self.t, self.state[8:12])
 
     @property
     def currents_lag(self) -> np.ndarray:
         """Coil currents of the current loop before faults, A."""
-        return np.array(self._i)
+        return self.state[8:12].copy()
 
     @property
     def gaps(self) -> np.ndarray:
         """True air gaps h_j at the magnets, m."""
-        return np.array(self._h)
+        return self.state[0:4].copy()
 
     @property
     def gap_rates(self) -> np.ndarray:
         """True gap rates h_j', m/s."""
-        return np.array(self._v)
+        return self.state[4:8].copy()
 
     @property
     def sensors_true(self) -> np.ndarray:
         """Noise-free, fault-free sensor readings (rigid + bending), m."""
-        return self._S @ np.array(self._h)
+        return self._S @ self.state[0:4]
 
     @property
     def bend(self) -> float:
         """Modal coordinate a of the bending mode (value at the magnet corners), m."""
-        return float(self._w @ np.array(self._h)) if self.truth.bend_enabled else 0.0
+        return float(self._w @ self.state[0:4]) if self.truth.bend_enabled else 0.0
 
     @property
     def rigid_state(self) -> np.ndarray:
         """(z, p, q) of the rigid plate: distance at the centre of mass (m) and slopes."""
-        return (self._Tinv @ np.array(self._h))[:3]
+        return (self._Tinv @ self.state[0:4])[:3]
 
     def magnet_forces(self, currents=None, gaps=None) -> np.ndarray:
-        """True magnet forces F_j (N) for the given (default: actual) currents and gaps."""
+        """True magnet forces F_j (N) for the given (default: actual) currents and gaps (:func:`truth_force`)."""
         i = self.currents if currents is None else np.asarray(currents, dtype=float)
         h = self.gaps if gaps is None else np.asarray(gaps, dtype=float)
-        d = self._D0 + self._D1 * np.maximum(h, 0.0)
-        F0 = i * i / (d * d)
-        return F0 / (1.0 + F0 * self._ifs)
+        return np.array([truth_force(float(i[j]), float(h[j]), self._D0[j], self._D1[j], self._P[INV_F_SAT])
+                         for j in range(4)])
 
     @property
     def forces(self) -> np.ndarray:
@@ -255,29 +356,41 @@ class Plate:
         return self.magnet_forces()
 
     def contact_forces(self) -> np.ndarray:
-        """Upward contact forces at the magnet corners (screws > 0, faces < 0), N."""
-        tp = self.truth
-        out = np.zeros(4)
-        for j in range(4):
-            h, v = self._h[j], self._v[j]
-            if h > tp.h_rest:
-                out[j] = max(0.0, tp.k_stop * (h - tp.h_rest) + tp.c_stop * v)
-            elif h < 0.0:
-                out[j] = -max(0.0, -tp.k_face * h - tp.c_face * v)
-        return out
+        """Upward contact forces at the magnet corners (screws > 0, faces < 0), N (:func:`contact_force`)."""
+        return np.array([contact_force(self.state[j], self.state[4 + j], self._P) for j in range(4)])
 
     def gap_accelerations(self) -> np.ndarray:
-        """h'' at the present state and actual currents, m/s^2."""
-        U = self.forces + self.contact_forces()
-        h, v = np.array(self._h), np.array(self._v)
-        mac = -(self._c2 * (self._w @ v) + self._om2 * (self._w @ h))
-        return self.truth.g + self._phi * mac - self._G @ U
+        """h'' at the present state and actual currents, m/s^2 (:func:`gap_accelerations`)."""
+        acc = np.empty(4)
+        gap_accelerations(self.state[0:4].copy(), self.state[4:8].copy(), self.currents, self._G, self._w,
+                          self._phi, self._D0, self._D1, self._P, acc)
+        return acc
 
     def sensor_accelerations(self) -> np.ndarray:
         """Noise-free sensor accelerations y'' (4,) at the present state, m/s^2."""
         return self._S @ self.gap_accelerations()
 
     # -------------------------------------------------------------- stepping
+    def kernel_args(self) -> tuple:
+        """The constants :func:`plate_block` takes after (state, n0, fs, substeps, command, faults)."""
+        tp = self.truth
+        return (tp.i_min, tp.i_max, self._dt, self._Eh, self._Ef, self._G, self._w, self._phi, self._D0, self._D1,
+                self._P, self._S)
+
+    def noise(self, samples: int) -> np.ndarray:
+        """The sensor noise of the next ``samples`` samples, (samples, 4) standard normal draws (none when
+        the truth has no noise: the generator's stream does not depend on how it is cut into blocks)."""
+        return self._rng.standard_normal((samples, 4)) if self.truth.noise_std > 0.0 else np.zeros((samples, 4))
+
+    def command(self, i_cmd) -> np.ndarray:
+        """The coil command (4,) limited to [i_min, i_max], A; ValueError for a bad shape or non-finite values."""
+        ic = np.array(i_cmd, dtype=float).reshape(-1)
+        if ic.size != 4:
+            raise ValueError(f"i_cmd must have 4 entries, got shape {np.shape(i_cmd)}")
+        if not np.all(np.isfinite(ic)):
+            raise ValueError(f"i_cmd must be finite, got {ic.tolist()}")
+        return np.clip(ic, self.truth.i_min, self.truth.i_max)
+
     def step_block(self, i_cmd, M: int) -> np.ndarray:
         """Hold the commanded currents ``i_cmd`` (4, A) for ``M`` samples.
 
@@ -287,166 +400,12 @@ class Plate:
         if isinstance(M, bool) or int(M) != M or M < 0:
             raise ValueError(f"M must be a non-negative integer, got {M!r}")
         M = int(M)
-        # plain-float input handling (cheap for lockstep M = 1)
-        try:
-            ic = [float(x) for x in i_cmd]
-        except TypeError:
-            ic = [float(x) for x in np.asarray(i_cmd, dtype=float).reshape(-1)]
-        if len(ic) != 4:
-            raise ValueError(f"i_cmd must have 4 entries, got shape {np.shape(i_cmd)}")
-        lo, hi = self.truth.i_min, self.truth.i_max
-        for k, x in enumerate(ic):
-            if not math.isfinite(x):
-                raise ValueError(f"i_cmd must be finite, got {ic}")
-            ic[k] = lo if x < lo else (hi if x > hi else x)
+        command = self.command(i_cmd)
+        Y = np.empty((M, 4))
         if M == 0:
-            return np.zeros((0, 4))
-        n0 = self._n
-        H = []
-        ict = tuple(ic)
-        faults = self.faults
-        if faults._faults and faults.has_current_faults:
-            t_arr = (n0 + np.arange(M)) / self.fs
-            a, b = faults.current_affine(t_arr)
-            ab = np.concatenate([a, b], axis=1)
-            change = np.flatnonzero(np.any(ab[1:] != ab[:-1], axis=1)) + 1
-            bounds = [0, *change.tolist(), M]
-            ident = (1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0)
-            for k0, k1 in zip(bounds[:-1], bounds[1:]):
-                aff = tuple(float(x) for x in ab[k0])
-                self._integrate(k1 - k0, ict, None if aff == ident else aff, H)
-        else:
-            self._integrate(M, ict, None, H)
-        self._n = n0 + M
-        Y = np.array(H) @ self._St
+            return Y
         tp = self.truth
-        if tp.noise_std > 0.0:
-            Y += tp.noise_std * self._rng.standard_normal((M, 4))
-        if tp.quant > 0.0:
-            Y = tp.quant * np.rint(Y * (1.0 / tp.quant))
-        if faults._faults and faults.has_sensor_faults:
-            Y = faults.apply_sensor((n0 + np.arange(M)) / self.fs, Y)
+        plate_block(self.state, self._n, self.fs, self.substeps, command, self.faults.table, *self.kernel_args(),
+                    self.noise(M), tp.noise_std, tp.quant, Y)
+        self._n += M
         return Y
-
-    def _integrate(self, nsamp: int, ic: tuple, aff: tuple, H: list) -> None:
-        """Integrate nsamp samples with held command ic and current-fault map aff
-        (a1..a4, b1..b4, or None for no current fault); appends the gaps at each
-        sample instant to H."""
-        kernel = self._kernels[aff is not None]
-        state = kernel(nsamp, self.substeps, (*self._h, *self._v, *self._i), ic, aff or (),
-                       self._consts, self.truth.i_min, self.truth.i_max, self._Eh, self._Ef,
-                       self._dt, H)
-        self._h = list(state[0:4])
-        self._v = list(state[4:8])
-        self._i = list(state[8:12])
-
-
-# ---------------------------------------------------------------------------
-# Inner loop. It is generated once per variant (bending mode on/off, current
-# faults on/off) from the templates below, fully unrolled over the 4 magnets
-# and the 4 RK4 stages so that it runs on plain Python floats without function
-# calls or small arrays (about 3x faster than a generic formulation).
-# ---------------------------------------------------------------------------
-_CONST_NAMES = ("G11, G12, G13, G14, G21, G22, G23, G24, G31, G32, G33, G34, "
-                "G41, G42, G43, G44, w1, w2, w3, w4, p1, p2, p3, p4, "
-                "D01, D02, D03, D04, D11, D12, D13, D14, "
-                "hs, ks, cs, kf, cf, om2, c2, g, ifs")
-
-# Upward corner force U{j} (magnet + contacts) at gap X{j}, gap rate Y{j}, i^2 {q}{j}.
-_FORCE = """
-            if X{j} > 0.0:
-                d = D0{j} + D1{j} * X{j}
-                F = {q}{j} / (d * d)
-                U{j} = F / (1.0 + F * ifs)
-                if X{j} > hs:
-                    f = ks * (X{j} - hs) + cs * Y{j}
-                    if f > 0.0:
-                        U{j} += f
-            else:
-                F = {q}{j} / (D0{j} * D0{j})
-                U{j} = F / (1.0 + F * ifs)
-                f = -kf * X{j} - cf * Y{j}
-                if f > 0.0:
-                    U{j} -= f"""
-
-# Gap acceleration {out}{j} from the corner forces (and the bending mode term).
-_ACC = "\n            {out}{j} = g{mac} - (G{j}1 * U1 + G{j}2 * U2 + G{j}3 * U3 + G{j}4 * U4)"
-_MAC = ("\n            mac = -(c2 * (w1 * Y1 + w2 * Y2 + w3 * Y3 + w4 * Y4)"
-        " + om2 * (w1 * X1 + w2 * X2 + w3 * X3 + w4 * X4))")
-
-# Coil current -> squared effective current (faults: affine map, then limits).
-_CUR_FAULT = """
-                x = a{j} * ({expr}) + b{j}
-                if x < lo:
-                    x = lo
-                elif x > hi:
-                    x = hi
-                {q}{j} = x * x"""
-_CUR_PLAIN = "\n                x = {expr}\n                {q}{j} = x * x"
-
-
-def _indent(code: str, n: int = 4) -> str:
-    return "\n".join((" " * n + line) if line.strip() else line for line in code.split("\n"))
-
-
-def _gen_kernel(bend: bool, faults: bool) -> str:
-    J = (1, 2, 3, 4)
-    cur = _CUR_FAULT if faults else _CUR_PLAIN
-
-    def stage(xs, ys, q, out):
-        """Evaluate the right-hand side at gaps xs[j], rates ys[j], currents q."""
-        code = "".join(f"\n            X{j} = {xs.format(j=j)}\n            Y{j} = {ys.format(j=j)}"
-                       for j in J)
-        code += "".join(_FORCE.format(j=j, q=q) for j in J)
-        if bend:
-            code += _MAC
-        code += "".join(_ACC.format(j=j, out=out, mac=f" + p{j} * mac" if bend else "")
-                        for j in J)
-        return _indent(code)
-
-    lines = [
-        "def kernel(nsamp, sub, state, ic, aff, consts, lo, hi, Eh, Ef, dt, H):",
-        f"    ({_CONST_NAMES}) = consts",
-        "    h1, h2, h3, h4, v1, v2, v3, v4, i1, i2, i3, i4 = state",
-        "    c1, c2_, c3, c4 = ic",
-    ]
-    if faults:
-        lines.append("    a1, a2, a3, a4, b1, b2, b3, b4 = aff")
-    lines += [
-        "    hdt = 0.5 * dt",
-        "    dt6 = dt / 6.0",
-        "    append = H.append",
-        "    for _ in range(nsamp):",
-        "        append((h1, h2, h3, h4))",
-        "        for _s in range(sub):",
-    ]
-    body = ""
-    cmd = {1: "c1", 2: "c2_", 3: "c3", 4: "c4"}
-    body += "".join(cur.format(j=j, expr=f"i{j}", q="qa") for j in J)
-    body += "".join(cur.format(j=j, expr=f"{cmd[j]} + (i{j} - {cmd[j]}) * Eh", q="qm") for j in J)
-    body += "".join(f"\n                i{j} = {cmd[j]} + (i{j} - {cmd[j]}) * Ef" for j in J)
-    body += "".join(cur.format(j=j, expr=f"i{j}", q="qe") for j in J)
-    body += stage("h{j}", "v{j}", "qa", "k")
-    body += "".join(f"\n                u{j} = v{j} + hdt * k{j}" for j in J)
-    body += stage("h{j} + hdt * v{j}", "u{j}", "qm", "l")
-    body += "".join(f"\n                r{j} = v{j} + hdt * l{j}" for j in J)
-    body += stage("h{j} + hdt * u{j}", "r{j}", "qm", "m")
-    body += "".join(f"\n                e{j} = v{j} + dt * m{j}" for j in J)
-    body += stage("h{j} + dt * r{j}", "e{j}", "qe", "n")
-    body += "".join(f"\n                h{j} += dt6 * (v{j} + 2.0 * (u{j} + r{j}) + e{j})" for j in J)
-    body += "".join(f"\n                v{j} += dt6 * (k{j} + 2.0 * (l{j} + m{j}) + n{j})" for j in J)
-    lines.append(body)
-    lines.append("    return (h1, h2, h3, h4, v1, v2, v3, v4, i1, i2, i3, i4)")
-    return "\n".join(lines) + "\n"
-
-
-_KERNELS: dict = {}
-
-
-def _kernel(bend: bool, faults: bool):
-    key = (bool(bend), bool(faults))
-    if key not in _KERNELS:
-        namespace: dict = {}
-        exec(compile(_gen_kernel(*key), f"<maglev_plant_sim.plate kernel {key}>", "exec"), namespace)
-        _KERNELS[key] = namespace["kernel"]
-    return _KERNELS[key]
