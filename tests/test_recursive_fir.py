@@ -190,10 +190,10 @@ def test_auto_path_follows_the_model():
         cost = bank.modelled_costs(M)
         expected = "recursive" if cost["recursive"] < rf.RECURSIVE_GAIN * cost["direct"] else "direct"
         assert bank.path == expected
-    # the paper's design stays on the direct path; the longest window of Fig. 6 per sample does not
+    # with the compiled direct sums every window of Fig. 6 stays on the direct path, even per sample
     bank = DifferentiatorBank(long)
     bank.push(np.zeros((1, 3)), np.zeros((1, 4, 3)))
-    assert bank.path == "recursive"
+    assert bank.path == "direct"
     bank = DifferentiatorBank(EstimatorConfig().differentiator(FS))
     bank.push(np.zeros((32, 3)), np.zeros((32, 4, 3)))
     assert bank.path == "direct"
@@ -206,14 +206,14 @@ def test_auto_path_follows_the_model():
         DifferentiatorBank(odd, path="recursive")
 
 
-def test_stage_picks_the_recursion_per_sample_and_agrees_with_the_direct_sums():
-    """A long window fed sample by sample (the paper's 32 kHz control) runs on the recursion by itself."""
+def test_a_stage_on_the_recursion_per_sample_agrees_with_the_direct_sums():
+    """A long window fed sample by sample (the paper's 32 kHz control) on the recursion."""
     config = EstimatorConfig(alpha=8, beta=8, wc=540.0)
     rng = np.random.default_rng(9)
     n = 3_000
     y = 2e-3 + 1e-5 * np.cumsum(rng.standard_normal((n, 3)), axis=0) / 30
     s = np.repeat(rng.uniform(0.5, 2.0, (n // 30, 4, 3)), 30, axis=0)
-    auto = EstimatorStage(config, fs=FS)
+    auto = stage_with(config, "recursive")
     got = feed(auto, y, s, 1)
     assert auto.bank.path == "recursive"
     ref = feed(stage_with(config, "direct"), y, s, 1)

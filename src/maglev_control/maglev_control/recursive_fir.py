@@ -464,6 +464,10 @@ def direct(weights, x, ks) -> np.ndarray:
 CALL_US = 0.45
 MAC_US = 1.1e-4
 PY_US = 0.8
+#: The direct path is the compiled kernel estimation.direct_sums: DIRECT_US plus DIRECT_US_PER_TAP
+#: per tap of the window (its 21 sums), measured by bench/bench_estimator.py.
+DIRECT_US = 0.05
+DIRECT_US_PER_TAP = 1.6e-3
 #: The recursion is chosen only where the model predicts it at least this much cheaper
 #: (hysteresis: near the crossover the direct path, bit-identical to the plain FIR, is kept).
 RECURSIVE_GAIN = 0.8
@@ -476,12 +480,12 @@ def _product_us(macs: float) -> float:
 def modelled_cost_us(W: int, R: int, cols: int, block: int, nz: int, K: int, S: int, e1: int = 1) -> dict:
     """Modelled wall time per estimate (one every `block` samples), us, of the two paths.
 
-    direct: one (R x W) @ (W x cols) product.  recursive: per anchor the shift with its three
+    direct: the compiled direct sums over W taps.  recursive: per anchor the shift with its three
     products and two additions, per S samples one exact ((nz + 1 + R) x W) product, and between
     anchors the anchor table (two products, once per anchor) and one (R x m) product per estimate.
     """
     M = max(1, int(block))
-    direct = _product_us(R * W * cols) + 0.2
+    direct = DIRECT_US + DIRECT_US_PER_TAP * W
     n_state = nz + 1 + R
     advance = (_product_us(n_state * (nz + 1) * cols) + _product_us(n_state * K * cols)
                + _product_us(n_state * (K + e1) * cols) + 2 * CALL_US)
