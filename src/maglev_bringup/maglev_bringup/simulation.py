@@ -22,7 +22,7 @@ rate (M = 1, control at 32 kHz) affordable. Both give the same bits
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -39,6 +39,7 @@ from maglev_plant_sim.plate import Plate, plate_block
 
 from . import config as configuration
 from .scenarios import Scenario
+from .scenarios import load as load_scenario
 
 
 @dataclass
@@ -276,3 +277,16 @@ def simulate(scenario: Scenario, law: str | None = None, cfg: dict | None = None
     if law is not None:
         cfg["controller"]["law"] = law
     return ClosedLoop(cfg).run(scenario, progress, abort)
+
+
+def compile_kernels() -> None:
+    """Compile (or load from the cache) every kernel the nodes and the in-process loop call: a few steps of
+    the stages one by one and of the compiled loop, at M = 1 and M = 32. ``scripts/setup.sh`` runs it once,
+    so that no node compiles at start-up."""
+    scenario = load_scenario("vertical")
+    for M in (1, 32):
+        short = replace(scenario, duration=4 * M / 32000.0)
+        loop = ClosedLoop({node: {**values, "block_size": M} for node, values in configuration.load().items()})
+        loop.run(short)
+        loop.step()
+    scenario.trajectory()(np.linspace(0.0, 1.0, 3))

@@ -137,6 +137,11 @@ class Allocator:
                  np.ascontiguousarray(h, dtype=float), *self.kernel_args(), currents, saturated, h_c, applied)
         return Allocation(currents=currents, saturated=saturated > 0.5, h=h_c, applied=applied)
 
+    def warm(self) -> None:
+        """Load (or compile) the kernels of :meth:`step` (see SensorConditioning.warm); the stage is unchanged."""
+        for kind in INPUT_KINDS:
+            self.step(kind, np.zeros(3), np.full(4, self.config.h_max))
+
     def applied_inputs(self, currents, h_c) -> np.ndarray:
         """(4, 3): the inputs v, F~, u, i that the currents realise at gaps h_c (:func:`applied_inputs`)."""
         out = np.empty((4, 3))

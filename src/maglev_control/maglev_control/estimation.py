@@ -23,6 +23,7 @@ evaluation path (and agree to about 1e-11 of the range across paths).
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field, replace
 
@@ -416,6 +417,10 @@ class EstimatorStage:
         self.observer.reset(self._y_last, self._v_last)
         self.n = 0
         self.started = True
+
+    def warm(self, M: int) -> None:
+        """Load (or compile) the kernels for blocks of M on a copy of this stage (see SensorConditioning.warm)."""
+        copy.deepcopy(self).process_block(np.full((M, 3), 5.5e-3), np.zeros((N_KINDS, 3)), 0.0)
 
     def restart(self) -> None:
         """Start again as at the first block: the next block sets the initial state (plate at rest at its

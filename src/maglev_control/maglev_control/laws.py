@@ -249,6 +249,10 @@ class ControllerStage:
         """(y_r, y_r', y_r'') at t; with reference_delay, delayed by the estimates' delay (Fig. 11)."""
         return self.reference(t - delay if self.reference_delay else t)
 
+    def warm(self) -> None:
+        """Load (or compile) the kernels of :meth:`step` (see SensorConditioning.warm); the stage is unchanged."""
+        self.step_vector(0.0, np.full(3, 5.5e-3), np.zeros(30), 0.0, True, "", now=0.0)
+
     @property
     def gain_vector(self) -> np.ndarray:
         """kp, kd, gamma_v, gamma_F, gamma_u, gamma_i0 as the kernels take them."""
@@ -263,21 +267,27 @@ class ControllerStage:
         return _KINDS[kind], values, y_hat, f_hat
 
     def step(self, est, now: float | None = None) -> LawCommand:
-        """One control step at the estimates' time est.t (kernel :func:`control_step`).
+        """One control step at the estimates' time est.t (estimation.Estimates; kernel :func:`control_step`).
 
         now: the time the step is taken (s, same clock as est.t); estimates older than
         max_age are stale and, like invalid ones, give the landing command (no current).
         """
-        ref = np.array(self.reference_at(est.t, est.delay))
-        stale = now is not None and self.max_age > 0 and now - est.t > self.max_age
+        return self.step_vector(est.t, est.y, est.vector(), est.delay, est.valid, est.reason, now)
+
+    def step_vector(self, t: float, y, est, delay: float, valid: bool, why_invalid: str = "",
+                    now: float | None = None) -> LawCommand:
+        """:meth:`step` on the estimates as one vector ``est`` (30,) in the order of estimation.EST_FIELDS, with
+        the latest measurement y (3,) in m, their time t and the differentiator delay in s."""
+        ref = np.array(self.reference_at(t, delay))
+        stale = now is not None and self.max_age > 0 and now - t > self.max_age
         values, y_hat, f_hat = np.empty(3), np.empty(3), np.empty(3)
-        law, kind, why = control_step(LAWS.index(self._law), LAWS.index(self._fallback), bool(est.valid), stale,
-                                      est.vector(), np.ascontiguousarray(est.y, dtype=float), ref,
-                                      self.gain_vector, self.g, values, y_hat, f_hat)
+        law, kind, why = control_step(LAWS.index(self._law), LAWS.index(self._fallback), bool(valid), stale,
+                                      np.ascontiguousarray(est, dtype=float), np.ascontiguousarray(y, dtype=float),
+                                      ref, self.gain_vector, self.g, values, y_hat, f_hat)
         if why == INVALID_ESTIMATES:
-            reason = f"estimates invalid: {est.reason}"
+            reason = f"estimates invalid: {why_invalid}"
         elif why == STALE_ESTIMATES:
-            reason = f"estimates stale: {(now - est.t) * 1e3:.1f} ms old (max_age {self.max_age * 1e3:g} ms)"
+            reason = f"estimates stale: {(now - t) * 1e3:.1f} ms old (max_age {self.max_age * 1e3:g} ms)"
         else:
             reason = f"law {self._law} gave a non-finite input" if why == NON_FINITE else ""
         return LawCommand(LAW_CODES[law], _KINDS[kind], values, ref[0], y_hat - ref[0], y_hat, f_hat,

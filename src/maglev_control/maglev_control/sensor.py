@@ -15,6 +15,7 @@ status codes into the messages a user reads.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -201,6 +202,11 @@ class SensorConditioning:
         self.same_run = np.zeros(4, dtype=np.int64)
         self._filtered = np.zeros((0, 4, 1))
         self.started = False
+
+    def warm(self, M: int) -> None:
+        """Load (or compile) the kernel for blocks of M on a copy of this stage: a node calls it before its first
+        message, so the first block is not slowed by it. The stage itself is unchanged."""
+        copy.deepcopy(self).process_block(np.full((M, 4), self.config.y_max))
 
     @property
     def sensors(self) -> tuple:

@@ -47,6 +47,7 @@ the state (h, h', i) in one array the kernels update in place.
 """
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -381,6 +382,11 @@ class Plate:
         """The sensor noise of the next ``samples`` samples, (samples, 4) standard normal draws (none when
         the truth has no noise: the generator's stream does not depend on how it is cut into blocks)."""
         return self._rng.standard_normal((samples, 4)) if self.truth.noise_std > 0.0 else np.zeros((samples, 4))
+
+    def warm(self, M: int) -> None:
+        """Load (or compile) the kernels for blocks of M on a copy of this plate (see
+        maglev_control.sensor.SensorConditioning.warm); the plate itself is unchanged."""
+        copy.deepcopy(self).step_block(np.zeros(4), M)
 
     def command(self, i_cmd) -> np.ndarray:
         """The coil command (4,) limited to [i_min, i_max], A; ValueError for a bad shape or non-finite values."""

@@ -228,6 +228,7 @@ class PlateSimNode(Node):
         self.fs, self.M = sampling(p)
         self.mode = p["mode"]
         self.plate = make_plate(p)
+        self.plate.warm(self.M)  # load the compiled kernels now, not at the first block
         self.driver = CurrentDriver(DriverConfig(p["driver.timeout"], p["driver.ramp_time"]))
         self._driver_shown = None
         self.period_ns = sample_ns(self.M, self.fs)

@@ -31,6 +31,7 @@ class AllocatorNode(Node):
         self.params = declare(self, PARAMS, validate=self._validate, apply=self._apply)
         self.fs, self.M = sampling(self.params)
         self.stage = make_allocator(self.params)
+        self.stage.warm()  # load the compiled kernels now, not at the first message
         self.check = StreamCheck(self.fs, self.M)
         self.saturated_steps = np.zeros(4, dtype=int)
         self.steps = self.rejected = 0

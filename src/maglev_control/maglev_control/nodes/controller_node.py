@@ -53,6 +53,7 @@ class ControllerNode(Node):
         self.params = declare(self, PARAMS, validate=self._validate, apply=self._apply)
         self.fs, self.M = sampling(self.params)
         self.stage = make_controller(self.params)
+        self.stage.warm()  # load the compiled kernels now, not at the first message
         self.stage.set_reference(self._liftoff())
         self.check = StreamCheck(self.fs, self.M)
         self.t_last = 0.0

@@ -56,6 +56,7 @@ class EstimatorNode(Node):
         self.params = declare(self, PARAMS, validate=self._validate, apply=self._apply)
         self.fs, self.M = sampling(self.params)
         self.stage = make_estimator(stage_params(self.params))
+        self.stage.warm(self.M)  # load the compiled kernels now, not at the first message
         self.lockstep = bool(self.get_parameter("use_sim_time").value)
         self.check = StreamCheck(self.fs, self.M)
         self.pending: deque = deque()

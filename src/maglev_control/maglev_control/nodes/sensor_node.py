@@ -39,6 +39,7 @@ class SensorNode(Node):
         self.params = declare(self, PARAMS, validate=self._validate, apply=self._apply)
         self.fs, self.M = sampling(self.params)
         self.stage = make_sensor(self.params)
+        self.stage.warm(self.M)  # load the compiled kernels now, not at the first message
         self.check = StreamCheck(self.fs, self.M)
         self.invalid_total = np.zeros(4, dtype=int)
         self.rejected = 0
