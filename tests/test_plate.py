@@ -384,3 +384,30 @@ def test_speed_benchmark():
     print(f"\nplate speed, M=32, fs=32 kHz, substeps=1: {rest:.2f} sim-s/wall-s on the screws, "
           f"{hover:.2f} sim-s/wall-s hovering")
     assert rest > 0.5 and hover > 0.5  # loose: only catches gross regressions
+
+
+def test_the_plates_current_gain_is_the_one_of_eq_2_table_2_and_fig_3():
+    """The input gain of law (20), d y_k'' / d i_k at hover, from the truth by a step of each channel's current
+    (i_4 = (i_2 + i_3) / 2 as in (18)), against the hand calculation from (2), Table 2 and Fig. 3: with
+    d(h) = lambda^-1/2 h, F = m g / 4 per magnet and the decoupled gain rho = 1/k1 + 1/k2 + 1/m of (15),
+    gamma_i = rho * dF/di = rho * 2 sqrt(lambda F) / h. At 2 mm that is 11.4 m/(A s^2), i.e. gamma_i0 = 22.9
+    with y in mm; the paper's gamma_i0 = 40 (chosen on its bed from Fig. 8) is 1.75 times this plate's."""
+    pm, mm = PlateModel(), MagnetModel()
+    F = pm.m * pm.g / 4
+    hand = pm.rho * 2 * math.sqrt(mm.lam * F) / 2e-3
+    assert hand == pytest.approx(11.43, abs=0.01)
+    plate = Plate(TruthParameters(bend_enabled=False, noise_std=0.0, quant=0.0))
+    h, i0 = plate.hover_state(2e-3)
+
+    def ydd(i):
+        plate.set_state(h, None, i)
+        return plate.sensor_accelerations()[:3]
+
+    gains = []
+    for k in range(3):
+        step = np.zeros(4)
+        step[k] = 1e-4
+        step[3] = 0.5 * (step[1] + step[2])
+        gains.append(-(ydd(i0 + step) - ydd(i0))[k] / 1e-4)
+    assert np.all(np.abs(np.array(gains) / hand - 1) < 0.12), gains  # 10.4, 12.5, 11.8 m/(A s^2)
+    assert 40 * 1e-3 / 2e-3 / np.mean(gains) > 1.6  # the paper's gamma_i(2 mm) = 20 against about 11.6

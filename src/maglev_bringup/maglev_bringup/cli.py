@@ -79,7 +79,7 @@ def cmd_sim(args) -> int:
     cfg = configuration.load(args.params)
     law = args.law or cfg["controller"].get("law", "mbc")
     t0 = time.perf_counter()
-    log = simulate(scenario, law=law, cfg=cfg, fs=args.fs, block=args.block, seed=args.seed,
+    log = simulate(scenario, law=law, cfg=cfg, fs=args.fs, block=sim_block(args.block), seed=args.seed,
                    progress=None if args.json else Progress(f"{args.experiment}/{law}"))
     wall = time.perf_counter() - t0
     m = evaluate_log(log, scenario)
@@ -97,6 +97,12 @@ def cmd_sim(args) -> int:
         report = write_report([run], args.out, title=f"maglev sim {scenario.name} with {law}")
         print(f"report: {report}", file=sys.stderr if args.json else sys.stdout)
     return 0
+
+
+def sim_block(block: int | None) -> int:
+    """The block size of `maglev sim`: --block, else the paper's rate (simulation.PAPER_BLOCK, M = 1)."""
+    from .simulation import PAPER_BLOCK
+    return PAPER_BLOCK if block is None else block
 
 
 def table3_cells(fs=None, block=None, seed=None, config=None):
@@ -136,7 +142,7 @@ def format_table3(results: dict) -> str:
                 mark = "" if m["stable"] else "!"
                 cells.append(f"{sim:9.1f}{mark:1s}({PAPER_TABLE3[e][law][k]:5.1f})")
             lines.append(f"{(names.get(e, e) if k == 0 else ''):26s}{'y_' + str(k + 1):7s}" + "".join(f"{c:>18s}" for c in cells))
-    lines.append("! = not stable (error bound exceeded or landed)")
+    lines.append("! = not stable (lost, landed, or not settled within 10 um RMS over the window's last 100 ms)")
     return "\n".join(lines)
 
 
@@ -151,7 +157,7 @@ def table3_json(results: dict) -> dict:
 def cmd_table3(args) -> int:
     t0 = time.perf_counter()
     runs = {} if getattr(args, "out", None) else None
-    results = run_table3(args.fs, args.block, args.seed, args.params,
+    results = run_table3(args.fs, sim_block(args.block), args.seed, args.params,
                          progress=None if args.json else Progress("table3", None), jobs=args.jobs, runs=runs)
     if args.json:
         print(json.dumps({**table3_json(results), "wall_seconds": time.perf_counter() - t0}))
@@ -195,7 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--experiment", metavar="NAME|FILE.yaml",
                    help=f"a shipped scenario ({', '.join(SIM_EXPERIMENTS)}) or the path of a scenario YAML file")
     s.add_argument("--fs", type=float, help="sample rate, Hz (default from the configuration: 32000)")
-    s.add_argument("--block", type=int, help="block size M: samples per control period (default from the configuration)")
+    s.add_argument("--block", type=int, help="block size M: samples per control period (default 1: the paper's "
+                   "32 kHz control; the graph's M is block_size in the configuration)")
     s.add_argument("--seed", type=int, help="noise seed")
     s.add_argument("--params", help="parameters file (default: the package's maglev.yaml)")
     s.add_argument("--jobs", type=int, help="worker processes for table3 (default 2)")

@@ -3,6 +3,17 @@
 All inputs are arrays over control steps: t (n,), e_hat (n, 3) = y_hat - y_r
 in m, saturated (n, 4). RMS and maxima are taken over the scenario's
 evaluation window.
+
+The verdict ``stable`` is a tracking-quality criterion, the same for ``maglev sim``, the experiments
+through the graph, the suite and the report. A run is stable when, over its evaluation window,
+
+* every e_hat is finite and no step landed the plate (the controller's last resort),
+* |e_hat| stays below LOST_BOUND (1.5 mm, half the usable 0.8-5.5 mm range), and
+* the tracking has settled: the RMS of each e_hat over the window's last SETTLE_S (0.1 s) is at most
+  SETTLE_RMS (10 um, the band of the recovery time).
+
+A limit cycle therefore counts as not stable, however bounded it is. ``verdict`` says which condition
+failed.
 """
 from __future__ import annotations
 
@@ -26,6 +37,10 @@ PAPER_TABLE3 = {
 
 #: Bound on |e_hat| that counts as a lost plate, m (half the 0.8-5.5 mm range).
 LOST_BOUND = 1.5e-3
+#: The end of the evaluation window over which the tracking must have settled, s.
+SETTLE_S = 0.1
+#: Largest RMS of each e_hat over that end that counts as settled, m (the recovery band).
+SETTLE_RMS = 10e-6
 
 
 @dataclass
@@ -34,14 +49,15 @@ class RunMetrics:
     max_abs_um: list  #: max |e_hat_k| over the window, um
     recovery_ms: float | None  #: time after the first fault until |e_hat| stays below the band, ms
     saturation_ms: float  #: time with any current limited in the window, ms
-    stable: bool  #: finite, bounded error and never landed
+    stable: bool  #: the verdict of the module docstring
+    verdict: str = "stable"  #: "stable", or which condition failed
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     def summary(self, title: str) -> str:
         """The readable report of a run (maglev sim, experiment and analyze print it)."""
-        lines = [f"{title}: {'stable' if self.stable else 'NOT STABLE'}",
+        lines = [f"{title}: {'stable' if self.stable else 'NOT STABLE: ' + self.verdict}",
                  "  RMS e_hat [um]:  " + "  ".join(f"y{k + 1} {v:8.2f}" for k, v in enumerate(self.rms_um)),
                  "  max |e_hat| [um]:" + "  ".join(f"y{k + 1} {v:8.2f}" for k, v in enumerate(self.max_abs_um))]
         if self.recovery_ms is not None:
@@ -73,6 +89,23 @@ def recovery_time(t, e_hat, t_fault: float, band: float = 10e-6) -> float | None
     return float((t_after[idx[-1] + 1] if idx.size else t_after[0]) - t_fault)
 
 
+def verdict(t, e_hat, evaluation: tuple, laws=None) -> str:
+    """The verdict of the module docstring: "stable", or the condition that failed."""
+    w = window(t, *evaluation)
+    ew = e_hat[w]
+    if not np.all(np.isfinite(e_hat[t <= evaluation[1]])):
+        return "non-finite error"
+    if laws is not None and any(law == "land" for law in np.asarray(laws)[w]):
+        return "landed"
+    if not np.all(np.abs(ew) < LOST_BOUND):
+        return f"lost: |e_hat| reached {np.max(np.abs(ew)) * 1e6:.0f} um (bound {LOST_BOUND * 1e6:.0f} um)"
+    end = e_hat[window(t, evaluation[1] - SETTLE_S, evaluation[1])]
+    if end.size and np.max(rms(end)) > SETTLE_RMS:
+        return (f"not settled: RMS of e_hat over the last {SETTLE_S * 1e3:.0f} ms {np.max(rms(end)) * 1e6:.1f} um "
+                f"> {SETTLE_RMS * 1e6:.0f} um")
+    return "stable"
+
+
 def evaluate(t, e_hat, saturated, evaluation: tuple, fault_time: float | None = None, laws=None,
              band: float = 10e-6) -> RunMetrics:
     t = np.asarray(t, dtype=float)
@@ -80,8 +113,7 @@ def evaluate(t, e_hat, saturated, evaluation: tuple, fault_time: float | None = 
     w = window(t, *evaluation)
     ew = e_hat[w]
     finite = bool(np.all(np.isfinite(e_hat[t <= evaluation[1]])))
-    landed = laws is not None and any(law == "land" for law in np.asarray(laws)[w])
-    stable = finite and not landed and bool(np.all(np.abs(ew) < LOST_BOUND))
+    why = verdict(t, e_hat, evaluation, laws)
     dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     sat = np.asarray(saturated, dtype=bool)[w]
     rec = None
@@ -90,7 +122,8 @@ def evaluate(t, e_hat, saturated, evaluation: tuple, fault_time: float | None = 
         rec = None if r is None else r * 1e3
     return RunMetrics(rms_um=[float(x) for x in rms(ew) * 1e6] if finite else [float("nan")] * 3,
                       max_abs_um=[float(x) for x in np.max(np.abs(ew), axis=0) * 1e6] if finite else [float("nan")] * 3,
-                      recovery_ms=rec, saturation_ms=float(np.any(sat, axis=1).sum() * dt * 1e3), stable=stable)
+                      recovery_ms=rec, saturation_ms=float(np.any(sat, axis=1).sum() * dt * 1e3),
+                      stable=why == "stable", verdict=why)
 
 
 def evaluate_log(log, scenario) -> RunMetrics:

@@ -55,7 +55,7 @@ def _summaries(runs: dict, table: dict) -> list[str]:
             m = table.get(e, {}).get(law)
             if m is not None and {"rms_um", "max_abs_um", "recovery_ms", "saturation_ms", "stable"} <= set(m):
                 out.append(RunMetrics(**{k: m[k] for k in ("rms_um", "max_abs_um", "recovery_ms", "saturation_ms",
-                                                           "stable")}).summary(f"{e} with {law}"))
+                                                           "stable", "verdict") if k in m}).summary(f"{e} with {law}"))
     return out
 
 

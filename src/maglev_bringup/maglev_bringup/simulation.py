@@ -42,6 +42,11 @@ from .scenarios import Scenario
 from .scenarios import load as load_scenario
 
 
+#: The in-process simulator's default block size: the paper's rate, one control step per 32 kHz sample
+#: (``maglev sim``; ``--block`` overrides it; the graph uses ``block_size`` of maglev.yaml).
+PAPER_BLOCK = 1
+
+
 @dataclass
 class Stages:
     plate: Plate
