@@ -97,8 +97,8 @@ def time_allocator(kinds, values, h, args, currents, saturated, h_c, applied):
 
 @numba.njit
 def time_sums(C, hist, out, n):
-    for k in range(n):
-        direct_sums(C, hist, 4096 + (k % 2048), out)
+    for k in range(n):  # the window slides on by a row per estimate, as in the estimator
+        direct_sums(C, hist, 4096 + (k % 64), out)
 
 
 def stage_shares(scenario, law: str, samples: int) -> dict:
