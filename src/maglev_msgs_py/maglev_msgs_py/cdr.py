@@ -21,7 +21,8 @@ import struct
 
 import numpy as np
 
-NS_PER_S = 1_000_000_000
+from .contract import NS_PER_S, flat_names, layout
+
 _HEAD = b"\x00\x01\x00\x00"  # CDR_LE encapsulation, options 0
 _STAMP = struct.Struct("<iI")
 _U32 = struct.Struct("<I")
@@ -48,7 +49,10 @@ def _strings(values, offset: int) -> tuple[bytes, bytes]:
 
 
 class JointStateCodec:
-    """CDR of a JointState with these `names`, frame_id "" and fixed array sizes."""
+    """CDR of a JointState with these `names`, frame_id "" and fixed array sizes.
+
+    ``JointStateCodec.for_spec(spec)`` is the codec of a single-sample layout of the contract.
+    """
 
     def __init__(self, names, n_position: int, n_velocity: int = 0, n_effort: int = 0):
         self.names = tuple(names)
@@ -86,10 +90,16 @@ class JointStateCodec:
         self._spans = [(a, a + len(b), int.from_bytes(m, "little"), int.from_bytes(b, "little"))
                        for a, b, m in spans]
 
+    @classmethod
+    def for_spec(cls, spec) -> "JointStateCodec":
+        """The codec of the single-sample layout `spec` {key: length} (names: contract.flat_names)."""
+        return cls(flat_names(spec), sum(spec.values()))
+
     def encode(self, stamp_ns: int, position: np.ndarray, velocity=None, effort=None) -> bytes:
         """The message's bytes; position (and velocity, effort) are float64 arrays of the codec's sizes."""
         stamp_ns = int(stamp_ns)
-        parts = [_HEAD, _STAMP.pack(stamp_ns // NS_PER_S, stamp_ns % NS_PER_S), self._p0, _f64_bytes(position, self.sizes[0])]
+        parts = [_HEAD, _STAMP.pack(stamp_ns // NS_PER_S, stamp_ns % NS_PER_S), self._p0,
+                 _f64_bytes(position, self.sizes[0])]
         if self.sizes[1] or self.sizes[2]:
             parts += [self._p1, _f64_bytes(velocity, self.sizes[1]), self._p2, _f64_bytes(effort, self.sizes[2])]
         else:
@@ -116,13 +126,13 @@ class ValuesCodec:
     """A JointState of named values laid out by a spec {key: length} (convert.values_to_msg's layout)."""
 
     def __init__(self, spec):
-        from .convert import flat_names
         self.spec = dict(spec)
-        self.codec = JointStateCodec(flat_names(self.spec), sum(self.spec.values()))
-        self._slices, i = {}, 0
-        for key, n in self.spec.items():
-            self._slices[key] = i if n == 1 else slice(i, i + n)
-            i += n
+        self.codec = JointStateCodec.for_spec(self.spec)
+        self._slices = {k: (s.start if self.spec[k] == 1 else s) for k, s in layout(self.spec).items()}
+
+    def encode(self, stamp_ns: int, values) -> bytes:
+        """The message's bytes; `values` is the flat float64 array in the layout's order."""
+        return self.codec.encode(stamp_ns, values)
 
     def decode(self, data: bytes):
         """(stamp ns, {key: value or array copy}), or None if the message is not this layout."""

@@ -32,6 +32,11 @@ each is its own plot series; their stamp is the control instant they belong to.
 """
 from __future__ import annotations
 
+from functools import lru_cache
+from typing import Mapping
+
+import numpy as np
+
 NAMESPACE = "/maglev"
 
 # node names (all in NAMESPACE)
@@ -64,6 +69,12 @@ CLEAR_FAULTS = f"{NAMESPACE}/{PLATE_NODE}/clear_faults"
 REARM = f"{NAMESPACE}/{PLATE_NODE}/rearm"
 #: std_msgs/String (latched): the current driver's state, "armed" | "ramping: why" | "disarmed: why"
 DRIVER = f"{NAMESPACE}/plate/driver"
+#: The states of the current driver, as the first word of a DRIVER message.
+DRIVER_ARMED, DRIVER_RAMPING, DRIVER_DISARMED = "armed", "ramping", "disarmed"
+
+# ---------------------------------------------------------------- time
+#: Nanoseconds per second: stamps are integers of ns.
+NS_PER_S = 1_000_000_000
 
 # channel names of the messages
 RAW_NAMES = ("s1", "s2", "s3", "s4")
@@ -82,11 +93,148 @@ PLATE_STATE_SPEC = {"coil": 4, "gap": 4}
 
 
 def command_spec(kind: str) -> dict:
-    """Controller -> allocator: the input `kind` (v, F, u or i) for channels 1..3 and what it was made of.
+    """The layout of a command (controller -> allocator) of one input kind.
 
-    law: index into maglev_control.laws.LAWS of the law that produced it (-1: landing).
+    Parameters
+    ----------
+    kind : str
+        The input choice: ``"v"`` (m/s^2), ``"F"`` (N), ``"u"`` ((i/h)^2, A^2/m^2, (19)) or ``"i"`` (A).
+
+    Returns
+    -------
+    dict
+        ``{key: length}``: the input for channels 1..3, the air gaps h_1..h_4 (m), the reference
+        y_r, the filtered measurement y_hat and the error e_hat (m), the disturbance estimate
+        f_hat (m/s^2), ``law`` (the index of the law that produced it into
+        maglev_control.laws.LAWS, -1 for the landing) and ``fallback`` (1.0 when the fallback
+        law took over).
     """
     return {kind: 3, "h": 4, "y_r": 3, "y_hat": 3, "e_hat": 3, "f_hat": 3, "law": 1, "fallback": 1}
+
+
+def flat_names(spec: Mapping[str, int]) -> list[str]:
+    """The JointState names of a single-sample layout.
+
+    Parameters
+    ----------
+    spec : mapping of str to int
+        ``{key: length}``, e.g. :data:`ESTIMATES_SPEC`.
+
+    Returns
+    -------
+    list of str
+        Each element named on its own: ``{'mfc_y': 3, 'law': 1}`` gives
+        ``['mfc_y1', 'mfc_y2', 'mfc_y3', 'law']``.
+    """
+    return list(_flat_names(tuple(spec.items())))
+
+
+@lru_cache(maxsize=64)
+def _flat_names(items: tuple) -> tuple:
+    out = []
+    for key, n in items:
+        out += [key] if n == 1 else [f"{key}{i + 1}" for i in range(n)]
+    return tuple(out)
+
+
+def layout(spec: Mapping[str, int]) -> dict[str, slice]:
+    """Where each key of a single-sample layout sits in the message's position array.
+
+    Parameters
+    ----------
+    spec : mapping of str to int
+        ``{key: length}``, e.g. :data:`CURRENTS_SPEC`.
+
+    Returns
+    -------
+    dict of str to slice
+        ``{key: slice}`` into ``position``, in the order of `spec`.
+    """
+    out, i = {}, 0
+    for key, n in spec.items():
+        out[key] = slice(i, i + n)
+        i += n
+    return out
+
+
+def unpack(spec: Mapping[str, int], names, position) -> dict:
+    """The values of a single-sample message in layout `spec`.
+
+    Parameters
+    ----------
+    spec : mapping of str to int
+        ``{key: length}``.
+    names, position : sequence
+        The message's ``name`` and ``position`` fields (an rclpy or a rosbags JointState).
+
+    Returns
+    -------
+    dict
+        ``{key: float}`` for a length of 1, else ``{key: ndarray}`` (a copy).
+
+    Raises
+    ------
+    ValueError
+        If the names are not ``flat_names(spec)`` (the message says which are missing).
+    """
+    expected = flat_names(spec)
+    if list(names) != expected:
+        missing = [n for n in expected if n not in names]
+        raise ValueError(f"message does not have the expected names (missing: {missing[:5]})")
+    x = np.asarray(position, dtype=float)
+    return {k: (x[s.start] if spec[k] == 1 else x[s].copy()) for k, s in layout(spec).items()}
+
+
+def stamp_ns(msg) -> int:
+    """The header stamp of a message.
+
+    Parameters
+    ----------
+    msg : message with a header
+        An rclpy or a rosbags message (``msg.header.stamp.sec``, ``.nanosec``).
+
+    Returns
+    -------
+    int
+        The stamp, ns.
+    """
+    s = msg.header.stamp
+    return int(s.sec) * NS_PER_S + int(s.nanosec)
+
+
+def sample_ns(n: int, fs: float) -> int:
+    """The stamp of sample n.
+
+    Parameters
+    ----------
+    n : int
+        Sample index since sample 0 of the run.
+    fs : float
+        Sample rate f_s, Hz.
+
+    Returns
+    -------
+    int
+        n / f_s in ns, rounded to the nearest ns (31250 ns per sample at 32 kHz). Every stamp
+        of the graph is such a number (sim time in lockstep).
+    """
+    return int(round(n * NS_PER_S / fs))
+
+
+def driver_state(status: str) -> str:
+    """The state of the current driver in a :data:`DRIVER` message.
+
+    Parameters
+    ----------
+    status : str
+        The message text, ``"armed"``, ``"ramping: <why>"`` or ``"disarmed: <why>"``.
+
+    Returns
+    -------
+    str
+        :data:`DRIVER_ARMED`, :data:`DRIVER_RAMPING` or :data:`DRIVER_DISARMED` (the first word).
+    """
+    return status.split(":", 1)[0].strip()
 
 
 #: Conditioned blocks carry per-sensor counts of invalid raw samples in JointState.velocity (4 values)

@@ -6,7 +6,7 @@ a malformed message becomes a clear diagnostic instead of a wrong number.
 from __future__ import annotations
 
 import array
-from functools import lru_cache
+import math
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
@@ -15,22 +15,16 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-NS_PER_S = 1_000_000_000
+from .contract import CURRENT_NAMES, NS_PER_S, flat_names, stamp_ns, unpack
+
+__all__ = ["time_msg", "stamp_ns", "block_to_msg", "msg_to_block", "flat_names", "values_to_msg", "msg_to_values",
+           "msg_to_currents", "trajectory_to_msg", "msg_to_trajectory", "diagnostic_status"]
 
 
 def time_msg(ns: int) -> Time:
+    """A builtin_interfaces/Time of `ns` nanoseconds."""
     ns = int(ns)
     return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
-
-
-def stamp_ns(msg) -> int:
-    s = msg.header.stamp
-    return int(s.sec) * NS_PER_S + int(s.nanosec)
-
-
-def sample_ns(n: int, fs: float) -> int:
-    """Exact time of sample n at f_s, ns (f_s = 32 kHz gives 31250 ns per sample)."""
-    return int(round(n * NS_PER_S / fs))
 
 
 def _doubles(values: np.ndarray) -> array.array:
@@ -66,43 +60,39 @@ def msg_to_block(msg: JointState, names: Sequence[str], samples: int | None = No
     return stamp_ns(msg), block
 
 
-def flat_names(spec: Mapping[str, int]) -> list[str]:
-    """{'mfc_y': 3, 'law': 1} -> ['mfc_y1', 'mfc_y2', 'mfc_y3', 'law']."""
-    return list(_flat_names(tuple(spec.items())))
-
-
-@lru_cache(maxsize=64)
-def _flat_names(items: tuple) -> tuple:
-    out = []
-    for key, n in items:
-        out += [key] if n == 1 else [f"{key}{i + 1}" for i in range(n)]
-    return tuple(out)
-
-
 def values_to_msg(stamp: int, values: Mapping[str, object], frame_id: str = "") -> JointState:
     """Named values (scalars or arrays) as one JointState, each element its own name."""
     data = [np.asarray(v, dtype=float).reshape(-1) for v in values.values()]
-    spec = tuple((key, 1 if np.ndim(v) == 0 else arr.size) for (key, v), arr in zip(values.items(), data))
+    spec = {key: 1 if np.ndim(v) == 0 else arr.size for (key, v), arr in zip(values.items(), data)}
     msg = JointState()
     msg.header.stamp = time_msg(stamp)
     msg.header.frame_id = frame_id
-    msg.name = list(_flat_names(spec))
+    msg.name = flat_names(spec)
     msg.position = _doubles(np.concatenate(data) if data else np.zeros(0))
     return msg
 
 
 def msg_to_values(msg: JointState, spec: Mapping[str, int]) -> dict[str, np.ndarray]:
-    """Inverse of values_to_msg for a known spec {key: length}; ValueError on a mismatch."""
-    expected = _flat_names(tuple(spec.items()))
-    if tuple(msg.name) != expected:
-        missing = [n for n in expected if n not in msg.name]
-        raise ValueError(f"message does not have the expected names (missing: {missing[:5]})")
-    data = np.asarray(msg.position, dtype=float)
-    out, i = {}, 0
-    for key, n in spec.items():
-        out[key] = data[i] if n == 1 else data[i:i + n].copy()
-        i += n
-    return out
+    """Inverse of values_to_msg for a known spec {key: length}; ValueError on a mismatch (contract.unpack)."""
+    return unpack(spec, msg.name, msg.position)
+
+
+def msg_to_currents(msg: JointState) -> np.ndarray:
+    """The four currents named i1..i4 (A), in any position among other names; ValueError with a reason."""
+    names = list(msg.name)
+    pos = msg.position
+    missing = [n for n in CURRENT_NAMES if n not in names]
+    if missing:
+        raise ValueError(f"currents message lacks {', '.join(missing)} (names: {names[:8]})")
+    out = []
+    for n in CURRENT_NAMES:
+        j = names.index(n)
+        if j >= len(pos):
+            raise ValueError(f"currents message names {len(names)} values but has {len(pos)} positions")
+        out.append(float(pos[j]))
+    if not all(math.isfinite(x) for x in out):
+        raise ValueError(f"non-finite currents {out}")
+    return np.array(out)
 
 
 def trajectory_to_msg(t: Iterable[float], pos, vel=None, acc=None, names=("y1", "y2", "y3")) -> JointTrajectory:
@@ -153,6 +143,7 @@ LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": Dia
 
 def diagnostic_status(name: str, level: str, message: str, values: Mapping[str, object] = (),
                       hardware_id: str = "maglev") -> DiagnosticStatus:
+    """A DiagnosticStatus; level is one of :data:`LEVELS` ("ok", "warn", "error", "stale")."""
     st = DiagnosticStatus()
     st.level = LEVELS[level]
     st.name = name

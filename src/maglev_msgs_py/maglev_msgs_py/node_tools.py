@@ -1,4 +1,9 @@
-"""What every maglev node shares: the main() wrapper, the executor and /diagnostics."""
+"""What every maglev node shares: the main() wrapper, the executor, raw inputs and /diagnostics.
+
+A node process reports a value it cannot start with as one line, ``maglev: error: ...``, and
+exits with status 2 (:func:`error_exit`); a bad message is counted and reported, never raised
+(:class:`Inbox`).
+"""
 from __future__ import annotations
 
 import os
@@ -10,10 +15,20 @@ from typing import Callable
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
 
 from . import contract, qos
+
+try:
+    from rclpy.experimental import EventsExecutor
+except ImportError:  # pragma: no cover - older rclpy
+    EventsExecutor = None
+
+#: Exit status of a node process that cannot start (a bad parameter or node list).
+EXIT_ERROR = 2
 
 
 def make_executor():
@@ -21,15 +36,9 @@ def make_executor():
 
     MAGLEV_EXECUTOR=single selects rclpy's SingleThreadedExecutor (for comparisons).
     """
-    if os.environ.get("MAGLEV_EXECUTOR") == "single":
-        from rclpy.executors import SingleThreadedExecutor
+    if os.environ.get("MAGLEV_EXECUTOR") == "single" or EventsExecutor is None:
         return SingleThreadedExecutor()
-    try:
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
-    except ImportError:  # pragma: no cover - older rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
+    return EventsExecutor()
 
 
 def run(node_factories, args=None) -> int:
@@ -54,8 +63,7 @@ def run(node_factories, args=None) -> int:
             for factory in factories:
                 nodes.append(factory())
         except ValueError as exc:
-            print(f"maglev: error: {exc}", file=sys.stderr)
-            return 2
+            return error_exit(exc)
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
@@ -83,6 +91,12 @@ def run(node_factories, args=None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def error_exit(exc: BaseException | str) -> int:
+    """Print the one line ``maglev: error: <exc>`` on stderr; returns :data:`EXIT_ERROR`."""
+    print(f"maglev: error: {' '.join(str(exc).split())}", file=sys.stderr)
+    return EXIT_ERROR
 
 
 def node_main(node_class) -> Callable:
@@ -113,7 +127,60 @@ class Diagnostics:
         self.timer = wall_timer(node, period, self.publish)
 
     def publish(self) -> None:
+        """Publish the node's status list now."""
         msg = DiagnosticArray()
         msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.status = list(self.status())
         self.pub.publish(msg)
+
+
+def joint_state(data: bytes) -> JointState:
+    """A JointState from CDR bytes (rclpy's deserialisation: any valid message)."""
+    return deserialize_message(data, JointState)
+
+
+class Inbox:
+    """The raw bytes of one JointState subscription, turned into one call.
+
+    The contract's exact layout is decoded in place (``fast``, a codec of
+    :mod:`maglev_msgs_py.cdr`); any other message is deserialised and validated
+    (``slow``), and one that fails is counted and reported, never raised.
+
+    Parameters
+    ----------
+    what : str
+        What the messages are, for the report ("raw message").
+    fast : callable
+        ``fast(data) -> tuple | None``: the arguments of `deliver`, or None if `data` is not the
+        exact layout.
+    slow : callable
+        ``slow(msg) -> tuple``: the same from a JointState; raises ValueError with the reason.
+    deliver : callable
+        Called with the arguments of an accepted message.
+    report : callable
+        ``report(text)`` for a rejected message ("rejected <what>: <reason>").
+
+    Attributes
+    ----------
+    rejected : int
+        Messages rejected so far.
+    last_error : str
+        The report of the last rejected message ("" before the first).
+    """
+
+    def __init__(self, what: str, fast: Callable, slow: Callable, deliver: Callable, report: Callable):
+        self.what, self.fast, self.slow, self.deliver, self.report = what, fast, slow, deliver, report
+        self.rejected = 0
+        self.last_error = ""
+
+    def __call__(self, data: bytes) -> None:
+        args = self.fast(data)
+        if args is None:
+            try:
+                args = self.slow(joint_state(data))
+            except ValueError as exc:
+                self.rejected += 1
+                self.last_error = f"rejected {self.what}: {exc}"
+                self.report(self.last_error)
+                return
+        self.deliver(*args)
