@@ -19,6 +19,8 @@ import numpy as np
 
 #: Corner signs (x, y) of magnets and sensors 1..4, as eq. (4) numbers them.
 CORNER_SIGNS = np.array([[-1.0, 1.0], [-1.0, -1.0], [1.0, 1.0], [1.0, -1.0]])
+#: Gap at which the plate rests on its screws, m (Sec. 4: gaps 0.8-5.5 mm).
+REST_GAP = 5.5e-3
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Building the stages' configuration dataclasses from flat parameter dictionaries.
+"""Building the stages' configuration dataclasses from flat parameter dictionaries (SI units).
 
 The same dictionaries come from a ROS 2 parameters file (`maglev sim`) and
 from a node's declared parameters, so both build identical stages.
@@ -39,7 +39,27 @@ def _coerce(name: str, default: Any, value: Any) -> Any:
 
 
 def config_from_params(cls, params: Mapping[str, Any], prefix: str = ""):
-    """An instance of dataclass `cls` from the keys of `params` that name its fields (after `prefix`)."""
+    """A stage's configuration from a flat parameter dictionary.
+
+    Parameters
+    ----------
+    cls : dataclass type
+        The configuration class (e.g. ``SensorConfig``); its fields' defaults give the types.
+    params : mapping of str to value
+        Parameters by name; keys that name no field are ignored, missing fields keep their default.
+    prefix : str
+        Prefix of the keys that belong to `cls` ("" for none).
+
+    Returns
+    -------
+    cls
+        The instance (integer literals for float fields converted).
+
+    Raises
+    ------
+    ValueError
+        If a value has the wrong type, or `cls` refuses it.
+    """
     kwargs = {}
     for f in fields(cls):
         key = prefix + f.name
@@ -50,4 +70,16 @@ def config_from_params(cls, params: Mapping[str, Any], prefix: str = ""):
 
 
 def is_finite_number(x: Any) -> bool:
+    """Whether `x` is a finite real number.
+
+    Parameters
+    ----------
+    x : object
+        Any value.
+
+    Returns
+    -------
+    bool
+        True for a finite int or float (a bool is not a number here).
+    """
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)

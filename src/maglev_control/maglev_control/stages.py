@@ -5,29 +5,61 @@ parameters of the same file, so they build identical stages.
 """
 from __future__ import annotations
 
+import math
+
+from maglev_msgs_py.contract import NS_PER_S, sample_ns
+
 from .allocation import Allocator, AllocatorConfig
 from .estimation import EstimatorConfig, EstimatorStage
 from .laws import MAX_AGE, ControllerStage, Gains
+from .liftoff import LiftOff
 from .model import ControllerModel
+from .observer import observer_gain
 from .params import config_from_params
 from .sensor import SensorConditioning, SensorConfig
 
-
-NS_PER_S = 1_000_000_000
-
-
-def sample_ns(n: int, fs: float) -> int:
-    """Exact time of sample n at f_s in ns (31250 ns per sample at 32 kHz); stamps of the graph."""
-    return int(round(n * NS_PER_S / fs))
+__all__ = ["NS_PER_S", "sample_ns", "sample_time", "sampling", "estimator_params", "check_estimator",
+           "make_sensor", "make_estimator", "make_controller", "make_allocator"]
 
 
 def sample_time(n: int, fs: float) -> float:
-    """Time of sample n in s, as the graph's stamps carry it (sample_ns * 1e-9)."""
+    """The time of sample n as the graph's stamps carry it.
+
+    Parameters
+    ----------
+    n : int
+        Sample index since sample 0.
+    fs : float
+        Sample rate f_s, Hz.
+
+    Returns
+    -------
+    float
+        ``sample_ns(n, fs) * 1e-9``, s (the stamp rounded to whole ns, as in the graph).
+    """
     return sample_ns(n, fs) * 1e-9
 
 
 def sampling(params: dict) -> tuple[float, int]:
-    """(f_s in Hz, block size M) from the common parameters."""
+    """The sample rate and the block size of a parameter dictionary.
+
+    Parameters
+    ----------
+    params : dict
+        A node's parameters; ``fs`` (Hz, default 32000) and ``block_size`` (default 32).
+
+    Returns
+    -------
+    fs : float
+        Sample rate f_s, Hz.
+    M : int
+        Samples per block; the control period is M / f_s.
+
+    Raises
+    ------
+    ValueError
+        If fs is not positive or M is below 1.
+    """
     fs = float(params.get("fs", 32000.0))
     M = int(params.get("block_size", 32))
     if not fs > 0 or M < 1:
@@ -35,21 +67,111 @@ def sampling(params: dict) -> tuple[float, int]:
     return fs, M
 
 
+def estimator_params(params: dict) -> dict:
+    """The estimator's parameters as its stage takes them.
+
+    Parameters
+    ----------
+    params : dict
+        The estimator node's parameters: ``theta_auto`` (default true) selects the toolbox
+        default theta, else ``theta`` is used; ``observer_poles`` is a list, 1/s.
+
+    Returns
+    -------
+    dict
+        A copy with ``theta`` NaN when theta_auto (EstimatorConfig's "toolbox default") and
+        ``observer_poles`` a tuple.
+    """
+    q = dict(params)
+    q["theta"] = math.nan if q.get("theta_auto", True) else float(q.get("theta", math.nan))
+    if "observer_poles" in q:
+        q["observer_poles"] = tuple(q["observer_poles"])
+    return q
+
+
+def check_estimator(params: dict) -> None:
+    """Check that an estimator can be built from `params`, building nothing that lasts.
+
+    Parameters
+    ----------
+    params : dict
+        The estimator node's parameters (see :func:`estimator_params`).
+
+    Raises
+    ------
+    ValueError
+        With the reason: a differentiator that cannot be designed (Appendix A) or observer
+        poles that are not three stable eigenvalues of (10).
+    """
+    fs, _ = sampling(params)
+    config = config_from_params(EstimatorConfig, estimator_params(params))
+    config.differentiator(fs)
+    observer_gain(config.observer_poles)
+
+
 def make_sensor(params: dict) -> SensorConditioning:
+    """The sensor conditioning stage: checks, the notch (Sec. 4.2), the plane maps (3), (4).
+
+    Parameters
+    ----------
+    params : dict
+        The sensor node's parameters (``fs``, Hz; the fields of SensorConfig).
+
+    Returns
+    -------
+    SensorConditioning
+    """
     fs, _ = sampling(params)
     return SensorConditioning(config_from_params(SensorConfig, params), fs=fs)
 
 
 def make_estimator(params: dict) -> EstimatorStage:
+    """The estimation stage: the algebraic differentiators of Sec. 3.3 and the observer (10).
+
+    Parameters
+    ----------
+    params : dict
+        The estimator node's parameters (``fs``, Hz; see :func:`estimator_params`).
+
+    Returns
+    -------
+    EstimatorStage
+    """
     fs, _ = sampling(params)
-    return EstimatorStage(config_from_params(EstimatorConfig, params), fs=fs)
+    return EstimatorStage(config_from_params(EstimatorConfig, estimator_params(params)), fs=fs)
 
 
 def make_controller(params: dict) -> ControllerStage:
-    return ControllerStage(config_from_params(Gains, params), law=params.get("law", "mbc"),
-                           reference_delay=bool(params.get("reference_delay", False)),
-                           fallback=params.get("fallback", "mbc"), max_age=float(params.get("max_age", MAX_AGE)))
+    """The controller-selection stage, its reference the default lift-off.
+
+    Parameters
+    ----------
+    params : dict
+        The controller node's parameters: ``law``, ``fallback``, ``max_age`` (s),
+        ``reference_delay``, the gains of (7)-(21) and ``hover_gap`` (m), ``liftoff_time`` (s)
+        of the lift-off (:class:`~maglev_control.liftoff.LiftOff`).
+
+    Returns
+    -------
+    ControllerStage
+    """
+    stage = ControllerStage(config_from_params(Gains, params), law=params.get("law", "mbc"),
+                            reference_delay=bool(params.get("reference_delay", False)),
+                            fallback=params.get("fallback", "mbc"), max_age=float(params.get("max_age", MAX_AGE)))
+    stage.set_reference(LiftOff.from_params(params).reference())
+    return stage
 
 
 def make_allocator(params: dict) -> Allocator:
+    """The allocation stage: (11), (12), (18) and the limits of the test bed.
+
+    Parameters
+    ----------
+    params : dict
+        The allocator node's parameters (``h_min``, ``h_max`` in m, ``i_max`` in A, ``a``).
+
+    Returns
+    -------
+    Allocator
+    """
     return Allocator(ControllerModel(), config_from_params(AllocatorConfig, params))

@@ -12,9 +12,10 @@ from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
 from ..allocation import INPUT_KINDS, AllocatorConfig
+from ..messages import currents_values
 from ..params import config_from_params
 from ..stages import make_allocator, sampling
-from .common import StreamCheck, sampling_params
+from .common import StreamCheck, inbox, sampling_params
 
 _D = AllocatorConfig()
 PARAMS = sampling_params() + [
@@ -33,16 +34,15 @@ class AllocatorNode(Node):
         self.stage = make_allocator(self.params)
         self.check = StreamCheck(self.fs, self.M)
         self.saturated_steps = np.zeros(4, dtype=int)
-        self.steps = self.rejected = 0
+        self.steps = 0
         self.last_error = ""
         # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
-        self.in_codecs = {k: cdr.JointStateCodec(convert.flat_names(contract.command_spec(k)),
-                                                 sum(contract.command_spec(k).values())) for k in INPUT_KINDS}
-        self.out_codec = cdr.JointStateCodec(convert.flat_names(contract.CURRENTS_SPEC),
-                                             sum(contract.CURRENTS_SPEC.values()))
+        self.in_codecs = {k: cdr.JointStateCodec.for_spec(contract.command_spec(k)) for k in INPUT_KINDS}
+        self.out_codec = cdr.JointStateCodec.for_spec(contract.CURRENTS_SPEC)
         self._kind = INPUT_KINDS[0]  # the kind of the last command: tried first
+        self.inbox = inbox(self, "command", self._fast, self._slow, self._command)
         self.pub = self.create_publisher(JointState, contract.CURRENTS, qos.DATA)
-        self.create_subscription(JointState, contract.COMMAND, self._on_command_bytes, qos.DATA, raw=True)
+        self.create_subscription(JointState, contract.COMMAND, self.inbox, qos.DATA, raw=True)
         self.diag = Diagnostics(self, self._status)
 
     @staticmethod
@@ -55,49 +55,41 @@ class AllocatorNode(Node):
         self.stage = make_allocator(p)
         self.get_logger().info("allocation limits: " + ", ".join(f"{k}={p[k]}" for k in sorted(changed)))
 
-    def _on_command_bytes(self, data: bytes):
-        fast = self.in_codecs[self._kind].decode(data)
+    def _fast(self, data: bytes):
+        fast = self.in_codecs[self._kind].decode(data)  # the controller's exact layout, or None
         if fast is None:
             for kind, codec in self.in_codecs.items():
                 fast = codec.decode(data)
                 if fast is not None:
                     self._kind = kind
                     break
-            else:  # not the controller's exact layout: the general, validating path
-                self._on_command(cdr.joint_state(data))
-                return
-        stamp, x = fast[0], fast[1]
-        self._command(stamp, self._kind, x[0:3].copy(), x[3:7].copy())  # contract.command_spec order
+            else:
+                return None
+        x = fast[1]
+        return fast[0], self._kind, x[0:3].copy(), x[3:7].copy()  # contract.command_spec order
 
-    def _on_command(self, msg: JointState):
+    @staticmethod
+    def _slow(msg: JointState):
         kind = msg.name[0][:-1] if msg.name else ""
-        try:
-            if kind not in INPUT_KINDS:
-                raise ValueError(f"unknown input kind {kind!r}")
-            v = convert.msg_to_values(msg, contract.command_spec(kind))
-        except ValueError as exc:
-            self.rejected += 1
-            self.last_error = f"rejected command: {exc}"
-            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
-            return
-        self._command(convert.stamp_ns(msg), kind, v[kind], v["h"])
+        if kind not in INPUT_KINDS:
+            raise ValueError(f"unknown input kind {kind!r}")
+        v = convert.msg_to_values(msg, contract.command_spec(kind))
+        return convert.stamp_ns(msg), kind, v[kind], v["h"]
 
     def _command(self, stamp: int, kind: str, values: np.ndarray, h: np.ndarray) -> None:
         if not self.check.accept(stamp):
             self.check.resend(stamp, self.pub)
             return
         alloc = self.stage.step(kind, values, h)
-        # contract.CURRENTS_SPEC order: i, saturated, applied_v, applied_F, applied_u, applied_i
-        self.check.publish(stamp, self.pub, self.out_codec.encode(stamp, np.concatenate(
-            [alloc.currents, alloc.saturated.astype(float), alloc.applied.reshape(-1)])))
+        self.check.publish(stamp, self.pub, self.out_codec.encode(stamp, currents_values(alloc)))
         self.steps += 1
         self.saturated_steps += alloc.saturated
 
     def _status(self):
-        values = {"steps": self.steps, "rejected_messages": self.rejected,
+        values = {"steps": self.steps, "rejected_messages": self.inbox.rejected,
                   **{f"saturated_steps_i{j + 1}": int(n) for j, n in enumerate(self.saturated_steps)},
                   "i_max": self.params["i_max"], "a": list(self.params["a"])}
-        level = "warn" if self.rejected else "ok"
+        level = "warn" if self.inbox.rejected else "ok"
         msg = self.last_error or ("saturating" if self.saturated_steps.any() else "allocating")
         return [convert.diagnostic_status("maglev/allocator", level, msg, values)]
 

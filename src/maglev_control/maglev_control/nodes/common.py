@@ -1,9 +1,9 @@
-"""Parameters and stream bookkeeping shared by the four control-side nodes."""
+"""Parameters, inputs and stream bookkeeping shared by the four control-side nodes."""
 from __future__ import annotations
 
+from maglev_msgs_py.contract import NS_PER_S
+from maglev_msgs_py.node_tools import Inbox
 from maglev_msgs_py.parameters import Param
-
-from ..stages import NS_PER_S
 
 
 def sampling_params() -> list[Param]:
@@ -11,6 +11,15 @@ def sampling_params() -> list[Param]:
     return [Param("fs", 32000.0, "Sample rate f_s of the gap sensors, Hz.", (1000.0, 200000.0), read_only=True),
             Param("block_size", 32, "M: samples per message; the control period is M / f_s.", (1, 4096),
                   read_only=True)]
+
+
+def inbox(node, what: str, fast, slow, deliver) -> Inbox:
+    """An Inbox (node_tools) whose rejected messages are logged (at most once a second) and kept as
+    ``node.last_error`` for the diagnostics."""
+    def report(text: str) -> None:
+        node.last_error = text
+        node.get_logger().error(text, throttle_duration_sec=1.0)
+    return Inbox(what, fast, slow, deliver, report)
 
 
 class StreamCheck:

@@ -2,7 +2,9 @@
 
 `law` switches live: rclpy runs parameter and subscription callbacks one at a
 time, so a switch lands between two control steps, atomically. Gains are
-live-tunable; an integer literal for a double gain is accepted.
+live-tunable; an integer literal for a double gain is accepted. The reference
+is the default lift-off (maglev_control.liftoff) until one arrives, and a new
+lift-off from where the plate lies after the current driver re-arms.
 """
 from __future__ import annotations
 
@@ -19,17 +21,20 @@ from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
 from ..allocation import INPUT_KINDS
-from ..estimation import Estimates
 from ..laws import LAWS, MAX_AGE, Gains
+from ..liftoff import REST_GAP, DriverWatch, LiftOff
+from ..messages import command_values, estimates_from_values, law_code
 from ..params import config_from_params
 from ..stages import make_controller, sampling
 from ..trajectory import Trajectory
-from .common import StreamCheck, sampling_params
+from .common import StreamCheck, inbox, sampling_params
 
 _G = Gains()
+_L = LiftOff()
 PARAMS = sampling_params() + [
     Param("law", "mbc", "Active control law: mbc (7), mfc_v (14), mfc_F (17), mfc_u (19), mfc_i (21).", choices=LAWS),
-    Param("fallback", "mbc", "Law that takes over in the same step when the active law's output is not finite.", choices=LAWS),
+    Param("fallback", "mbc", "Law that takes over in the same step when the active law's output is not finite.",
+          choices=LAWS),
     Param("max_age", MAX_AGE, "Estimates older than this when they arrive (node clock: sim time in lockstep, wall "
           "time in real time) are stale: that step commands the landing (no current), as for invalid "
           "estimates; s, 0: no check.", (0.0, 10.0)),
@@ -40,11 +45,12 @@ PARAMS = sampling_params() + [
     Param("gamma_u", _G.gamma_u, "Input gain of (19), m^3/(A^2 s^2).", (1.0e-8, 1.0e-2)),
     Param("gamma_i0", _G.gamma_i0, "Input gain of (20) at y = 1 mm, m/(A s^2).", (0.1, 1.0e4)),
     Param("reference_delay", False, "Delay the reference by the differentiator delay (Fig. 11)."),
-    Param("hover_gap", 2.0e-3, "Hover gap of the default lift-off reference, m.", (0.8e-3, 5.5e-3)),
-    Param("liftoff_time", 2.0, "Duration of the default lift-off from 5.5 mm, s.", (0.1, 60.0)),
+    Param("hover_gap", _L.hover_gap, "Hover gap of the default lift-off reference (and of the lift-off after a "
+          "re-arm), m.", (0.8e-3, REST_GAP)),
+    Param("liftoff_time", _L.duration, "Duration of the default lift-off from the rest gap (and after a re-arm), s.",
+          (0.1, 60.0)),
 ]
 GAINS = ("kp", "kd", "gamma_v", "gamma_F", "gamma_u", "gamma_i0")
-REST_GAP = 5.5e-3  #: where the plate rests on its screws, m
 
 
 class ControllerNode(Node):
@@ -53,39 +59,31 @@ class ControllerNode(Node):
         self.params = declare(self, PARAMS, validate=self._validate, apply=self._apply)
         self.fs, self.M = sampling(self.params)
         self.stage = make_controller(self.params)
-        self.stage.set_reference(self._liftoff())
+        self.liftoff = LiftOff.from_params(self.params)
+        self.driver = DriverWatch()
         self.check = StreamCheck(self.fs, self.M)
-        self.t_last = 0.0
-        self.fallbacks = self.rejected = 0
-        self.last_reason = ""
+        self.t_last, self.y_last = 0.0, None  # the last control instant (s) and its measurement (m)
+        self.fallbacks = 0
+        self.last_error = ""
         self.shown_law = None
         # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
         self.in_codec = cdr.ValuesCodec(contract.ESTIMATES_SPEC)
-        self.out_codecs = {k: cdr.JointStateCodec(convert.flat_names(contract.command_spec(k)),
-                                                  sum(contract.command_spec(k).values())) for k in INPUT_KINDS}
+        self.out_codecs = {k: cdr.JointStateCodec.for_spec(contract.command_spec(k)) for k in INPUT_KINDS}
+        self.inbox = inbox(self, "estimates", self.in_codec.decode, self._slow, self._estimates)
         self.pub = self.create_publisher(JointState, contract.COMMAND, qos.DATA)
         self.law_pub = self.create_publisher(String, contract.ACTIVE_LAW, qos.LATCHED)
-        self.create_subscription(JointState, contract.ESTIMATES, self._on_estimates_bytes, qos.DATA, raw=True)
+        self.create_subscription(JointState, contract.ESTIMATES, self.inbox, qos.DATA, raw=True)
         self.create_subscription(JointTrajectory, contract.REFERENCE, self._on_reference, qos.REFERENCE)
         self.create_subscription(String, contract.DRIVER, self._on_driver, qos.LATCHED)
-        self.driver_state = "armed"
-        self.y_last = np.full(3, REST_GAP)
         self.diag = Diagnostics(self, self._status)
         self._show_law(self.stage.law)
 
-    def _liftoff(self, y0=(REST_GAP,) * 3, t0: float = 0.0) -> Trajectory:
-        """The default reference: from gaps y0 (m) at t0 (s) to hover_gap in liftoff_time."""
-        p = self.params
-        return Trajectory.from_segments(list(y0), [[(t0, t0 + p["liftoff_time"], p["hover_gap"])]] * 3)
-
     def _on_driver(self, msg: String):
-        """The plate's current driver re-armed after a trip: lift off again from where the plate lies."""
-        state = msg.data.split(":")[0]
-        if state == "armed" and self.driver_state != "armed":
-            self.stage.set_reference(self._liftoff(self.y_last, self.t_last))
-            self.get_logger().info(f"current driver re-armed: lift-off from {np.round(self.y_last * 1e3, 3)} mm "
-                                   f"at t={self.t_last:.3f} s to {self.params['hover_gap'] * 1e3:g} mm")
-        self.driver_state = state
+        if self.driver.rearmed(msg.data):
+            self.stage.set_reference(self.liftoff.reference(self.y_last, self.t_last))
+            y0 = np.full(3, REST_GAP) if self.y_last is None else self.y_last
+            self.get_logger().info(f"current driver re-armed: lift-off from {np.round(y0 * 1e3, 3)} mm "
+                                   f"at t={self.t_last:.3f} s to {self.liftoff.hover_gap * 1e3:g} mm")
 
     @staticmethod
     def _validate(p: dict):
@@ -109,7 +107,8 @@ class ControllerNode(Node):
         if "max_age" in changed:
             self.stage.max_age = float(p["max_age"])
         if changed & {"hover_gap", "liftoff_time"}:
-            self.get_logger().info("default lift-off reference changed (applies until a reference arrives)")
+            self.liftoff = LiftOff.from_params(p)
+            self.get_logger().info("lift-off changed: it applies at the next re-arm (the reference in use stays)")
 
     def _show_law(self, text: str):
         if text != self.shown_law:
@@ -124,68 +123,45 @@ class ControllerNode(Node):
                 t0 = self.t_last
             self.stage.set_reference(Trajectory(t + t0, pos, vel, acc))
         except ValueError as exc:
-            self.rejected += 1
-            self.last_reason = f"rejected reference: {exc}"
-            self.get_logger().error(self.last_reason)
+            self.inbox.rejected += 1
+            self.last_error = f"rejected reference: {exc}"
+            self.get_logger().error(self.last_error)
             return
         self.get_logger().info(f"new reference: {len(t)} waypoints from t={t0 + t[0]:.3f} s to {t0 + t[-1]:.3f} s")
 
-    def _on_estimates_bytes(self, data: bytes):
-        fast = self.in_codec.decode(data)  # the layout of contract.ESTIMATES_SPEC, or None
-        if fast is None:  # not the estimator's exact layout: the general, validating path
-            self._on_estimates(cdr.joint_state(data))
-            return
-        self._from_values(*fast)
+    @staticmethod
+    def _slow(msg: JointState):
+        return convert.stamp_ns(msg), convert.msg_to_values(msg, contract.ESTIMATES_SPEC)
 
-    def _on_estimates(self, msg: JointState):
-        try:
-            v = convert.msg_to_values(msg, contract.ESTIMATES_SPEC)
-        except ValueError as exc:
-            self.rejected += 1
-            self.last_reason = f"rejected estimates: {exc}"
-            return
-        self._from_values(convert.stamp_ns(msg), v)
-
-    def _from_values(self, stamp: int, v: dict) -> None:
-        self._estimates(stamp, v["y"], v["h"], v["mfc_y"], v["mfc_yd"], v["mfc_ydd"],
-                        np.stack([v["g_s_v"], v["g_s_F"], v["g_s_u"], v["g_s_i"]]), v["mbc_y"], v["mbc_yd"],
-                        v["mbc_eta"], v["delay"], v["valid"])
-
-    def _estimates(self, stamp, y, h, mfc_y, mfc_yd, mfc_ydd, g_s, mbc_y, mbc_yd, mbc_eta, delay, valid):
+    def _estimates(self, stamp: int, v: dict) -> None:
         if not self.check.accept(stamp):
             self.check.resend(stamp, self.pub)
             return
         t = stamp * 1e-9
-        self.t_last = t
-        self.y_last = y
-        ok = bool(valid > 0.5)
-        est = Estimates(t=t, y=y, mfc_y=mfc_y, mfc_yd=mfc_yd, mfc_ydd=mfc_ydd, g_s=g_s, mbc_y=mbc_y,
-                        mbc_yd=mbc_yd, mbc_eta=mbc_eta, delay=float(delay), valid=ok,
-                        reason="" if ok else "estimator reported invalid estimates")
-        cmd = self.stage.step(est, self.get_clock().now().nanoseconds * 1e-9)
-        law = float(LAWS.index(cmd.law) if cmd.law in LAWS else -1)
+        self.t_last, self.y_last = t, v["y"]
+        cmd = self.stage.step(estimates_from_values(t, v), self.get_clock().now().nanoseconds * 1e-9)
         codec = self.out_codecs.get(cmd.kind)
-        out = (cmd.values, h, cmd.y_r, cmd.y_hat, cmd.e_hat, cmd.f_hat, (law, float(cmd.fallback)))
         try:  # contract.command_spec order
-            data = codec.encode(stamp, np.concatenate(out))
+            data = codec.encode(stamp, command_values(cmd, v["h"]))
         except (AttributeError, ValueError):  # an unexpected kind or size: the general path names what it got
-            data = convert.values_to_msg(stamp, {cmd.kind: cmd.values, "h": h, "y_r": cmd.y_r, "y_hat": cmd.y_hat,
-                                                 "e_hat": cmd.e_hat, "f_hat": cmd.f_hat, "law": law,
-                                                 "fallback": float(cmd.fallback)})
+            data = convert.values_to_msg(stamp, {cmd.kind: cmd.values, "h": v["h"], "y_r": cmd.y_r,
+                                                 "y_hat": cmd.y_hat, "e_hat": cmd.e_hat, "f_hat": cmd.f_hat,
+                                                 "law": law_code(cmd.law), "fallback": float(cmd.fallback)})
         self.check.publish(stamp, self.pub, data)
         if cmd.fallback:
             self.fallbacks += 1
-            self.last_reason = cmd.reason
-            self.get_logger().warn(f"{cmd.law} took over from {self.stage.law}: {cmd.reason}", throttle_duration_sec=1.0)
+            self.last_error = cmd.reason
+            self.get_logger().warn(f"{cmd.law} took over from {self.stage.law}: {cmd.reason}",
+                                   throttle_duration_sec=1.0)
         self._show_law(self.stage.law if not cmd.fallback else f"{cmd.law} (fallback from {self.stage.law})")
 
     def _status(self):
         values = {"law": self.stage.law, "fallback_law": self.params["fallback"], "fallback_steps": self.fallbacks,
-                  "rejected_messages": self.rejected, "t": round(self.t_last, 6),
+                  "rejected_messages": self.inbox.rejected, "t": round(self.t_last, 6),
                   **{k: self.params[k] for k in GAINS}}
-        level = "warn" if self.fallbacks or self.rejected else "ok"
+        level = "warn" if self.fallbacks or self.inbox.rejected else "ok"
         return [convert.diagnostic_status("maglev/controller", level,
-                                          self.last_reason or f"law {self.stage.law} active", values)]
+                                          self.last_error or f"law {self.stage.law} active", values)]
 
 
 main = node_main(ControllerNode)

@@ -11,16 +11,17 @@ from maglev_msgs_py.node_tools import Diagnostics, node_main
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
-from ..params import config_from_params
-from ..sensor import SensorConditioning, SensorConfig, plane_maps
 from ..model import PlateModel
+from ..params import config_from_params
+from ..sensor import SensorConfig, plane_maps
 from ..stages import make_sensor, sampling
-from .common import StreamCheck, sampling_params
+from .common import StreamCheck, inbox, sampling_params
 
 _D = SensorConfig()
 PARAMS = sampling_params() + [
     Param("notch_enabled", _D.notch_enabled, "Notch filter at the plate's bending mode on the raw readings."),
-    Param("notch_frequency", _D.notch_frequency, "Notch centre frequency, rad/s (plate mode, Remark 9).", (10.0, 20000.0)),
+    Param("notch_frequency", _D.notch_frequency, "Notch centre frequency, rad/s (plate mode, Remark 9).",
+          (10.0, 20000.0)),
     Param("notch_q", _D.notch_q, "Notch quality factor Q (bandwidth = frequency / Q).", (0.1, 100.0)),
     Param("sensors", list(_D.sensors), "The three sensors used for y and h (Remark 2), e.g. [1, 2, 3]."),
     Param("y_min", _D.y_min, "Smallest plausible raw reading, m; below it a sample is invalid.", (-0.01, 0.01)),
@@ -41,15 +42,15 @@ class SensorNode(Node):
         self.stage = make_sensor(self.params)
         self.check = StreamCheck(self.fs, self.M)
         self.invalid_total = np.zeros(4, dtype=int)
-        self.rejected = 0
         self.last_error = ""
         self.last_raw = None
         # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
         self.raw_codec = cdr.JointStateCodec(contract.RAW_NAMES, self.M * len(contract.RAW_NAMES))
         self.out_codec = cdr.JointStateCodec(contract.CONDITIONED_NAMES, self.M * len(contract.CONDITIONED_NAMES),
                                              len(contract.RAW_NAMES), 1)
+        self.inbox = inbox(self, "raw message", self._fast, self._slow, self._process)
         self.pub = self.create_publisher(JointState, contract.CONDITIONED, qos.DATA)
-        self.sub = self.create_subscription(JointState, contract.RAW, self._on_raw_bytes, qos.DATA, raw=True)
+        self.sub = self.create_subscription(JointState, contract.RAW, self.inbox, qos.DATA, raw=True)
         self.diag = Diagnostics(self, self._status)
 
     @staticmethod
@@ -68,23 +69,12 @@ class SensorNode(Node):
         self.stage = stage
         self.get_logger().info(f"sensor conditioning rebuilt ({', '.join(sorted(changed))})")
 
-    def _on_raw_bytes(self, data: bytes):
-        fast = self.raw_codec.decode(data)
-        if fast is None:  # not the plate's exact layout: the general, validating path
-            self._on_raw(cdr.joint_state(data))
-            return
-        stamp, pos = fast[0], fast[1]
-        self._process(stamp, pos.reshape(self.M, len(contract.RAW_NAMES)))
+    def _fast(self, data: bytes):
+        got = self.raw_codec.decode(data)  # the plate's exact layout, or None
+        return None if got is None else (got[0], got[1].reshape(self.M, len(contract.RAW_NAMES)))
 
-    def _on_raw(self, msg: JointState):
-        try:
-            stamp, raw = convert.msg_to_block(msg, contract.RAW_NAMES, self.M)
-        except ValueError as exc:
-            self.rejected += 1
-            self.last_error = f"rejected raw message: {exc}"
-            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
-            return
-        self._process(stamp, raw)
+    def _slow(self, msg: JointState):
+        return convert.msg_to_block(msg, contract.RAW_NAMES, self.M)
 
     def _process(self, stamp: int, raw: np.ndarray):
         if not self.check.accept(stamp):
@@ -104,11 +94,11 @@ class SensorNode(Node):
     def _status(self):
         level = "ok"
         msg = "conditioning"
-        if self.invalid_total.any() or self.rejected or self.check.lost or self.check.repeated:
+        if self.invalid_total.any() or self.inbox.rejected or self.check.lost or self.check.repeated:
             level, msg = "warn", self.last_error or self.check.last_problem or "invalid samples"
         if self.stage.note:
             level, msg = "warn", self.stage.note
-        values = {**self.check.values(), "rejected_messages": self.rejected,
+        values = {**self.check.values(), "rejected_messages": self.inbox.rejected,
                   **{f"invalid_samples_s{j + 1}": int(n) for j, n in enumerate(self.invalid_total)},
                   "sensors": list(self.stage.sensors), "notch": self.params["notch_enabled"]}
         return [convert.diagnostic_status("maglev/sensor", level, msg, values)]
