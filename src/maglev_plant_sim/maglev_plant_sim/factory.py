@@ -7,7 +7,13 @@ from .plate import Plate
 from .truth import TruthParameters
 
 
+def truth_parameters(params: dict) -> TruthParameters:
+    """The truth of the ``truth.<name>`` keys of `params` (defaults for the others); ValueError names a bad one."""
+    return TruthParameters.from_dict({k[len("truth."):]: v for k, v in params.items() if k.startswith("truth.")})
+
+
 def make_plate(params: dict) -> Plate:
+    """The plate stage of `params`: fs (Hz), seed, substeps and the truth.* parameters."""
     fs, _ = sampling(params)
-    truth = TruthParameters.from_dict({k[len("truth."):]: v for k, v in params.items() if k.startswith("truth.")})
-    return Plate(truth, fs=fs, seed=int(params.get("seed", 0)), substeps=int(params.get("substeps", 1)))
+    return Plate(truth_parameters(params), fs=fs, seed=int(params.get("seed", 0)),
+                 substeps=int(params.get("substeps", 1)))

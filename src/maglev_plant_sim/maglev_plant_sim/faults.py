@@ -20,7 +20,7 @@ theta(t, tau) = 1 for t >= tau, and optionally switched off again at ``t_end``
     i_j = 0 (coil open); ``value`` is ignored. Dominates every other current
     fault on the same magnet.
 
-Bad-data faults (NaN, Inf, frozen, out of range) exercise the sensor node's checks (issue 6).
+Bad-data faults (NaN, Inf, frozen, out of range) exercise the sensor node's checks.
 
 Current faults act on the actual coil current (after the current-loop lag);
 the result is limited to [i_min, i_max] (0..8 A). Several current faults on one
@@ -31,7 +31,11 @@ Timing: a fault is active at time t iff t_start <= t < t_end, evaluated with a
 tolerance of :data:`T_EPS` (1 ns) so that a fault with t_start = n * ts takes
 effect exactly at sample n however t_start was computed. The plate evaluates
 the schedule at the sample instants t_n = n ts and holds the result over
-[t_n, t_n + ts), so a fault takes effect at the first sample with t_n >= t_start.
+[t_n, t_n + ts), so a fault takes effect at the first sample with t_n >= t_start
+(:meth:`Fault.first_sample`).
+
+Scheduling from settings (what plate_sim's ``inject_<kind>`` service does with its
+parameters ``faults.<kind>.{channel,value,at,delay,duration}``): :func:`from_settings`.
 """
 from __future__ import annotations
 
@@ -50,6 +54,37 @@ CURRENT_KINDS = ("current_additive", "current_multiplicative", "magnet_loss")
 SENSOR_KINDS = ("sensor_step", "sensor_nan", "sensor_inf", "sensor_frozen", "sensor_value")
 #: Time tolerance of the activation test, s.
 T_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class KindSpec:
+    """What a fault kind acts on and the unit and range of its value."""
+
+    default: float  #: default value (the paper's fault where there is one)
+    unit: str  #: unit of the value: "A", "m" or "-"
+    range: tuple  #: (low, high) allowed values
+    target: str  #: "magnet" or "sensor": what the channel numbers
+    doc: str  #: what the value means
+
+
+#: Per fault kind: default value, unit, range, target and meaning of the value.
+KIND_SPEC = {
+    "current_additive": KindSpec(0.4, "A", (-8.0, 8.0), "magnet",
+                                 "Current offset K_i added to the actual coil current, A (paper: 0.4 A)."),
+    "current_multiplicative": KindSpec(0.4, "-", (-1.0, 10.0), "magnet",
+                                       "Relative current gain error K-bar_i, - (i -> (1 + value) i; paper: 0.4)."),
+    "sensor_step": KindSpec(0.2e-3, "m", (-0.01, 0.01), "sensor",
+                            "Step K_y added to the raw reading, m (paper: 0.2e-3 m)."),
+    "magnet_loss": KindSpec(0.0, "-", (-1e9, 1e9), "magnet", "Ignored (the coil is open, its current is 0)."),
+    "sensor_nan": KindSpec(0.0, "-", (-1e9, 1e9), "sensor", "Ignored (the reading is NaN)."),
+    "sensor_inf": KindSpec(0.0, "-", (-1e9, 1e9), "sensor", "Ignored (the reading is +Inf)."),
+    "sensor_frozen": KindSpec(0.0, "-", (-1e9, 1e9), "sensor",
+                              "Ignored (the reading holds its value at the fault's first sample)."),
+    "sensor_value": KindSpec(20e-3, "m", (-1.0, 1.0), "sensor",
+                             "The reading while the fault is active, m (default 20 mm: out of range)."),
+}
+#: Kinds whose value is ignored.
+NO_VALUE = ("magnet_loss", "sensor_nan", "sensor_inf", "sensor_frozen")
 
 
 def _check_kind(kind) -> str:
@@ -111,6 +146,38 @@ class Fault:
         if self.t_end is not None:
             on = on & (t < self.t_end - T_EPS)
         return on if on.ndim else bool(on)
+
+    def first_sample(self, fs: float) -> int:
+        """The first sample n (at f_s in Hz) the fault acts on: the first n with n/fs >= t_start - T_EPS,
+        the rule of :meth:`mask` at the sample instants."""
+        n = max(0, math.ceil((self.t_start - T_EPS) * fs))
+        while n / fs < self.t_start - T_EPS:
+            n += 1
+        while n > 0 and (n - 1) / fs >= self.t_start - T_EPS:
+            n -= 1
+        return n
+
+
+def from_settings(kind: str, channel, value, at: float, delay: float, duration: float, now: float) -> Fault:
+    """The fault that ``inject_<kind>`` schedules from its settings; ValueError names a bad combination.
+
+    at >= 0: it starts at sim time `at` (s, not before `now`, the next sample's time); at < 0: it
+    starts `delay` s after `now`. duration > 0: it ends `duration` s later (exclusive); 0: until cleared.
+    """
+    pre = f"faults.{kind}."
+    if at >= 0.0 and delay > 0.0:
+        raise ValueError(f"{pre}at = {at} and {pre}delay = {delay} are both set; use one "
+                         "(at >= 0: absolute sim time; at < 0: now + delay)")
+    t_start = at if at >= 0.0 else now + delay
+    if at >= 0.0 and t_start < now - T_EPS:
+        raise ValueError(f"{pre}at = {at} s is in the past (next sample at t={format_time(now)} s)")
+    t_end = t_start + duration if duration > 0.0 else None
+    return Fault(kind=kind, channel=channel, value=value, t_start=t_start, t_end=t_end)
+
+
+def format_time(t: float) -> str:
+    """A sim time in s as the plate's messages print it: to the us, or to the ns where it needs them."""
+    return f"{t:.6f}" if abs(t * 1e6 - round(t * 1e6)) < 1e-6 else f"{t:.9f}"
 
 
 class FaultSchedule:
@@ -191,6 +258,23 @@ class FaultSchedule:
         """Faults active at time t (scalar), in the order added."""
         t = float(t)
         return [f for f in self._faults.values() if f.mask(t)]
+
+    def listing(self, t: float | None, fs: float) -> list[dict]:
+        """Active and scheduled faults at the newest sample's time t (s; None: before the first sample).
+
+        Faults that no later sample can see (ended by t) are removed. One dict per fault: id, kind,
+        channel, value, unit, t_start, t_end, first_sample (at f_s in Hz), state "active" | "scheduled".
+        """
+        out = []
+        for fid, f in self.items():
+            if t is not None and f.t_end is not None and t >= f.t_end - T_EPS:
+                self.remove(fid)
+                continue
+            active = t is not None and f.mask(t)
+            out.append({"id": fid, "kind": f.kind, "channel": f.channel, "value": f.value,
+                        "unit": KIND_SPEC[f.kind].unit, "t_start": f.t_start, "t_end": f.t_end,
+                        "first_sample": f.first_sample(fs), "state": "active" if active else "scheduled"})
+        return out
 
     def current_affine(self, t):
         """Affine current map at time(s) t: i_faulty = clip(a * i + b).

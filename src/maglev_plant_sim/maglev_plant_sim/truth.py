@@ -19,9 +19,9 @@ exactly.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
-from maglev_control.model import MagnetModel, PlateModel
+from maglev_control.model import REST_GAP, MagnetModel, PlateModel
 
 _PM = PlateModel()
 _MM = MagnetModel()
@@ -48,114 +48,150 @@ _SENSOR_BEND = (_PM.ldx ** 2 - _X2) / (_PM.lfx ** 2 - _X2)
 _TUPLE4 = ("d0", "d1", "d_err", "bend_shape_f", "bend_shape_d")
 
 
+def _p(default, doc: str):
+    """A truth parameter: its default and its one-line description with units (:meth:`TruthParameters.doc`)."""
+    return field(default=default, metadata={"doc": doc})
+
+
 @dataclass(frozen=True)
 class TruthParameters:
     """Every parameter of the simulated plant, SI units, with its reason."""
 
     # --- rigid plate: nominal Table 2 and relative model error ----------------
     #: 4.69 kg: plate mass of Table 2 (nominal, what the model uses).
-    m: float = _PM.m
+    m: float = _p(_PM.m,
+                 "Nominal plate mass (Table 2), kg.")
     #: +0.02 (-): true mass 2 % above Table 2 (bolts, yokes, cables weighed
     #: with the plate but not in the identified value), gives a real eta.
-    m_err: float = 0.02
+    m_err: float = _p(0.02,
+                     "Relative error of the true mass against m, - (true = m (1 + m_err)).")
     #: 5.13e-2 kg m^2: Table 2 moment of inertia about x_b (nominal).
-    Jx: float = _PM.Jx
+    Jx: float = _p(_PM.Jx,
+                  "Nominal moment of inertia about x_b, kg m^2.")
     #: +0.03 (-): J_x 3 % above Table 2 (inertias are estimated from CAD, the
     #: iron packs at the corners make them uncertain), part of eta.
-    Jx_err: float = 0.03
+    Jx_err: float = _p(0.03,
+                      "Relative error of the true J_x, -.")
     #: 8.19e-2 kg m^2: Table 2 moment of inertia about y_b (nominal).
-    Jy: float = _PM.Jy
+    Jy: float = _p(_PM.Jy,
+                  "Nominal moment of inertia about y_b, kg m^2.")
     #: -0.03 (-): J_y 3 % below Table 2, opposite sign to J_x so that the two
     #: tilt channels see different errors.
-    Jy_err: float = -0.03
+    Jy_err: float = _p(-0.03,
+                      "Relative error of the true J_y, -.")
     #: 0.135 m: sensor offset along x, Table 2 (geometry is measured exactly).
-    ldx: float = _PM.ldx
+    ldx: float = _p(_PM.ldx,
+                   "Sensor offset along x, m.")
     #: 0.144 m: sensor offset along y, Table 2.
-    ldy: float = _PM.ldy
+    ldy: float = _p(_PM.ldy,
+                   "Sensor offset along y, m.")
     #: 0.1825 m: magnet (force) offset along x, Table 2.
-    lfx: float = _PM.lfx
+    lfx: float = _p(_PM.lfx,
+                   "Magnet (force) offset along x, m.")
     #: 0.117 m: magnet (force) offset along y, Table 2.
-    lfy: float = _PM.lfy
+    lfy: float = _p(_PM.lfy,
+                   "Magnet (force) offset along y, m.")
     #: 9.81 m/s^2: gravitational acceleration, Table 2.
-    g: float = _PM.g
+    g: float = _p(_PM.g,
+                 "Gravitational acceleration, m/s^2.")
 
     # --- electromagnets: force law (2) with d_true = d_model * (1 + e_j) ------
     #: (0.025, 0.030, 0.020, 0.028) A/sqrt(N): offsets of the identified affine
     #: d_j(h) = d0_j + d1_j h of model.py (Fig. 3), the nominal force law.
-    d0: tuple = _MM.d0
+    d0: tuple = _p(_MM.d0,
+                  "Offsets d0_1..d0_4 of the force law d_j(h) = d0_j + d1_j h, A/sqrt(N).")
     #: (252, 247, 255, 246) A/(sqrt(N) m): slopes of the identified d_j(h).
-    d1: tuple = _MM.d1
+    d1: tuple = _p(_MM.d1,
+                  "Slopes d1_1..d1_4 of the force law d_j(h), A/(sqrt(N) m).")
     #: (+0.03, -0.02, +0.02, -0.01) (-): relative error e_j of d_j per magnet
     #: (identification error, Remark 1); F ~ 1/d^2 so the true forces are
     #: -5.7 %, +4.1 %, -3.9 %, +2.0 % off; spread between magnets with a
     #: non-zero saddle component so that rigid-body commands leak into the
     #: twist mode.
-    d_err: tuple = (0.03, -0.02, 0.02, -0.01)
+    d_err: tuple = _p((0.03, -0.02, 0.02, -0.01),
+                     "Relative errors e_1..e_4 of d_j per magnet, - (true d = d (1 + e)).")
     #: 2000 N: mild iron saturation, F = F0 / (1 + F0/f_sat) with F0 = i^2/d^2
     #: (flux ~ sqrt(F0)). 0.6 % force loss at hover (11.7 N), ~10 % at 8 A and
     #: 2 mm (F0 = 230 N), ~50 % only at tiny gaps. 0 disables it.
-    f_sat: float = 2000.0
+    f_sat: float = _p(2000.0,
+                     "Iron saturation force, N (F = F0 / (1 + F0/f_sat); 0 disables it).")
 
     # --- current driver -------------------------------------------------------
     #: 0.2 ms: first-order current-loop time constant (industrial current
     #: controller of the GIN-SAC3x3, a fraction of a millisecond; Sec. 2 says
     #: field dynamics are fast thanks to lamination and current control).
-    tau_i: float = 0.2e-3
+    tau_i: float = _p(0.2e-3,
+                     "Time constant of the first-order current loop, s.")
     #: 0 A: lower current limit (unipolar drivers, Sec. 4: 0 - 8 A).
-    i_min: float = 0.0
+    i_min: float = _p(0.0,
+                     "Lower coil current limit, A.")
     #: 8 A: upper current limit (Sec. 4: currents limited to 0 - 8 A).
-    i_max: float = 8.0
+    i_max: float = _p(8.0,
+                     "Upper coil current limit, A.")
 
     # --- plate bending (twist) mode --------------------------------------------
     #: True: include the lightly damped plate vibration of Remark 9.
-    bend_enabled: bool = True
+    bend_enabled: bool = _p(True,
+                           "Include the lightly damped plate bending (twist) mode.")
     #: 954 rad/s: structural (zero-current) frequency of the mode. At hover at
     #: 2 mm the magnets' negative stiffness (~4.5e4 N/m on the mode) lowers it
     #: to the 942 rad/s of Remark 9 / Sec. 4.2 seen by the controllers.
-    bend_omega: float = 954.0
+    bend_omega: float = _p(954.0,
+                          "Structural frequency of the bending mode, rad/s.")
     #: 0.015 (-): damping ratio of an aluminium plate mode (structural damping
     #: is ~1-2 %), lightly damped so it rings for ~10 periods.
-    bend_zeta: float = 0.015
+    bend_zeta: float = _p(0.015,
+                         "Damping ratio of the bending mode, -.")
     #: 2.0 kg: modal mass of the shape (unit twist at the magnet corners):
     #: twist part m <x^2><y^2>/(l_fx l_fy)^2 = 1.96 kg with <x^2> = J_y/m,
     #: <y^2> = J_x/m of Table 2, plus BEND_MIX^2 * 0.97 m = 0.05 kg of the
     #: bending admixture (uniform plate). Modal stiffness 2.0*954^2 = 1.8e6 N/m:
     #: ~0.6 um deflection per N at one magnet, ringing of a few um for force
     #: steps of a few N.
-    bend_mass: float = 2.0
+    bend_mass: float = _p(2.0,
+                         "Modal mass of the bending mode, kg.")
     #: (-1.1, 0.9, 0.9, -1.1) (-): mode shape at the magnet corners: twist
     #: sign(x y) plus BEND_MIX (-0.1) of the bending shape (1 at the magnets).
     #: Generalised force of the mode is -sum_j U_j * bend_shape_f[j].
-    bend_shape_f: tuple = tuple(round(s + BEND_MIX, 4) for s in SADDLE)
+    bend_shape_f: tuple = _p(tuple(round(s + BEND_MIX, 4) for s in SADDLE),
+                            "Mode shape at the magnet corners 1..4, -.")
     #: (-0.9153, 0.9057, 0.9057, -0.9153) (-): mode shape at the sensor corners:
     #: the bilinear twist at (+-l_dx, +-l_dy) (0.9105) plus BEND_MIX * 0.048
     #: of the bending shape; the sensors see an almost pure saddle.
-    bend_shape_d: tuple = tuple(round(s * _SENSOR_TWIST + BEND_MIX * _SENSOR_BEND, 4)
-                                for s in SADDLE)
+    bend_shape_d: tuple = _p(tuple(round(s * _SENSOR_TWIST + BEND_MIX * _SENSOR_BEND, 4)
+                                for s in SADDLE),
+                            "Mode shape at the sensor corners 1..4, -.")
 
     # --- gap sensors ------------------------------------------------------------
     #: 1e-6 m: white Gaussian noise of the inductive sensors (um level).
-    noise_std: float = 1.0e-6
+    noise_std: float = _p(1.0e-6,
+                         "Standard deviation of the white sensor noise, m.")
     #: 0.5e-6 m: quantisation step of the sensor reading (ADC resolution).
-    quant: float = 0.5e-6
+    quant: float = _p(0.5e-6,
+                     "Quantisation step of the sensor readings, m (0: none).")
 
     # --- mechanical stops -------------------------------------------------------
     #: 5.5e-3 m: the plate rests on four screws that keep the magnet gaps
     #: h_j <= 5.5 mm (Sec. 4: gaps limited to 0.8 - 5.5 mm, rest at ~5.5 mm).
     #: The screws sit under the magnet corners (x_j, y_j).
-    h_rest: float = 5.5e-3
+    h_rest: float = _p(REST_GAP,
+                      "Gap at which the plate rests on the screws, m.")
     #: 2e7 N/m: screw contact stiffness per corner (stiff: 0.6 um sag under the
     #: plate weight; contact frequency ~6.4e3 rad/s, still resolved by RK4 at
     #: 32 kHz).
-    k_stop: float = 2.0e7
+    k_stop: float = _p(2.0e7,
+                      "Screw contact stiffness per corner, N/m.")
     #: 2000 N s/m: screw contact damping per corner (damping ratio ~0.3 of the
     #: contact modes, the plate comes to rest after a bounce).
-    c_stop: float = 2000.0
+    c_stop: float = _p(2000.0,
+                      "Screw contact damping per corner, N s/m.")
     #: 5e7 N/m: stiffness of the contact with the magnet faces (h_j < 0); the
     #: magnetic force is evaluated at max(h, 0) so it stays finite.
-    k_face: float = 5.0e7
+    k_face: float = _p(5.0e7,
+                      "Magnet-face contact stiffness (h < 0), N/m.")
     #: 3000 N s/m: damping of the magnet-face contact.
-    c_face: float = 3000.0
+    c_face: float = _p(3000.0,
+                      "Magnet-face contact damping, N s/m.")
 
     # ------------------------------------------------------------------------
     def __post_init__(self):
@@ -228,6 +264,12 @@ class TruthParameters:
     def d1_true(self) -> tuple:
         """True slopes d1_j (1 + e_j), A/(sqrt(N) m)."""
         return tuple(d * (1.0 + e) for d, e in zip(self.d1, self.d_err))
+
+    # --- documentation ---------------------------------------------------------
+    @classmethod
+    def doc(cls, name: str) -> str:
+        """The one-line description of parameter `name`, with its unit (plate_sim's truth.<name>)."""
+        return next(f.metadata["doc"] for f in fields(cls) if f.name == name)
 
     # --- construction / serialisation -------------------------------------------
     @classmethod

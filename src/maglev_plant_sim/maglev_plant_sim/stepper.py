@@ -1,0 +1,361 @@
+"""How the simulated plate steps in a graph: the start, the lockstep and real-time protocols, the landing.
+
+The plate (:class:`~maglev_plant_sim.plate.Plate`) computes block k, ``plate.step_block(currents, M)``,
+with the currents that answered block k-1 (zeros before the first answer), as
+``maglev_bringup.offline.simulation.ClosedLoop`` calls it. A :class:`Stepper` decides when to step and
+with which currents; it uses no ROS (the plate_sim node gives it the messages and the clock, and
+publishes what it steps through :class:`Output`).
+
+States (:class:`State`)::
+
+    IDLE --start--> CONNECTING --graph complete--> SETTLING --SETTLE_S--> RUNNING
+    RUNNING --stop_at reached--> FINISHED --stop_at moved on--> RUNNING
+    RUNNING --MAX_TIMEOUTS lockstep timeouts--> DISARMED --rearm--> RUNNING
+
+lockstep
+    The plate is the only clock. After block k it waits for the currents stamped with block k's
+    stamp and steps block k+1 when they arrive. Currents with other stamps are reported and
+    ignored. Without an answer for ``lockstep_timeout`` wall seconds the block is published again;
+    after MAX_TIMEOUTS in a row the current driver trips, the plate steps on by itself while the
+    currents ramp to zero and it falls onto its screws (LAND_S), and waits for ``rearm``.
+real time
+    ``tick`` (a wall timer of period M/f_s) steps one block with the latest currents (the last are
+    held when the answer is late). Stamps are wall time: start_wall_ns + sample_ns(n, f_s). A tick
+    at which the previous block has not been answered is a deadline miss.
+"""
+from __future__ import annotations
+
+import enum
+import time
+from typing import Callable, Protocol
+
+import numpy as np
+
+from maglev_msgs_py.contract import NS_PER_S, REARM, sample_ns
+
+from .driver import ARMED, CurrentDriver
+from .faults import format_time
+from .plate import Plate
+
+__all__ = ["State", "Output", "Stepper", "SETTLE_S", "MAX_TIMEOUTS", "LAND_S", "format_stamp"]
+
+#: Wall seconds between "graph connected" and block 0 (discovery of the matching endpoints).
+SETTLE_S = 0.5
+#: Lockstep timeouts in a row after which the driver trips and the plate lands.
+MAX_TIMEOUTS = 10
+#: Sim seconds the plate keeps stepping after a lockstep trip once the ramp is done (it falls and settles).
+LAND_S = 0.3
+
+
+class State(enum.StrEnum):
+    """Where the stepping is (the ``state`` the plate_sim diagnostics show)."""
+
+    IDLE = "idle"  #: waiting for the start service (autostart false)
+    CONNECTING = "connecting"  #: waiting until every data-path topic has a publisher and a subscriber
+    SETTLING = "settling"  #: the graph is complete; block 0 follows after SETTLE_S
+    RUNNING = "running"  #: stepping
+    FINISHED = "finished"  #: stop_at reached; a later stop_at resumes
+    DISARMED = "disarmed"  #: lockstep peer lost: the plate has landed; rearm steps on
+
+
+class Output(Protocol):
+    """What a Stepper needs from its node."""
+
+    def publish(self, stamp: int, raw: np.ndarray) -> None:
+        """Publish the block `raw` (M, 4) of raw readings stamped `stamp` (ns)."""
+
+    def republish(self) -> None:
+        """Publish the last block again (a lockstep timeout)."""
+
+    def report(self, level: str, message: str, publish: bool = False, log: bool = False) -> None:
+        """Show a "warn" or "error" event on /diagnostics (and the log)."""
+
+    def info(self, message: str) -> None:
+        """Log a line."""
+
+    def error(self, message: str) -> None:
+        """Log an error."""
+
+    def status_changed(self) -> None:
+        """Publish the diagnostics now."""
+
+    def driver_changed(self) -> None:
+        """Publish the current driver's state now."""
+
+    def ticks(self, on: bool) -> None:
+        """Real time: start (or reset) the tick timer of period M/f_s, or stop it."""
+
+
+def format_stamp(ns: int) -> str:
+    """A stamp (ns) as the plate's messages print it, in s."""
+    return format_time(ns * 1e-9)
+
+
+class Stepper:
+    """The stepping protocol of one plate (see the module docstring).
+
+    Parameters
+    ----------
+    plate : Plate
+        The plate stage.
+    driver : CurrentDriver
+        The current driver between the commands and the coils.
+    fs : float
+        Sample rate f_s, Hz.
+    M : int
+        Samples per block.
+    lockstep : bool
+        The lockstep protocol (else real time).
+    out : Output
+        The node's side: publishing, reports, timers.
+    monotonic, wall_ns : callable
+        Clocks: wall seconds (timeouts, rates) and wall time in ns (real-time stamps).
+    """
+
+    def __init__(self, plate: Plate, driver: CurrentDriver, fs: float, M: int, lockstep: bool, out: Output,
+                 monotonic: Callable[[], float] = time.monotonic, wall_ns: Callable[[], int] = time.time_ns):
+        self.plate, self.driver, self.fs, self.M, self.lockstep, self.out = plate, driver, fs, M, lockstep, out
+        self.monotonic, self.wall_ns = monotonic, wall_ns
+        self.state = State.IDLE
+        self.stop_at = 0.0  #: stop once the newest sample reaches this sim time, s; 0: never
+        self.lockstep_timeout = 2.0  #: wall s to wait for the answer to a block (lockstep)
+        self.cmd = np.zeros(4)  #: currents for the next step_block (ClosedLoop starts with zeros), A
+        self.steps = 0  #: blocks stepped
+        self.last_stamp: int | None = None  #: stamp of the newest published block, ns
+        self.last_sim_ns: int | None = None  #: its sim time, ns (= last_stamp in lockstep)
+        self.pending: int | None = None  #: lockstep: the stamp awaiting its answer
+        self.sent_at = 0.0  #: lockstep: wall time block `pending` was (re)published
+        self.timeouts = self.timeouts_in_row = 0
+        self.late = self.future = 0  #: commands ignored: repeated or late; from the future
+        self.misses = 0  #: real time: deadline misses
+        self.answered = True  #: real time: the last block was answered before this tick
+        self.last_applied: int | None = None  #: real time: stamp of the last applied command
+        self.start_wall_ns = 0
+        self.t_run0: float | None = None  #: wall time of block 0
+        self.tick_late_max = self.lag = self.lag_max = 0.0  #: real time: timer lateness, stamp lag, s
+        self._tick_prev: float | None = None
+        self._settle_until = 0.0
+        self.missing = ""  #: what the graph still lacks while connecting
+        self.stop_line = ""  #: why the plate stopped (disarmed)
+
+    # ------------------------------------------------------------------ start
+    def start(self, missing: list[str]) -> tuple[bool, str]:
+        """The start request (service or autostart): (accepted, message). `missing`: what the graph lacks."""
+        if self.state == State.IDLE:
+            self.state = State.CONNECTING
+            return True, ("starting: waiting for the graph (" + "; ".join(missing) + ")" if missing
+                          else f"starting: graph connected, first block in about {SETTLE_S} s")
+        if self.state in (State.CONNECTING, State.SETTLING):
+            return True, "already starting (waiting for the graph)"
+        if self.state == State.RUNNING:
+            return False, f"already running (t={format_stamp(self.last_sim_ns or 0)} s)"
+        return False, f"not restartable: {self.state} ({self.stop_line or 'stop_at reached'})"
+
+    def poll_start(self, missing: list[str]) -> bool:
+        """While starting: the graph lacks `missing`; True once stepping has begun."""
+        if self.state == State.CONNECTING:
+            self.missing = "; ".join(missing)
+            if not missing:
+                self.state = State.SETTLING
+                self._settle_until = self.monotonic() + SETTLE_S
+                self.out.info(f"graph connected; first block in {SETTLE_S} s")
+        elif self.state == State.SETTLING and self.monotonic() >= self._settle_until:
+            if missing:  # lost an endpoint while settling: wait again
+                self.state = State.CONNECTING
+                self.missing = "; ".join(missing)
+                return False
+            self.begin()
+            return True
+        return False
+
+    def begin(self, resume: bool = False) -> None:
+        """Step from now on (`resume`: after stop_at moved on)."""
+        self.state = State.RUNNING
+        if not resume:
+            self.t_run0 = self.monotonic()
+            self.out.info(f"stepping ({'lockstep' if self.lockstep else 'realtime'}) from t=0, M={self.M}, "
+                          f"fs={self.fs:g} Hz")
+        if self.lockstep:
+            if self.pending is None:
+                self.step()
+        else:
+            # stamps are wall time of the newest sample; the block published now ends now
+            n_next = self.plate.n + self.M - 1
+            self.start_wall_ns = self.wall_ns() - sample_ns(n_next, self.fs)
+            self._tick_prev = None
+            self.answered = True
+            self.out.ticks(True)
+            self.tick()
+
+    def set_stop_at(self, stop_at: float) -> None:
+        """A new stop_at (s): stepping resumes if it had finished before it."""
+        self.stop_at = float(stop_at)
+        if self.state == State.FINISHED and not self.stop_reached():
+            self.out.info(f"stop_at = {self.stop_at} s: resuming")
+            self.begin(resume=True)
+
+    # --------------------------------------------------------------- stepping
+    def stop_reached(self) -> bool:
+        """True once the newest sample is at stop_at or later."""
+        return (self.stop_at > 0.0 and self.last_sim_ns is not None
+                and self.last_sim_ns >= int(round(self.stop_at * NS_PER_S)) - 1)
+
+    def step(self) -> None:
+        """Step one block with the driver's output and publish it."""
+        plate = self.plate
+        sim_ns = sample_ns(plate.n + self.M - 1, self.fs)  # the newest sample of the block to compute
+        stamp = sim_ns if self.lockstep else self.start_wall_ns + sim_ns
+        raw = plate.step_block(self.driver.output(plate.t), self.M)
+        self.steps += 1
+        self.last_stamp, self.last_sim_ns = stamp, sim_ns
+        self.out.publish(stamp, raw)
+        if self.lockstep:
+            self.pending = stamp
+            self.sent_at = self.monotonic()
+
+    def _finish(self) -> None:
+        self.state = State.FINISHED
+        self.out.ticks(False)
+        self.out.info(f"stop_at = {self.stop_at} s reached at t={format_stamp(self.last_sim_ns)} s "
+                      f"after {self.steps} steps; stepping stopped")
+        self.out.status_changed()
+
+    # --------------------------------------------------------------- commands
+    def command(self, stamp: int, currents: np.ndarray) -> None:
+        """The currents (4,) in A of the command stamped `stamp` (ns)."""
+        if self.lockstep:
+            self._lockstep_command(stamp, currents)
+        else:
+            self._realtime_command(stamp, currents)
+
+    def _lockstep_command(self, stamp: int, cur: np.ndarray) -> None:
+        if self.state == State.DISARMED:  # answers to the landing blocks, or a peer that came back: not applied
+            self.driver.ignored += 1
+            return
+        pending, last = self.pending, self.last_stamp
+        if pending is not None and stamp == pending:
+            pass  # the answer to the pending block
+        elif (pending is not None and stamp > pending) or (pending is None and (last is None or stamp > last)):
+            self.future += 1
+            wait = f"waiting for t={format_stamp(pending)} s" if pending is not None else (
+                "no block published yet" if last is None else f"newest block t={format_stamp(last)} s")
+            self.out.report("warn", f"command from the future: t={format_stamp(stamp)} s ({wait}); ignored")
+            return
+        else:
+            self.late += 1
+            wait = f"waiting for t={format_stamp(pending)} s" if pending is not None else \
+                f"{self.state}; newest block t={format_stamp(last)} s already answered"
+            self.out.report("warn", f"repeated or late command for t={format_stamp(stamp)} s ({wait}); ignored")
+            return
+        self.pending = None
+        self.timeouts_in_row = 0
+        self.cmd = cur
+        self.driver.command(cur, self.plate.t)
+        if self.state != State.RUNNING:
+            return
+        if self.stop_reached():
+            self._finish()
+            return
+        self.step()
+
+    def _realtime_command(self, stamp: int, cur: np.ndarray) -> None:
+        if self.last_stamp is None or stamp > self.last_stamp:
+            self.future += 1
+            self.out.report("warn", f"command from the future: t={format_stamp(stamp)} s (newest block "
+                            f"t={format_stamp(self.last_stamp or 0)} s); ignored")
+            return
+        if self.last_applied is not None and stamp <= self.last_applied:
+            self.late += 1
+            self.out.report("warn", f"repeated or late command for t={format_stamp(stamp)} s (already applied "
+                            f"t={format_stamp(self.last_applied)} s); ignored")
+            return
+        self.cmd = cur
+        self.driver.command(cur, self.plate.t)
+        self.last_applied = stamp
+        if stamp == self.last_stamp:
+            self.answered = True
+
+    # -------------------------------------------------------------- lockstep
+    def watchdog(self) -> None:
+        """Lockstep, called often: republish a block whose answer is late; land after MAX_TIMEOUTS."""
+        if self.state != State.RUNNING or self.pending is None:
+            return
+        timeout = self.lockstep_timeout
+        if self.monotonic() - self.sent_at < timeout:
+            return
+        self.timeouts += 1
+        self.timeouts_in_row += 1
+        t = format_stamp(self.pending)
+        if self.timeouts_in_row >= MAX_TIMEOUTS:
+            self.land(f"no current command for block t={t} s after {MAX_TIMEOUTS} timeouts of {timeout} s "
+                      "in a row")
+            return
+        self.out.report("error", f"no current command for block t={t} s after {timeout} s; republishing "
+                        f"(timeout {self.timeouts_in_row} of {MAX_TIMEOUTS} in a row)", publish=True, log=True)
+        self.out.republish()
+        self.sent_at = self.monotonic()
+
+    def land(self, why: str) -> None:
+        """Lockstep, dead peer: trip the driver and step on without waiting (sim time) while the currents
+        ramp to zero and the plate falls onto its screws; then wait for :meth:`rearm`."""
+        self.driver.trip(self.plate.t, why)
+        self.pending = None
+        t_end = self.plate.t + self.driver.config.ramp_time + LAND_S
+        while self.plate.t < t_end:
+            self.step()
+        self.pending = None
+        self.state = State.DISARMED
+        self.stop_line = (f"{why}: current driver tripped, plate landed at t={format_stamp(self.last_sim_ns)} s "
+                          f"(gaps {', '.join(f'{g * 1e3:.2f}' for g in self.plate.gaps)} mm); call {REARM} to step on")
+        self.out.error(self.stop_line)
+        self.out.report("error", self.stop_line, publish=True)
+        self.out.driver_changed()
+
+    def rearm(self) -> tuple[bool, str]:
+        """Re-arm the driver (and, after a landing, step on in lockstep): (success, message)."""
+        if self.driver.state == ARMED and self.state != State.DISARMED:
+            return True, "driver already armed"
+        message = self.driver.rearm(self.plate.t)
+        self.stop_line = ""
+        self.out.driver_changed()
+        if self.state == State.DISARMED:  # lockstep: step on, waiting for each command again
+            self.timeouts_in_row = 0
+            self.state = State.RUNNING
+            self.step()
+            message += f"; stepping in lockstep from t={format_stamp(self.last_sim_ns)} s"
+        return True, message
+
+    # -------------------------------------------------------------- real time
+    def tick(self) -> None:
+        """Real time: one tick of the M/f_s timer."""
+        if self.state != State.RUNNING:
+            return
+        now = self.monotonic()
+        period = self.M / self.fs
+        if self._tick_prev is not None:
+            self.tick_late_max = max(self.tick_late_max, now - self._tick_prev - period)
+            if not self.answered and self.driver.state == ARMED:
+                self.misses += 1
+        self._tick_prev = now
+        if self.stop_reached():
+            self._finish()
+            return
+        self.answered = False
+        self.step()
+        self.lag = (self.wall_ns() - self.last_stamp) * 1e-9
+        self.lag_max = max(self.lag_max, self.lag)
+
+    def message(self) -> str:
+        """What the stepping is doing, in one line (the diagnostics' message when all is well)."""
+        t = format_stamp(self.last_sim_ns or 0)
+        if self.state == State.IDLE:
+            return "waiting for the start service (autostart is false)"
+        if self.state == State.CONNECTING:
+            return f"waiting for the graph: {self.missing or 'checking'}"
+        if self.state == State.SETTLING:
+            return "graph connected; starting"
+        if self.state == State.FINISHED:
+            return f"finished: stop_at reached at t={t} s"
+        if not self.lockstep:
+            return f"stepping in real time, t={t} s, {self.misses} deadline misses"
+        return f"stepping in lockstep, t={t} s"
