@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_core.py [--quick | --full] [--no-table3]
 
-1. Simulated seconds per wall second of the in-process closed loop (maglev_bringup.simulation:
+1. Simulated seconds per wall second of the in-process closed loop (maglev_bringup.offline.simulation:
    plate, sensor, estimator, controller, allocator; f_s = 32 kHz) for one law (mfc_v) on the
    lift_off experiment at the configured block size M = 32, and at M = 1 (control at 32 kHz);
    --full: every law at M = 32.
@@ -22,7 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from maglev_bringup.scenarios import load
-from maglev_bringup.simulation import simulate
+from maglev_bringup.offline.simulation import simulate
 from maglev_control.laws import LAWS
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_soak.py [--minutes 10] [--block 32] [--interval 10]
 
-Starts the whole graph (`maglev_bringup.launcher.Graph`, realtime, its own domain: BENCH_DOMAIN_ID or 157),
+Starts the whole graph (`maglev_bringup.graph.launcher.Graph`, realtime, its own domain: BENCH_DOMAIN_ID or 157),
 samples every node's resident memory (VmRSS from /proc) and plate_sim's diagnostics (steps, deadline
 misses) every `interval` seconds, and prints one line per sample, then per node the RSS at the first
 sample after warm-up, at the end and the growth rate (MiB per hour, least squares over the samples after
@@ -41,7 +41,7 @@ def main() -> int:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from maglev_bringup.launcher import Graph
+    from maglev_bringup.graph.launcher import Graph
     from maglev_msgs_py import contract, qos
 
     overrides = {}

@@ -74,7 +74,7 @@ def drive_estimator(block: int, seconds: float) -> None:
 
 def drive_loop(law: str, block: int | None) -> None:
     from maglev_bringup.scenarios import load
-    from maglev_bringup.simulation import simulate
+    from maglev_bringup.offline.simulation import simulate
     simulate(load("lift_off"), law=law, block=block)
 
 
@@ -89,7 +89,7 @@ def profile_node(node: str, seconds: float, out: str) -> None:
         time.sleep(15)  # start-up and discovery; the plate is stepping by then
         kids = subprocess.run(["ps", "--ppid", str(launcher.pid), "-o", "pid=,args="], capture_output=True,
                               text=True).stdout.splitlines()
-        key = "maglev_bringup.container" if container else f"{node}_node"
+        key = "maglev_bringup.graph.container" if container else f"{node}_node"
         pid = next((line.split()[0] for line in kids if key in line), None)
         if pid is None:
             raise SystemExit(f"no {node} node among the launcher's children: {kids}")
@@ -107,7 +107,8 @@ def main() -> None:
     ap.add_argument("--block", type=int, default=None)
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--law", default="mfc_v")
-    ap.add_argument("--node", default="estimator", help="plate (plate_sim), sensor, estimator, controller, allocator, or container (the whole graph "
+    ap.add_argument("--node", default="estimator", help="plate (plate_sim), sensor, estimator, controller, allocator, "
+                    "or container (the whole graph "
                          "in one process)")
     ap.add_argument("--out", default=None, help="raw py-spy output (default: a temporary file)")
     args = ap.parse_args()
@@ -125,7 +126,8 @@ def main() -> None:
     if args.what == "estimator":
         record(out, ["--", *me, "_drive_estimator", "--block", str(args.block or 1), "--seconds", str(args.seconds)])
     elif args.what == "loop":
-        record(out, ["--", *me, "_drive_loop", "--law", args.law] + (["--block", str(args.block)] if args.block else []))
+        record(out, ["--", *me, "_drive_loop", "--law", args.law]
+               + (["--block", str(args.block)] if args.block else []))
     else:
         profile_node(args.node, args.seconds, out)
     summary(out)

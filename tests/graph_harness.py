@@ -202,7 +202,7 @@ class GraphProcess:
         self.env = ros_env(self.domain_id, env)
         self.stop_timeout = stop_timeout
         if nodes is None:
-            from maglev_bringup.launcher import read_graph
+            from maglev_bringup.graph.launcher import read_graph
             nodes = [n.node_name for n in read_graph(self.params).nodes]
         self.nodes = list(nodes)  #: node names expected in /maglev
         self.proc: subprocess.Popen | None = None

@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from maglev_bringup import cli
+from maglev_bringup.cli import sim as sim_command
 from maglev_control.laws import LAWS
 from maglev_msgs_py import contract
 
@@ -143,7 +144,7 @@ def test_an_unknown_law_in_a_parameters_file(tmp_path):
 
 def write_bag(path: Path, messages) -> Path:
     """A rosbag2 MCAP bag of `messages`: [(topic, type name, rosbags message)]."""
-    from maglev_bringup.bag import BagWriter, KNOWN_TOPICS, profile_qos, typestore
+    from maglev_bringup.results.bag import BagWriter, KNOWN_TOPICS, profile_qos, typestore
     store = typestore()
     w = BagWriter(path)
     for i, (topic, msgtype, msg) in enumerate(messages):
@@ -156,7 +157,7 @@ def write_bag(path: Path, messages) -> Path:
 
 def _joint_state(names, positions):
     import numpy as np
-    from maglev_bringup.bag import typestore
+    from maglev_bringup.results.bag import typestore
     s = typestore()
     JointState, Header = s.types["sensor_msgs/msg/JointState"], s.types["std_msgs/msg/Header"]
     Time = s.types["builtin_interfaces/msg/Time"]
@@ -166,12 +167,12 @@ def _joint_state(names, positions):
 
 
 def _string(text):
-    from maglev_bringup.bag import typestore
+    from maglev_bringup.results.bag import typestore
     return typestore().types["std_msgs/msg/String"](data=text)
 
 
 def _diagnostics():
-    from maglev_bringup.bag import typestore
+    from maglev_bringup.results.bag import typestore
     s = typestore()
     Header, Time = s.types["std_msgs/msg/Header"], s.types["builtin_interfaces/msg/Time"]
     Status = s.types["diagnostic_msgs/msg/DiagnosticStatus"]
@@ -196,7 +197,7 @@ def test_a_directory_or_a_file_that_is_not_a_bag(tmp_path):
 
 @pytest.mark.parametrize("content", ["raw", "diagnostics"])
 def test_a_bag_without_the_needed_topics(tmp_path, content):
-    from maglev_bringup.bag import KNOWN_TOPICS
+    from maglev_bringup.results.bag import KNOWN_TOPICS
     if content == "raw":
         msgs = [(contract.RAW, KNOWN_TOPICS[contract.RAW][0], _joint_state(contract.RAW_NAMES, [2e-3] * 4))]
     else:
@@ -212,7 +213,7 @@ def test_a_bag_without_the_needed_topics(tmp_path, content):
     (json.dumps({"experiment": "lift_off", "law": "mbc"}), ["lacks duration, evaluation, fault_time"]),
 ], ids=["not-json", "incomplete"])
 def test_a_bag_with_a_broken_run_description(tmp_path, info, names):
-    from maglev_bringup.bag import KNOWN_TOPICS
+    from maglev_bringup.results.bag import KNOWN_TOPICS
     from maglev_msgs_py import convert
     cmd = convert.flat_names(contract.command_spec("v"))
     cur = convert.flat_names(contract.CURRENTS_SPEC)
@@ -296,13 +297,13 @@ def test_the_shipped_scenarios_pass_their_validation():
 def test_a_bug_keeps_its_traceback_and_maglev_debug_shows_one_for_user_errors(tmp_path, monkeypatch, capsys):
     def bug(args):
         raise RuntimeError("a bug")
-    monkeypatch.setattr(cli, "cmd_sim", bug)
+    monkeypatch.setattr(sim_command, "run", bug)
     with pytest.raises(RuntimeError, match="a bug"):
         cli.main(["sim"])
     monkeypatch.undo()
     path = scenario_file(tmp_path, duration=DROP)
     monkeypatch.setenv("MAGLEV_DEBUG", "1")
-    from maglev_bringup.scenarios import ScenarioError
+    from maglev_bringup.errors import ScenarioError
     with pytest.raises(ScenarioError, match="missing key 'duration'"):
         cli.main(["sim", "--experiment", str(path)])
     monkeypatch.delenv("MAGLEV_DEBUG")

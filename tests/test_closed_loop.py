@@ -11,9 +11,9 @@ import sys
 import numpy as np
 import pytest
 
-from maglev_bringup.metrics import evaluate_log
+from maglev_bringup.results.metrics import evaluate_log
 from maglev_bringup.scenarios import load
-from maglev_bringup.simulation import simulate
+from maglev_bringup.offline.simulation import simulate
 from maglev_control.laws import LAWS
 
 FAST_M = 8

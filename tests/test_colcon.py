@@ -26,7 +26,7 @@ import pytest
 
 from graph_harness import GraphProcess, TestNode, descendants, ros_env, unique_domain_id
 
-from maglev_bringup.launcher import read_graph
+from maglev_bringup.graph.launcher import read_graph
 
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / "src"
@@ -118,7 +118,7 @@ def test_setup_bash_environment_and_ros2_run_lookup(workspace, setup_env):
     # what `ros2 run` and `ros2 launch` resolve through the ament index, and which code Python imports
     probe = ("import os, maglev_control, maglev_bringup\n"
              "from ament_index_python.packages import get_package_prefix, get_package_share_directory\n"
-             "from maglev_bringup.launcher import read_graph, resolve_module\n"
+             "from maglev_bringup.graph.launcher import read_graph, resolve_module\n"
              "for s in read_graph().nodes:\n"
              "    exe = os.path.join(get_package_prefix(s.package), 'lib', s.package, s.executable)\n"
              "    print('exe', os.access(exe, os.X_OK), exe, resolve_module(s.package, s.executable))\n"

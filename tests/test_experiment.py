@@ -36,7 +36,7 @@ def test_fault_experiment_through_the_graph_and_its_bag_equal_the_in_process_run
 def test_analyze_gives_one_clear_line_for_a_missing_bag_or_missing_topics(tmp_path):
     out = maglev("analyze", str(tmp_path / "nope"))
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "nope" in out.stderr
-    from maglev_bringup.bag import BagWriter
+    from maglev_bringup.results.bag import BagWriter
     bag = tmp_path / "empty"
     w = BagWriter(bag)
     w.close()
@@ -48,7 +48,7 @@ def test_a_run_with_lost_control_steps_is_refused_not_measured():
     """The runner counts the steps between the first and the last stamp: a gap means lost messages."""
     import numpy as np
 
-    from maglev_bringup.experiment import lost_steps
+    from maglev_bringup.results.runs import lost_steps
     t = np.arange(1000) * 1e-3  # the stamps of 1000 blocks of M = 32 at 32 kHz
     assert lost_steps(t) == 0
     assert lost_steps(np.delete(t, [10, 500, 501])) == 3

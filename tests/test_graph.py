@@ -13,7 +13,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from maglev_bringup.scenarios import load
-from maglev_bringup.simulation import simulate
+from maglev_bringup.offline.simulation import simulate
 from maglev_msgs_py import contract, convert, qos
 
 pytestmark = pytest.mark.graph

@@ -22,8 +22,9 @@ import yaml
 
 from graph_harness import GraphProcess, TestNode, descendants, ros_env, unique_domain_id
 
-from maglev_bringup import launcher
-from maglev_bringup.config import ConfigError, default_path
+from maglev_bringup.graph import launcher
+from maglev_bringup.config import default_path
+from maglev_bringup.errors import ConfigError
 
 HERE = Path(__file__).resolve().parent
 FIXTURES = HERE / "fixtures"
@@ -88,7 +89,7 @@ def test_help_works_without_ros(tmp_path):
     poison.mkdir(parents=True)
     (poison / "__init__.py").write_text("raise ImportError('rclpy must not be imported by --help')\n")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(poison.parent), os.environ.get("PYTHONPATH", "")]))
-    for argv in (["-m", "maglev_bringup.cli", "launch", "--help"], ["-m", "maglev_bringup.launcher", "--help"]):
+    for argv in (["-m", "maglev_bringup.cli", "launch", "--help"],):
         r = subprocess.run([sys.executable, *argv], env=env, capture_output=True, text=True, timeout=60)
         assert r.returncode == 0, r.stderr
         for text in ("--mode", "lockstep", "realtime", "--params", "--network", "--set", "NODE.PARAM=VALUE",

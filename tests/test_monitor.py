@@ -6,7 +6,7 @@ import pytest
 from graph_harness import GraphProcess, TestNode, ros_env, unique_domain_id
 from sensor_msgs.msg import JointState
 
-from maglev_bringup.monitor import render
+from maglev_bringup.graph.monitor import render
 from maglev_msgs_py import contract, qos
 
 
@@ -105,7 +105,7 @@ def test_monitor_once_on_a_running_graph():
 def test_monitor_once_on_an_empty_domain_fails_with_one_line():
     dom = unique_domain_id()
     out = _monitor(ros_env(dom), "--once", "--timeout", "3", timeout=30)
-    assert out.returncode == 1, out.stdout + out.stderr
+    assert out.returncode == 2, out.stdout + out.stderr  # a `maglev: error:` line: exit status 2
     ours = [ln for ln in out.stderr.splitlines() if ln.startswith("maglev:")]
     assert len(ours) == 1 and f"no maglev graph on ROS_DOMAIN_ID={dom}" in ours[0], out.stderr
     assert "Traceback" not in out.stderr and out.stdout == ""

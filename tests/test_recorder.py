@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 from graph_harness import GraphProcess, TestNode, ros_env, unique_domain_id
 
-from maglev_bringup import bag
+from maglev_bringup.results import bag
 from maglev_msgs_py import contract
 
 NS_PER_S = 1_000_000_000
@@ -33,11 +33,11 @@ FIRST_STAMP = 31 * NS_PER_S // 32000  # block 0: its newest sample, n = M - 1
 
 
 class Recorder:
-    """The recorder as its own process (`python -m maglev_bringup.recorder_node`)."""
+    """The recorder as its own process (`python -m maglev_bringup.graph.recorder`)."""
 
     def __init__(self, domain_id: int, path: Path, *args: str):
         self.path = path
-        argv = [sys.executable, "-m", "maglev_bringup.recorder_node", "--ros-args", "-r",
+        argv = [sys.executable, "-m", "maglev_bringup.graph.recorder", "--ros-args", "-r",
                 f"__ns:={contract.NAMESPACE}", "-p", f"bag:={path}", *args]
         self.proc = subprocess.Popen(argv, env=ros_env(domain_id), stdin=subprocess.DEVNULL,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
@@ -189,7 +189,8 @@ def test_recording_the_lockstep_graph(tmp_path):
     assert listed[contract.CURRENTS]["topic_metadata"]["type"] == "sensor_msgs/msg/JointState"
     assert listed[contract.ACTIVE_LAW]["topic_metadata"]["offered_qos_profiles"][0]["durability"] == "transient_local"
     data_qos = listed[contract.CURRENTS]["topic_metadata"]["offered_qos_profiles"][0]
-    assert (data_qos["reliability"], data_qos["durability"], data_qos["depth"]) == ("reliable", "volatile", contract.QOS_PROFILES["data"][1])
+    assert (data_qos["reliability"], data_qos["durability"], data_qos["depth"]) == \
+        ("reliable", "volatile", contract.QOS_PROFILES["data"][1])
     assert bag.bag_info(bag_a)[contract.CLOCK] == ("rosgraph_msgs/msg/Clock", counts[contract.CLOCK])
 
 

@@ -15,10 +15,14 @@ import re
 import numpy as np
 import pytest
 
-from maglev_bringup import analysis, cli, figures
-from maglev_bringup.report import write_report
+from maglev_bringup import cli
+from maglev_bringup.errors import FigureMissing
+from maglev_bringup.offline import table3
+from maglev_bringup.results import figures
+from maglev_bringup.results import runs as analysis
+from maglev_bringup.results.report import write_report
 from maglev_bringup.scenarios import load
-from maglev_bringup.simulation import simulate
+from maglev_bringup.offline.simulation import simulate
 from maglev_control.laws import LAWS
 from maglev_msgs_py import contract
 
@@ -111,7 +115,8 @@ def test_axes_are_in_mm_um_and_seconds(runs):
     i = np.concatenate([line.get_ydata() for ax in fig.axes for line in ax.lines if line.get_label().startswith("$i")])
     assert 0 <= i.min() and 1.0 < i.max() <= 8.0 + 1e-9  # A
     fig, _ = figures.fig14_disturbance(g)
-    f = np.concatenate([line.get_ydata() for line in fig.axes[0].lines if line.get_label() in figures.LAW_LABELS.values()])
+    f = np.concatenate([line.get_ydata() for line in fig.axes[0].lines
+                        if line.get_label() in figures.LAW_LABELS.values()])
     assert 2 < np.nanmedian(f) < 20  # m/s^2, about g minus what the magnets' model already covers
     labels = [line.get_label() for line in fig.axes[0].lines[:5]]
     assert [label.split(" (not")[0] for label in labels] == [figures.LAW_LABELS[law] for law in LAWS]
@@ -174,7 +179,7 @@ def test_missing_experiments_are_named_and_their_figures_skipped(runs, tmp_path)
     page = write_report([lift_off], tmp_path / "e").read_text()
     assert "No experiment of Table 3 among the runs" in page
     assert page.count("<li>") == len(ALL_FIGURES) - 1  # only the currents figure can be drawn
-    with pytest.raises(figures.Missing, match="'vertical'"):
+    with pytest.raises(FigureMissing, match="'vertical'"):
         figures.fig11_tracking({})
 
 
@@ -183,7 +188,7 @@ def _write_bag(path, run, with_estimates=True):
 
     Messages are serialised by rosbags (the reader's typestore), named as convert.values_to_msg names them.
     """
-    from maglev_bringup import bag
+    from maglev_bringup.results import bag
     from maglev_msgs_py import convert
     store = bag.typestore()
     T, Header = store.types["builtin_interfaces/msg/Time"], store.types["std_msgs/msg/Header"]
@@ -262,7 +267,7 @@ def test_sim_table3_out_writes_the_report_of_its_runs(tmp_path, monkeypatch):
         p = tmp_path / f"sensor_step_{law}.yaml"
         p.write_text(yaml.safe_dump(data))
         paths.append((str(p), law))
-    monkeypatch.setattr(cli, "table3_cells", lambda fs=None, block=None, seed=None, config=None:
+    monkeypatch.setattr(table3, "table3_cells", lambda fs=None, block=None, seed=None, config=None:
                         [(p, law, fs, block, seed, config) for p, law in paths])
     rc, stdout, stderr = _maglev("sim", "table3", "--json", "--out", str(tmp_path / "t"), "--jobs", "2")
     assert rc == 0

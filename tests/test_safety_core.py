@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from maglev_bringup.scenarios import load
-from maglev_bringup.simulation import simulate
+from maglev_bringup.offline.simulation import simulate
 from maglev_control.sensor import SensorConditioning, SensorConfig
 from maglev_plant_sim.driver import ARMED, DISARMED, RAMPING, CurrentDriver, DriverConfig
 from maglev_plant_sim.faults import Fault, FaultSchedule
@@ -129,7 +129,7 @@ def test_the_plate_keeps_hovering_through_a_nan_sensor():
 def test_stale_estimates_give_the_landing_command_in_the_same_step():
     """Estimates older than max_age when the step is taken: no current (like invalid estimates), reason named;
     fresh estimates give the active law again."""
-    from maglev_bringup.simulation import ClosedLoop
+    from maglev_bringup.offline.simulation import ClosedLoop
     loop = ClosedLoop()
     loop.stages.controller.set_reference(load("lift_off").trajectory())
     for _ in range(5):

@@ -26,9 +26,9 @@ setup(
     entry_points={
         "console_scripts": [
             "maglev = maglev_bringup.cli:main",
-            "recorder = maglev_bringup.recorder_node:main",
-            "experiment = maglev_bringup.experiment:main",
-            "maglev_container = maglev_bringup.container:main",
+            "recorder = maglev_bringup.graph.recorder:main",
+            "experiment = maglev_bringup.cli.experiment:ros_main",
+            "maglev_container = maglev_bringup.graph.container:main",
         ],
     },
 )

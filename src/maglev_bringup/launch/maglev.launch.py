@@ -7,7 +7,7 @@ Starts the same nodes as `maglev launch`: the "package/executable" entries of
 the parameters file's /maglev/launcher section (default:
 share/maglev_bringup/config/maglev.yaml), each in namespace /maglev with the
 file as its parameters, use_sim_time true in lockstep mode and `mode` for
-plate_sim (maglev_bringup.launcher decides both, for both launchers).
+plate_sim (maglev_bringup.graph.launcher decides both, for both launchers).
 container:=true (or `container: true` in the file) starts them all in one
 process instead: `maglev_bringup maglev_container`, as `maglev launch --container`.
 """
@@ -19,9 +19,10 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from maglev_bringup.launcher import MODES, node_parameters, read_graph
+from maglev_bringup.graph.launcher import MODES, node_parameters, read_graph
+from maglev_msgs_py.contract import NAMESPACE as _NS
 
-NAMESPACE = "maglev"
+NAMESPACE = _NS.lstrip("/")  # launch_ros takes the namespace without its leading slash
 
 
 def default_params_file() -> str:

@@ -1,1 +1,18 @@
-"""maglev_bringup."""
+"""maglev_bringup: everything a user runs around the core: parameters, experiments, the graph, results, `maglev`.
+
+Layers, from the bottom; a module imports only from its own layer and the layers below it
+(and from maglev_msgs_py, maglev_control and maglev_plant_sim):
+
+=================  ==========================================================================
+``errors``         every error of the package, each a message of one line
+``config``         the one parameters file (``config/maglev.yaml``), read without ROS
+``scenarios``      the experiments of Section 4 as data (``scenarios/*.yaml``), validated
+``results/``       bags, runs, metrics, Table 3, figures and the report; no rclpy
+``offline/``       the in-process simulation and Table 3; no rclpy
+``graph/``         the ROS 2 graph: launcher, container, recorder, experiment runner, monitor
+``cli/``           the `maglev` command, one module per command; imports the others, nothing
+                   imports it
+=================  ==========================================================================
+
+``offline`` and ``graph`` are side by side: neither imports the other.
+"""

@@ -1,4 +1,4 @@
-"""The one default configuration file and how it is read (without ROS).
+"""The one parameters file of the graph and of the in-process simulator, and how it is read (without ROS).
 
 The file is a ROS 2 parameters file (node name -> ros__parameters). Nested
 mappings become dotted parameter names, as rcl's parser does, and the `/**`
@@ -12,15 +12,13 @@ from typing import Any
 
 import yaml
 
-NAMESPACE = "/maglev"
-NODES = ("plate_sim", "sensor", "estimator", "controller", "allocator")
+from maglev_msgs_py.contract import NODES
 
-
-class ConfigError(ValueError):
-    """A configuration file that cannot be used; the message says why in one line."""
+from .errors import ConfigError
 
 
 def default_path() -> Path:
+    """The package's parameters file, maglev_bringup/config/maglev.yaml."""
     return Path(str(resources.files("maglev_bringup") / "config" / "maglev.yaml"))
 
 

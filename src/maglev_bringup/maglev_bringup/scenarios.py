@@ -18,7 +18,8 @@ A scenario file::
 
 Fault kinds and value units: current_additive (A), current_multiplicative
 (factor K of (1 + K) i), sensor_step (m), magnet_loss (value unused); the
-other kinds of maglev_msgs_py.contract.FAULT_KINDS as plate_sim takes them.
+other kinds of maglev_msgs_py.contract.FAULT_KINDS as plate_sim takes them
+(their units and ranges: maglev_plant_sim.faults.KIND_SPEC).
 
 :func:`parse` validates every key, type and range and raises ScenarioError
 with one line naming the file, the key and the problem, e.g.
@@ -35,19 +36,23 @@ import numpy as np
 from maglev_control.laws import LAWS
 from maglev_control.trajectory import Trajectory
 from maglev_msgs_py.contract import FAULT_KINDS, NODES
+from maglev_plant_sim.faults import KIND_SPEC
 
 from .config import read_yaml
+from .errors import ScenarioError
 
 #: The experiments of Section 4 that make up Table 3, in its row order.
 TABLE3_EXPERIMENTS = ("vertical", "tilt", "actuator_additive", "actuator_multiplicative", "sensor_step")
-
-
-class ScenarioError(ValueError):
-    """A scenario that cannot be used; the message names the file and the problem."""
+#: What `maglev experiment suite` runs: Table 3's experiments for every law, then the live switching run
+#: once, with the law it starts with (it switches through all five laws itself).
+SUITE = TABLE3_EXPERIMENTS + ("switching",)
+ONCE = {"switching": "mbc"}
 
 
 @dataclass(frozen=True)
 class FaultSpec:
+    """One fault of a scenario: `kind` on magnet or sensor `channel` from `t` (to `t_end`), value in its unit."""
+
     kind: str
     channel: int
     value: float
@@ -57,6 +62,8 @@ class FaultSpec:
 
 @dataclass(frozen=True)
 class Scenario:
+    """One experiment as data (see the module docstring); times in s, gaps in m."""
+
     name: str
     description: str
     initial: np.ndarray  #: (3,) m
@@ -68,14 +75,27 @@ class Scenario:
     parameters: dict = field(default_factory=dict)  #: {node: {parameter: value}} for this run
 
     def trajectory(self) -> Trajectory:
+        """The reference y_r of channels 1..3 (rest-to-rest quintics from `initial`)."""
         return Trajectory.from_segments(self.initial, [list(s) for s in self.segments])
+
+    @property
+    def fault_time(self) -> float | None:
+        """Start of the first fault, s (None: no fault); the metrics' recovery is measured from it."""
+        return min((f.t for f in self.faults), default=None)
+
+    def describe(self, law: str) -> dict:
+        """What a recorded run needs to be analysed on its own (published latched on contract.EXPERIMENT)."""
+        return {"experiment": self.name, "law": law, "duration": self.duration,
+                "evaluation": list(self.evaluation), "fault_time": self.fault_time}
 
 
 def scenario_dir() -> Path:
+    """The directory of the shipped scenarios, maglev_bringup/scenarios."""
     return Path(str(resources.files("maglev_bringup") / "scenarios"))
 
 
 def available() -> list[str]:
+    """The names of the shipped scenarios, sorted."""
     return sorted(p.stem for p in scenario_dir().glob("*.yaml"))
 
 
@@ -118,9 +138,6 @@ SWITCH_KEYS = ("t", "law")
 FAULT_KEYS = ("kind", "channel", "value", "t", "t_end")
 #: Reference gaps a scenario may ask for, mm (safety limit 0.8 mm; the plate rests on its screws at 5.5 mm).
 GAP_MM = (0.8, 5.5)
-#: Allowed fault values per kind (the range of the plate_sim parameter faults.<kind>.value); others: any finite.
-FAULT_VALUE_RANGE = {"current_additive": (-8.0, 8.0), "current_multiplicative": (-1.0, 10.0),
-                     "sensor_step": (-0.01, 0.01), "sensor_value": (-1.0, 1.0)}
 
 
 def parse(data, source: str = "<scenario>") -> Scenario:
@@ -174,7 +191,7 @@ def parse(data, source: str = "<scenario>") -> Scenario:
         channel = f["channel"]
         if isinstance(channel, bool) or not isinstance(channel, int) or channel not in (1, 2, 3, 4):
             raise ScenarioError(f"{where}: channel must be 1, 2, 3 or 4, got {channel!r}")
-        low, high = FAULT_VALUE_RANGE.get(kind, (None, None))
+        low, high = KIND_SPEC[kind].range  # the range of the plate_sim parameter faults.<kind>.value
         value = _num(f"{where}: value", f.get("value", 0.0), low=low, high=high)
         t = _num(f"{where}: t", f["t"], low=0.0, high=duration, unit=" s")
         t_end = f.get("t_end")

@@ -154,10 +154,3 @@ def clock_bytes(stamp_ns: int) -> bytes:
     """rosgraph_msgs/Clock at `stamp_ns` (sim time) as CDR."""
     stamp_ns = int(stamp_ns)
     return _HEAD + _STAMP.pack(stamp_ns // NS_PER_S, stamp_ns % NS_PER_S)
-
-
-def joint_state(data: bytes):
-    """A JointState from CDR bytes (rclpy's deserialisation: any valid message)."""
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import JointState
-    return deserialize_message(data, JointState)

@@ -10,10 +10,9 @@ console_scripts entry points), each keeps its name, parameters, services and
 topics, and the ROS arguments (namespace, parameter files) apply to every
 node in the process. Messages between the nodes still go through DDS, but
 Fast DDS delivers them inside the process without a transport and one thread
-runs every callback, so a lockstep control step costs no context switches:
-about 3x the step rate of a process per node on this machine (README,
-"Performance"). The price: a node that dies takes the others with it, and the
-nodes share one core.
+runs every callback, so a lockstep control step costs no context switches
+(docs/performance.md has the step rates). The price: a node that dies takes
+the others with it, and the nodes share one core.
 
 --mode adds, per node, what the launcher sets on top of the parameters file
 (use_sim_time, and plate_sim's mode; launcher.node_parameters), for
@@ -27,7 +26,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .launcher import MODES, NAMESPACE, ConfigError, NodeSpec, entry_point, format_value, node_parameters, parse_nodes
+from maglev_msgs_py.contract import NAMESPACE
+from maglev_msgs_py.node_tools import error_exit, run
+
+from ..errors import ConfigError
+from .launcher import MODES, NodeSpec, entry_point, format_value, node_parameters, parse_nodes
 
 
 def node_class(spec: NodeSpec):
@@ -52,7 +55,7 @@ def mode_file(specs, mode: str, directory: Path) -> Path:
 
 
 def main(args=None) -> int:
-    from maglev_msgs_py.node_tools import run
+    """The `maglev_container` executable: parse the node list, then run every node on one executor."""
     argv = list(sys.argv if args is None else args)
     own, ros = argv[1:], []
     if "--ros-args" in own:
@@ -67,8 +70,7 @@ def main(args=None) -> int:
         specs = parse_nodes(opts.nodes, "maglev_container")
         classes = [node_class(s) for s in specs]
     except ConfigError as exc:
-        print(f"maglev: error: {exc}", file=sys.stderr)
-        return 2
+        return error_exit(exc)
     with tempfile.TemporaryDirectory(prefix="maglev-container-") as tmp:
         if opts.mode:
             ros = (ros or ["--ros-args"]) + ["--params-file", str(mode_file(specs, opts.mode, Path(tmp)))]

@@ -3,52 +3,24 @@
 :func:`write_report` writes out_dir/report.md (Markdown, images referenced
 relatively) and out_dir/report.html (the same content; images referenced
 relatively, or embedded as base64 with embed=True so the one file can be
-moved on its own), plus the PNG figures of :mod:`maglev_bringup.figures`.
-The table is the text of ``maglev sim table3`` (cli.format_table3): RMS of
-e_hat in um, the paper's value in parentheses; cells not among the runs show
-nan. Figures whose experiment is not among the runs are listed as missing.
+moved on its own), plus the PNG figures of :mod:`maglev_bringup.results.figures`.
+The table is the text of ``maglev sim table3`` (:func:`.tables.table3_text`):
+RMS of e_hat in um, the paper's value in parentheses; cells not among the runs
+show nan. Figures whose experiment is not among the runs are listed as missing.
 """
 from __future__ import annotations
 
 import base64
 import datetime
 import html
-import math
 from pathlib import Path
 
-from maglev_control.laws import LAWS
-
 from .figures import FigureResult, group_runs, write_figures
-from .metrics import PAPER_TABLE3
-from .scenarios import TABLE3_EXPERIMENTS
-
-_NOT_RUN = {"rms_um": [math.nan] * 3, "stable": True}
-
-
-def table3_text(table: dict) -> str | None:
-    """Table 3 of `table` ({experiment: {law: metrics dict}}) as `maglev sim table3` prints it; None if empty.
-
-    Only Table 3's experiments, in its row order; a law not run shows nan.
-    """
-    from .cli import format_table3
-    rows = {e: {law: table[e].get(law, _NOT_RUN) for law in LAWS} for e in TABLE3_EXPERIMENTS
-            if e in table and e in PAPER_TABLE3}
-    if not rows:
-        return None
-    text = format_table3(rows)
-    if any(law not in table[e] for e in rows for law in LAWS):
-        text += "\nnan = this law was not among the runs"
-    return text
-
-
-def metrics_table(runs: dict) -> dict:
-    """{experiment: {law: metrics dict}} of grouped runs (analysis.metrics_of)."""
-    from .analysis import metrics_of
-    return {e: {law: metrics_of(run).to_dict() for law, run in row.items()} for e, row in runs.items()}
+from .metrics import RunMetrics
+from .tables import metrics_table, table3_text
 
 
 def _summaries(runs: dict, table: dict) -> list[str]:
-    from .metrics import RunMetrics
     out = []
     for e, row in runs.items():
         for law in row:
@@ -116,8 +88,8 @@ def write_report(runs, out_dir, table: dict | None = None, title: str = "maglev 
                  embed: bool = False) -> Path:
     """Write the figures, out_dir/report.md and out_dir/report.html; returns the HTML report's path.
 
-    runs: run dicts (analysis.load_run / run_from_log) as a list, {law: run} or {experiment: {law: run}}.
-    table: {experiment: {law: metrics dict}} (the results of cli.run_table3); default: computed from runs.
+    runs: run dicts (runs.load_run / run_from_log) as a list, {law: run} or {experiment: {law: run}}.
+    table: {experiment: {law: metrics dict}} (offline.table3.run_table3); default: computed from runs.
     embed: put the PNGs into the HTML as base64 (else referenced relatively, next to it).
     """
     out = Path(out_dir)

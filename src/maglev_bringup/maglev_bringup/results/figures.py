@@ -1,6 +1,6 @@
 """The figures of Section 4 (Figs. 11-15) and the currents, as PNG files, from run dicts.
 
-Pure functions on the run dicts of :mod:`maglev_bringup.analysis` (from a bag
+Pure functions on the run dicts of :mod:`maglev_bringup.results.runs` (from a bag
 or from the in-process simulator; SI units inside: s, m, A, m/s^2). Units are
 converted at the axes only: gaps in mm, errors in um, currents in A,
 disturbance estimates in m/s^2, time in s. matplotlib's object API with the
@@ -10,7 +10,8 @@ works headless and in worker processes.
 Runs are grouped as {experiment: {law: run}} (:func:`group_runs` also takes a
 list of runs or {law: run}). Each figure needs certain experiments; a figure
 whose experiment is not among the runs is skipped and reported as missing with
-the reason (:class:`FigureResult`.missing).
+the reason (:class:`FigureResult`.missing; the figure functions raise
+:class:`~maglev_bringup.errors.FigureMissing`).
 
 =========================  ===================================  ==========================================
 file                       experiment (preferred law)           content
@@ -28,12 +29,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from maglev_control.laws import LAWS
+
+from .. import config as configuration
+from ..errors import FigureMissing
+from .runs import differentiator_delay, metrics_of
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 MM, UM = 1e3, 1e6  #: m -> mm, m -> um (at the axes only)
 #: Experiments in the order of Section 4 (the rows of Table 3 after lift_off).
@@ -50,8 +57,10 @@ LAW_STYLE = {"mbc": dict(color="tab:blue", ls="--"), "mfc_v": dict(color="tab:gr
 DPI = 110
 
 
-class Missing(Exception):
-    """A figure that cannot be drawn from the runs; the message says why."""
+def _figure(**kw) -> Figure:
+    """A matplotlib Figure on the Agg canvas (no pyplot, no global backend)."""
+    from matplotlib.figure import Figure  # here, not at import: matplotlib takes seconds to import
+    return Figure(**kw)
 
 
 @dataclass
@@ -95,8 +104,6 @@ def _law_key(law: str):
 @lru_cache(maxsize=1)
 def _defaults() -> tuple[float, float]:
     """(differentiator delay s, current limit A) of the package's configuration."""
-    from . import config as configuration
-    from .analysis import differentiator_delay
     cfg = configuration.load()
     return differentiator_delay(cfg), float(cfg["allocator"].get("i_max", 8.0))
 
@@ -123,7 +130,7 @@ def _fault_time(run: dict) -> float:
 
 def _need(runs: dict, experiment: str) -> dict:
     if experiment not in runs or not runs[experiment]:
-        raise Missing(f"needs a run of '{experiment}' (none among the runs)")
+        raise FigureMissing(f"needs a run of '{experiment}' (none among the runs)")
     return runs[experiment]
 
 
@@ -137,7 +144,6 @@ def _legend_once(ax, **kw) -> None:
 
 def _stable(run: dict) -> bool:
     """The run's metrics call it stable (metrics.evaluate: bounded, finite, never landed)."""
-    from .analysis import metrics_of
     return metrics_of(run).stable
 
 
@@ -209,14 +215,14 @@ def fig11_tracking(runs: dict) -> tuple[Figure, str]:
     law = _pick(row, "mfc_v")
     run = row[law]
     if "y" not in run:
-        raise Missing("the vertical run has no measurement y (record /maglev/estimator/estimates)")
+        raise FigureMissing("the vertical run has no measurement y (record /maglev/estimator/estimates)")
     delta = delay_of(run)
     t0, t1 = run["info"]["evaluation"]
     w = _window(run, t0 - 0.1, t1)
     t = run["t"]
     y_bar = delay_compensated(run, delta)
     y, y_hat, y_r = run["y"], run["y_hat"], run["y_r"]
-    fig = Figure(figsize=(13, 6.5), layout="constrained")
+    fig = _figure(figsize=(13, 6.5), layout="constrained")
     axes = fig.subplots(2, 3, sharex=True)
     for k in range(3):
         a = axes[0, k]
@@ -278,7 +284,7 @@ def fig12_tilt(runs: dict) -> tuple[Figure, str]:
     w = _window(run, t0 - 0.1, t1)
     t = run["t"]
     has_y = "y" in run
-    fig = Figure(figsize=(13, 8), layout="constrained")
+    fig = _figure(figsize=(13, 8), layout="constrained")
     axes = fig.subplots(3, 3, sharex=True)
     for k in range(3):
         a, b, c = axes[:, k]
@@ -321,8 +327,8 @@ def fig13_faults(runs: dict) -> tuple[Figure, str]:
     """Fig. 13: e_hat of every law after each fault experiment among the runs."""
     present = [e for e in FAULT_EXPERIMENTS if runs.get(e)]
     if not present:
-        raise Missing("needs a fault experiment run (actuator_additive, actuator_multiplicative or sensor_step)")
-    fig = Figure(figsize=(13, 3.2 * len(present) + 0.6), layout="constrained")
+        raise FigureMissing("needs a fault experiment run (actuator_additive, actuator_multiplicative or sensor_step)")
+    fig = _figure(figsize=(13, 3.2 * len(present) + 0.6), layout="constrained")
     axes = np.atleast_2d(fig.subplots(len(present), 3, sharex="row", squeeze=False))
     notes, limits, unstable = [], _Limits(), []
     for r, e in enumerate(present):
@@ -364,9 +370,9 @@ def fig14_disturbance(runs: dict) -> tuple[Figure, str]:
     """Fig. 14: f_hat of every law under the additive (else multiplicative) actuator fault."""
     e = "actuator_additive" if runs.get("actuator_additive") else "actuator_multiplicative"
     if not runs.get(e):
-        raise Missing("needs a run of 'actuator_additive' or 'actuator_multiplicative' (none among the runs)")
+        raise FigureMissing("needs a run of 'actuator_additive' or 'actuator_multiplicative' (none among the runs)")
     row = runs[e]
-    fig = Figure(figsize=(13, 3.8), layout="constrained")
+    fig = _figure(figsize=(13, 3.8), layout="constrained")
     axes = fig.subplots(1, 3, sharex=True)
     ends, limits = [], _Limits()
     for law, run in row.items():
@@ -404,7 +410,7 @@ def fig14_disturbance(runs: dict) -> tuple[Figure, str]:
 def fig15_sensor_fault(runs: dict) -> tuple[Figure, str]:
     """Fig. 15: e_hat and f_hat of every law after the sensor fault on y_1."""
     row = _need(runs, "sensor_step")
-    fig = Figure(figsize=(13, 6.5), layout="constrained")
+    fig = _figure(figsize=(13, 6.5), layout="constrained")
     axes = fig.subplots(2, 3, sharex=True)
     peaks, limits = [], _Limits()
     for law, run in row.items():
@@ -446,11 +452,11 @@ def currents_saturation(runs: dict) -> tuple[Figure, str]:
     """Commanded currents i_1..i_4 (A) of every run with its saturated intervals."""
     cells = [(e, law, run) for e, row in runs.items() for law, run in row.items() if "currents" in run]
     if not cells:
-        raise Missing("no run has currents (record /maglev/allocator/currents)")
+        raise FigureMissing("no run has currents (record /maglev/allocator/currents)")
     exps = list(dict.fromkeys(e for e, _, _ in cells))
     laws = sorted(dict.fromkeys(law for _, law, _ in cells), key=_law_key)
     i_max = _defaults()[1]
-    fig = Figure(figsize=(2.9 * len(laws) + 0.8, 2.1 * len(exps) + 0.8), layout="constrained")
+    fig = _figure(figsize=(2.9 * len(laws) + 0.8, 2.1 * len(exps) + 0.8), layout="constrained")
     axes = fig.subplots(len(exps), len(laws), sharex="row", sharey=True, squeeze=False)
     for ax in axes.flat:
         ax.set_visible(False)
@@ -490,7 +496,7 @@ def fig_switching(runs: dict) -> tuple[Figure, str]:
     row = _need(runs, "switching")
     run = row[next(iter(row))]
     t, laws = run["t"], np.asarray(run["law"])
-    fig = Figure(figsize=(9.0, 7.0), layout="constrained")
+    fig = _figure(figsize=(9.0, 7.0), layout="constrained")
     ax_y, ax_e, ax_i = fig.subplots(3, 1, sharex=True)
     for k in range(3):
         ax_y.plot(t, run["y"][:, k] * 1e3, lw=0.7, label=f"$y_{k + 1}$")
@@ -547,7 +553,7 @@ def write_figures(runs, out_dir) -> list[FigureResult]:
     """Write every figure the runs allow to out_dir (created); one FigureResult per figure, in report order.
 
     Each figure function takes grouped runs ({experiment: {law: run}}) and returns
-    (matplotlib Figure, caption) or raises Missing; a skipped figure's old PNG is removed.
+    (matplotlib Figure, caption) or raises FigureMissing; a skipped figure's old PNG is removed.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -557,7 +563,7 @@ def write_figures(runs, out_dir) -> list[FigureResult]:
         path = out / name
         try:
             fig, caption = fn(grouped)
-        except Missing as exc:
+        except FigureMissing as exc:
             if path.exists():  # a stale figure of an earlier report would look current
                 path.unlink()
             results.append(FigureResult(name, title, missing=str(exc)))

@@ -1,7 +1,4 @@
-"""`maglev launch`: start the maglev graph without the `launch` package.
-
-    maglev launch [--mode lockstep|realtime] [--params FILE] [--network] [--container]
-                  [--set NODE.PARAM=VALUE ...] [--exit-on-failure] [--respawn [S]]
+"""The maglev graph as child processes, without the `launch` package (what `maglev launch` starts).
 
 The graph is described by the `/maglev/launcher` section of the parameters
 file (the package's maglev.yaml by default)::
@@ -20,8 +17,8 @@ in a colcon install alike). Each node runs as its own process::
 
 or, with --container (or `container: true` in the section), all of them in one::
 
-    sys.executable -m maglev_bringup.container PKG/EXE ... --ros-args -r __ns:=/maglev --params-file FILE \
-        --params-file NODE1.yaml --params-file NODE2.yaml ...
+    sys.executable -m maglev_bringup.graph.container PKG/EXE ... --ros-args -r __ns:=/maglev \
+        --params-file FILE --params-file NODE1.yaml --params-file NODE2.yaml ...
 
 NODE.yaml is generated (in a temporary directory removed at stop) with the
 node's own section `/maglev/<node>` holding use_sim_time (true in lockstep),
@@ -37,11 +34,12 @@ Python API (tests, experiment runner)::
         ...
     # leaving the block stops every node (SIGINT, SIGKILL after stop_timeout)
 
-Nothing here imports rclpy: `maglev launch --help` works without ROS.
+Nothing here imports rclpy: `maglev launch --help` works without ROS, and
+both launchers (this and maglev.launch.py) take the node list and the
+per-node settings (:func:`node_parameters`) from here.
 """
 from __future__ import annotations
 
-import argparse
 import atexit
 import os
 import re
@@ -60,32 +58,21 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import yaml
 
-from .config import NAMESPACE, ConfigError, default_path, read_yaml
+from maglev_msgs_py.contract import NAMESPACE
+
+from ..config import default_path, read_yaml
+from ..errors import ConfigError
 
 MODES = ("lockstep", "realtime")
 #: the node that receives `-p mode:=<mode>` (it owns /clock in lockstep mode)
 MODE_NODE = "plate_sim"
 DISCOVERY_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 DEFAULT_STOP_TIMEOUT = 10.0
-#: the label of the one process of a graph started with container=True
+#: the label of the one process of a graph started with container=True, and its module
 CONTAINER_LABEL = "container"
+CONTAINER_MODULE = "maglev_bringup.graph.container"
 #: exit statuses of a node that count as a clean stop after SIGINT/SIGTERM
 _CLEAN_CODES = (0, -signal.SIGINT, -signal.SIGTERM, 128 + signal.SIGINT, 128 + signal.SIGTERM)
-
-EPILOG = f"""\
-environment:
-  ROS_DOMAIN_ID                   honoured as set (printed at start); default 0
-  {DISCOVERY_ENV}   LOCALHOST unless you set it; --network sets SUBNET
-
-The nodes and the default mode come from the parameters file's /maglev/launcher
-section (nodes: ["package/executable", ...] in start order). Every output line
-of a node is prefixed with [node]. SIGINT/SIGTERM is forwarded to every node;
-nodes still running after {DEFAULT_STOP_TIMEOUT / 2:.0f} s get SIGTERM, after {DEFAULT_STOP_TIMEOUT:.0f} s SIGKILL
-(a second Ctrl-C kills at once). A node that dies on its own
-is reported with its exit code; the others keep running unless --exit-on-failure.
-Exit status: 0 after a clean stop, 1 if a node failed or had to be killed,
-2 for a configuration error."""
-
 
 # ---------------------------------------------------------------- description
 
@@ -112,7 +99,7 @@ class GraphSpec:
     mode: str
     nodes: list[NodeSpec]
     params_file: Path
-    container: bool = False  #: every node in one process (maglev_bringup.container)
+    container: bool = False  #: every node in one process (maglev_bringup.graph.container)
 
 
 def _normalise(dist_name: str) -> str:
@@ -268,7 +255,7 @@ class Graph:
       exit_on_failure  stop the whole graph when a node dies on its own
       respawn     seconds after which a node that died on its own is started again (None: never),
                   as ros2 launch's respawn=True / respawn_delay
-      container   True: every node in one process (maglev_bringup.container; labels and pids then
+      container   True: every node in one process (maglev_bringup.graph.container; labels and pids then
                   name the one process "container"); False: a process per node; None: the file's
                   /maglev/launcher container (default false)
     start(); stop(sig=SIGINT, timeout) -> {label: exit code}; alive(); wait_ready(node, timeout);
@@ -316,7 +303,7 @@ class Graph:
         self.container = spec.container if container is None else bool(container)
         modules = {s.label: s.module or resolve_module(s.package, s.executable) for s in specs}
         self._dir = Path(tempfile.mkdtemp(prefix="maglev-launch-"))
-        atexit.register(self._cleanup)
+        atexit.register(self.cleanup)
         node_files = {}
         for s in specs:
             node_files[s.label] = node_file = self._dir / f"{s.label}.yaml"
@@ -329,7 +316,7 @@ class Graph:
             files = [a for label in labels for a in ("--params-file", str(node_files[label]))]
             return ["--ros-args", "-r", f"__ns:={NAMESPACE}", "--params-file", str(self.params_file), *files]
         if self.container:
-            argv = [sys.executable, "-m", "maglev_bringup.container", *(f"{s.package}/{s.executable}" for s in specs),
+            argv = [sys.executable, "-m", CONTAINER_MODULE, *(f"{s.package}/{s.executable}" for s in specs),
                     *ros_args(labels)]
             self._children = [_Child(CONTAINER_LABEL, argv)]
         else:
@@ -338,7 +325,8 @@ class Graph:
 
     # -- command lines
 
-    def _cleanup(self) -> None:
+    def cleanup(self) -> None:
+        """Kill what is left of the graph and remove its temporary files (also at exit)."""
         self._kill_leftovers()
         shutil.rmtree(self._dir, ignore_errors=True)
 
@@ -539,85 +527,3 @@ def _print_line(label: str, stream: str, line: str) -> None:
     with _print_lock:
         out.write(f"[{label}] {line}\n")
         out.flush()
-
-
-# ---------------------------------------------------------------- command line
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.formatter_class = argparse.RawDescriptionHelpFormatter
-    p.epilog = EPILOG
-    p.add_argument("--mode", choices=MODES, help="lockstep: plate_sim drives sim time (/clock), every node uses "
-                   "sim time; realtime: wall clock (default: the file's /maglev/launcher mode)")
-    p.add_argument("--params", metavar="FILE", help="parameters file given to every node (default: the package's maglev.yaml)")
-    p.add_argument("--network", action="store_true", help=f"discover across the subnet ({DISCOVERY_ENV}=SUBNET) "
-                   "instead of this machine only")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE",
-                   help="override one parameter of one node (repeatable; VALUE is YAML, e.g. controller.kp=4000.0)")
-    p.add_argument("--container", action=argparse.BooleanOptionalAction, default=None,
-                   help="every node in one process on one executor, as a component container (lockstep runs "
-                        "about 3x faster); --no-container: a process per node (default: the file's "
-                        "/maglev/launcher container, false)")
-    p.add_argument("--exit-on-failure", action="store_true", help="stop the whole graph when one node dies")
-    p.add_argument("--respawn", type=float, nargs="?", const=1.0, default=None, metavar="S",
-                   help="start a node that died on its own again after S seconds (default 1; like ros2 launch's "
-                        "respawn=True)")
-    p.add_argument("--stop-timeout", type=float, default=DEFAULT_STOP_TIMEOUT, metavar="S",
-                   help=f"seconds to wait for the nodes after SIGINT/SIGTERM before SIGKILL (default {DEFAULT_STOP_TIMEOUT:.0f})")
-
-
-def run(args) -> int:
-    """The `maglev launch` command: start, supervise, forward signals, stop."""
-    graph = Graph(mode=args.mode, params=args.params, overrides=parse_overrides(args.overrides),
-                  network=args.network, exit_on_failure=args.exit_on_failure, stop_timeout=args.stop_timeout,
-                  respawn=args.respawn, container=args.container)
-    env = graph.env
-    source = "from the environment" if os.environ.get("ROS_DOMAIN_ID") else "default"
-    graph.say(f"ROS_DOMAIN_ID={graph.domain_id} ({source}), {DISCOVERY_ENV}={env[DISCOVERY_ENV]}, "
-              f"mode {graph.mode}, params {graph.params_file}"
-              + (f", {len(graph.nodes)} nodes in one container process" if graph.container else ""))
-    received: list[int] = []
-
-    def on_signal(signum, frame):  # noqa: ARG001
-        if received:  # a second signal: do not wait any longer
-            graph.kill()
-        received.append(signum)
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    try:
-        graph.start()
-        graph.say("started " + ", ".join(f"{lab} (pid {pid})" for lab, pid in graph.pids().items()))
-        while not received and graph.any_alive() and not (graph.exit_on_failure and graph.failed.is_set()):
-            time.sleep(0.1)
-        sig = signal.SIGTERM if received and received[0] != signal.SIGINT else signal.SIGINT
-        if received:
-            graph.say(f"{signal.Signals(received[0]).name}: stopping {len(graph.nodes)} nodes")
-        elif not graph.any_alive():
-            graph.say("every node has exited")
-        graph.stop(sig)
-    finally:
-        graph._cleanup()
-        for s, h in previous.items():
-            signal.signal(s, h)
-    if graph.failures:
-        graph.say("stopped; failed: " + ", ".join(f"{lab} (exit code {code})" for lab, code in graph.failures))
-        return 1
-    if not received:  # every node ended by itself
-        return 1
-    graph.say("stopped cleanly" if graph.clean_stop else "stopped, not cleanly")
-    return 0 if graph.clean_stop else 1
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="maglev launch", description="Start the maglev graph, one process per node.")
-    add_arguments(p)
-    args = p.parse_args(argv)
-    try:
-        return run(args)
-    except ConfigError as exc:
-        print(f"maglev: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

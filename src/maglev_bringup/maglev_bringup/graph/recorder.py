@@ -1,6 +1,6 @@
 """The `recorder` node (/maglev/recorder): every topic of the graph into a rosbag2 bag (MCAP), without rosbag2.
 
-    python -m maglev_bringup.recorder_node --ros-args -r __ns:=/maglev -p bag:=bags/run1
+    python -m maglev_bringup.graph.recorder --ros-args -r __ns:=/maglev -p bag:=bags/run1
     recorder --ros-args -r __ns:=/maglev -p bag:=bags/run1 -p compression:=zstd
 
 Parameters (``topics`` may change while running; the others are read-only):
@@ -35,7 +35,7 @@ What it does:
 - SIGINT/SIGTERM (node_tools.run -> close()): takes what is still queued in
   the subscriptions (at least everything published before the signal, up to
   3 s), then writes the summary, footer and metadata.yaml. A hard kill loses
-  at most the last ``flush_period``; ``python -m maglev_bringup.bag recover DIR``
+  at most the last ``flush_period``; ``maglev bag recover DIR``
   rebuilds a bag from the rest.
 - /diagnostics: status "maglev/recorder" with the count per topic (and losses DDS
   reports, ERROR), once a second; the log at close: "recorded N messages on K
@@ -55,7 +55,7 @@ from maglev_msgs_py import convert
 from maglev_msgs_py.node_tools import Diagnostics, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare
 
-from . import bag as bagmod
+from ..results import bag as bagmod
 
 NODE_NAME = "recorder"
 #: after SIGINT/SIGTERM: take queued messages for at least this long (in-flight samples), at most STOP_MAX
@@ -69,6 +69,7 @@ DEPTH = 10000
 
 
 def params() -> list[Param]:
+    """The recorder's parameters (see the module docstring)."""
     return [
         Param("bag", bagmod.default_bag_path(), "Output bag directory (relative to the working directory); "
               "refused if it exists.", read_only=True),

@@ -1,9 +1,9 @@
 """rosbag2 bags of the maglev graph (MCAP storage, metadata version 9), through `rosbags`; no rclpy here.
 
-The recorder (:mod:`maglev_bringup.recorder_node`) writes with :class:`BagWriter`,
+The recorder (:mod:`maglev_bringup.graph.recorder`) writes with :class:`BagWriter`,
 the analysis reads with :func:`read_bag`::
 
-    from maglev_bringup.bag import read_bag
+    from maglev_bringup.results.bag import read_bag
     for topic, t_ns, msg in read_bag("bags/maglev_20250101_120000", topics=["/maglev/allocator/currents"]):
         ...  # msg: a rosbags dataclass (msg.header.stamp.sec, msg.position: numpy array)
 
@@ -22,7 +22,7 @@ A recorder killed hard (SIGKILL, power loss) leaves an MCAP file without
 summary and footer and no metadata.yaml; the recorder flushes complete chunks
 to the file every ``flush_period`` seconds, so everything up to the last flush
 can be rebuilt into a normal bag with :func:`recover_bag` (or
-``python -m maglev_bringup.bag recover DIR``).
+``maglev bag recover DIR``).
 """
 from __future__ import annotations
 
@@ -35,12 +35,20 @@ from io import StringIO
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
+from rosbags.typesys import Stores, get_typestore
+from ruamel.yaml import YAML
+
 from maglev_msgs_py import contract
 
-try:  # rosbags is a dependency of the bag functions only, not of importing this module
-    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-except ImportError:  # pragma: no cover
-    Qos = None
+from ..errors import BagError
+
+if sys.version_info >= (3, 14):  # pragma: no cover
+    from compression import zstd
+else:
+    from backports import zstd
 
 #: parameter `topics` default: every topic under the namespace, plus /diagnostics and /clock
 DEFAULT_TOPICS = (contract.NAMESPACE, contract.DIAGNOSTICS, contract.CLOCK)
@@ -68,10 +76,6 @@ KNOWN_TOPICS: dict[str, tuple[str, str]] = {
     contract.EXPERIMENT: ("std_msgs/msg/String", "latched"),
     contract.DIAGNOSTICS: ("diagnostic_msgs/msg/DiagnosticArray", "diagnostics"),
 }
-
-
-class BagError(ValueError):
-    """A bag cannot be written or read; the message is one line saying why."""
 
 
 # ---------------------------------------------------------------- names and types
@@ -130,7 +134,6 @@ def typestore():
     """rosbags' typestore of ROS 2 Jazzy (common_interfaces and friends)."""
     global _typestore
     if _typestore is None:
-        from rosbags.typesys import Stores, get_typestore
         _typestore = get_typestore(Stores.ROS2_JAZZY)
     return _typestore
 
@@ -145,7 +148,7 @@ def known_type(name: str) -> bool:
 
 def _time(ns: int) -> "QosTime":
     ns = max(0, min(int(ns), _INFINITE_NS))
-    return QosTime(*divmod(ns, 1_000_000_000))
+    return QosTime(*divmod(ns, contract.NS_PER_S))
 
 
 def make_qos(history: str = "keep_last", depth: int = DEPTH, reliability: str = "reliable",
@@ -166,7 +169,7 @@ def _duration_ns(value: Any) -> int:
         return _INFINITE_NS
     ns = getattr(value, "nanoseconds", None)
     if ns is None:
-        ns = value.sec * 1_000_000_000 + value.nsec
+        ns = value.sec * contract.NS_PER_S + value.nsec
     return _INFINITE_NS if ns <= 0 or ns >= _INFINITE_NS else int(ns)
 
 
@@ -227,8 +230,6 @@ def subscription_qos(offered: Sequence["Qos"], depth: int = DEPTH) -> dict:
 
 def qos_yaml(profiles: Sequence["Qos"]) -> str:
     """offered_qos_profiles as rosbag2 (metadata version 9) writes them in MCAP channel metadata."""
-    from rosbags.rosbag2.metadata import dump_qos_v9
-    from ruamel.yaml import YAML
     stream = StringIO()
     yaml = YAML(typ="safe")
     yaml.default_flow_style = False
@@ -250,7 +251,6 @@ class BagWriter:
     """
 
     def __init__(self, path: str | Path, compression: str = "none"):
-        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
         self.path = Path(path)
         if compression not in COMPRESSIONS:
             raise BagError(f"compression must be one of {', '.join(COMPRESSIONS)}; got {compression!r}")
@@ -326,12 +326,11 @@ def _check_bag_dir(path: Path) -> None:
     if not (path / "metadata.yaml").exists():
         if any(path.glob("*.mcap")):
             raise BagError(f"bag {path} was not closed (no metadata.yaml; recorder killed?): rebuild it with "
-                           f"`python -m maglev_bringup.bag recover {path}`")
+                           f"`maglev bag recover {path}`")
         raise BagError(f"no bag at {path}: metadata.yaml is missing")
 
 
 def _open_reader(path: Path):
-    from rosbags.rosbag2 import Reader
     _check_bag_dir(path)
     reader = Reader(path)
     try:
@@ -449,10 +448,6 @@ def _scan_mcap(data: bytes, schemas: dict, channels: dict, messages: list) -> No
             (n,) = struct.unpack_from("<Q", body, pos)
             records = bytes(body[pos + 8:pos + 8 + n])
             if compression == "zstd":
-                if sys.version_info >= (3, 14):  # pragma: no cover
-                    from compression import zstd
-                else:
-                    from backports import zstd
                 records = zstd.decompress(records)
             elif compression:
                 raise BagError(f"unsupported MCAP chunk compression {compression!r}")
@@ -469,9 +464,6 @@ def recover_bag(path: str | Path, out: str | Path | None = None) -> tuple[Path, 
     file's schema and channel records. Writes `out` (default ``<path>_recovered``)
     and returns (out, number of messages).
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.rosbag2.metadata import parse_qos
-    from ruamel.yaml import YAML
     path = Path(path)
     files = sorted(path.glob("*.mcap")) if path.is_dir() else [path]
     if not files or not files[0].exists():
@@ -502,30 +494,3 @@ def recover_bag(path: str | Path, out: str | Path | None = None) -> tuple[Path, 
             if cid in conns:
                 writer.write(conns[cid], t_ns, data)
     return out, len(messages)
-
-
-def _main(argv: Sequence[str] | None = None) -> int:
-    import argparse
-    p = argparse.ArgumentParser(prog="python -m maglev_bringup.bag", description="Inspect or recover maglev bags.")
-    sub = p.add_subparsers(dest="cmd", required=True)
-    info = sub.add_parser("info", help="topics, types and message counts")
-    info.add_argument("bag")
-    rec = sub.add_parser("recover", help="rebuild a bag whose recorder was killed hard")
-    rec.add_argument("bag")
-    rec.add_argument("--out", help="output bag (default: BAG_recovered)")
-    args = p.parse_args(argv)
-    try:
-        if args.cmd == "info":
-            for topic, (msgtype, count) in sorted(bag_info(args.bag).items()):
-                print(f"{topic:40s} {msgtype:40s} {count:8d}")
-        else:
-            out, n = recover_bag(args.bag, args.out)
-            print(f"recovered {n} messages into {out}")
-    except BagError as exc:
-        print(f"maglev: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(_main())

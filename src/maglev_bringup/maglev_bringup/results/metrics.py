@@ -10,26 +10,14 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-#: Table 3 of the paper, RMS of e_hat in um: {experiment: {law: [y1, y2, y3]}}.
-PAPER_TABLE3 = {
-    "vertical": {"mbc": [8.1, 11.7, 7.5], "mfc_v": [5.1, 6.2, 4.2], "mfc_F": [6.0, 7.8, 6.5],
-                 "mfc_u": [6.6, 8.6, 8.8], "mfc_i": [31.4, 31.4, 31.0]},
-    "tilt": {"mbc": [6.2, 4.7, 3.4], "mfc_v": [3.6, 2.3, 1.8], "mfc_F": [4.6, 3.8, 3.8],
-             "mfc_u": [4.5, 4.0, 5.0], "mfc_i": [24.6, 15.9, 19.9]},
-    "actuator_additive": {"mbc": [37.2, 6.5, 10.7], "mfc_v": [20.1, 3.6, 5.6], "mfc_F": [22.3, 5.0, 5.3],
-                          "mfc_u": [23.8, 6.3, 6.7], "mfc_i": [29.9, 10.9, 16.8]},
-    "actuator_multiplicative": {"mbc": [46.4, 8.6, 13.5], "mfc_v": [27.2, 4.9, 7.2], "mfc_F": [42.8, 7.7, 11.3],
-                                "mfc_u": [29.4, 6.3, 6.9], "mfc_i": [35.3, 12.0, 18.6]},
-    "sensor_step": {"mbc": [41.9, 10.6, 10.4], "mfc_v": [56.4, 8.8, 5.7], "mfc_F": [45.8, 21.0, 24.9],
-                    "mfc_u": [17.0, 14.6, 19.2], "mfc_i": [46.1, 28.6, 50.3]},
-}
-
 #: Bound on |e_hat| that counts as a lost plate, m (half the 0.8-5.5 mm range).
 LOST_BOUND = 1.5e-3
 
 
 @dataclass
 class RunMetrics:
+    """The metrics of one run (Sec. 4.3.1, Table 3), per channel y_1..y_3 where a list."""
+
     rms_um: list  #: RMS of e_hat_k over the evaluation window, um
     max_abs_um: list  #: max |e_hat_k| over the window, um
     recovery_ms: float | None  #: time after the first fault until |e_hat| stays below the band, ms
@@ -51,11 +39,13 @@ class RunMetrics:
 
 
 def window(t, start: float, end: float) -> np.ndarray:
+    """The steps of times t (s) inside [start, end], as a boolean mask."""
     t = np.asarray(t)
     return (t >= start) & (t <= end)
 
 
 def rms(e) -> np.ndarray:
+    """RMS over steps (axis 0) of e, per channel."""
     return np.sqrt(np.mean(np.square(e), axis=0))
 
 
@@ -75,6 +65,11 @@ def recovery_time(t, e_hat, t_fault: float, band: float = 10e-6) -> float | None
 
 def evaluate(t, e_hat, saturated, evaluation: tuple, fault_time: float | None = None, laws=None,
              band: float = 10e-6) -> RunMetrics:
+    """The metrics of per-step arrays t (s), e_hat (m), saturated over the window `evaluation` (s, s).
+
+    fault_time (s): recovery is measured from it; laws: the law per step ("land" makes the run
+    not stable); band: |e_hat| that counts as recovered, m.
+    """
     t = np.asarray(t, dtype=float)
     e_hat = np.asarray(e_hat, dtype=float)
     w = window(t, *evaluation)
@@ -94,6 +89,6 @@ def evaluate(t, e_hat, saturated, evaluation: tuple, fault_time: float | None = 
 
 
 def evaluate_log(log, scenario) -> RunMetrics:
+    """The metrics of an in-process simulation log (offline.simulation.Log) of `scenario`."""
     a = log.arrays()
-    t_fault = min((f.t for f in scenario.faults), default=None)
-    return evaluate(a["t"], a["e_hat"], a["saturated"], scenario.evaluation, t_fault, a["law"])
+    return evaluate(a["t"], a["e_hat"], a["saturated"], scenario.evaluation, scenario.fault_time, a["law"])

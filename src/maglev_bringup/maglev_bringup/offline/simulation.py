@@ -29,12 +29,14 @@ from maglev_plant_sim.factory import make_plate
 from maglev_plant_sim.faults import Fault
 from maglev_plant_sim.plate import Plate
 
-from . import config as configuration
-from .scenarios import Scenario
+from .. import config as configuration
+from ..scenarios import Scenario
 
 
 @dataclass
 class Stages:
+    """The five stages of one closed loop, and its sampling (f_s in Hz, M samples per block)."""
+
     plate: Plate
     sensor: SensorConditioning
     estimator: EstimatorStage
@@ -54,6 +56,7 @@ def build_stages(cfg: dict | None = None) -> Stages:
 
 
 def to_fault(spec) -> Fault:
+    """The plate's Fault of a scenario's FaultSpec."""
     return Fault(kind=spec.kind, channel=spec.channel, value=spec.value, t_start=spec.t, t_end=spec.t_end)
 
 

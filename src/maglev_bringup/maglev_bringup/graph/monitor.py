@@ -1,19 +1,17 @@
-"""`maglev monitor`: a live terminal view of the running graph.
+"""A live terminal view of the running graph (what `maglev monitor [--rate HZ] [--once] [--timeout S]` shows).
 
-    maglev monitor [--rate HZ] [--once] [--timeout S]
-
-One rclpy node on its own context subscribes to the truth (plate/state), the
+One rclpy node on its own context (:class:`Monitor`, a graph Client) subscribes to the truth (plate/state), the
 estimates (measured y), the commanded currents, the latched status topics
 (active law, driver, faults) and /diagnostics. The ~1 kHz data topics are
 taken as raw bytes by a callback that only keeps the newest message and counts
 them (for the rates); they are deserialised once per refresh.
 
 :func:`render` turns a plain snapshot dict into the text (no rclpy), so it is
-unit-testable. On a terminal the screen is cleared and redrawn at --rate; when
-stdout is not a terminal one snapshot is printed per refresh, separated by a
-blank line. --once waits for the plate's diagnostics (at most --timeout s),
-prints one snapshot and exits 0, or exits 1 with one line on stderr when
-nothing of the graph arrives. Ctrl-C (or SIGTERM) exits with status 0.
+unit-testable. :func:`watch`: on a terminal the screen is cleared and redrawn
+at the rate; when the output is not a terminal one snapshot is written per
+refresh, separated by a blank line. :func:`once` waits for the plate's
+diagnostics (at most the timeout), then returns one snapshot, or raises
+GraphError when nothing of the graph arrives.
 
 Snapshot layout (every entry may be missing or None)::
 
@@ -28,15 +26,25 @@ Snapshot layout (every entry may be missing or None)::
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
-import signal
-import sys
 import time
 
-from maglev_msgs_py import contract
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from maglev_msgs_py import contract, convert, qos
+
+from ..errors import GraphError
+from .client import Client
+
+try:
+    from rclpy.experimental import EventsExecutor as _Executor
+except ImportError:  # pragma: no cover - older rclpy
+    from rclpy.executors import SingleThreadedExecutor as _Executor
 
 #: A node whose last diagnostics are older than this is shown as stale, s.
 STALE_S = 3.0
@@ -238,30 +246,12 @@ class _Counter:
         return self.rate
 
 
-class Monitor:
+class Monitor(Client):
     """The subscriptions of `maglev monitor` on their own context and node."""
 
     def __init__(self):
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.signals import SignalHandlerOptions
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import String
-
-        from maglev_msgs_py import qos
-
-        self.rclpy = rclpy
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(f"maglev_monitor_{os.getpid()}", context=self.context,
-                                      start_parameter_services=False)
-        try:
-            from rclpy.experimental import EventsExecutor
-            self.executor = EventsExecutor(context=self.context)
-        except ImportError:  # pragma: no cover - older rclpy
-            from rclpy.executors import SingleThreadedExecutor
-            self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__(f"maglev_monitor_{os.getpid()}", parameter_services=False, signals=False,
+                         executor=_Executor)
         self.t0 = time.monotonic()
         self.data = {key: _Counter() for key in _DATA_TOPICS}
         for key, topic in _DATA_TOPICS.items():
@@ -274,7 +264,6 @@ class Monitor:
         self.diags: dict = {}
         self.node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS, self._on_diagnostics, qos.DIAGNOSTICS)
         self._decoded: dict = {}
-        self._JointState = JointState
 
     def _on_diagnostics(self, msg) -> None:
         now = time.monotonic()
@@ -285,11 +274,6 @@ class Monitor:
             self.diags[name] = {"level": _LEVEL_NAMES.get(level, str(level)), "message": st.message,
                                 "values": {kv.key: kv.value for kv in st.values}, "t": now}
 
-    def spin(self, seconds: float, stop) -> None:
-        end = time.monotonic() + seconds
-        while not stop() and time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
-
     def anything(self) -> bool:
         return bool(self.diags or self.latched or any(c.n for c in self.data.values()))
 
@@ -299,9 +283,6 @@ class Monitor:
                 and {"active_law", "driver", "faults"} <= set(self.latched))
 
     def _decode(self, key: str):
-        from rclpy.serialization import deserialize_message
-
-        from maglev_msgs_py import convert
         c = self.data[key]
         if c.data is None:
             return None
@@ -310,7 +291,7 @@ class Monitor:
             out = dict(cached[1])
         else:
             try:
-                msg = deserialize_message(bytes(c.data), self._JointState)
+                msg = deserialize_message(bytes(c.data), JointState)
                 out = {k: (v.tolist() if hasattr(v, "tolist") else v)
                        for k, v in convert.msg_to_values(msg, _DATA_SPECS[key]).items()}
                 out["stamp"] = convert.stamp_ns(msg) * 1e-9
@@ -339,62 +320,33 @@ class Monitor:
                 "diagnostics": {name: {**{k: v for k, v in d.items() if k != "t"}, "age": now - d["t"]}
                                 for name, d in self.diags.items()}}
 
-    def close(self) -> None:
-        try:
-            self.executor.shutdown()
-        finally:
-            self.node.destroy_node()
-            self.rclpy.try_shutdown(context=self.context)
+def once(mon: Monitor, timeout: float, stop) -> tuple[dict, str]:
+    """Wait (at most `timeout` s) for the plate's diagnostics and the rest of the graph: (snapshot, warning).
 
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not v > 0 or math.isinf(v):
-        raise argparse.ArgumentTypeError(f"{text} must be a positive number")
-    return v
-
-
-def add_arguments(sub) -> None:
-    m = sub.add_parser("monitor", help="live terminal view of the running graph (gaps, currents, law, faults, health)",
-                       description="A live view of the maglev graph on ROS_DOMAIN_ID: gaps, currents, active law, "
-                                   "driver, faults, deadline misses and every node's diagnostics.")
-    m.add_argument("--rate", type=_positive, default=4.0, metavar="HZ", help="refresh rate, Hz (default 4)")
-    m.add_argument("--once", action="store_true",
-                   help="wait for the graph (the plate's diagnostics), print one snapshot and exit")
-    m.add_argument("--timeout", type=_positive, default=10.0, metavar="S",
-                   help="--once: how long to wait for the graph, s (default 10)")
-    m.set_defaults(func=run)
-
-
-def _loop(mon: Monitor, args, out, stop) -> int:
-    domain = os.environ.get("ROS_DOMAIN_ID") or "0"
-    if args.once:
-        deadline = time.monotonic() + args.timeout
-        while not stop() and time.monotonic() < deadline and contract.PLATE_NODE not in mon.diags:
+    warning: "" or what did not arrive. GraphError when nothing of the graph arrived at all.
+    """
+    deadline = time.monotonic() + timeout
+    while not stop() and time.monotonic() < deadline and contract.PLATE_NODE not in mon.diags:
+        mon.spin(0.1, stop)
+    if contract.PLATE_NODE in mon.diags:  # the rest of the graph follows within about a second
+        grace = min(deadline, time.monotonic() + ONCE_GRACE_S)
+        while not stop() and time.monotonic() < grace and not mon.complete():
             mon.spin(0.1, stop)
-        if stop():
-            return 0
-        if contract.PLATE_NODE in mon.diags:  # the rest of the graph follows within about a second
-            grace = min(deadline, time.monotonic() + ONCE_GRACE_S)
-            while not stop() and time.monotonic() < grace and not mon.complete():
-                mon.spin(0.1, stop)
-            mon.spin(0.3, stop)  # a window for the message rates
-        if not mon.anything():
-            print(f"maglev: error: no maglev graph on ROS_DOMAIN_ID={domain} (nothing on /diagnostics or "
-                  f"{contract.NAMESPACE} within {args.timeout:g} s; is `maglev launch` running on this domain?)",
-                  file=sys.stderr)
-            return 1
-        if contract.PLATE_NODE not in mon.diags:
-            print(f"maglev: warning: no diagnostics from {contract.NAMESPACE}/{contract.PLATE_NODE} within "
-                  f"{args.timeout:g} s", file=sys.stderr)
-        out.write(render(mon.snapshot()) + "\n")
-        out.flush()
-        return 0
+        mon.spin(0.3, stop)  # a window for the message rates
+    if not mon.anything() and not stop():
+        domain = os.environ.get("ROS_DOMAIN_ID") or "0"
+        raise GraphError(f"no maglev graph on ROS_DOMAIN_ID={domain} (nothing on /diagnostics or "
+                         f"{contract.NAMESPACE} within {timeout:g} s; is `maglev launch` running on this domain?)")
+    warning = "" if contract.PLATE_NODE in mon.diags else \
+        f"no diagnostics from {contract.NAMESPACE}/{contract.PLATE_NODE} within {timeout:g} s"
+    return mon.snapshot(), warning
+
+
+def watch(mon: Monitor, rate: float, out, stop) -> None:
+    """Write a snapshot `rate` times a second to `out` until ``stop()``: redrawn on a terminal, else one after
+    the other, separated by a blank line."""
     tty = os.isatty(out.fileno())
-    period = 1.0 / args.rate
+    period = 1.0 / rate
     first = True
     while not stop():
         mon.spin(period, stop)
@@ -407,30 +359,3 @@ def _loop(mon: Monitor, args, out, stop) -> int:
             out.write(("" if first else "\n") + text + "\n")
         out.flush()
         first = False
-    return 0
-
-
-def run(args) -> int:
-    """The middleware may log to stdout at any time: only the view reaches the real stdout (stdout.answers_only)."""
-    from .stdout import answers_only, start_ros
-    stopped: list = []
-    previous = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, lambda *_: stopped.append(True))
-    mon = None
-    try:
-        with answers_only() as out:
-            mon = start_ros(Monitor)
-            if mon is None:
-                return 2
-            try:
-                return _loop(mon, args, out, lambda: bool(stopped))
-            finally:
-                mon.close()
-    except KeyboardInterrupt:
-        return 0
-    except BrokenPipeError:  # `maglev monitor | head`
-        return 0
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)

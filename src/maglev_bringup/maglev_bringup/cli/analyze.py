@@ -1,0 +1,49 @@
+"""`maglev analyze BAG... [--json] [--out DIR]`: the paper's metrics, Table 3, figures and a report from bags."""
+from __future__ import annotations
+
+import json
+import sys
+
+from ..results.figures import group_runs
+from ..results.report import write_report
+from ..results.runs import load_run, metrics_of
+from ..results.tables import metrics_table, table3_json, table3_text
+
+
+def add_parser(sub) -> None:
+    """Add `maglev analyze` to the subparsers `sub`."""
+    a = sub.add_parser("analyze", help="the paper's metrics (and figures, report) from recorded bags")
+    a.add_argument("bags", nargs="+", help="rosbag2 directories")
+    a.add_argument("--json", action="store_true", help="one JSON object (one bag: the keys of `maglev sim --json`; "
+                                                        "several: {experiments: {EXPERIMENT: {LAW: rms}}})")
+    a.add_argument("--out", metavar="DIR", help="write the figures of Sec. 4 (PNG) and report.md/report.html to DIR")
+    a.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """`maglev analyze`."""
+    return analyze_bags(args.bags, args.out, args.json)
+
+
+def analyze_bags(bags, out=None, as_json: bool = False) -> int:
+    """Metrics of each bag; several bags: Table 3 beside the paper's values (--json: the object
+    `maglev sim table3 --json` prints); out: figures and report. Returns the exit status."""
+    runs = [load_run(path) for path in bags]
+    results = [(path, run["info"], metrics_of(run)) for path, run in zip(bags, runs)]
+    report = str(write_report(runs, out)) if out else None
+    table = metrics_table(group_runs(runs)) if len(results) > 1 else None
+    if as_json:
+        if len(results) == 1:
+            path, info, m = results[0]
+            print(json.dumps({"law": info["law"], "experiment": info["experiment"], **m.to_dict()}))
+        else:
+            print(json.dumps(table3_json(table)))
+    else:
+        for path, info, m in results:
+            print(m.summary(f"{path}: {info['experiment']} with {info['law']}"))
+        text = table3_text(table) if table else None
+        if text:
+            print(text)
+    if report is not None:  # with --json, stdout holds the JSON object alone
+        print(f"report: {report}", file=sys.stderr if as_json else sys.stdout)
+    return 0

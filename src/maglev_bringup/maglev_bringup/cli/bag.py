@@ -1,0 +1,25 @@
+"""`maglev bag info BAG`, `maglev bag recover BAG [--out DIR]`: a bag's topics, or a bag rebuilt after a hard kill."""
+from __future__ import annotations
+
+from ..results.bag import bag_info, recover_bag
+
+
+def add_parser(sub) -> None:
+    """Add `maglev bag` to the subparsers `sub`."""
+    b = sub.add_parser("bag", help="a bag's topics and counts, or a bag rebuilt after its recorder was killed hard")
+    b.add_argument("action", choices=("info", "recover"), help="info: topics, types and message counts; "
+                   "recover: rebuild a bag whose recorder was killed hard (no metadata.yaml)")
+    b.add_argument("bag", help="rosbag2 directory")
+    b.add_argument("--out", help="recover: the output bag (default: BAG_recovered)")
+    b.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """`maglev bag`."""
+    if args.action == "info":
+        for topic, (msgtype, count) in sorted(bag_info(args.bag).items()):
+            print(f"{topic:40s} {msgtype:40s} {count:8d}")
+    else:
+        out, n = recover_bag(args.bag, args.out)
+        print(f"recovered {n} messages into {out}")
+    return 0

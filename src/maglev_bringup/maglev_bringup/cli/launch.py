@@ -1,0 +1,99 @@
+"""`maglev launch`: start the maglev graph without the `launch` package, supervise it, stop it on a signal.
+
+    maglev launch [--mode lockstep|realtime] [--params FILE] [--network] [--container]
+                  [--set NODE.PARAM=VALUE ...] [--exit-on-failure] [--respawn [S]]
+
+The graph and its processes are :class:`maglev_bringup.graph.launcher.Graph`.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import time
+
+from ..graph.launcher import DEFAULT_STOP_TIMEOUT, DISCOVERY_ENV, MODES, Graph, parse_overrides
+
+EPILOG = f"""\
+environment:
+  ROS_DOMAIN_ID                   honoured as set (printed at start); default 0
+  {DISCOVERY_ENV}   LOCALHOST unless you set it; --network sets SUBNET
+
+The nodes and the default mode come from the parameters file's /maglev/launcher
+section (nodes: ["package/executable", ...] in start order). Every output line
+of a node is prefixed with [node]. SIGINT/SIGTERM is forwarded to every node;
+nodes still running after {DEFAULT_STOP_TIMEOUT / 2:.0f} s get SIGTERM, after {DEFAULT_STOP_TIMEOUT:.0f} s SIGKILL
+(a second Ctrl-C kills at once). A node that dies on its own
+is reported with its exit code; the others keep running unless --exit-on-failure.
+Exit status: 0 after a clean stop, 1 if a node failed or had to be killed,
+2 for a configuration error."""
+
+
+def add_parser(sub) -> None:
+    """Add `maglev launch` to the subparsers `sub`."""
+    p = sub.add_parser("launch", help="start the ROS 2 graph, one process per node (no `launch` package needed)",
+                       description="Start the maglev graph, one process per node.")
+    p.set_defaults(func=run)
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = EPILOG
+    p.add_argument("--mode", choices=MODES, help="lockstep: plate_sim drives sim time (/clock), every node uses "
+                   "sim time; realtime: wall clock (default: the file's /maglev/launcher mode)")
+    p.add_argument("--params", metavar="FILE",
+                   help="parameters file given to every node (default: the package's maglev.yaml)")
+    p.add_argument("--network", action="store_true", help=f"discover across the subnet ({DISCOVERY_ENV}=SUBNET) "
+                   "instead of this machine only")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override one parameter of one node (repeatable; VALUE is YAML, e.g. controller.kp=4000.0)")
+    p.add_argument("--container", action=argparse.BooleanOptionalAction, default=None,
+                   help="every node in one process on one executor, as a component container (lockstep runs "
+                        "about 3x faster); --no-container: a process per node (default: the file's "
+                        "/maglev/launcher container, false)")
+    p.add_argument("--exit-on-failure", action="store_true", help="stop the whole graph when one node dies")
+    p.add_argument("--respawn", type=float, nargs="?", const=1.0, default=None, metavar="S",
+                   help="start a node that died on its own again after S seconds (default 1; like ros2 launch's "
+                        "respawn=True)")
+    p.add_argument("--stop-timeout", type=float, default=DEFAULT_STOP_TIMEOUT, metavar="S",
+                   help="seconds to wait for the nodes after SIGINT/SIGTERM before SIGKILL "
+                        f"(default {DEFAULT_STOP_TIMEOUT:.0f})")
+
+
+def run(args) -> int:
+    """The `maglev launch` command: start, supervise, forward signals, stop."""
+    graph = Graph(mode=args.mode, params=args.params, overrides=parse_overrides(args.overrides),
+                  network=args.network, exit_on_failure=args.exit_on_failure, stop_timeout=args.stop_timeout,
+                  respawn=args.respawn, container=args.container)
+    env = graph.env
+    source = "from the environment" if os.environ.get("ROS_DOMAIN_ID") else "default"
+    graph.say(f"ROS_DOMAIN_ID={graph.domain_id} ({source}), {DISCOVERY_ENV}={env[DISCOVERY_ENV]}, "
+              f"mode {graph.mode}, params {graph.params_file}"
+              + (f", {len(graph.nodes)} nodes in one container process" if graph.container else ""))
+    received: list[int] = []
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        if received:  # a second signal: do not wait any longer
+            graph.kill()
+        received.append(signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        graph.start()
+        graph.say("started " + ", ".join(f"{lab} (pid {pid})" for lab, pid in graph.pids().items()))
+        while not received and graph.any_alive() and not (graph.exit_on_failure and graph.failed.is_set()):
+            time.sleep(0.1)
+        sig = signal.SIGTERM if received and received[0] != signal.SIGINT else signal.SIGINT
+        if received:
+            graph.say(f"{signal.Signals(received[0]).name}: stopping {len(graph.nodes)} nodes")
+        elif not graph.any_alive():
+            graph.say("every node has exited")
+        graph.stop(sig)
+    finally:
+        graph.cleanup()
+        for s, h in previous.items():
+            signal.signal(s, h)
+    if graph.failures:
+        graph.say("stopped; failed: " + ", ".join(f"{lab} (exit code {code})" for lab, code in graph.failures))
+        return 1
+    if not received:  # every node ended by itself
+        return 1
+    graph.say("stopped cleanly" if graph.clean_stop else "stopped, not cleanly")
+    return 0 if graph.clean_stop else 1
