@@ -193,15 +193,18 @@ def bench2(quick: bool) -> dict:
     if algdiff is not None:
         res["batch_speedup_vs_algdiff"] = sum(tm[f"algdiff{n}"] for n in (0, 1, 2)) / single
     for n in (0, 1, 2):
-        line = (f"[2] n={n}: np.convolve {tm[f'convolve{n}'] * 1e3:.1f} ms, oaconvolve {tm[f'oaconvolve{n}'] * 1e3:.1f} ms, "
+        line = (f"[2] n={n}: np.convolve {tm[f'convolve{n}'] * 1e3:.1f} ms, "
+                f"oaconvolve {tm[f'oaconvolve{n}'] * 1e3:.1f} ms, "
                 f"apply {tm[f'apply{n}'] * 1e3:.1f} ms")
         if algdiff is not None:
             line += f", AlgDiff estimateDer {tm[f'algdiff{n}'] * 1e3:.1f} ms"
         print(line + f"; |apply - np.convolve| <= {errs[n]:.1e} of the range (oaconvolve: {oa_errs[n]:.1e})")
-    print(f"[2] orders 0, 1, 2 of 1e6 samples: apply {tm['apply012'] * 1e3:.1f} ms against np.convolve {conv * 1e3:.1f} ms "
+    print(f"[2] orders 0, 1, 2 of 1e6 samples: apply {tm['apply012'] * 1e3:.1f} ms "
+          f"against np.convolve {conv * 1e3:.1f} ms "
           f"({res['batch_speedup_vs_convolve_3orders']:.2f} x) and oaconvolve {oa * 1e3:.1f} ms "
           f"({res['batch_speedup_vs_oaconvolve_3orders']:.2f} x); one order at a time: "
-          f"{res['batch_speedup_vs_convolve']:.2f} x np.convolve, {res['batch_speedup_vs_oaconvolve']:.2f} x oaconvolve")
+          f"{res['batch_speedup_vs_convolve']:.2f} x np.convolve, "
+          f"{res['batch_speedup_vs_oaconvolve']:.2f} x oaconvolve")
     return res
 
 
@@ -281,7 +284,8 @@ def crossover(rows, M: int):
             grid = r["n_s"]
         else:
             break
-    return fitted, grid, {"slope_us_per_tap": float(slope), "intercept_us": float(intercept), "recursive_median_us": rec}
+    return fitted, grid, {"slope_us_per_tap": float(slope), "intercept_us": float(intercept),
+                          "recursive_median_us": rec}
 
 
 def modelled_crossover(M: int, alpha: int = 4) -> int | None:
@@ -330,7 +334,8 @@ def bench3(quick: bool, full: bool) -> dict:
         g = res[f"grid_M{M}"]
         unit = "us/sample" if M == 1 else "us/block"
         print(f"[3] M={M}: measured crossover n_s = {measured} (direct {fit['intercept_us']:.2f} + "
-              f"{fit['slope_us_per_tap'] * 1e3:.2f} ns/tap against the recursion's median {fit['recursive_median_us']:.2f} us; "
+              f"{fit['slope_us_per_tap'] * 1e3:.2f} ns/tap against the recursion's median "
+              f"{fit['recursive_median_us']:.2f} us; "
               f"on the grid itself: {grid_x}; the bank's model, alpha=4: {res[f'modelled_crossover_ns_M{M}_alpha4']}); "
               f"over the Fig. 6 grid (n_s {min(r['n_s'] for r in rows)}..{max(r['n_s'] for r in rows)}) the direct "
               f"path costs {g['direct_min']:.2f}..{g['direct_max']:.2f} {unit}, the recursion "
@@ -338,7 +343,7 @@ def bench3(quick: bool, full: bool) -> dict:
               f"{g['auto_max']:.2f}")
     # the whole EstimatorStage per sample at the grid's corners, automatic path
     corners = {}
-    fns, counts, paths = {}, {}, {}
+    fns, paths = {}, {}
     y, s = signals(2000)
     for alpha, wc in ((2, 1440.0), (4, 840.0), (8, 540.0)):
         for path in ("auto", "direct"):

@@ -121,7 +121,8 @@ def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: boo
     tmp.write_text(yaml.safe_dump(src))
     env = bench_env()
     proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", mode,
-                             "--params", str(tmp), "--container" if container else "--no-container"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             "--params", str(tmp), "--container" if container else "--no-container"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -157,7 +158,8 @@ def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: boo
     steps = int(end[1]["steps"]) - int(start[1]["steps"])
     wall = end[0] - start[0]
     sim = float(end[1]["sim_time"]) - float(start[1]["sim_time"])
-    out = {"M": M, "mode": mode, "container": container, "steps_per_s": steps / wall, "wall_ms_per_step": 1e3 * wall / max(steps, 1),
+    out = {"M": M, "mode": mode, "container": container, "steps_per_s": steps / wall,
+           "wall_ms_per_step": 1e3 * wall / max(steps, 1),
            "sim_per_wall": sim / wall, "wall_s": wall, "steps": steps}
     if mode == "realtime":
         misses = int(end[1]["deadline_misses"]) - int(start[1]["deadline_misses"])
@@ -194,7 +196,8 @@ def timer_floor(period: float, seconds: float) -> dict:
     late.sort()
     n = max(1, len(late))
     return {"ticks": len(late), "late_share": sum(1 for x in late if x >= period) / n,
-            "late_max_ms": 1e3 * (late[-1] if late else 0.0), "late_p99_ms": 1e3 * late[int(0.99 * (n - 1))] if late else 0.0}
+            "late_max_ms": 1e3 * (late[-1] if late else 0.0),
+            "late_p99_ms": 1e3 * late[int(0.99 * (n - 1))] if late else 0.0}
 
 
 def main() -> None:
@@ -254,7 +257,8 @@ def main() -> None:
         out["lockstep_container_ratio_to_compute_and_transport"] = first[True]["wall_ms_per_step"] / limit
         print(f"lockstep M={M0}, container against its stages in-process ({core_ms:.3f} ms per step) + 5 in-process "
               f"hops: {out['lockstep_container_ratio_to_compute_and_transport']:.2f} x")
-    out["lockstep_sim_per_wall"] = {("container" if c else "processes"): r.get("sim_per_wall") for c, r in first.items()}
+    out["lockstep_sim_per_wall"] = {("container" if c else "processes"): r.get("sim_per_wall")
+                                    for c, r in first.items()}
     if not args.no_realtime:
         rt_seconds = 60.0 if args.full else args.rt_seconds
         out["realtime"], out["realtime_max_rate_hz"] = [], None
@@ -276,7 +280,8 @@ def main() -> None:
             if not ok:
                 break
             out["realtime_max_rate_hz"] = fs / M
-        print(f"real time: highest control rate with < {100 * MISS_LIMIT:.1f} % misses: {out['realtime_max_rate_hz']} Hz "
+        print(f"real time: highest control rate with < {100 * MISS_LIMIT:.1f} % misses: "
+              f"{out['realtime_max_rate_hz']} Hz "
               f"({rt_seconds:.0f} s per rate)")
     print(json.dumps(out))
 

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The README's test command: set up .venv, then run the whole test suite.
+# The README's test command: set up .venv, run the linter, then the whole test suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+.venv/bin/ruff check .
 exec .venv/bin/python -m pytest -q -p no:cacheprovider "$@" tests

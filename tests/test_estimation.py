@@ -55,7 +55,6 @@ def test_f_hat_of_24b_recovers_the_unknown_part(kind, b):
     f, w, amp = 13.0, 40.0, {"v": 5.0, "F": 6.0, "u": 4e5, "i": 0.2}[kind]
     M = 32
     n = M * 80
-    t = np.arange(n) / FS
     k_of = np.arange(n) // M
     # Held input per block, and the exact response of y'' = f + b s to it (piecewise quadratic).
     s_block = amp * (1.5 + np.sin(w * np.arange(n // M) * M / FS))
