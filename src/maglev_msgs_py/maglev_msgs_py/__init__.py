@@ -1,1 +1,11 @@
-"""maglev_msgs_py."""
+"""maglev_msgs_py: the interface contract of the maglev graph, and what every node shares.
+
+``contract`` (the one source of names: topics, services, nodes, message layouts, QoS numbers, the time
+base of stamps; plain data), ``cdr`` (the data path's JointState as CDR bytes, no rclpy), ``qos`` (the
+rclpy profiles of the contract), ``convert`` (messages to numpy and back), ``parameters`` (declaring
+parameters with descriptors, all-or-nothing validation), ``node_tools`` (a node's main and spin loop,
+raw inputs, /diagnostics, the one-line start-up error).
+
+May import: numpy, rclpy and common_interfaces (``qos``, ``convert``, ``parameters``, ``node_tools``);
+nothing of the other maglev packages.
+"""

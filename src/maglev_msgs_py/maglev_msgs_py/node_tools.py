@@ -46,7 +46,7 @@ def run(node_factories, args=None) -> int:
 
     `node_factories`: one node class (a process per node, as `ros2 run` starts it) or a
     list of them (a container: every node in this process on one executor; see
-    maglev_bringup.container). The EventsExecutor's spin() never returns to Python, so
+    maglev_bringup.graph.container). The EventsExecutor's spin() never returns to Python, so
     neither rclpy's nor Python's signal handling can stop it; the nodes are spun with
     spin_once in a loop instead, and Python's handlers (rclpy's are switched off) end
     the loop. A node that cannot start (bad parameter file) prints one line and exits 2.
@@ -103,7 +103,7 @@ def node_main(node_class) -> Callable:
     """The console-script `main` of a node module: runs `node_class` alone in its process.
 
     The class stays reachable as ``main.node_class``, so a container can host the node
-    through the same entry point `ros2 run` uses (maglev_bringup.container).
+    through the same entry point `ros2 run` uses (maglev_bringup.graph.container).
     """
     def main(args=None) -> int:
         return run(node_class, args)

@@ -13,7 +13,7 @@ Data path::
 The plate is built with :func:`maglev_plant_sim.factory.make_plate` from the
 node's parameters, exactly as the in-process simulator builds it, and block k
 is ``plate.step_block(currents answering block k-1, M)`` starting with zeros,
-as :class:`maglev_bringup.simulation.ClosedLoop` calls it. The state message
+as :class:`maglev_bringup.offline.simulation.ClosedLoop` calls it. The state message
 carries what ClosedLoop logs after a step (``plate.currents``, ``plate.gaps``):
 the state at the end of the block, i.e. at the next sample instant.
 

@@ -55,7 +55,7 @@
   ros__parameters:
     mode: lockstep         # lockstep | realtime
     # false: a process per node (ros2 run); true: every node in one process, one
-    # executor (maglev_bringup.container; lockstep steps ~3x faster)
+    # executor (maglev_bringup.graph.container; lockstep steps ~3x faster)
     container: false
     # the graph `maglev launch` and maglev.launch.py start: "package/executable"
     # (as `ros2 run` names them), in start order
