@@ -28,6 +28,7 @@ DOCUMENTED = [
     "maglev_bringup.graph.client",
     "maglev_bringup.cli",
     "maglev_bringup.cli.output",
+    "maglev_bringup.cli.ros_experiment",
 ]
 #: Modules whose public functions with parameters document them in a numpydoc Parameters section.
 NUMPYDOC = ["maglev_msgs_py.contract", "maglev_control.stages", "maglev_control.params"]

@@ -58,7 +58,7 @@ def test_the_experiment_node_drives_a_running_graph():
     with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom) as graph, \
             TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
-        proc = subprocess.run([sys.executable, "-m", "maglev_bringup.cli.experiment", "--ros-args", "-p",
+        proc = subprocess.run([sys.executable, "-m", "maglev_bringup.cli.ros_experiment", "--ros-args", "-p",
                                "name:=lift_off", "-p", "law:=mfc_v", "-p", "json:=true"],
                               env=ros_env(dom), capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr[-3000:]

@@ -27,7 +27,7 @@ setup(
         "console_scripts": [
             "maglev = maglev_bringup.cli:main",
             "recorder = maglev_bringup.graph.recorder:main",
-            "experiment = maglev_bringup.cli.experiment:ros_main",
+            "experiment = maglev_bringup.cli.ros_experiment:main",
             "maglev_container = maglev_bringup.graph.container:main",
         ],
     },

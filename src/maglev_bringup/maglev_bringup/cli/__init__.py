@@ -16,7 +16,8 @@ command module (:data:`COMMANDS`) adds its arguments (``add_parser(sub)``) and t
 calls on ``offline``, ``results`` or ``graph``, where the work is done. It may import every other
 part of maglev_bringup; nothing imports it. A command that needs rclpy imports its graph module
 when it runs, so ``maglev ... --help`` works without ROS. A new command is one module here and
-one entry in COMMANDS.
+one entry in COMMANDS. The `experiment` executable of ``ros2 run`` is :mod:`.ros_experiment`, under the
+same error policy.
 
 Errors a user can cause (a bad file, an unknown law or experiment, a graph that does not
 answer: :mod:`maglev_bringup.errors`, ValueError, files that cannot be read or written, a

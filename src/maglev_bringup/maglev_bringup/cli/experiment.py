@@ -1,8 +1,7 @@
 """`maglev experiment NAME --law LAW` and `maglev experiment suite`: Section 4's experiments through the graph.
 
-Also the `experiment` executable, ``ros2 run maglev_bringup experiment --ros-args -p name:=NAME
--p law:=LAW``, which drives a graph that is already running (:func:`ros_main`). The runner is
-:mod:`maglev_bringup.graph.experiment`; the suite's bags are analysed as `maglev analyze` does.
+The runner is :mod:`maglev_bringup.graph.experiment`; the suite's bags are analysed as `maglev analyze`
+does. The `experiment` executable (``ros2 run maglev_bringup experiment``) is :mod:`.ros_experiment`.
 """
 from __future__ import annotations
 
@@ -15,10 +14,9 @@ import time
 from maglev_control.laws import LAWS
 
 from ..errors import ExperimentError
-from ..results.runs import metrics_of
-from ..scenarios import SUITE, TABLE3_EXPERIMENTS, available, load
+from ..scenarios import SUITE, TABLE3_EXPERIMENTS, available
 from . import analyze
-from .output import Progress, answers_only, guard
+from .output import Progress, answers_only
 
 
 def add_parser(sub) -> None:
@@ -57,7 +55,7 @@ def run(args) -> int:
         res = experiment.run_experiment(args.name, args.law, args.mode, args.params,
                                         progress=None if args.json else Progress(f"{args.name}/{args.law} (graph)"),
                                         bag=args.bag, container=args.container)
-    _print_metrics(res["metrics"], args.law, args.name, args.json)
+    print_metrics(res["metrics"], args.law, args.name, args.json)
     return 0
 
 
@@ -77,36 +75,7 @@ def _suite(args, experiment) -> int:
     return code
 
 
-def _print_metrics(m, law: str, name: str, as_json: bool) -> None:
+def print_metrics(m, law: str, name: str, as_json: bool) -> None:
+    """The metrics of a run through the graph: one JSON object, or the readable summary."""
     print(json.dumps({"law": law, "experiment": name, **m.to_dict()}) if as_json
           else m.summary(f"{name} with {law} through the graph"))
-
-
-def ros_main(args=None) -> int:
-    """`ros2 run maglev_bringup experiment --ros-args -p name:=NAME -p law:=LAW [-p json:=true]`.
-
-    Drives a graph that is running (started with plate_sim.autostart false; the run starts it) and
-    prints the metrics; errors are one `maglev: error:` line, exit status 2.
-    """
-    return guard(_ros_run, sys.argv if args is None else args)
-
-
-def _ros_run(argv) -> int:
-    from ..graph.experiment import Runner, drive  # rclpy: imported when the command runs
-    client = Runner(args=argv)
-    try:
-        node = client.node
-        name = node.declare_parameter("name", "vertical").value
-        law = node.declare_parameter("law", "mbc").value
-        as_json = node.declare_parameter("json", False).value
-        scenario = load(name)
-        node.get_logger().info(f"running {scenario.name} with {law} on the running graph")
-        run = drive(client, scenario, law)
-    finally:
-        client.close()
-    _print_metrics(metrics_of(run), law, scenario.name, as_json)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(ros_main())
