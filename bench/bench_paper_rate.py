@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_paper_rate.py [--quick] [--law mfc_v] [--experiment vertical]
 
-1. The in-process loop (maglev_bringup.simulation.ClosedLoop.run: the five stages' kernels in the
+1. The in-process loop (maglev_bringup.offline.simulation.ClosedLoop.run: the five stages' kernels in the
    graph's order inside one compiled loop) on one experiment at M = 1, 8 and 32: us per sample and
    simulated seconds per wall second (the minimum over three runs).
 2. Each stage's share at M = 1, in us per sample: the same kernels, each called alone in a compiled
@@ -26,11 +26,11 @@ import numpy as np
 
 from maglev_bringup import config as configuration
 from maglev_bringup.scenarios import load
-from maglev_bringup.simulation import ClosedLoop, to_fault
+from maglev_bringup.offline.simulation import ClosedLoop, to_fault
 from maglev_control.allocation import allocate
 from maglev_control.estimation import direct_sums, estimate_block
 from maglev_control.laws import LAWS, control_step
-from maglev_control.sensor import INVALID, condition_block
+from maglev_control.sensor import condition_block
 from maglev_control.trajectory import reference_at
 from maglev_plant_sim.plate import plate_block
 

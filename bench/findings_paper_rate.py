@@ -21,9 +21,9 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from maglev_bringup import config as configuration
-from maglev_bringup.metrics import evaluate_log
+from maglev_bringup.results.metrics import evaluate_log
 from maglev_bringup.scenarios import load
-from maglev_bringup.simulation import simulate
+from maglev_bringup.offline.simulation import simulate
 from maglev_control.model import MagnetModel, PlateModel
 from maglev_plant_sim.plate import Plate
 from maglev_plant_sim.truth import TruthParameters
@@ -73,8 +73,9 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     gain = current_gain()
-    print(f"[gain] gamma_i at 2 mm: by hand {gain['hand_at_2mm']:.2f} m/(A s^2) (gamma_i0 = {gain['gamma_i0_hand']:.1f} "
-          f"with y in mm); truth step test {', '.join(f'{g:.2f}' for g in gain['truth_at_2mm'])}; the paper's "
+    print(f"[gain] gamma_i at 2 mm: by hand {gain['hand_at_2mm']:.2f} m/(A s^2) "
+          f"(gamma_i0 = {gain['gamma_i0_hand']:.1f} with y in mm); truth step test "
+          f"{', '.join(f'{g:.2f}' for g in gain['truth_at_2mm'])}; the paper's "
           f"gamma_i0 = 40 gives {gain['paper_gamma_i_at_2mm']:.1f}")
     rows = []
     with ProcessPoolExecutor(args.jobs) as pool:

@@ -14,7 +14,7 @@ import pytest
 
 from maglev_bringup import config as configuration
 from maglev_bringup.scenarios import load
-from maglev_bringup.simulation import ClosedLoop, Log, to_fault
+from maglev_bringup.offline.simulation import ClosedLoop, Log, to_fault
 from maglev_control.estimation import Estimates
 from maglev_control.laws import LAW_CODES, LAWS
 from maglev_control.stages import make_allocator, make_controller, make_estimator, make_sensor

@@ -6,7 +6,8 @@ Run from the repository root: ``.venv/bin/python tests/data/record_stage_io.py``
 
 Both runs start with the plate hovering at 2 mm (truth equilibrium, the estimators at rest on the
 hover inputs) and pass through law switches, current faults (additive, multiplicative), bad sensor
-data (NaN: the redundant sensor takes over; frozen; two sensors at once: invalid, the plate lands), a sensor step and saturation.
+data (NaN: the redundant sensor takes over; frozen; two sensors at once: invalid, the plate lands), a
+sensor step and saturation.
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from maglev_bringup import config as configuration
-from maglev_bringup.simulation import build_stages
+from maglev_bringup.offline.simulation import build_stages
 from maglev_control.stages import sample_time
 from maglev_control.trajectory import Trajectory
 from maglev_plant_sim.faults import Fault

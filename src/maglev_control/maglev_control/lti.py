@@ -18,7 +18,6 @@ from __future__ import annotations
 from numbers import Integral, Real
 
 import numpy as np
-import scipy.linalg
 
 from .jit import kernel
 
@@ -229,7 +228,9 @@ def filter_block(A, B, C, D, x, u, y, xn):
 
 
 class LinearFilter:
-    """Discrete LTI state-space filter x[k+1] = Ad x[k] + Bd u[k], y[k] = Cd x[k] + Dd u[k], applied to `channels` independent channels with identical dynamics.
+    """Discrete LTI state-space filter x[k+1] = Ad x[k] + Bd u[k], y[k] = Cd x[k] + Dd u[k].
+
+    It runs on `channels` independent channels with identical dynamics.
 
     A block of samples is one call of the compiled recursion :func:`filter_block`, so feeding a
     signal in one block or in many smaller blocks gives the same bits.

@@ -11,7 +11,8 @@ and observer (10)::
 ``l`` is placed with :func:`scipy.signal.place_poles` on the dual pair ``(A^T, c)``
 (on frequency-normalised poles for accuracy, see :func:`observer_gain`) so
 that ``eig(A - l c^T)`` are the requested error-dynamics eigenvalues (default
--820, -840, -860 1/s, see NOTES.md). Because ``(A, c)`` is in observability form,
+-820, -840, -860 1/s: the paper's "820, 840, 860 s^-1" are the moduli of stable eigenvalues).
+Because ``(A, c)`` is in observability form,
 ``det(sI - A + l c^T) = s^3 + l1 s^2 + l2 s + l3``: ``l`` are the coefficients of the
 desired characteristic polynomial, which is used as a check (and as the fallback for
 repeated poles, which place_poles refuses for a single output).
@@ -82,8 +83,8 @@ def _check_poles(poles) -> np.ndarray:
         raise ValueError(f"poles must be finite, got {poles!r}")
     if np.any(p.real >= 0):
         raise ValueError(
-            f"observer poles must have negative real parts (stable error dynamics; NOTES.md: "
-            f"the paper's 820, 840, 860 1/s are -820, -840, -860), got {poles!r}")
+            f"observer poles must be three numbers with negative real parts, 1/s (stable error dynamics: the "
+            f"paper's 820, 840, 860 1/s are -820, -840, -860), got {poles!r}")
     # complex poles must come in conjugate pairs (real gain l)
     tol = 1e-9 * np.max(np.abs(p))
     cplx = p[np.abs(p.imag) > tol]
@@ -132,7 +133,9 @@ def lowpass_orders(mu: float) -> tuple[int, int, int]:
 
 
 class DisturbanceObserver:
-    """Linear disturbance observer (10) on x = (y, y', eta) of (9) for each of 3 decoupled channels, with the additional low-pass filters of Fig. 10a.
+    """Linear disturbance observer (10) on x = (y, y', eta) of (9), with the low-pass filters of Fig. 10a.
+
+    One observer per decoupled channel (3).
 
     Parameters: ``fs`` sampling rate (Hz); ``poles`` error-dynamics eigenvalues (1/s, real
     negative or complex-conjugate pairs with negative real part); ``g`` gravity (m/s^2);

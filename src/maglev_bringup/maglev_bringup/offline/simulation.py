@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from maglev_control.allocation import Allocator, allocate
-from maglev_control.estimation import EST_SIZE, EstimatorStage, estimate_block
+from maglev_control.estimation import EstimatorStage, estimate_block
 from maglev_control.jit import kernel
 from maglev_control.laws import LAW_CODES, LAWS, ControllerStage, control_step
 from maglev_control.sensor import INVALID, SensorConditioning, condition_block
@@ -37,9 +37,9 @@ from maglev_plant_sim.factory import make_plate
 from maglev_plant_sim.faults import Fault, current_map, faulty_current
 from maglev_plant_sim.plate import Plate, plate_block
 
-from . import config as configuration
-from .scenarios import Scenario
-from .scenarios import load as load_scenario
+from .. import config as configuration
+from ..scenarios import Scenario
+from ..scenarios import load as load_scenario
 
 
 #: The in-process simulator's default block size: the paper's rate, one control step per 32 kHz sample
@@ -49,6 +49,8 @@ PAPER_BLOCK = 1
 
 @dataclass
 class Stages:
+    """The five stages of one closed loop, and its sampling (f_s in Hz, M samples per block)."""
+
     plate: Plate
     sensor: SensorConditioning
     estimator: EstimatorStage
@@ -68,6 +70,7 @@ def build_stages(cfg: dict | None = None) -> Stages:
 
 
 def to_fault(spec) -> Fault:
+    """The plate's Fault of a scenario's FaultSpec."""
     return Fault(kind=spec.kind, channel=spec.channel, value=spec.value, t_start=spec.t, t_end=spec.t_end)
 
 
