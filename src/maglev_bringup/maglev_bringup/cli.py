@@ -9,6 +9,7 @@
     maglev experiment suite               every experiment and law through the graph, bags, report (the demo)
     maglev analyze BAG... [--out DIR]     the paper's metrics, Table 3, figures and a report from bags
     maglev monitor [--once]               a live terminal view of the running graph
+    maglev sweep fig4|fig6|fig7|fig8      the tuning studies of Sec. 4.1 on Dask (maglev_bringup.sweep)
 
 Errors a user can cause (bad file, unknown law or experiment) print one line
 `maglev: error: ...` and exit with status 2, never a traceback.
@@ -213,6 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     analysis.add_arguments(sub)
     from . import monitor
     monitor.add_arguments(sub)
+    from .sweep import cli as sweep_cli
+    sweep_cli.add_arguments(sub)
     return p
 
 
