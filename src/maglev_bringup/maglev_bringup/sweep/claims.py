@@ -91,18 +91,13 @@ def _low_alpha(rows) -> Verdict:
     high = [r for r in rows if number(r[ALPHA]) > 3.0]
     if not low or not high:
         raise _Missing("needs points with alpha = beta in {2, 3} and above 3")
-    # a point that is not stable counts as worse than any stable one
-    lo = _median([score(r) if math.isfinite(score(r)) else math.inf for r in low])
-    hi = _median([score(r) if math.isfinite(score(r)) else math.inf for r in high])
-    ratio = lo / hi if math.isfinite(hi) and hi > 0 else math.nan
-    detail = (f"median score α = β ∈ {{2, 3}}: {_fmt(lo) if math.isfinite(lo) else 'not stable'} "
-              f"({sum(stable(r) for r in low)} of {len(low)} stable); α = β > 3: "
-              f"{_fmt(hi) if math.isfinite(hi) else 'not stable'} ({sum(stable(r) for r in high)} of {len(high)} "
-              f"stable)")
-    if lo == math.inf and math.isfinite(hi):
-        return Verdict(AGREES, detail + "; most low-α points are not stable at all")
-    if not math.isfinite(ratio):
-        return Verdict(DISAGREES if hi == math.inf else NOT_EVALUABLE, detail)
+    lo = _median([score(r) for r in low if math.isfinite(score(r))])
+    hi = _median([score(r) for r in high if math.isfinite(score(r))])
+    detail = (f"median score of the stable points, α = β ∈ {{2, 3}}: {_fmt(lo)} ({sum(stable(r) for r in low)} "
+              f"of {len(low)} stable); α = β > 3: {_fmt(hi)} ({sum(stable(r) for r in high)} of {len(high)} stable)")
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise _Missing(detail + "; a group without stable points")
+    ratio = lo / hi
     detail += f"; ratio {ratio:.1f}"
     return Verdict(AGREES if ratio >= 2 else PARTLY if ratio > 1 else DISAGREES, detail)
 
@@ -226,7 +221,8 @@ _SIM = ("the simulated plate has no unmodelled dynamics beyond those of maglev_p
 
 CLAIMS = (
     Claim("alpha_low", "fig4", "α = β ∈ {2, 3} gives much larger RMS values than α = β > 3.",
-          "median score of α = β ∈ {2, 3} at least twice that of α = β > 3 (unstable points count as worst)",
+          "median score of the stable points with α = β ∈ {2, 3} at least twice that with α = β > 3 (more "
+          "than once: partly); stability itself is Fig. 6's question",
           (ALPHA, WC), _low_alpha,
           "the cause the paper names, the discretisation error J_n of the low orders (Fig. 5, Table 1), is "
           "reproduced exactly by maglev_control.algdiff; a different outcome would come from the plant: " + _SIM),

@@ -83,7 +83,9 @@ def connect(scheduler: str | None, workers: int | None):
     n = int(workers or default_workers())
     if n < 1:
         raise SweepError(f"--workers must be >= 1, got {n}")
+    # no dashboard; the scheduler's HTTP routes (/health) on a free loopback port, not on 8787
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                           host="127.0.0.1", scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                            silence_logs=logging.ERROR)
     return Client(cluster), cluster, f"LocalCluster ({n} worker process{'es' if n > 1 else ''})"
 

@@ -40,6 +40,7 @@ GAINS = {"mfc_v": ("controller.gamma_v", 1.0, "γ_v", "1"), "mfc_F": ("controlle
          "mfc_u": ("controller.gamma_u", 1.6e-5, "γ_u", "m³/(A² s²)"),
          "mfc_i": ("controller.gamma_i0", 40.0, "γ_i0", "m/(A s²)")}
 CHOSEN_KP_KD = (5000.0, 195.0)  #: the paper's choice for law (14) (Sec. 4.1, red dot of Fig. 7)
+RAMP = ["#0b3c5d", "#328cc1", "#d9b310", "#e0452b"]  #: colour ramp of the heat maps, low to high
 STATUS_COLOURS = {"stable": "#2ca02c", "unstable": "#d62728", "unrealisable": "black", "missing": "white"}
 
 
@@ -114,8 +115,7 @@ def fig4_rms(rows) -> tuple[Figure, str]:
     norm = LogNorm(vmin=min(finite), vmax=max(finite)) if finite else None
     fig = Figure(figsize=(16, 5.4), layout="constrained")
     axes = fig.subplots(1, 3, sharey=True)
-    cmap = LinearSegmentedColormap.from_list("rms", ["#0b3c5d", "#328cc1", "#d9b310", "#e0452b"])
-    cmap.set_bad("#d0d0d0")
+    cmap = LinearSegmentedColormap.from_list("rms", RAMP).with_extremes(bad="#d0d0d0")
     for k, ax in enumerate(axes):
         Z = np.full((len(ys), len(xs)), np.nan)
         for (i, j), r in cells.items():
@@ -205,8 +205,7 @@ def fig7_kp_kd(rows) -> tuple[Figure, str]:
         for (i, j), r in cells.items():
             Z[i, j] = number(r.get("max_current_A", "")) if n == 0 else (rms(r)[n - 1] if stable(r) else np.nan)
         finite = Z[np.isfinite(Z) & (Z > 0)]
-        cmap = LinearSegmentedColormap.from_list("m", ["#0b3c5d", "#328cc1", "#d9b310", "#e0452b"])
-        cmap.set_bad("#d0d0d0")
+        cmap = LinearSegmentedColormap.from_list("m", RAMP).with_extremes(bad="#d0d0d0")
         norm = None if n == 0 or finite.size == 0 else LogNorm(vmin=finite.min(), vmax=finite.max())
         im = ax.imshow(np.ma.masked_invalid(Z), origin="lower", aspect="auto", cmap=cmap, norm=norm,
                        vmin=0.0 if n == 0 else None, vmax=8.0 if n == 0 else None)
