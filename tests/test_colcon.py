@@ -106,6 +106,9 @@ def test_ament_index_executables_and_data(workspace):
     assert (share / "config" / "maglev.yaml").read_text() == \
         (SRC / "maglev_bringup" / "maglev_bringup" / "config" / "maglev.yaml").read_text()
     assert (share / "launch" / "maglev.launch.py").is_file()
+    site = install / "maglev_bringup" / "lib" / PYVER / "site-packages" / "maglev_bringup"
+    for data in ("scenarios/vertical.yaml", "sweeps/fig4.yaml", "sweeps/graph_gamma_i0.yaml"):  # package data
+        assert (site / data).is_file(), data
 
 
 def test_setup_bash_environment_and_ros2_run_lookup(workspace, setup_env):

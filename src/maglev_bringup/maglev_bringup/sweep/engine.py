@@ -16,9 +16,12 @@ error) is a row and never fails the task.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import secrets
+import signal
+import threading
 from dataclasses import dataclass, field
 
 from .errors import SweepError
@@ -43,8 +46,9 @@ class Outcome:
 
 
 def _probe() -> str:
-    """Run on every worker before the points: the worker can import the sweep's point code."""
-    import maglev_bringup.sweep.points  # noqa: F401
+    """Run on every worker before the points: the worker can import the sweep's point code (and warms it up)."""
+    from maglev_bringup.sweep import points
+    points.warm_up()
     return "ok"
 
 
@@ -54,9 +58,10 @@ def _task(point):
 
 
 def _run_serial(points, on_row, outcome: Outcome) -> Outcome:
-    from .points import run_point
+    from .points import run_point, warm_up
     outcome.where = "serial (this process)"
     try:
+        warm_up()
         for p in points:
             on_row(p, run_point(p))
             outcome.done += 1
@@ -83,11 +88,31 @@ def connect(scheduler: str | None, workers: int | None):
     n = int(workers or default_workers())
     if n < 1:
         raise SweepError(f"--workers must be >= 1, got {n}")
-    # no dashboard; the scheduler's HTTP routes (/health) on a free loopback port, not on 8787
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           host="127.0.0.1", scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                           silence_logs=logging.ERROR)
+    # no dashboard; the scheduler's HTTP routes (/health) on a free loopback port, not on 8787; no statistical
+    # profiler in the workers (it samples the computing thread's stack every 10 ms, for a dashboard we lack)
+    import dask
+    with _workers_ignore_sigint(), dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               host="127.0.0.1", scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                               silence_logs=logging.ERROR)
     return Client(cluster), cluster, f"LocalCluster ({n} worker process{'es' if n > 1 else ''})"
+
+
+@contextlib.contextmanager
+def _workers_ignore_sigint():
+    """Ctrl-C in a terminal goes to the whole foreground process group, the LocalCluster's worker processes
+    too, which would die with a traceback each. Started while SIGINT is ignored, they keep ignoring it (an
+    ignored signal stays ignored across exec, and Python then installs no KeyboardInterrupt handler), and
+    this process stops them when it closes the cluster; they also exit when this process dies (distributed
+    watches the parent). SIGINT is ignored here only while the workers start."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _check_workers(client, where: str, log) -> None:

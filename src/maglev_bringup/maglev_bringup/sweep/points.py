@@ -250,6 +250,13 @@ def validate(cfg: dict) -> int:
     return int(n_s)
 
 
+def warm_up() -> None:
+    """Build the five stages of the default configuration once: the first build in a process pays lazy imports
+    and design caches (about 1.5 s), which then do not land on the first point's ``wall_s``. Results do not
+    change."""
+    simulation.build_stages(load_config())
+
+
 #: What a point's run may raise that is its own result (a numerical failure), not a bug of the sweep.
 RUN_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError)
 
