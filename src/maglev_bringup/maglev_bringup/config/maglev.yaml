@@ -41,7 +41,9 @@
     gamma_v: 1.0
     gamma_F: 1.0           # 1/kg
     gamma_u: 1.6e-5        # m^3/(A^2 s^2)
-    gamma_i0: 40.0         # m/(A s^2) at y = 1 mm
+    gamma_i0: 40.0         # m/(A s^2) at y = 1 mm (the paper's, for its M = 1). At the graph's block_size 32
+                           # law (21) needs 25, chosen by Sec. 4.1's procedure: `maglev sweep graph_gamma_i0`
+                           # (sweeps/graph_gamma_i0.yaml, docs/sweeps.md); the switching scenario sets it
     reference_delay: false # delay y_r by the differentiator delay (Fig. 11)
 
 /maglev/allocator:

@@ -2,7 +2,8 @@ name: switching
 description: >-
   One run through every law, live: lift off with the MBC, hover at 2 mm and hand over to MFC-v, -F, -u and -i
   and back to the MBC between two control steps, then a 0.4 A additive current fault on magnet 1 that is
-  cleared 0.5 s later. gamma_i0 = 25 m/(A s^2): the paper's 40 is unstable at the default 1 kHz control rate.
+  cleared 0.5 s later. gamma_i0 = 25 m/(A s^2): the paper's 40 is unstable at the default 1 kHz control rate;
+  25 is the choice of `maglev sweep graph_gamma_i0` (sweeps/graph_gamma_i0.yaml).
 initial_mm: [5.5, 5.5, 5.5]
 reference:
   all: [[0.0, 2.0, 2.0]]

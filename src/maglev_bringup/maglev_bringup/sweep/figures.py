@@ -230,19 +230,24 @@ def fig7_kp_kd(rows) -> tuple[Figure, str]:
 
 def fig8_gains(rows) -> tuple[Figure, str]:
     """Fig. 8: RMS over each law's input gain, unstable values marked, the paper's choice marked."""
-    fig = Figure(figsize=(15, 9), layout="constrained")
-    axes = fig.subplots(2, 2).ravel()
-    drawn = 0
-    notes = []
-    for ax, (law, (col, chosen, label, unit)) in zip(axes, GAINS.items()):
+    present = {}
+    for law, (col, *_rest) in GAINS.items():
         sel = [r for r in rows if col in r and (r.get("controller.law", law) == law)]
+        if sel:
+            present[law] = sel
+    if not present:
+        raise ValueError("the table has no input-gain points (controller.gamma_v, gamma_F, gamma_u, gamma_i0)")
+    shape = {1: (1, 1), 2: (1, 2)}.get(len(present), (2, 2))
+    fig = Figure(figsize=(7.5 * shape[1], 4.5 * shape[0] + 0.5), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(*shape)).ravel()
+    for ax in axes[len(present):]:
+        ax.set_visible(False)
+    notes = []
+    for ax, (law, sel) in zip(axes, present.items()):
+        col, chosen, label, unit = GAINS[law]
         ax.set_title(f"{label} (law {law})")
         ax.set_xlabel(f"{label} ({unit})")
         ax.set_ylabel("RMS of ê_k (µm)")
-        if not sel:
-            ax.text(0.5, 0.5, "not in this sweep", transform=ax.transAxes, ha="center", va="center")
-            continue
-        drawn += 1
         sel.sort(key=lambda r: number(r[col]))
         g = np.array([number(r[col]) for r in sel])
         ok = np.array([stable(r) for r in sel])
@@ -260,8 +265,6 @@ def fig8_gains(rows) -> tuple[Figure, str]:
         ax.axvline(chosen, color="tab:blue", lw=0.8, ls=":")
         ax.legend(fontsize=8)
         notes.append(f"{label}: {len(sel)} values, {int(ok.sum())} stable")
-    if not drawn:
-        raise ValueError("the table has no input-gain points (controller.gamma_v, gamma_F, gamma_u, gamma_i0)")
     caption = ("RMS of ê_k over the transition against the input gain of each MFC law with k_p = 5000 s⁻² and "
                "k_d = 195 s⁻¹ (Fig. 8), simulated; red ×: not stable; blue square: the value the paper used "
                "(γ_v = 1, γ_F = 1 kg⁻¹, γ_u = 1.6·10⁻⁵ m³/(A² s²), γ_i0 = 40 m/(A s²)). " + "; ".join(notes) + ".")

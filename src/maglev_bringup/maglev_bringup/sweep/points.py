@@ -46,7 +46,7 @@ COMMON = ("fs", "block_size")
 #: Controller parameters that are not gains (laws.ControllerStage's arguments).
 CONTROLLER_EXTRA = {"law": "mbc", "fallback": "mbc", "max_age": 0.1, "reference_delay": False}
 #: Bump this when the procedure of a point changes (it enters every config hash, so old rows are run again).
-PROCEDURE_VERSION = 1
+PROCEDURE_VERSION = 2
 
 load_config = configuration.load
 load_scenario = scenarios.load
@@ -270,8 +270,9 @@ def run_point(point: Point) -> dict:
     """Run one point; its row: {column: value} with the swept values and :data:`RESULT_COLUMNS`.
 
     An invalid value gives ``stable = False`` and ``reason = "invalid: ..."`` without a run; a numerical
-    error during the run ``reason = "error: ..."``; an aborted run the SafetyRoutine's reason. A bug
-    (any other exception) propagates.
+    error during the run ``reason = "error: ..."``; an aborted run the SafetyRoutine's reason, its largest
+    current and no RMS (the RMS is over the whole evaluation window or not at all). A bug (any other
+    exception) propagates.
     """
     t0 = time.perf_counter()
     row = {**point.values, "stable": False, "reason": "", **_nan_row(), "config_hash": point.config_hash}
@@ -293,7 +294,7 @@ def run_point(point: Point) -> dict:
     a = log.arrays()
     if a["currents"].size:
         row["max_current_A"] = float(np.max(a["currents"]))
-    if np.any(metrics.window(a["t"], *sc.evaluation)):
+    if not log.aborted or (a["t"].size and a["t"][-1] >= sc.evaluation[1] - 1e-9):  # the whole window ran
         with np.errstate(over="ignore", invalid="ignore"):
             m = metrics.evaluate_log(log, sc)
         row.update(rms_um_1=m.rms_um[0], rms_um_2=m.rms_um[1], rms_um_3=m.rms_um[2],
