@@ -141,6 +141,14 @@ def test_safety_routine_reasons():
     assert "landed" in _feed(r, log, 0.1, 0.0, law="land")
     r, log = SafetyRoutine("mfc_v", rule), _Log()
     assert "non-finite" in _feed(r, log, 0.1, math.nan)
+    r, log = SafetyRoutine("mbc", rule, switches=((0.2, "mfc_v"),)), _Log()  # a scenario's own switch is no handover
+    assert _feed(r, log, 0.1, 0.0, law="mbc") == "" and _feed(r, log, 0.3, 0.0, law="mfc_v") == ""
+    assert "the fallback mbc" not in _feed(r, log, 0.4, 0.0, law="land")
+
+
+def test_a_parameter_the_scenario_sets_cannot_be_swept():
+    with pytest.raises(SweepError, match="sets controller.gamma_i0 itself"):
+        make_points(specs.parse({"name": "t", "scenario": "switching", "grid": {"controller.gamma_i0": [20, 30]}}))
 
 
 # ---------------------------------------------------------------- the modelled hardware (Fig. 6)

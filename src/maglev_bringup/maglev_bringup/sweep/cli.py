@@ -54,6 +54,17 @@ def _list() -> int:
     return 0
 
 
+def _command(args) -> str:
+    """The command line as typed (when this process is `maglev`), else the sweep's own options."""
+    if sys.argv and Path(sys.argv[0]).name == "maglev" and sys.argv[1:2] == ["sweep"]:
+        return "maglev " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    opts = [args.name or f"--spec {args.spec}"] + [f"--{k.replace('_', '-')} {v}" for k, v in
+                                                   (("out", args.out), ("block", args.block), ("seed", args.seed),
+                                                    ("params", args.params), ("scheduler", args.scheduler),
+                                                    ("workers", args.workers)) if v is not None]
+    return "maglev sweep " + " ".join(opts + (["--serial"] if args.serial else []))
+
+
 def run(args) -> int:
     t0 = time.perf_counter()
     if args.list:
@@ -117,7 +128,7 @@ def run(args) -> int:
         results = write_figures(rows, spec.figures, out)
         figures = [str(f.path) for f in results if f.path is not None]
         report_path = report.write(out, spec, rows, results, {
-            "command": "maglev " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else "",
+            "command": _command(args),
             "engine": outcome.where, "block": blocks[0] if len(blocks) == 1 else block_text,
             "seconds": time.perf_counter() - t0})
     if outcome.failed:

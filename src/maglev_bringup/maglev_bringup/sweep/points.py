@@ -146,6 +146,12 @@ def make_points(spec: Spec, cfg: dict | None = None, block: int | None = None, s
     if M < 1:
         raise SweepError(f"--block must be >= 1, got {M}")
     columns = spec.columns()
+    fixed_by_scenario = {f"{node}.{k}" for node, values in scenario.parameters.items() for k in values}
+    for group in spec.groups:
+        clash = sorted(fixed_by_scenario & (set(group.grid) | set(group.set) | set(group.same)))
+        if clash:
+            raise SweepError(f"{spec.source or spec.name}: the scenario {scenario.name!r} sets {', '.join(clash)} "
+                             f"itself (its parameters:), so a sweep cannot vary it")
     points, seen = [], set()
     for group in spec.groups:
         law = group.law or spec.law
@@ -179,6 +185,9 @@ def make_points(spec: Spec, cfg: dict | None = None, block: int | None = None, s
                 values[col] = eff[node].get(param, known[node].get(param))
             points.append(Point(len(points), values, eff, scenario, int(eff["estimator"]["block_size"]), run_law,
                                 spec.stabilised, h))
+            for _, switched in scenario.switches:
+                if switched not in LAWS:
+                    raise SweepError(f"{scenario.name}: unknown law {switched!r} in its switches")
     return points
 
 
@@ -186,7 +195,8 @@ class SafetyRoutine:
     """The ``abort(t, log)`` predicate of a point (simulation.ClosedLoop.run calls it ~100 times a run).
 
     It stops the run, with the reason, when
-    * the requested law is no longer in charge: the controller's fallback took over or it landed the plate;
+    * the requested law (or one the scenario switches to) is no longer in charge: the controller's fallback
+      took over or it landed the plate;
     * e_hat is not finite, or some |e_hat_k| exceeds metrics.LOST_BOUND (1.5 mm: the plate is lost, the same
       bound the metrics' verdict uses);
     * at the first call at or after ``stabilised.at`` (the end of the hold after the lift-off): some
@@ -194,8 +204,9 @@ class SafetyRoutine:
       stabilised" (Sec. 4.1). A rule whose time lies beyond the scenario's end is never checked.
     """
 
-    def __init__(self, law: str, rule: Stabilised, lost_bound: float = metrics.LOST_BOUND):
+    def __init__(self, law: str, rule: Stabilised, lost_bound: float = metrics.LOST_BOUND, switches=()):
         self.law, self.rule, self.lost_bound = law, rule, float(lost_bound)
+        self.laws = {law} | {switched for _, switched in switches}  #: a scenario's own switches are no handover
         self._seen = 0
         self._checked = False
 
@@ -203,7 +214,7 @@ class SafetyRoutine:
         start, self._seen = self._seen, len(log.t)
         ts = log.t[start:]
         for law, tk in zip(log.law[start:], ts):
-            if law != self.law:
+            if law not in self.laws:
                 what = "the controller landed the plate" if law == "land" else f"the fallback {law} took over"
                 return f"{what} at t = {tk:.3f} s (law {self.law} gave no usable input)"
         e = np.asarray(log.e_hat[start:], dtype=float).reshape(-1, 3)
@@ -283,7 +294,7 @@ def run_point(point: Point) -> dict:
         row["wall_s"] = time.perf_counter() - t0
         return row
     sc = point.scenario
-    routine = SafetyRoutine(point.law, point.stabilised)
+    routine = SafetyRoutine(point.law, point.stabilised, switches=sc.switches)
     try:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             log = simulation.simulate(sc, law=point.law, cfg=point.cfg, block=point.block, abort=routine)
