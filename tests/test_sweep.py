@@ -226,6 +226,21 @@ def test_resume_runs_only_the_missing_points(serial_table, tmp_path, capsys):
     assert read(table) == rows
 
 
+def test_a_point_is_the_simulators_run_with_its_parameters():
+    from maglev_bringup import config, metrics, scenarios, simulation
+    from maglev_bringup.sweep.points import run_point
+    point = make_points(specs.load(str(TINY)))[2]  # alpha = beta = 5, omega_c = 840 rad/s
+    row = run_point(point)
+    cfg = config.load()
+    cfg["estimator"].update(alpha=5.0, beta=5.0, wc=840.0)
+    sc = scenarios.load(str(FIXTURES / "sweep_short.yaml"))
+    log = simulation.simulate(sc, law="mfc_v", cfg=cfg, block=32)
+    m = metrics.evaluate_log(log, sc)
+    assert [row["rms_um_1"], row["rms_um_2"], row["rms_um_3"]] == m.rms_um  # bit for bit
+    assert row["stable"] == m.stable and row["max_abs_um"] == max(m.max_abs_um)
+    assert row["max_current_A"] == float(np.max(log.arrays()["currents"]))
+
+
 def test_a_table_of_another_sweep_is_refused(serial_table, tmp_path, capsys):
     (tmp_path / "points.csv").write_text("controller.kp,stable\n5000,true\n")
     code, out, err = run_cli(capsys, "sweep", "--spec", str(TINY), "--out", str(tmp_path), "--serial")
