@@ -71,8 +71,13 @@ def write(out_dir, spec, rows, figures: list[FigureResult], run_info: dict) -> P
     if s["reasons"]:
         md += ["## Points that are not stable", "", "| why | points |", "|---|---|"]
         md += [f"| {k} | {n} |" for k, n in s["reasons"].items()] + [""]
+    caveat = None if run_info.get("block") == 1 else (
+        f"These points ran at M = {run_info.get('block')} (control every {run_info.get('block')} samples), not at "
+        f"the paper's M = 1: the longer control period adds delay, which favours short windows and small gains, "
+        f"so the verdicts below are about that rate, not the paper's.")
     if judged:
-        md += ["## The paper's claims", "", "| claim | rule | simulated | verdict |", "|---|---|---|---|"]
+        md += ["## The paper's claims", ""] + ([caveat, ""] if caveat else [])
+        md += ["| claim | rule | simulated | verdict |", "|---|---|---|---|"]
         for claim, v in judged:
             md.append(f"| {claim.text} | {claim.rule} | {v.detail} | **{v.status}** |")
         md.append("")
@@ -104,8 +109,8 @@ def write(out_dir, spec, rows, figures: list[FigureResult], run_info: dict) -> P
         parts += ["<h2>Points that are not stable</h2>", "<table><tr><th>why</th><th>points</th></tr>"]
         parts += [f"<tr><td>{esc(k)}</td><td>{n}</td></tr>" for k, n in s["reasons"].items()] + ["</table>"]
     if judged:
-        parts += ["<h2>The paper's claims</h2>",
-                  "<table><tr><th>claim</th><th>rule</th><th>simulated</th><th>verdict</th></tr>"]
+        parts += ["<h2>The paper's claims</h2>"] + ([f"<p><b>{esc(caveat)}</b></p>"] if caveat else [])
+        parts += ["<table><tr><th>claim</th><th>rule</th><th>simulated</th><th>verdict</th></tr>"]
         for claim, v in judged:
             parts.append(f"<tr><td>{esc(claim.text)}</td><td>{esc(claim.rule)}</td><td>{esc(v.detail)}</td>"
                          f'<td class="{esc(v.status.replace(" ", "-"))}"><b>{esc(v.status)}</b></td></tr>')
