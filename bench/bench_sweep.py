@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def bench_points(n: int, block: int, scenario: str):
-    wcs = [940 + 100 * i for i in range((n + 1) // 2)]  # stable at M = 32 as at M = 1 (runs of equal length)
+    wcs = [940 + 100 * i for i in range((n + 1) // 2)]  # all stable at M = 32 (fig4 --block 32)
     spec = specs.parse({"name": "bench", "law": "mfc_v", "scenario": scenario, "block": block,
                         "grid": {"estimator.alpha": [4, 5], "estimator.wc": wcs},
                         "same": {"estimator.beta": "estimator.alpha"}}, "<bench>")
