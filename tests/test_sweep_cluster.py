@@ -136,7 +136,10 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_finished_points(tmp_path):
                     .replace("scenario: sweep_short.yaml", f"scenario: {FIXTURES / 'sweep_short.yaml'}"))
     out = tmp_path / "out"
     cmd = [str(MAGLEV), "sweep", "--spec", str(spec), "--out", str(out), "--workers", "1", "--json"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    # SIGINT as a terminal's foreground command has it: another test may have left this process ignoring it,
+    # and an ignored signal stays ignored in the children
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         table = out / "points.csv"
         wait_for(lambda: table.exists() and len(read(table)) >= 1, 300, "the first finished point", proc)
