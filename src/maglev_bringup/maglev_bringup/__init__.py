@@ -9,10 +9,12 @@ Layers, from the bottom; a module imports only from its own layer and the layers
 ``scenarios``      the experiments of Section 4 as data (``scenarios/*.yaml``), validated
 ``results/``       bags, runs, metrics, Table 3, figures and the report; no rclpy
 ``offline/``       the in-process simulation and Table 3; no rclpy
+``sweep/``         the tuning studies of Sec. 4.1 (Figs. 4, 6, 7, 8) on Dask, on top of ``offline`` and
+                   ``results``; no rclpy
 ``graph/``         the ROS 2 graph: launcher, container, recorder, experiment runner, monitor
 ``cli/``           the `maglev` command, one module per command; imports the others, nothing
                    imports it
 =================  ==========================================================================
 
-``offline`` and ``graph`` are side by side: neither imports the other.
+``offline`` (and ``sweep``) and ``graph`` are side by side: neither imports the other.
 """

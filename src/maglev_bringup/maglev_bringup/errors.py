@@ -31,6 +31,14 @@ class ExperimentError(GraphError):
     """An experiment through the graph that could not be completed."""
 
 
+class SweepError(MaglevError, ValueError):
+    """A sweep that cannot be run as asked (bad spec file, unknown parameter or law, a table of another sweep).
+
+    A point that fails (an invalid value, a numerical error) is not a SweepError: it gets its row in the
+    sweep's table with the reason, and the sweep goes on.
+    """
+
+
 class FigureMissing(Exception):
     """A figure that cannot be drawn from the runs at hand (not a user error: the figure is skipped).
 

@@ -10,6 +10,7 @@
     maglev analyze BAG... [--out DIR]     the paper's metrics, Table 3, figures and a report from bags
     maglev bag info|recover BAG           a bag's topics, or a bag rebuilt after a hard kill
     maglev monitor [--once]               a live terminal view of the running graph
+    maglev sweep fig4|fig6|fig7|fig8      the tuning studies of Sec. 4.1 on Dask, figures and a report
 
 Layering (as rosbags' ``convert``): this package parses the command line and reports; each
 command module (:data:`COMMANDS`) adds its arguments (``add_parser(sub)``) and turns them into
@@ -29,11 +30,11 @@ from __future__ import annotations
 
 import argparse
 
-from . import analyze, bag, design, experiment, launch, monitor, ros, sim
+from . import analyze, bag, design, experiment, launch, monitor, ros, sim, sweep
 from .output import EXIT_ERROR, guard
 
 #: The command modules, in the order of `maglev --help`.
-COMMANDS = (design, sim, launch, ros, experiment, analyze, bag, monitor)
+COMMANDS = (design, sim, launch, ros, experiment, analyze, bag, monitor, sweep)
 
 
 class _Parser(argparse.ArgumentParser):
