@@ -8,7 +8,8 @@
 
 :func:`add_parser` adds the sub-command, :func:`run` turns its arguments into calls on
 :mod:`maglev_bringup.sweep`. stdout holds only the answer (with ``--json`` one JSON object, the last
-line); notes and the progress bar go to stderr. A user error raises SweepError (a ValueError: ``maglev: error: ...``, exit status 2).
+line); notes and the progress bar go to stderr. A user error raises SweepError (``maglev: error: ...``,
+exit status 2).
 """
 from __future__ import annotations
 
