@@ -111,12 +111,15 @@ def bench_env() -> dict:
     return dict(os.environ, ROS_DOMAIN_ID=DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
-def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: bool = False) -> dict:
+def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: bool = False,
+                  clock_every: int | None = None) -> dict:
     """Run the graph (a process per node, or all in one container process) with block size M for
-    `seconds` wall seconds; plate_sim's numbers."""
+    `seconds` wall seconds; plate_sim's numbers. clock_every: plate_sim's parameter (default: maglev.yaml's)."""
     from maglev_bringup import config
     src = yaml.safe_load(config.default_path().read_text())
     src["/**"]["ros__parameters"]["block_size"] = M
+    if clock_every is not None:
+        src["/maglev/plate_sim"]["ros__parameters"]["clock_every"] = clock_every
     tmp = Path(tempfile.mkdtemp()) / "bench.yaml"
     tmp.write_text(yaml.safe_dump(src))
     env = bench_env()

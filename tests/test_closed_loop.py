@@ -1,8 +1,7 @@
 """Closed-loop claims of Section 4, in-process (the same five stages the graph runs).
 
-The tracking tests use a block of M = 8 samples (control at 4 kHz): the
-paper ran every law at 32 kHz, and the current law (21) with the paper's
-gamma_i0 = 40 m/(A s^2) needs a control rate of at least 4 kHz here (see README).
+The tracking tests run at the paper's rate, M = 1 (one control step per 32 kHz sample), with the paper's gains,
+and check the laws and experiments that are stable there; docs/results.md explains the cells that are not.
 """
 import json
 import subprocess
@@ -16,13 +15,17 @@ from maglev_bringup.scenarios import load
 from maglev_bringup.offline.simulation import simulate
 from maglev_control.laws import LAWS
 
-FAST_M = 8
+PAPER_M = 1  # the paper's rate: a control step per 32 kHz sample
+#: Table 3's cells that are not stable with the paper's gains at M = 1 (docs/results.md: gamma_i0 = 40 is 1.75 x
+#: this plate's current gain; the notch's phase lag under the multiplicative fault)
+NOT_STABLE_AT_M1 = {("tilt", "mfc_i"), ("actuator_additive", "mfc_i"), ("actuator_multiplicative", "mbc"),
+                    ("actuator_multiplicative", "mfc_v"), ("sensor_step", "mfc_i")}
 
 
 @pytest.fixture(scope="module")
 def vertical_runs():
     sc = load("vertical")
-    return sc, {law: simulate(sc, law=law, block=FAST_M) for law in LAWS}
+    return sc, {law: simulate(sc, law=law, block=PAPER_M) for law in LAWS}
 
 
 @pytest.mark.parametrize("law", LAWS)
@@ -64,7 +67,7 @@ def test_same_seed_same_result_other_seed_other_noise():
 def test_actuator_fault_is_rejected_by_the_mfc():
     """Sec. 4.4.1: after the abrupt additive fault the MFC brings the plate back to 2 mm."""
     sc = load("actuator_additive")
-    log = simulate(sc, law="mfc_v")
+    log = simulate(sc, law="mfc_v", block=PAPER_M)
     m = evaluate_log(log, sc)
     assert m.stable and m.recovery_ms is not None and m.recovery_ms < 400
 
@@ -83,14 +86,16 @@ def test_sim_json_output():
     assert len(d["rms_um"]) == 3 and len(d["max_abs_um"]) == 3
 
 
-def test_table3_json_has_all_25_cells():
+def test_table3_at_the_papers_rate_holds_every_cell_but_the_five_explained():
+    """`maglev sim table3` (M = 1 by default): all 25 cells, each stable except NOT_STABLE_AT_M1."""
     out = run_cli("sim", "table3", "--json", timeout=900)
     assert out.returncode == 0, out.stderr
     d = json.loads(out.stdout)
     assert set(d["experiments"]) == {"vertical", "tilt", "actuator_additive", "actuator_multiplicative", "sensor_step"}
     for row in d["experiments"].values():
         assert set(row) == set(LAWS) and all(len(v) == 3 for v in row.values())
-    assert all(d["stable"]["vertical"][law] for law in ("mbc", "mfc_v", "mfc_F", "mfc_u"))
+    not_stable = {(e, law) for e, row in d["stable"].items() for law, ok in row.items() if not ok}
+    assert not_stable == NOT_STABLE_AT_M1
 
 
 def test_clear_errors_for_bad_input(tmp_path):

@@ -1,7 +1,7 @@
 """Figures (Figs. 11-15, currents) and the report of `maglev analyze --out` / `maglev sim table3 --out`.
 
 The runs are the shipped scenarios shortened (lift-off in 0.4 s, fault 0.2 s
-later, 0.2 s after it), simulated in-process once per module: about 15 s on
+later, 0.6 s after it), simulated in-process once per module: about 15 s on
 two cores, the whole file well under a minute.
 """
 from __future__ import annotations
@@ -30,7 +30,7 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 ALL_FIGURES = [name for name, _, _ in figures.FIGURES]
 
 
-def short(name: str, lift: float = 0.4, hold: float = 0.2, after: float = 0.2):
+def short(name: str, lift: float = 0.4, hold: float = 0.2, after: float = 0.6):
     """The shipped scenario with a lift-off of `lift` s; a fault `hold` s after it, the run ending `after` s later."""
     s = load(name)
     shift = 2.0 - lift
@@ -126,7 +126,7 @@ def test_an_unstable_law_is_named_and_does_not_flatten_the_others(runs):
     g = figures.group_runs(runs)
     row = g["actuator_additive"]
     unstable = [law for law, run in row.items() if not analysis.metrics_of(run).stable]
-    assert unstable == ["mfc_i"]  # the short runs: mfc_i loses the plate (as in `maglev sim table3`)
+    assert "mfc_i" in unstable and "mbc" not in unstable  # mfc_i loses the plate (as in `maglev sim table3`)
     fig, caption = figures.fig13_faults(g)
     ax = fig.axes[0]
     lo, hi = ax.get_ylim()

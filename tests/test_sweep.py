@@ -14,10 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from maglev_bringup import cli
-from maglev_bringup.sweep import claims, figures, realisability, spec as specs
+from maglev_bringup import cli, config, scenarios
 from maglev_bringup.errors import SweepError
-from maglev_bringup.sweep.points import SafetyRoutine, make_points
+from maglev_bringup.offline import simulation
+from maglev_bringup.results import metrics
+from maglev_bringup.sweep import claims, figures, realisability, spec as specs
+from maglev_bringup.sweep.points import SafetyRoutine, make_points, run_point
 from maglev_bringup.sweep.table import RESULT_COLUMNS, Table, read
 
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -227,8 +229,6 @@ def test_resume_runs_only_the_missing_points(serial_table, tmp_path, capsys):
 
 
 def test_a_point_is_the_simulators_run_with_its_parameters():
-    from maglev_bringup import config, metrics, scenarios, simulation
-    from maglev_bringup.sweep.points import run_point
     point = make_points(specs.load(str(TINY)))[2]  # alpha = beta = 5, omega_c = 840 rad/s
     row = run_point(point)
     cfg = config.load()

@@ -9,11 +9,13 @@ through the graph, the suite and the report. A run is stable when, over its eval
 
 * every e_hat is finite and no step landed the plate (the controller's last resort),
 * |e_hat| stays below LOST_BOUND (1.5 mm, half the usable 0.8-5.5 mm range), and
-* the tracking has settled: the RMS of each e_hat over the window's last SETTLE_S (0.1 s) is at most
-  SETTLE_RMS (10 um, the band of the recovery time).
+* the error has settled or is dying out: the RMS of each e_hat over the window's last SETTLE_S (0.1 s)
+  is at most SETTLE_RMS (10 um, the band of the recovery time), or at most DECAY (half) of its RMS over
+  the whole window.
 
-A limit cycle therefore counts as not stable, however bounded it is. ``verdict`` says which condition
-failed.
+A limit cycle (an oscillation that keeps its size to the window's end) therefore counts as not stable,
+however bounded it is; a fault's transient that is still dying out at the end does not. ``verdict`` says
+which condition failed.
 """
 from __future__ import annotations
 
@@ -27,6 +29,8 @@ LOST_BOUND = 1.5e-3
 SETTLE_S = 0.1
 #: Largest RMS of each e_hat over that end that counts as settled, m (the recovery band).
 SETTLE_RMS = 10e-6
+#: An error whose RMS over that end is at most this share of its RMS over the window is dying out.
+DECAY = 0.5
 
 
 @dataclass
@@ -90,9 +94,13 @@ def verdict(t, e_hat, evaluation: tuple, laws=None) -> str:
     if not np.all(np.abs(ew) < LOST_BOUND):
         return f"lost: |e_hat| reached {np.max(np.abs(ew)) * 1e6:.0f} um (bound {LOST_BOUND * 1e6:.0f} um)"
     end = e_hat[window(t, evaluation[1] - SETTLE_S, evaluation[1])]
-    if end.size and np.max(rms(end)) > SETTLE_RMS:
-        return (f"not settled: RMS of e_hat over the last {SETTLE_S * 1e3:.0f} ms {np.max(rms(end)) * 1e6:.1f} um "
-                f"> {SETTLE_RMS * 1e6:.0f} um")
+    if end.size:
+        last, whole = rms(end), rms(ew)
+        k = int(np.argmax(last / np.maximum(SETTLE_RMS, DECAY * whole)))
+        if last[k] > max(SETTLE_RMS, DECAY * whole[k]):
+            return (f"not settled: RMS of e_hat_{k + 1} over the last {SETTLE_S * 1e3:.0f} ms {last[k] * 1e6:.1f} um, "
+                    f"over the window {whole[k] * 1e6:.1f} um (settled: <= {SETTLE_RMS * 1e6:.0f} um or <= "
+                    f"{DECAY:g} x the window's)")
     return "stable"
 
 

@@ -47,7 +47,7 @@ def format_table3(results: dict) -> str:
                 cells.append(f"{sim:9.1f}{mark:1s}({PAPER_TABLE3[e][law][k]:5.1f})")
             lines.append(f"{(ROW_NAMES.get(e, e) if k == 0 else ''):26s}{'y_' + str(k + 1):7s}"
                          + "".join(f"{c:>18s}" for c in cells))
-    lines.append("! = not stable (lost, landed, or not settled within 10 um RMS over the window's last 100 ms)")
+    lines.append("! = not stable (lost, landed, or still oscillating at the window's end: results.metrics)")
     return "\n".join(lines)
 
 
