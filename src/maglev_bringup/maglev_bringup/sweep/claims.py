@@ -258,9 +258,10 @@ CLAIMS = (
     Claim("gamma_i0", "fig8", "γ_i0 = 40 m/(A s²) was chosen from Fig. 8.",
           "lowest score at 40 agrees; within 1.25 × the lowest: partly", ("controller.gamma_i0",),
           _chosen_near_best("controller.gamma_i0", 40.0),
-          "at 2 mm the simulated plate's physical current gain is about 11 m/(A s²), against "
-          "γ_i(2 mm) = 20 with γ_i0 = 40, and law (21) alone must cancel the magnets' negative stiffness "
-          "through the delayed estimate (README: M ≤ 8 needed)", law="mfc_i"),
+          "at 2 mm the simulated plate's physical current gain is 11.4 m/(A s²) by (2), Table 2 and Fig. 3 "
+          "(γ_i0 = 22.9), against γ_i(2 mm) = 20 with γ_i0 = 40: the law overestimates its gain 1.75-fold, "
+          "and law (21) alone must cancel the magnets' negative stiffness through the delayed estimate "
+          "(docs/results.md)", law="mfc_i"),
 )
 
 
