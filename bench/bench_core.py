@@ -6,7 +6,7 @@
    plate, sensor, estimator, controller, allocator; f_s = 32 kHz) for one law (mfc_v) on the
    lift_off experiment at the configured block size M = 32, and at M = 1 (control at 32 kHz);
    --full: every law at M = 32.
-2. Wall time of ``.venv/bin/maglev sim table3`` (25 runs, two worker processes).
+2. Wall time of ``.venv/bin/maglev sim table3`` (25 runs at the paper's M = 1, two worker processes).
 
 The estimator's own cost is benchmark 1 (bench/bench_estimator.py).  The last line is one JSON object.
 """
@@ -60,7 +60,7 @@ def main() -> None:
     res["sim_realtime_factor"] = sim_factor("mfc_v", None)
     print(f"[4] closed loop mfc_v, lift_off, M = 32 (f_s = 32 kHz, control at 1 kHz): "
           f"{res['sim_realtime_factor']:.2f} sim-s per wall-s")
-    secs = None if args.full else (0.05 if args.quick else 0.2)
+    secs = None if args.full else (0.5 if args.quick else 2.0)
     res["sim_realtime_factor_M1"] = sim_factor("mfc_v", 1, seconds=secs)
     print(f"[4] closed loop mfc_v at M = 1 (control at 32 kHz, first {secs or 'all'} s of lift_off): "
           f"{res['sim_realtime_factor_M1']:.3f} sim-s per wall-s")
@@ -70,7 +70,7 @@ def main() -> None:
             print(f"[4] closed loop {law:6s} at M = 32: {res[f'sim_realtime_factor_{law}']:.2f} sim-s per wall-s")
     if not args.no_table3:
         res["table3_seconds"] = table3_seconds()
-        print(f"[4] maglev sim table3 (25 runs, M = 32, {min(2, os.cpu_count() or 1)} workers): "
+        print(f"[4] maglev sim table3 (25 runs, M = 1, {min(2, os.cpu_count() or 1)} workers): "
               f"{res['table3_seconds']:.1f} s wall")
     print(json.dumps(res))
 

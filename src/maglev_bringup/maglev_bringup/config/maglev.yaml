@@ -1,12 +1,18 @@
 # maglev default configuration.
 # This is a ROS 2 parameters file: every node of the graph gets it through
 # `--ros-args --params-file`, and `maglev sim` reads the very same file, so the
-# in-process simulator and the graph run with identical settings.
+# in-process simulator and the graph run with identical settings (`maglev sim`
+# runs at the paper's M = 1 unless --block; the graph at block_size below).
 # Units: SI (m, A, N, s, rad/s, Hz) unless a name says otherwise.
 /**:
   ros__parameters:
     fs: 32000.0            # sample rate f_s of the gap sensors, Hz (paper: 32 kHz)
-    block_size: 32         # M: samples per message; the control period is M / f_s
+    # M: samples per message; the control period is M / f_s (paper: M = 1). 32 is the
+    # smallest M at which the lockstep graph in a container came near one simulated
+    # second per wall second (0.65 here on 2026-12-18, 1.2-1.4 on an earlier VM; M = 16,
+    # 8, 4: 0.28, 0.12, 0.06; bench/bench_graph.py --blocks 32,16,8,4): its steps cost
+    # messages, not arithmetic, so a smaller M only slows it (docs/performance.md)
+    block_size: 32
 
 /maglev/plate_sim:
   ros__parameters:
