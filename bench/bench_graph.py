@@ -1,6 +1,6 @@
 """Benchmark 5 of issue #5: the node graph (prints numbers; not a test).
 
-    .venv/bin/python bench/bench_graph.py [--seconds S] [--blocks 32,8] [--rt-blocks 1024,512,256,64,32]
+    .venv/bin/python bench/bench_graph.py [--seconds S] [--blocks 32,8] [--clock-every N] [--rt-blocks 1024,512,256,64,32]
                                           [--rt-seconds S | --full] [--no-realtime] [--no-rt-container]
 
 Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine only.
@@ -207,6 +207,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0, help="lockstep: wall seconds per block size")
     ap.add_argument("--blocks", default="32,8", help="lockstep block sizes (the first one gives the headline ratio)")
+    ap.add_argument("--clock-every", type=int, help="plate_sim's clock_every for the lockstep runs (default: maglev.yaml's)")
     ap.add_argument("--pings", type=int, default=2000)
     ap.add_argument("--rt-blocks", default="1024,512,256,64,32",
                     help="real time: block sizes (tried from the slowest control rate up)")
@@ -226,7 +227,7 @@ def main() -> None:
     out = {"one_hop_us": hop * 1e6, "one_hop_in_process_us": hop_in * 1e6, "lockstep": []}
     for M in (int(x) for x in args.blocks.split(",")):
         for container in (True, False):
-            r = lockstep_rate(M, args.seconds, container=container)
+            r = lockstep_rate(M, args.seconds, container=container, clock_every=args.clock_every)
             what = "container" if container else "a process per node"
             if "error" not in r:
                 floor = floors[container]
