@@ -1,6 +1,7 @@
-"""Benchmark 5 of issue #5: the node graph (prints numbers; not a test).
+"""The node graph against its transport floor (prints numbers; not a test).
 
-    .venv/bin/python bench/bench_graph.py [--seconds S] [--blocks 32,8] [--clock-every N] [--rt-blocks 1024,512,256,64,32]
+    .venv/bin/python bench/bench_graph.py [--seconds S] [--blocks 32,8] [--clock-every N]
+                                          [--rt-blocks 1024,512,256,64,32]
                                           [--rt-seconds S | --full] [--no-realtime] [--no-rt-container]
 
 Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine only.
@@ -207,7 +208,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0, help="lockstep: wall seconds per block size")
     ap.add_argument("--blocks", default="32,8", help="lockstep block sizes (the first one gives the headline ratio)")
-    ap.add_argument("--clock-every", type=int, help="plate_sim's clock_every for the lockstep runs (default: maglev.yaml's)")
+    ap.add_argument("--clock-every", type=int,
+                    help="plate_sim's clock_every for the lockstep runs (default: maglev.yaml's)")
     ap.add_argument("--pings", type=int, default=2000)
     ap.add_argument("--rt-blocks", default="1024,512,256,64,32",
                     help="real time: block sizes (tried from the slowest control rate up)")
