@@ -18,8 +18,6 @@ import json
 import math
 from concurrent.futures import ProcessPoolExecutor
 
-import numpy as np
-
 from maglev_bringup import config as configuration
 from maglev_bringup.results.metrics import evaluate_log
 from maglev_bringup.scenarios import load
@@ -39,19 +37,7 @@ RUNS = ([(c, "paper's gains", {}) for c in MFC_I + MULTIPLICATIVE]
 def current_gain() -> dict:
     pm, mm = PlateModel(), MagnetModel()
     hand = pm.rho * 2 * math.sqrt(mm.lam * pm.m * pm.g / 4) / 2e-3  # rho * dF/di at 2 mm, m/(A s^2)
-    plate = Plate(TruthParameters(bend_enabled=False, noise_std=0.0, quant=0.0))
-    h, i0 = plate.hover_state(2e-3)
-
-    def ydd(i):
-        plate.set_state(h, None, i)
-        return plate.sensor_accelerations()[:3]
-
-    steps = []
-    for k in range(3):
-        di = np.zeros(4)
-        di[k] = 1e-4
-        di[3] = 0.5 * (di[1] + di[2])  # i_4 by (18)
-        steps.append(float(-(ydd(i0 + di) - ydd(i0))[k] / 1e-4))
+    steps = Plate(TruthParameters(bend_enabled=False, noise_std=0.0, quant=0.0)).current_gains(2e-3).tolist()
     return {"hand_at_2mm": hand, "truth_at_2mm": steps, "gamma_i0_hand": hand * 2.0,
             "paper_gamma_i_at_2mm": 40.0 * 1e-3 / 2e-3}
 

@@ -396,18 +396,6 @@ def test_the_plates_current_gain_is_the_one_of_eq_2_table_2_and_fig_3():
     F = pm.m * pm.g / 4
     hand = pm.rho * 2 * math.sqrt(mm.lam * F) / 2e-3
     assert hand == pytest.approx(11.43, abs=0.01)
-    plate = Plate(TruthParameters(bend_enabled=False, noise_std=0.0, quant=0.0))
-    h, i0 = plate.hover_state(2e-3)
-
-    def ydd(i):
-        plate.set_state(h, None, i)
-        return plate.sensor_accelerations()[:3]
-
-    gains = []
-    for k in range(3):
-        step = np.zeros(4)
-        step[k] = 1e-4
-        step[3] = 0.5 * (step[1] + step[2])
-        gains.append(-(ydd(i0 + step) - ydd(i0))[k] / 1e-4)
+    gains = Plate(TruthParameters(bend_enabled=False, noise_std=0.0, quant=0.0)).current_gains(2e-3)
     assert np.all(np.abs(np.array(gains) / hand - 1) < 0.12), gains  # 10.4, 12.5, 11.8 m/(A s^2)
     assert 40 * 1e-3 / 2e-3 / np.mean(gains) > 1.6  # the paper's gamma_i(2 mm) = 20 against about 11.6

@@ -205,26 +205,25 @@ def filter_block(A, B, C, D, x, u, y, xn):
         Scratch space.
     """
     M, channels, m = u.shape
-    n = A.shape[0]
-    p = C.shape[0]
     for k in range(M):
         for c in range(channels):
-            for i in range(p):
-                acc = 0.0
-                for j in range(n):
-                    acc += C[i, j] * x[c, j]
-                for j in range(m):
-                    acc += D[i, j] * u[k, c, j]
-                y[k, c, i] = acc
-            for i in range(n):
-                acc = 0.0
-                for j in range(n):
-                    acc += A[i, j] * x[c, j]
-                for j in range(m):
-                    acc += B[i, j] * u[k, c, j]
-                xn[i] = acc
-            for i in range(n):
+            for i in range(C.shape[0]):
+                y[k, c, i] = _row(C, D, i, x[c], u[k, c])
+            for i in range(A.shape[0]):
+                xn[i] = _row(A, B, i, x[c], u[k, c])
+            for i in range(A.shape[0]):
                 x[c, i] = xn[i]
+
+
+@kernel
+def _row(F, G, i, x, u):
+    """Row i of F x + G u, summed in order (x first)."""
+    acc = 0.0
+    for j in range(x.shape[0]):
+        acc += F[i, j] * x[j]
+    for j in range(u.shape[0]):
+        acc += G[i, j] * u[j]
+    return acc
 
 
 class LinearFilter:

@@ -157,25 +157,24 @@ def condition_block(raw, limits, rules, last, last_raw, bad_run, same_run, selec
         filter_block(nA, nB, nC, nD, nx, raw.reshape((M, 4, 1)), filtered, scratch)
     else:
         filtered[:, :, 0] = raw
-    Y, H = Ymaps[selection[0]], Hmaps[selection[0]]
-    for k in range(M):
-        for i in range(3):
-            acc = 0.0
-            c = 0
-            for j in range(4):
-                if j != selection[0]:
-                    acc += filtered[k, j, 0] * Y[i, c]
-                    c += 1
-            y[k, i] = acc
-        for i in range(4):
-            acc = 0.0
-            c = 0
-            for j in range(4):
-                if j != selection[0]:
-                    acc += filtered[k, j, 0] * H[i, c]
-                    c += 1
-            h[k, i] = acc
+    plane(filtered, Ymaps[selection[0]], selection[0], y)
+    plane(filtered, Hmaps[selection[0]], selection[0], h)
     return status
+
+
+@kernel
+def plane(readings, P, excluded, out):
+    """out[k] = P @ (the readings of the three used sensors at sample k): the plane (3) through them, evaluated
+    where P's rows say (the outputs y or the magnet gaps h); readings (M, 4, 1), sensor ``excluded`` unused."""
+    for k in range(readings.shape[0]):
+        for i in range(P.shape[0]):
+            acc = 0.0
+            c = 0
+            for j in range(4):
+                if j != excluded:
+                    acc += readings[k, j, 0] * P[i, c]
+                    c += 1
+            out[k, i] = acc
 
 
 class SensorConditioning:

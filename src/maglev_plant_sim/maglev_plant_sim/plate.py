@@ -371,6 +371,27 @@ class Plate:
         """Noise-free sensor accelerations y'' (4,) at the present state, m/s^2."""
         return self._S @ self.gap_accelerations()
 
+    def current_gains(self, gap: float, step: float = 1e-4) -> np.ndarray:
+        """The input gain of the current law (20) at hover: -d y_k'' / d i_k (3,), m/(A s^2).
+
+        A step test on a copy of this plate hovering at ``gap`` (m): the current of channel k steps by
+        ``step`` A, with i_4 = (i_2 + i_3) / 2 as in (18), and the sensor acceleration of that channel is read.
+        """
+        plate = copy.deepcopy(self)
+        h, i0 = plate.hover_state(gap)
+
+        def accelerations(i):
+            plate.set_state(h, None, i)
+            return plate.sensor_accelerations()[:3]
+
+        gains = np.empty(3)
+        for k in range(3):
+            di = np.zeros(4)
+            di[k] = step
+            di[3] = 0.5 * (di[1] + di[2])
+            gains[k] = -(accelerations(i0 + di) - accelerations(i0))[k] / step
+        return gains
+
     # -------------------------------------------------------------- stepping
     def kernel_args(self) -> tuple:
         """The constants :func:`plate_block` takes after (state, n0, fs, substeps, command, faults)."""
