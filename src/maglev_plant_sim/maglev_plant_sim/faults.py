@@ -63,9 +63,16 @@ _CURRENT_CODES = tuple(KINDS.index(k) for k in CURRENT_KINDS)
 
 
 @kernel
+def active(t_start, t_end, t):
+    """The Heaviside steps (26): a fault from t_start to t_end (exclusive; inf: forever) is active at time t (s)
+    when t_start <= t < t_end, within T_EPS, so that a fault with t_start = n ts acts from sample n on."""
+    return t >= t_start - T_EPS and t < t_end - T_EPS
+
+
+@kernel
 def fault_active(row, t):
-    """Whether the fault of table row ``row`` is active at time t (s): t_start <= t < t_end, within T_EPS."""
-    return t >= row[START] - T_EPS and t < row[END] - T_EPS
+    """Whether the fault of table row ``row`` is active at time t (s) (:func:`active`)."""
+    return active(row[START], row[END], t)
 
 
 @kernel
@@ -215,11 +222,10 @@ class Fault:
         return self.kind in CURRENT_KINDS
 
     def mask(self, t) -> np.ndarray | bool:
-        """Whether the fault is active at time(s) t (array or scalar)."""
+        """Whether the fault is active at time(s) t (array or scalar) (:func:`active`)."""
         t = np.asarray(t, dtype=float)
-        on = t >= self.t_start - T_EPS
-        if self.t_end is not None:
-            on = on & (t < self.t_end - T_EPS)
+        end = math.inf if self.t_end is None else self.t_end
+        on = np.array([active(self.t_start, end, float(x)) for x in t.ravel()], dtype=bool).reshape(t.shape)
         return on if on.ndim else bool(on)
 
     def first_sample(self, fs: float) -> int:

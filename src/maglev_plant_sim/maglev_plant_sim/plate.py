@@ -53,7 +53,7 @@ import math
 import numpy as np
 
 from maglev_control.jit import kernel
-from maglev_control.model import CORNER_SIGNS, magnet_force
+from maglev_control.model import CORNER_SIGNS, magnet_current, magnet_force
 
 from .faults import FaultSchedule, current_map, faulty_current, sensor_faults
 from .truth import SADDLE, TruthParameters
@@ -272,8 +272,7 @@ class Plate:
             if np.any(U * ifs >= 1.0):
                 raise ValueError("hover force exceeds the saturation force f_sat")
             U = U / (1.0 - U * ifs)
-        d = self._D0 + self._D1 * np.maximum(h, 0.0)
-        return h, d * np.sqrt(np.maximum(U, 0.0))
+        return h, magnet_current(U, np.maximum(h, 0.0), self._D0, self._D1)  # (12) with the true d_j
 
     def hover_currents(self, gap: float) -> np.ndarray:
         """Coil currents (A) of :meth:`hover_state` at ``gap`` (m)."""

@@ -125,14 +125,15 @@ class Log:
 
 @kernel
 def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controller, allocator, currents, applied,
-                      noise, log, row):
+                      noise, times, log, row):
     """``steps`` control steps of the five stages' kernels in the graph's order (ClosedLoop.step).
 
     The arguments are the stages' kernel arguments (each stage's ``kernel_args()``, see
     :meth:`ClosedLoop.run`; ``est`` is the estimates vector the estimator's kernel fills);
     ``currents`` (4,) and ``applied`` (4, 3) carry the allocator's
     output from step to step, ``noise`` holds the plate's sensor noise of all ``steps * M``
-    samples, and the records go to the rows ``row, row + 1, ...`` of the log buffers
+    samples, ``times`` each step's time (the graph's stamp of its newest sample, stages.sample_time, s), and
+    the records go to the rows ``row, row + 1, ...`` of the log buffers
     (:data:`LOG_FIELDS`, in its order).
     """
     state, substeps, faults, plate_consts, noise_std, quant = plate
@@ -149,7 +150,7 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         plate_block(state, n, fs, substeps, command, faults, *plate_consts, noise[k * M:(k + 1) * M], noise_std,
                     quant, raw)
         status = condition_block(raw, *sensor, y, h, invalid, frozen, failed)
-        t = round((n + M - 1) * 1_000_000_000 / fs) * 1e-9  # the graph's stamp (stages.sample_time)
+        t = times[k]
         finite = estimate_block(y, applied, *estimator)
         reference_at(*reference, t - delay, ref)
         used, kind, _ = control_step(law, fallback, status != INVALID and finite, False, est, y[M - 1], ref,
@@ -218,7 +219,9 @@ class ClosedLoop:
         self.applied = np.array(self.applied, dtype=float)
         closed_loop_steps(n, s.plate.n, s.M, s.fs, plate, s.sensor.kernel_args(s.M), s.estimator.kernel_args(s.M),
                           s.estimator.bank.out, controller, s.allocator.kernel_args(), self.currents, self.applied,
-                          s.plate.noise(n * s.M), tuple(log.buffers.values()), log.n)
+                          s.plate.noise(n * s.M),
+                          np.array([sample_time((self.k + j) * s.M + s.M - 1, s.fs) for j in range(n)]),
+                          tuple(log.buffers.values()), log.n)
         s.plate._n += n * s.M
         s.estimator.n += n * s.M
         log.n += n
