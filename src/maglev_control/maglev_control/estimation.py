@@ -47,9 +47,21 @@ EST_SIZE = sum(n for _, n in EST_FIELDS)
 
 @kernel
 def input_signals(applied, y, s):
-    """Input signals s (M, 4, 3) of the MFC estimators: the applied inputs (4, 3) held over the
-    samples y (M, 3). The current enters (20) through gamma_i(y) i, so its signal is
-    i y_ref / y at each sample (:func:`.laws.current_scale`)."""
+    """The input signals of the MFC estimators: the applied inputs held over the samples.
+
+    The current enters (20) through gamma_i(y) i, so its signal is i y_ref / y at each sample
+    (:func:`.laws.current_scale`); v, F~ and u are held as they are.
+
+    Parameters
+    ----------
+    applied : ndarray, shape (4, 3)
+        Inputs applied over the block, rows v (m/s^2), F~ (N), u (A^2/m^2), i (A)
+        (allocation.INPUT_KINDS), one column per channel.
+    y : ndarray, shape (M, 3)
+        Conditioned measurements, m.
+    s : ndarray, shape (M, 4, 3)
+        Filled with the input signals s[k, kind, channel].
+    """
     for k in range(y.shape[0]):
         for kind in range(4):
             for c in range(3):
@@ -96,11 +108,23 @@ def push_samples(hist, pos, y, s):
 def direct_sums(C, hist, end, out):
     """The MFC sums of Sec. 3.3.1 and (24b) at the newest sample, by the direct FIR.
 
-    ``out[0:3]`` = y_hat, ``out[3:6]`` = y'_hat, ``out[6:9]`` = sum_j w_2[j] y[k-1-j],
-    ``out[9:21]`` = sum_j w_0[j] s[k-1-j] per input kind and channel, over the window of
-    ``C.shape[1]`` rows of ``hist`` that ends at row ``end - 1`` (C: the stacked weights of
-    :class:`DifferentiatorBank`, newest tap last). The 21 sums run in scalar accumulators (kept in
-    registers; accumulating into an array would store at every tap and cost about 30 times more).
+    The 21 sums run in scalar accumulators (kept in registers; accumulating into an array would
+    store at every tap and cost about 30 times more).
+
+    Parameters
+    ----------
+    C : ndarray, shape (4, L + 1)
+        The stacked weights of :class:`DifferentiatorBank`, newest tap last: rows w_0 and w_1 for
+        y_hat and y'_hat (samples k-L+1..k), w_2 and w_0 shifted by one sample (eps = t_s in (24b):
+        samples k-L..k-1).
+    hist : ndarray, shape (capacity, 15)
+        The history of :func:`push_samples`.
+    end : int
+        One past the row of the newest sample k; the window is the ``C.shape[1]`` rows before it.
+    out : ndarray, shape (>= 21,)
+        Filled with ``out[0:3]`` = y_hat (m), ``out[3:6]`` = y'_hat (m/s), ``out[6:9]`` =
+        sum_j w_2[j] y[k-1-j] (m/s^2), ``out[9:21]`` = sum_j w_0[j] s[k-1-j] per input kind and
+        channel (units of each input kind).
     """
     base = end - C.shape[1]
     y0 = y1 = y2 = d0 = d1 = d2 = a0 = a1 = a2 = 0.0
@@ -182,7 +206,29 @@ def estimate_block(y, applied, g, hist, pos, C, oA, oB, oC, oD, ox, out, s, u, x
 
 @dataclass
 class Estimates:
-    """Estimates at one control instant (time t, s); SI units."""
+    """Estimates at one control instant; SI units.
+
+    Parameters
+    ----------
+    t : float
+        Time of the newest sample (the control instant), s.
+    y : ndarray, shape (3,)
+        Latest conditioned measurement y_1..y_3, m.
+    mfc_y, mfc_yd : ndarray, shape (3,)
+        Differentiator estimates y_hat (m) and y'_hat (m/s), Sec. 3.3.1.
+    mfc_ydd : ndarray, shape (3,)
+        sum_j w_2[j] y[k-1-j], the y-part of (24b), m/s^2.
+    g_s : ndarray, shape (4, 3)
+        sum_j w_0[j] s[k-1-j] per input kind (allocation.INPUT_KINDS), the input part of (24b).
+    mbc_y, mbc_yd, mbc_eta : ndarray, shape (3,)
+        Observer (10) estimates y_hat (m), y'_hat (m/s), eta_hat (m/s^2), each after its low-pass.
+    delay : float
+        Discrete delay of the differentiator estimates, s (Appendix A).
+    valid : bool
+        False if the conditioned block was invalid or an estimate is not finite.
+    reason : str
+        Why the estimates are invalid ("" when valid).
+    """
 
     t: float
     y: np.ndarray  #: latest conditioned measurement y_1..y_3, m
@@ -198,18 +244,58 @@ class Estimates:
     reason: str = ""
 
     def vector(self) -> np.ndarray:
-        """The estimates as one vector in the order of :data:`EST_FIELDS` (what the kernels take)."""
+        """The estimates as one vector in the order of :data:`EST_FIELDS` (what the kernels take).
+
+        Returns
+        -------
+        ndarray, shape (30,)
+            mfc_y, mfc_yd, mfc_ydd, g_s (row by row), mbc_y, mbc_yd, mbc_eta.
+        """
         return np.concatenate([self.mfc_y, self.mfc_yd, self.mfc_ydd, np.ravel(self.g_s), self.mbc_y, self.mbc_yd,
                                self.mbc_eta]).astype(float)
 
     def f_hat(self, kind: str, b: float) -> np.ndarray:
-        """f_hat of the ultra-local model with input choice `kind` and signed gain b."""
+        """f_hat of (24b) for one input choice (:func:`.laws.disturbance_estimate`).
+
+        Parameters
+        ----------
+        kind : str
+            Input choice, one of allocation.INPUT_KINDS ("v", "F", "u", "i").
+        b : float
+            Signed constant input gain of the ultra-local model (:meth:`.laws.Gains.input_gain`).
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            f_hat per channel, m/s^2.
+        """
         return disturbance_estimate(self.mfc_ydd, self.g_s[INPUT_KINDS.index(kind)], b)
 
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """Design of the estimators (defaults: Sec. 4.1, 4.2)."""
+    """Design of the estimators (defaults: Sec. 4.1, 4.2).
+
+    Parameters
+    ----------
+    alpha, beta : float
+        Differentiator weight exponents (Appendix A), > -1; min(alpha, beta) > 1 for the second
+        derivative of (24b).
+    N : int
+        Differentiator truncation order.
+    wc : float
+        Differentiator cutoff, rad/s (used when T == 0).
+    T : float
+        Differentiator window, s (0: designed from wc); floored to whole samples.
+    theta : float
+        Differentiator theta in [-1, 1] (NaN: the toolbox default).
+    method : str
+        Discretisation: "midpoint", "trapezoidal" or "simpson" (Table 1).
+    observer_poles : tuple of 3 float
+        Error-dynamics eigenvalues of the observer (10), 1/s.
+    observer_lowpass_wc : float
+        Cutoff of the observer's extra low-pass filters (Fig. 10a), rad/s.
+    """
 
     alpha: float = 4.0  #: differentiator alpha
     beta: float = 4.0  #: differentiator beta
@@ -222,6 +308,22 @@ class EstimatorConfig:
     observer_lowpass_wc: float = 840.0  #: cutoff of the observer's extra low-pass filters, rad/s
 
     def differentiator(self, fs: float) -> DiscreteDifferentiator:
+        """The discrete differentiator of this design (Appendix A), its window floored to whole samples.
+
+        Parameters
+        ----------
+        fs : float
+            Sample rate f_s, Hz.
+
+        Returns
+        -------
+        DiscreteDifferentiator
+
+        Raises
+        ------
+        ValueError
+            If the design is impossible (e.g. a window shorter than one sample).
+        """
         theta = None if math.isnan(self.theta) else self.theta
         ts = 1.0 / fs
         if self.T > 0:
@@ -246,11 +348,42 @@ class DifferentiatorBank:
       equal to the direct sums within about 1e-11 of their range.
 
     ``path="auto"`` (default) picks the one that :func:`.recursive_fir.modelled_cost_us` predicts
-    faster for the block size M of the first push, keeping the direct path unless the recursion
-    is predicted at least RECURSIVE_GAIN cheaper (with the compiled direct sums that is beyond
-    every window of the paper's grids). ``path`` reports the choice (None before the first push).
-    On either path an estimate is a fixed function of the samples and the sample index, so
-    feeding samples one at a time or in blocks gives identical results when the path is the same.
+    faster for the block size M of the first push, keeping the direct path unless the recursion's
+    predicted cost is below RECURSIVE_GAIN (0.8) times the direct path's (with the compiled direct
+    sums that is beyond every window of the paper's grids). ``path`` reports the choice (None
+    before the first push). On either path an estimate is a fixed function of the samples and the
+    sample index, so feeding samples one at a time or in blocks gives identical results when the
+    path is the same.
+
+    Parameters
+    ----------
+    diff : DiscreteDifferentiator
+        The differentiator whose weights w_0, w_1, w_2 the sums use.
+    channels : int, optional
+        Must be 3 (the three decoupled channels).
+    capacity : int, optional
+        Rows of the history; at least max(4 (L + 1), 8192).
+    path : {"auto", "direct", "recursive"}, optional
+        How the sums are evaluated (above).
+
+    Attributes
+    ----------
+    hist : ndarray, shape (capacity, 15)
+        The history (:func:`push_samples`).
+    pos : ndarray of int64, shape (2,)
+        Rows written, samples pushed since the reset.
+    C : ndarray, shape (4, L + 1)
+        The stacked weights (:func:`direct_sums`).
+    out : ndarray, shape (30,)
+        The estimates vector the direct path fills.
+    path : str or None
+        The path in use.
+
+    Raises
+    ------
+    ValueError
+        For an unknown path, channels other than 3, or ``path="recursive"`` with weights that are
+        not polynomials (non-integer alpha, beta).
     """
 
     def __init__(self, diff: DiscreteDifferentiator, channels: int = 3, capacity: int | None = None,
@@ -304,7 +437,19 @@ class DifferentiatorBank:
             return None
 
     def modelled_costs(self, block: int) -> dict:
-        """Modelled us per estimate of both paths for estimates every `block` samples (None: not polynomial)."""
+        """Modelled cost of both paths (:func:`.recursive_fir.modelled_cost_us`).
+
+        Parameters
+        ----------
+        block : int
+            Samples per estimate (the block size M).
+
+        Returns
+        -------
+        dict
+            ``{"direct": us, "recursive": us}`` per estimate; both None when the weights are not
+            polynomials (no recursion).
+        """
         if self._structure is None:
             return {"direct": None, "recursive": None}
         shape = recursive_fir.engine_shape(self.L + 1, *self._structure)
@@ -328,29 +473,67 @@ class DifferentiatorBank:
             self._fir.reset()
 
     def redesign(self, diff: DiscreteDifferentiator) -> None:
-        """New weights on the same history (a design change keeps the past samples)."""
+        """New weights on the same history (a design change keeps the past samples).
+
+        Parameters
+        ----------
+        diff : DiscreteDifferentiator
+            The new differentiator.
+
+        Raises
+        ------
+        ValueError
+            If its window exceeds half the history, or the requested recursive path is impossible
+            for it; the bank is then unchanged.
+        """
         if diff.L + 1 > self.capacity // 2:
             raise ValueError(f"differentiator window of {diff.L} samples exceeds the history of {self.capacity}")
         self._build(diff)
 
     def reset(self, y0, s0) -> None:
-        """Fill the history with constant y0 (3,) and inputs s0 (4, 3)."""
+        """Fill the history with constant samples (a plate at rest).
+
+        Parameters
+        ----------
+        y0 : array_like, shape (3,)
+            Measurements, m.
+        s0 : array_like, shape (4, 3)
+            Input signals per kind and channel (:func:`input_signals`).
+        """
         self.hist[:] = np.concatenate([np.asarray(y0, float).reshape(-1), np.asarray(s0, float).reshape(-1)])
         self.pos[:] = (self.capacity // 2, 0)
         if self._fir is not None:
             self._fir.reset()
 
     def push(self, y, s) -> None:
-        """Append samples: y (M, 3) and their input signals s (M, 4, 3) (:func:`push_samples`)."""
+        """Append samples to the history (:func:`push_samples`); the first push chooses the path.
+
+        Parameters
+        ----------
+        y : array_like, shape (M, 3)
+            Conditioned measurements, m.
+        s : array_like, shape (M, 4, 3)
+            Their input signals (:func:`input_signals`).
+        """
         y = np.ascontiguousarray(y, dtype=float)
         if self.path is None:
             self._choose(len(y))
         push_samples(self.hist, self.pos, y, np.ascontiguousarray(s, dtype=float))
 
     def estimate(self):
-        """(y_hat, y'_hat, y''-sum, g_s (4, 3)) at the newest sample.
+        """The MFC sums at the newest sample, on the bank's path.
 
-        Views of an internal buffer: valid until the next call (copy to keep them)."""
+        Returns
+        -------
+        y_hat, yd_hat, ydd_sum : ndarray, shape (3,)
+            y_hat (m), y'_hat (m/s) and sum_j w_2[j] y[k-1-j] (m/s^2).
+        g_s : ndarray, shape (4, 3)
+            sum_j w_0[j] s[k-1-j] per input kind and channel.
+
+        Notes
+        -----
+        Views of an internal buffer: valid until the next call (copy to keep them).
+        """
         if self._recursive:
             w, n = int(self.pos[0]), int(self.pos[1])
             out = self._fir.estimate(self.hist, w, n - 1)
@@ -360,7 +543,28 @@ class DifferentiatorBank:
 
 
 class EstimatorStage:
-    """The estimation stage: conditioned y + applied inputs -> Estimates of every law."""
+    """The estimation stage: conditioned y + applied inputs -> :class:`Estimates` of every law.
+
+    Parameters
+    ----------
+    config : EstimatorConfig, optional
+        The design; default ``EstimatorConfig()``.
+    fs : float, optional
+        Sample rate f_s, Hz; default 32000.
+    g : float, optional
+        Gravity of model (9), m/s^2; default 9.81.
+
+    Attributes
+    ----------
+    bank : DifferentiatorBank
+        The MFC path's sums.
+    observer : DisturbanceObserver
+        The MBC path (Fig. 10a).
+    n : int
+        Samples processed.
+    started : bool
+        False until the first block (or :meth:`reset`) sets the initial state.
+    """
 
     def __init__(self, config: EstimatorConfig | None = None, fs: float = 32000.0, g: float = 9.81):
         self.config = config or EstimatorConfig()
@@ -384,7 +588,23 @@ class EstimatorStage:
         return self.bank.diff.delay
 
     def reconfigure(self, config: EstimatorConfig) -> list[str]:
-        """Apply a new design; returns what was rebuilt. Invalid designs raise and change nothing."""
+        """Apply a new design; invalid designs raise and change nothing.
+
+        Parameters
+        ----------
+        config : EstimatorConfig
+            The new design.
+
+        Returns
+        -------
+        list of str
+            What was rebuilt: the differentiator (with n_s and its delay) and/or the observer.
+
+        Raises
+        ------
+        ValueError
+            If the differentiator or the observer cannot be designed.
+        """
         diff = config.differentiator(self.fs)  # validates first
         observer = self._observer(config)
         rebuilt = []
@@ -410,7 +630,15 @@ class EstimatorStage:
         return s
 
     def reset(self, y0, applied0) -> None:
-        """Steady state for a plate at rest at y0 (3,) with applied inputs applied0 (4, 3)."""
+        """Steady state for a plate at rest.
+
+        Parameters
+        ----------
+        y0 : array_like, shape (3,)
+            Measurements, m.
+        applied0 : array_like, shape (4, 3)
+            Applied inputs, rows v, F~, u, i (allocation.INPUT_KINDS).
+        """
         self._y_last = np.asarray(y0, dtype=float).copy()
         self._v_last = np.asarray(applied0, dtype=float)[0].copy()
         self.bank.reset(y0, self._signals(applied0, self._y_last[None])[0])
@@ -419,13 +647,21 @@ class EstimatorStage:
         self.started = True
 
     def warm(self, M: int) -> None:
-        """Load (or compile) the kernels for blocks of M on a copy of this stage (see SensorConditioning.warm)."""
+        """Load (or compile) the kernels for blocks of M on a copy of this stage; the stage is unchanged.
+
+        Parameters
+        ----------
+        M : int
+            Samples per block (see SensorConditioning.warm).
+        """
         copy.deepcopy(self).process_block(np.full((M, 3), 5.5e-3), np.zeros((N_KINDS, 3)), 0.0)
 
     def restart(self) -> None:
-        """Start again as at the first block: the next block sets the initial state (plate at rest at its
-        first sample, no input). Used after the current driver re-arms: the inputs applied meanwhile were
-        not the commanded ones."""
+        """Start again as at the first block: the next block sets the initial state.
+
+        That state is a plate at rest at the block's first sample under the block's applied inputs.
+        Used after the current driver re-arms: the inputs applied meanwhile were not the commanded ones.
+        """
         self.started = False
 
     @property
@@ -434,7 +670,19 @@ class EstimatorStage:
         return self.bank.diff
 
     def kernel_args(self, M: int) -> tuple:
-        """The state, constants and scratch space :func:`estimate_block` takes after (y, applied) for blocks of M."""
+        """The state, constants and scratch space :func:`estimate_block` takes after (y, applied).
+
+        Parameters
+        ----------
+        M : int
+            Samples per block (the size of the scratch space).
+
+        Returns
+        -------
+        tuple
+            ``(g, hist, pos, C, oA, oB, oC, oD, ox, out, s, u, x, scratch)``: the stage's own arrays,
+            which the kernel updates in place.
+        """
         f = self.observer.filter
         if self._work[0].shape[0] != M:
             self._work = (np.zeros((M, N_KINDS, 3)), np.zeros((M, 3, 2)), np.zeros((M, 3, 3)))
@@ -442,10 +690,27 @@ class EstimatorStage:
                 f.scratch)
 
     def process_block(self, y, applied, t: float, valid: bool = True, reason: str = "") -> Estimates:
-        """Process M conditioned samples y (M, 3) that saw the held inputs `applied` (4, 3).
+        """Estimates after a block of conditioned samples (kernel :func:`estimate_block` on the direct path).
 
-        t is the time of the newest sample (the control instant), s. The first
-        block also sets the initial state (plate at rest at its first sample).
+        The first block also sets the initial state (plate at rest at its first sample, y = 5.5 mm
+        where that is NaN, under `applied`).
+
+        Parameters
+        ----------
+        y : array_like, shape (M, 3)
+            Conditioned measurements, m.
+        applied : array_like, shape (4, 3)
+            The inputs held over these samples, rows v, F~, u, i (allocation.INPUT_KINDS).
+        t : float
+            Time of the newest sample (the control instant), s.
+        valid : bool, optional
+            False if the conditioned block is invalid.
+        reason : str, optional
+            Why it is invalid.
+
+        Returns
+        -------
+        Estimates
         """
         y = np.ascontiguousarray(y, dtype=float)
         applied = np.ascontiguousarray(applied, dtype=float)
@@ -468,7 +733,29 @@ class EstimatorStage:
         return self.estimates(t, y[-1], out, valid, reason, finite)
 
     def estimates(self, t: float, y_last, out, valid: bool, reason: str, finite: bool) -> Estimates:
-        """The :class:`Estimates` record of the estimates vector `out` (layout :data:`EST_FIELDS`)."""
+        """The :class:`Estimates` record of an estimates vector.
+
+        Parameters
+        ----------
+        t : float
+            Time of the newest sample, s.
+        y_last : array_like, shape (3,)
+            Latest conditioned measurement, m.
+        out : ndarray, shape (30,)
+            The estimates in the layout of :data:`EST_FIELDS`.
+        valid : bool
+            Whether the conditioned block was valid.
+        reason : str
+            Why it was not.
+        finite : bool
+            Whether the estimates are finite.
+
+        Returns
+        -------
+        Estimates
+            Copies of the slices of `out`; valid only if `valid` and `finite` (reason
+            "non-finite estimate" for the latter).
+        """
         ok = valid and finite
         return Estimates(t=t, y=np.array(y_last, dtype=float), mfc_y=out[0:3].copy(), mfc_yd=out[3:6].copy(),
                          mfc_ydd=out[6:9].copy(), g_s=out[9:21].reshape(N_KINDS, 3).copy(),

@@ -58,7 +58,16 @@ def _source_hash() -> str:
 
 
 def cache_dir() -> str:
-    """The directory of the compiled kernels' cache (created by numba on the first compilation)."""
+    """The directory of the compiled kernels' cache (created by numba on the first compilation).
+
+    Returns
+    -------
+    str
+        ``MAGLEV_KERNEL_CACHE`` or ``NUMBA_CACHE_DIR`` when set, else
+        ``$XDG_CACHE_HOME/maglev/kernels/<hash>`` (``~/.cache`` without XDG_CACHE_HOME), the hash
+        being that of numba's version and of every module of :data:`KERNEL_PACKAGES` that defines
+        kernels.
+    """
     explicit = os.environ.get("MAGLEV_KERNEL_CACHE") or os.environ.get("NUMBA_CACHE_DIR")
     if explicit:
         return explicit
@@ -74,5 +83,16 @@ def kernel(func):
 
     No fast-math: results are the same bits on every call path (a node, the in-process loop, a
     benchmark), and sums keep their written order.
+
+    Parameters
+    ----------
+    func : function
+        The plain-Python implementation (float64/int64 arrays and scalars, SI units).
+
+    Returns
+    -------
+    numba dispatcher
+        Compiled lazily on the first call for each argument type signature (or loaded from
+        :func:`cache_dir`); ``.py_func`` is ``func`` itself, with its docstring.
     """
     return numba.njit(cache=True, nogil=True, error_model="numpy")(func)

@@ -27,7 +27,21 @@ REST_GAP = 5.5e-3
 
 @dataclass(frozen=True)
 class PlateModel:
-    """Rigid-plate parameters of Table 2 and the matrices derived from them."""
+    """Rigid-plate parameters of Table 2 and the matrices derived from them.
+
+    Parameters
+    ----------
+    m : float
+        Plate mass, kg.
+    Jx, Jy : float
+        Moments of inertia about the x_b and y_b axes, kg m^2.
+    ldx, ldy : float
+        Distances of the sensors from the centre along x and y, m.
+    lfx, lfy : float
+        Distances of the magnets (the forces) from the centre along x and y, m.
+    g : float
+        Gravitational acceleration, m/s^2.
+    """
 
     m: float = 4.69  #: plate mass, kg
     Jx: float = 5.13e-2  #: moment of inertia about x_b, kg m^2
@@ -100,19 +114,64 @@ class PlateModel:
 
 @kernel
 def magnet_d(h, d0, d1):
-    """The identified d(h) = d0 + d1 h of (2) (Fig. 3), A/sqrt(N), for a gap h in m (scalars or arrays)."""
+    """The identified d(h) = d0 + d1 h of the force law (2) (Fig. 3).
+
+    Parameters
+    ----------
+    h : float or ndarray
+        Air gap, m.
+    d0 : float or ndarray
+        Offset of d, A/sqrt(N).
+    d1 : float or ndarray
+        Slope of d, A/(sqrt(N) m).
+
+    Returns
+    -------
+    float or ndarray
+        d(h), A/sqrt(N) (broadcast over the arguments).
+    """
     return d0 + d1 * h
 
 
 @kernel
 def magnet_force(i, h, d0, d1):
-    """Eq. (2): F = i^2 / d(h)^2, N for i in A, h in m (scalars or arrays)."""
+    """Magnet force of eq. (2): F = i^2 / d(h)^2.
+
+    Parameters
+    ----------
+    i : float or ndarray
+        Coil current, A.
+    h : float or ndarray
+        Air gap, m.
+    d0, d1 : float or ndarray
+        The force law's d(h) = d0 + d1 h (:func:`magnet_d`), A/sqrt(N) and A/(sqrt(N) m).
+
+    Returns
+    -------
+    float or ndarray
+        F, N.
+    """
     return i ** 2 / magnet_d(h, d0, d1) ** 2
 
 
 @kernel
 def magnet_current(F, h, d0, d1):
-    """Inverse of (2), eq. (12): i = d(h) sqrt(F), A (F clamped at 0)."""
+    """Coil current of a force, eq. (12) (the inverse of (2)): i = d(h) sqrt(F).
+
+    Parameters
+    ----------
+    F : float or ndarray
+        Desired force, N; negative forces count as 0.
+    h : float or ndarray
+        Air gap, m.
+    d0, d1 : float or ndarray
+        The force law's d(h) = d0 + d1 h (:func:`magnet_d`), A/sqrt(N) and A/(sqrt(N) m).
+
+    Returns
+    -------
+    float or ndarray
+        i, A (>= 0).
+    """
     return magnet_d(h, d0, d1) * np.sqrt(np.maximum(F, 0.0))
 
 
@@ -122,6 +181,15 @@ class MagnetModel:
 
     d_j(h) = d0_j + d1_j h in A/sqrt(N); d1 close to lambda^-1/2 = 250
     A s/(kg m^3)^(1/2) (Fig. 3), d0 a small offset of the iron path.
+
+    Parameters
+    ----------
+    d0 : tuple of 4 float
+        Offsets d0_1..d0_4 of magnets 1..4, A/sqrt(N).
+    d1 : tuple of 4 float
+        Slopes d1_1..d1_4, A/(sqrt(N) m).
+    lam : float
+        lambda of the approximation F ~ lambda (i/h)^2 = lambda u (Sec. 3.2.3), N m^2/A^2.
     """
 
     d0: tuple = (0.025, 0.030, 0.020, 0.028)  #: A/sqrt(N)
@@ -134,21 +202,66 @@ class MagnetModel:
         return np.array(self.d0, dtype=float), np.array(self.d1, dtype=float)
 
     def d(self, h: np.ndarray) -> np.ndarray:
-        """d_j(h_j) for gaps h (..., 4), A/sqrt(N) (:func:`magnet_d`)."""
+        """d_j(h_j) of the four magnets (:func:`magnet_d`).
+
+        Parameters
+        ----------
+        h : array_like, shape (..., 4)
+            Air gaps of magnets 1..4, m.
+
+        Returns
+        -------
+        ndarray, shape (..., 4)
+            d_j(h_j), A/sqrt(N).
+        """
         return magnet_d(np.asarray(h, dtype=float), *self._d01)
 
     def force(self, i: np.ndarray, h: np.ndarray) -> np.ndarray:
-        """Eq. (2): F_j = i_j^2 / d_j(h_j)^2 for currents and gaps (..., 4), N (:func:`magnet_force`)."""
+        """Magnet forces of eq. (2): F_j = i_j^2 / d_j(h_j)^2 (:func:`magnet_force`).
+
+        Parameters
+        ----------
+        i : array_like, shape (..., 4)
+            Coil currents of magnets 1..4, A.
+        h : array_like, shape (..., 4)
+            Air gaps, m.
+
+        Returns
+        -------
+        ndarray, shape (..., 4)
+            F_j, N.
+        """
         return magnet_force(np.asarray(i, dtype=float), np.asarray(h, dtype=float), *self._d01)
 
     def current(self, F: np.ndarray, h: np.ndarray) -> np.ndarray:
-        """Inverse of (2), eq. (12): i_j = d_j(h_j) sqrt(F_j) for forces and gaps (..., 4), A (F clamped at 0)."""
+        """Coil currents of eq. (12), the inverse of (2): i_j = d_j(h_j) sqrt(F_j) (:func:`magnet_current`).
+
+        Parameters
+        ----------
+        F : array_like, shape (..., 4)
+            Desired forces of magnets 1..4, N; negative forces count as 0.
+        h : array_like, shape (..., 4)
+            Air gaps, m.
+
+        Returns
+        -------
+        ndarray, shape (..., 4)
+            i_j, A.
+        """
         return magnet_current(np.asarray(F, dtype=float), np.asarray(h, dtype=float), *self._d01)
 
 
 @dataclass(frozen=True)
 class ControllerModel:
-    """Everything the controllers assume about the plant."""
+    """Everything the controllers assume about the plant.
+
+    Parameters
+    ----------
+    plate : PlateModel
+        The rigid plate of Table 2 and eq. (1), (4), (11).
+    magnets : MagnetModel
+        The identified force law (2).
+    """
 
     plate: PlateModel = field(default_factory=PlateModel)
     magnets: MagnetModel = field(default_factory=MagnetModel)

@@ -30,7 +30,27 @@ OK, SWITCHED, INVALID = 0, 1, 2
 
 
 def plane_maps(plate: PlateModel, sensors=(1, 2, 3)):
-    """Matrices (Y, H) with y_123 = Y y_S and h = H y_S for the selected sensors S, eq. (3)/(4)."""
+    """The plane maps of eq. (3)/(4) for a selection of three sensors (Remark 2).
+
+    Parameters
+    ----------
+    plate : PlateModel
+        Sensor and magnet positions.
+    sensors : sequence of 3 int, optional
+        The three different sensors S (numbers 1..4) the plane goes through; default (1, 2, 3).
+
+    Returns
+    -------
+    Y : ndarray, shape (3, 3)
+        y_123 = Y y_S: the plane evaluated at sensors 1, 2, 3 (the controlled outputs).
+    H : ndarray, shape (4, 3)
+        h = H y_S: the plane at the four magnets (the air gaps); for S = (1, 2, 3) this is K of (4).
+
+    Raises
+    ------
+    ValueError
+        If `sensors` is not three different numbers of 1..4.
+    """
     sensors = tuple(int(s) for s in sensors)
     if len(set(sensors)) != 3 or not all(1 <= s <= 4 for s in sensors):
         raise ValueError(f"sensor selection must be three different sensors of 1..4, got {sensors}")
@@ -44,7 +64,28 @@ def plane_maps(plate: PlateModel, sensors=(1, 2, 3)):
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """Conditioning settings (SI units)."""
+    """Conditioning settings (SI units).
+
+    Parameters
+    ----------
+    notch_enabled : bool
+        Notch filter on the raw readings (Sec. 4.2).
+    notch_frequency : float
+        Notch centre, rad/s (the plate's dominant mode, Remark 9).
+    notch_q : float
+        Notch quality factor Q, - (:mod:`.filters`).
+    sensors : tuple of 3 int
+        The three sensors used at the start (Remark 2).
+    y_min, y_max : float
+        Plausible range of a reading, m; readings outside it (NaN, Inf too) are invalid.
+    hold_limit : int
+        Consecutive invalid samples of a used sensor after which it is replaced by the spare sensor
+        (with ``redundancy``) or the block is invalid.
+    frozen_limit : int
+        Samples a reading may stay bit-identical before it counts as frozen (invalid); 0: no check.
+    redundancy : bool
+        A failed used sensor is replaced by the fourth one (Remark 2).
+    """
 
     notch_enabled: bool = True  #: notch filter on the raw readings
     notch_frequency: float = 942.0  #: notch centre, rad/s (dominant plate mode, Remark 9)
@@ -59,7 +100,22 @@ class SensorConfig:
 
 @dataclass
 class Conditioned:
-    """A conditioned block."""
+    """A conditioned block.
+
+    Parameters
+    ----------
+    y : ndarray, shape (M, 3)
+        Controlled outputs at sensors 1..3 (notched), m.
+    h : ndarray, shape (M, 4)
+        Air gaps at the magnets, m.
+    invalid : ndarray of int64, shape (4,)
+        Invalid raw samples per sensor in this block.
+    valid : bool
+        False when a used sensor has been invalid for hold_limit samples or more and could not
+        be replaced.
+    reason : str
+        Why the block is invalid, or which sensor was replaced; "" otherwise.
+    """
 
     y: np.ndarray  #: (M, 3) controlled outputs at sensors 1..3 (notched), m
     h: np.ndarray  #: (M, 4) air gaps at the magnets, m
@@ -90,7 +146,10 @@ def condition_block(raw, limits, rules, last, last_raw, bad_run, same_run, selec
     selection : ndarray of int64, shape (1,)
         State: index (0..3) of the sensor not used; the other three, in ascending order, are.
     notch_on : int
-        1: the notch (nA, nB, nC, nD; state nx (4, 2)) filters the readings; 0: it is bypassed.
+        1: the notch filters the readings; 0: it is bypassed.
+    nA, nB, nC, nD, nx : ndarray
+        The notch's discrete realisation (as :func:`.lti.filter_block` takes it) and its state,
+        shape (4, 2): one channel per sensor.
     Ymaps, Hmaps : ndarray, shapes (4, 3, 3) and (4, 4, 3)
         Plane maps of eq. (3)/(4) for each excluded sensor: y = Y y_S, h = H y_S.
     filtered, scratch : ndarray, shapes (M, 4, 1) and (2,)
@@ -164,8 +223,20 @@ def condition_block(raw, limits, rules, last, last_raw, bad_run, same_run, selec
 
 @kernel
 def plane(readings, P, excluded, out):
-    """out[k] = P @ (the readings of the three used sensors at sample k): the plane (3) through them, evaluated
-    where P's rows say (the outputs y or the magnet gaps h); readings (M, 4, 1), sensor ``excluded`` unused."""
+    """The plane (3) through the three used sensors, evaluated where the rows of P say, sample by sample.
+
+    Parameters
+    ----------
+    readings : ndarray, shape (M, 4, 1)
+        Readings of sensors 1..4, m.
+    P : ndarray, shape (n, 3)
+        A plane map of :func:`plane_maps` (Y for the outputs y, n = 3; H for the gaps h, n = 4)
+        for the used sensors in ascending order.
+    excluded : int
+        Index (0..3) of the sensor not used.
+    out : ndarray, shape (M, n)
+        Filled with ``out[k] = P @ (readings of the used sensors at sample k)``, m.
+    """
     for k in range(readings.shape[0]):
         for i in range(P.shape[0]):
             acc = 0.0
@@ -178,7 +249,31 @@ def plane(readings, P, excluded, out):
 
 
 class SensorConditioning:
-    """The sensor stage: raw readings (M, 4) -> :class:`Conditioned` blocks (kernel :func:`condition_block`)."""
+    """The sensor stage: raw readings (M, 4) -> :class:`Conditioned` blocks (kernel :func:`condition_block`).
+
+    Parameters
+    ----------
+    config : SensorConfig, optional
+        Conditioning settings; default ``SensorConfig()``.
+    plate : PlateModel, optional
+        Sensor and magnet positions of the plane maps; default ``PlateModel()``.
+    fs : float, optional
+        Sample rate f_s of the readings, Hz (for the notch); default 32000.
+
+    Attributes
+    ----------
+    note : str
+        The last change of the sensor selection, if any.
+    notch : LinearFilter or None
+        The notch on the four raw channels (None when disabled).
+    started : bool
+        False until the first block (or :meth:`reset`) sets the initial state.
+
+    Raises
+    ------
+    ValueError
+        If ``config.sensors`` is not three different sensors of 1..4.
+    """
 
     def __init__(self, config: SensorConfig | None = None, plate: PlateModel | None = None, fs: float = 32000.0):
         self.config = config or SensorConfig()
@@ -203,8 +298,15 @@ class SensorConditioning:
         self.started = False
 
     def warm(self, M: int) -> None:
-        """Load (or compile) the kernel for blocks of M on a copy of this stage: a node calls it before its first
-        message, so the first block is not slowed by it. The stage itself is unchanged."""
+        """Load (or compile) the kernel for blocks of M on a copy of this stage; the stage is unchanged.
+
+        A node calls it before its first message, so that the first block is not slowed by it.
+
+        Parameters
+        ----------
+        M : int
+            Samples per block.
+        """
         copy.deepcopy(self).process_block(np.full((M, 4), self.config.y_max))
 
     @property
@@ -213,7 +315,13 @@ class SensorConditioning:
         return tuple(s for s in (1, 2, 3, 4) if s != self.selection[0] + 1)
 
     def reset(self, raw0) -> None:
-        """Steady state for constant raw readings raw0 (4,), m."""
+        """Steady state for constant raw readings (the last valid values, the notch's state).
+
+        Parameters
+        ----------
+        raw0 : array_like, shape (4,)
+            Raw readings of sensors 1..4, m.
+        """
         raw0 = np.asarray(raw0, dtype=float)
         self.started = True
         self.last[:] = raw0
@@ -223,7 +331,19 @@ class SensorConditioning:
             self.notch.reset(raw0.reshape(4, 1))
 
     def kernel_args(self, M: int) -> tuple:
-        """The state, constants and scratch space :func:`condition_block` takes after ``raw`` for blocks of M."""
+        """The state, constants and scratch space :func:`condition_block` takes after ``raw``.
+
+        Parameters
+        ----------
+        M : int
+            Samples per block (the size of the scratch space).
+
+        Returns
+        -------
+        tuple
+            ``(limits, rules, last, last_raw, bad_run, same_run, selection, notch_on, nA, nB, nC, nD, nx,
+            Ymaps, Hmaps, filtered, scratch)``: the stage's own arrays, which the kernel updates in place.
+        """
         n = self.notch
         notch_args = (1, *n.kernel_args()) if n is not None else \
             (0, np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.zeros((1, 1)), np.zeros((4, 0)))
@@ -233,7 +353,26 @@ class SensorConditioning:
                 *notch_args, self.Ymaps, self.Hmaps, self._filtered, np.zeros(2) if n is None else n.scratch)
 
     def process_block(self, raw) -> Conditioned:
-        """Condition raw readings (M, 4) in m; the first block also sets the filters' initial state."""
+        """Condition a block of raw readings (kernel :func:`condition_block`).
+
+        The first block also sets the initial state (:meth:`reset` at its first readings, y_max for a
+        non-finite one).
+
+        Parameters
+        ----------
+        raw : array_like, shape (M, 4)
+            Raw readings of sensors 1..4, m (copied; not changed).
+
+        Returns
+        -------
+        Conditioned
+            y, h, the invalid samples per sensor, and whether the block is valid (with the reason).
+
+        Raises
+        ------
+        ValueError
+            If `raw` does not have shape (M, 4).
+        """
         raw = np.array(raw, dtype=float, order="C")
         if raw.ndim != 2 or raw.shape[1] != 4:
             raise ValueError(f"raw readings must have shape (M, 4), got {raw.shape}")
