@@ -5,7 +5,8 @@ F~ -> forces by F_d,k = F~_k and the F_d4 rule (18); u and i likewise with (18)
 applied to u and i. Forces -> currents by the inverse of (2),
 i_j = d_j(h_j) sqrt(F_j) (12); u -> currents by i_j = sqrt(u_j) h_j (Sec. 3.2.3).
 Limits of the test bed (Sec. 4): gaps clamped to 0.8-5.5 mm before use,
-currents to 0-8 A, negative forces (or u, i) to 0. Every clamp is reported.
+currents to 0-8 A, negative forces (or u, i) to 0. Every limit on a current is
+reported (``saturated``); the clamped gaps are returned with the currents.
 
 Backward: from the currents actually commanded (after the limits) the
 allocator reconstructs what each input choice v, F~, u, i would have been, so
@@ -27,9 +28,23 @@ INPUT_KINDS = ("v", "F", "u", "i")
 
 @kernel
 def applied_inputs(currents, h_c, Minp, d0, d1, out):
-    """(4, 3) into out: the inputs v, F~, u, i that the currents (4, A) realise at the gaps h_c (4, m).
+    """The inputs v, F~, u, i that given currents realise at given gaps (the backward allocation).
 
     v = P^-1 B F (5) with F by (2); F~ = F_1..3; u = (i / h)^2 (Sec. 3.2.3); i itself.
+
+    Parameters
+    ----------
+    currents : ndarray, shape (4,)
+        Coil currents of magnets 1..4, A.
+    h_c : ndarray, shape (4,)
+        Air gaps, m (the clamped gaps the allocation used).
+    Minp : ndarray, shape (3, 4)
+        P^-1 B of (5), 1/kg.
+    d0, d1 : ndarray, shape (4,)
+        The identified force law (2), A/sqrt(N) and A/(sqrt(N) m).
+    out : ndarray, shape (4, 3)
+        Filled with the rows v (m/s^2), F~ (N), u (A^2/m^2), i (A) of channels 1..3, in the order of
+        INPUT_KINDS.
     """
     F0, F1, F2, F3 = (magnet_force(currents[0], h_c[0], d0[0], d1[0]), magnet_force(currents[1], h_c[1], d0[1], d1[1]),
                       magnet_force(currents[2], h_c[2], d0[2], d1[2]), magnet_force(currents[3], h_c[3], d0[3], d1[3]))
@@ -50,18 +65,20 @@ def allocate(kind, values, h, V, a, Minp, d0, d1, limits, currents, saturated, h
     kind : int
         Index in INPUT_KINDS: v (11) and (12); F~ (18) and (12); u (18) and i = sqrt(u) h; i (18).
     values : ndarray, shape (3,)
-        The law's input for channels 1..3, in the units of its kind.
+        The law's input for channels 1..3, in the units of its kind (m/s^2, N, A^2/m^2, A).
     h : ndarray, shape (4,)
         Measured gaps, m; non-finite ones count as h_max, all are clamped to [h_min, h_max].
     V, a, Minp : ndarray
-        V = B^+ P (4, 3) of (11); the weights a_k (3,) of (18); P^-1 B (3, 4) of (5).
+        V = B^+ P (4, 3) of (11), kg; the weights a_k (3,) of (18); P^-1 B (3, 4) of (5), 1/kg.
     d0, d1 : ndarray, shape (4,)
-        The identified force law (2).
+        The identified force law (2), A/sqrt(N) and A/(sqrt(N) m).
     limits : ndarray, shape (3,)
         h_min, h_max (m), i_max (A).
     currents, saturated, h_c, applied : ndarray
         Filled with the commanded currents (4, A, after the limits), 1.0 where a limit changed the
-        command, the gaps used (4, m), and the applied inputs (4, 3) (:func:`applied_inputs`).
+        command (a negative force or input, a non-finite current, or one above i_max; the gap
+        clamp is not flagged), the gaps used (4, m), and the applied inputs (4, 3)
+        (:func:`applied_inputs`).
     """
     h_min, h_max, i_max = limits[0], limits[1], limits[2]
     for j in range(4):
@@ -85,7 +102,23 @@ def allocate(kind, values, h, V, a, Minp, d0, d1, limits, currents, saturated, h
 
 @dataclass(frozen=True)
 class AllocatorConfig:
-    """Limits and the over-actuation rule; SI units."""
+    """Limits and the over-actuation rule; SI units.
+
+    Parameters
+    ----------
+    h_min, h_max : float
+        Range the air gaps are clamped to before allocation, m (Sec. 4: 0.8-5.5 mm).
+    i_max : float
+        Largest coil current, A (Sec. 4: 8 A).
+    a : tuple of 3 float
+        Weights a_k of the F_d4 rule (18), a_k >= 0, sum 1; default (0, 0.5, 0.5): F_d4 =
+        (F_2 + F_3) / 2 (Sec. 4.1).
+
+    Raises
+    ------
+    ValueError
+        If the weights or the limits are not valid.
+    """
 
     h_min: float = 0.8e-3  #: smallest air gap used for allocation, m
     h_max: float = 5.5e-3  #: largest air gap used for allocation, m
@@ -104,7 +137,19 @@ class AllocatorConfig:
 
 @dataclass
 class Allocation:
-    """One allocation result."""
+    """One allocation result.
+
+    Parameters
+    ----------
+    currents : ndarray, shape (4,)
+        Commanded currents i_1..i_4 after the limits, A.
+    saturated : ndarray of bool, shape (4,)
+        True where a limit changed the command.
+    h : ndarray, shape (4,)
+        Gaps used (after clamping), m.
+    applied : ndarray, shape (4, 3)
+        Applied inputs, rows in INPUT_KINDS order (:func:`applied_inputs`).
+    """
 
     currents: np.ndarray  #: commanded currents i_1..i_4 after limits, A
     saturated: np.ndarray  #: per magnet: True where a limit changed the command
@@ -113,7 +158,15 @@ class Allocation:
 
 
 class Allocator:
-    """The allocation stage: law input + gaps -> currents (+ the applied inputs); kernel :func:`allocate`."""
+    """The allocation stage: law input + gaps -> currents (+ the applied inputs); kernel :func:`allocate`.
+
+    Parameters
+    ----------
+    model : ControllerModel, optional
+        The controllers' model (V, P^-1 B, the force law); default ``ControllerModel()``.
+    config : AllocatorConfig, optional
+        Limits and the F_d4 rule; default ``AllocatorConfig()``.
+    """
 
     def __init__(self, model: ControllerModel | None = None, config: AllocatorConfig | None = None):
         self.model = model or ControllerModel()
@@ -123,13 +176,38 @@ class Allocator:
         self.d0, self.d1 = (np.array(x, dtype=float) for x in (self.model.magnets.d0, self.model.magnets.d1))
 
     def kernel_args(self) -> tuple:
-        """The constants :func:`allocate` takes after (kind, values, h) (for the compiled loop)."""
+        """The constants :func:`allocate` takes after (kind, values, h) (for the compiled loop).
+
+        Returns
+        -------
+        tuple
+            ``(V, a, Minp, d0, d1, limits)``.
+        """
         cfg = self.config
         return (self.V, np.array(cfg.a, dtype=float), self.Minp, self.d0, self.d1,
                 np.array([cfg.h_min, cfg.h_max, cfg.i_max]))
 
     def step(self, kind: str, values, h) -> Allocation:
-        """Allocate the input `values` (3,) of input choice `kind` at gaps `h` (4,) in m."""
+        """Allocate a law's input (kernel :func:`allocate`).
+
+        Parameters
+        ----------
+        kind : str
+            Input choice, one of INPUT_KINDS.
+        values : array_like, shape (3,)
+            The input for channels 1..3, in the units of `kind`.
+        h : array_like, shape (4,)
+            Measured air gaps, m.
+
+        Returns
+        -------
+        Allocation
+
+        Raises
+        ------
+        ValueError
+            For an unknown input kind.
+        """
         if kind not in INPUT_KINDS:
             raise ValueError(f"allocator: unknown input kind {kind!r}; expected one of {INPUT_KINDS}")
         currents, saturated, h_c, applied = np.empty(4), np.empty(4), np.empty(4), np.empty((4, 3))
@@ -143,14 +221,39 @@ class Allocator:
             self.step(kind, np.zeros(3), np.full(4, self.config.h_max))
 
     def applied_inputs(self, currents, h_c) -> np.ndarray:
-        """(4, 3): the inputs v, F~, u, i that the currents realise at gaps h_c (:func:`applied_inputs`)."""
+        """The inputs v, F~, u, i that the currents realise at the gaps (:func:`applied_inputs`).
+
+        Parameters
+        ----------
+        currents : array_like, shape (4,)
+            Coil currents, A.
+        h_c : array_like, shape (4,)
+            Air gaps, m.
+
+        Returns
+        -------
+        ndarray, shape (4, 3)
+            Rows v, F~, u, i of channels 1..3.
+        """
         out = np.empty((4, 3))
         applied_inputs(np.ascontiguousarray(currents, dtype=float), np.ascontiguousarray(h_c, dtype=float),
                        self.Minp, self.d0, self.d1, out)
         return out
 
     def rest(self, h) -> Allocation:
-        """Zero currents (plate on its screws)."""
+        """Zero currents (plate on its screws).
+
+        Parameters
+        ----------
+        h : array_like, shape (4,)
+            Measured air gaps, m, clamped to [h_min, h_max] (a NaN stays NaN here, unlike in
+            :meth:`step`, and makes that magnet's applied u NaN).
+
+        Returns
+        -------
+        Allocation
+            Zero currents, nothing saturated, and the inputs zero currents realise.
+        """
         h_c = np.clip(np.asarray(h, dtype=float), self.config.h_min, self.config.h_max)
         z = np.zeros(4)
         return Allocation(currents=z, saturated=np.zeros(4, bool), h=h_c, applied=self.applied_inputs(z, h_c))

@@ -50,7 +50,28 @@ MAX_AGE = 0.1  #: default age (s) beyond which the controller takes estimates as
 
 @dataclass(frozen=True)
 class Gains:
-    """Controller gains, defaults from Sec. 4.1/4.2 (SI units)."""
+    """Controller gains, defaults from Sec. 4.1/4.2 (SI units).
+
+    Parameters
+    ----------
+    kp : float
+        k_p = c_P of (7), (14), (17), (19), (21), 1/s^2.
+    kd : float
+        k_d = c_D, 1/s.
+    gamma_v : float
+        Input gain of (13), -.
+    gamma_F : float
+        Input gain of (16), 1/kg.
+    gamma_u : float
+        Input gain of (19), m^3/(A^2 s^2).
+    gamma_i0 : float
+        Input gain of (20) at y = 1 mm, m/(A s^2).
+
+    Raises
+    ------
+    ValueError
+        If a gain is not a positive finite number.
+    """
 
     kp: float = 5000.0  #: k_p = c_P, 1/s^2
     kd: float = 195.0  #: k_d = c_D, 1/s
@@ -66,18 +87,53 @@ class Gains:
                 raise ValueError(f"gain {f.name} must be a positive finite number, got {value!r}")
 
     def input_gain(self, kind: str) -> float:
-        """Signed constant part of b for input choice `kind` (the table above)."""
+        """Signed constant part of the input gain b for one input choice (the module's table).
+
+        Parameters
+        ----------
+        kind : str
+            Input choice, one of allocation.INPUT_KINDS ("v", "F", "u", "i").
+
+        Returns
+        -------
+        float
+            +gamma_v, -gamma_F, -gamma_u or -gamma_i0.
+        """
         return {"v": self.gamma_v, "F": -self.gamma_F, "u": -self.gamma_u, "i": -self.gamma_i0}[kind]
 
 
 @kernel
 def current_scale(y):
-    """gamma_i(y) / gamma_i0 = y_ref / y of (20), with y limited to >= Y_MIN_I (Sec. 3.2.4); y in m."""
+    """gamma_i(y) / gamma_i0 = y_ref / y of (20), with y limited to >= Y_MIN_I (Sec. 3.2.4).
+
+    Parameters
+    ----------
+    y : float or ndarray
+        Conditioned measurement, m.
+
+    Returns
+    -------
+    float or ndarray
+        Y_REF_I / max(y, Y_MIN_I), -.
+    """
     return Y_REF_I / np.maximum(y, Y_MIN_I)
 
 
 def input_scale(kind: str, y) -> np.ndarray:
-    """Position-dependent factor of b: y_ref / y for the current input (20), else 1."""
+    """Position-dependent factor of the input gain b: y_ref / y for the current input (20), else 1.
+
+    Parameters
+    ----------
+    kind : str
+        Input choice, one of allocation.INPUT_KINDS.
+    y : array_like
+        Conditioned measurements, m.
+
+    Returns
+    -------
+    ndarray
+        The factor, shaped like `y` (:func:`current_scale` for "i").
+    """
     if kind == "i":
         return current_scale(np.asarray(y, dtype=float))
     return np.ones(np.shape(y))
@@ -85,19 +141,53 @@ def input_scale(kind: str, y) -> np.ndarray:
 
 @kernel
 def ultra_local_law(ydd_r, e, ed, f_hat, b, kp, kd):
-    """u = (y_r'' - k_p e - k_d e' - f_hat) / b: eqs. (7), (14), (17), (19), (21), (25)."""
+    """The input of a law, u = (y_r'' - k_p e - k_d e' - f_hat) / b: eqs. (7), (14), (17), (19), (21), (25).
+
+    Parameters
+    ----------
+    ydd_r : float
+        Reference acceleration y_r'', m/s^2.
+    e, ed : float
+        Error e = y_hat - y_r (m) and its rate e' (m/s).
+    f_hat : float
+        Estimate of f, m/s^2 (g + eta_hat for the MBC).
+    b : float
+        Signed input gain, m/s^2 per unit of the input.
+    kp, kd : float
+        Gains k_p (1/s^2) and k_d (1/s).
+
+    Returns
+    -------
+    float
+        The input, in the units of the law's input choice.
+    """
     return (ydd_r - kp * e - kd * ed - f_hat) / b
 
 
 @kernel
 def disturbance_estimate(ydd_shifted, g_s, b):
-    """Eq. (24b) discretised (Sec. 3.3.1): f_hat = (g'' * y) - b (g * s), eps = t_s."""
+    """Eq. (24b) discretised (Sec. 3.3.1): f_hat = (g'' * y) - b (g * s), eps = t_s.
+
+    Parameters
+    ----------
+    ydd_shifted : float or ndarray
+        sum_j w_2[j] y[k-1-j], m/s^2 (:func:`.estimation.direct_sums`).
+    g_s : float or ndarray
+        sum_j w_0[j] s[k-1-j] of the law's input signal, units of the input.
+    b : float
+        Signed constant input gain (:meth:`Gains.input_gain`).
+
+    Returns
+    -------
+    float or ndarray
+        f_hat, m/s^2.
+    """
     return ydd_shifted - b * g_s
 
 
 @kernel
 def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat):
-    """Input of law ``law`` (code, index in LAWS) on the estimates: the table above, eq. (25).
+    """Input of law ``law`` (code, index in LAWS) on the estimates: the module's table, eq. (25).
 
     Parameters
     ----------
@@ -146,15 +236,30 @@ def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_h
     """The controller stage's choice for one step: the active law, else the fallback law, else landing.
 
     The requested law gives the input when the estimates are valid and fresh and its input is
-    finite; otherwise the fallback law does, if it differs and its input is finite; otherwise
-    no current at all (LAND: the plate lands on its screws). Arguments as :func:`law_input`,
-    plus the codes ``law`` and ``fallback`` and the flags ``valid``, ``stale``.
+    finite; otherwise, if its input was not finite, the fallback law does, if it differs and its
+    input is finite; otherwise (invalid or stale estimates included) no current at all (LAND: the
+    plate lands on its screws).
+
+    Parameters
+    ----------
+    law, fallback : int
+        Codes (indices in LAWS) of the requested and of the fallback law.
+    valid : bool
+        Whether the estimates are valid.
+    stale : bool
+        Whether the estimates are too old.
+    est, y, ref, gains, g
+        As :func:`law_input`.
+    values, y_hat, f_hat : ndarray, shape (3,)
+        Filled as by :func:`law_input`; for LAND, zero currents, y_hat the differentiator's (NaN if
+        not finite) and f_hat NaN.
 
     Returns
     -------
     tuple of int
-        (law that gave the input, LAND included; input choice; reason code: NO_REASON,
-        INVALID_ESTIMATES, STALE_ESTIMATES or NON_FINITE).
+        (law that gave the input, index in LAW_CODES, LAND included; input choice, index in
+        allocation.INPUT_KINDS, 3 (i) for LAND; reason code: NO_REASON, INVALID_ESTIMATES,
+        STALE_ESTIMATES or NON_FINITE).
     """
     reason = NO_REASON
     if not valid:
@@ -180,7 +285,29 @@ def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_h
 
 @dataclass
 class LawCommand:
-    """The controller stage's output for one control step."""
+    """The controller stage's output for one control step.
+
+    Parameters
+    ----------
+    law : str
+        The law that produced `values` (the fallback when it took over, "land" for the landing).
+    kind : str
+        Input choice, one of allocation.INPUT_KINDS.
+    values : ndarray, shape (3,)
+        Input for channels 1..3, in the units of `kind`.
+    y_r : ndarray, shape (3,)
+        Reference used, m.
+    e_hat : ndarray, shape (3,)
+        Filtered error y_hat - y_r, m.
+    y_hat : ndarray, shape (3,)
+        The law's filtered measurement, m.
+    f_hat : ndarray, shape (3,)
+        The law's estimate of f (g + eta_hat for the MBC), m/s^2.
+    fallback : bool
+        True when the requested law was replaced this step (by the fallback law or the landing).
+    reason : str
+        Why it was replaced ("" otherwise).
+    """
 
     law: str  #: the law that produced `values` (the fallback when it took over)
     kind: str  #: input choice, one of allocation.INPUT_KINDS
@@ -200,6 +327,28 @@ class ControllerStage:
     between two control steps; since every law's estimates run all the time on
     the applied inputs, the new law starts from consistent estimates (no bump
     beyond what its own error demands).
+
+    Parameters
+    ----------
+    gains : Gains, optional
+        The gains; default ``Gains()``.
+    law : str, optional
+        The active law, one of LAWS; default "mbc".
+    reference : Trajectory, optional
+        The reference y_r(t); default a hold at 2 mm on all three channels.
+    reference_delay : bool, optional
+        Delay the reference by the differentiator's delay (Fig. 11); default False.
+    g : float, optional
+        Gravity, m/s^2 (the MBC's f = g + eta).
+    fallback : str, optional
+        The law that takes over when the active law's input is not finite; default "mbc".
+    max_age : float, optional
+        Estimates older than this (s) at ``step(est, now)`` are stale; 0: no check.
+
+    Raises
+    ------
+    ValueError
+        For an unknown law or fallback.
     """
 
     def __init__(self, gains: Gains | None = None, law: str = "mbc", reference: Trajectory | None = None,
@@ -220,10 +369,17 @@ class ControllerStage:
 
     @property
     def law(self) -> str:
+        """The active law, one of LAWS."""
         return self._law
 
     def set_law(self, law: str) -> None:
-        """Select the active law; an unknown name raises and leaves the active law."""
+        """Select the active law; an unknown name raises and leaves the active law.
+
+        Parameters
+        ----------
+        law : str
+            One of LAWS.
+        """
         self._law = self._check_law(law)
 
     @property
@@ -232,21 +388,54 @@ class ControllerStage:
         return self._fallback
 
     def set_fallback(self, law: str) -> None:
-        """Select the fallback law; an unknown name raises and leaves the fallback."""
+        """Select the fallback law; an unknown name raises and leaves the fallback.
+
+        Parameters
+        ----------
+        law : str
+            One of LAWS.
+        """
         self._fallback = self._check_law(law)
 
     def set_gains(self, **changes) -> None:
-        """Change gains atomically: all or none (ValueError names the bad one)."""
+        """Change gains atomically: all or none (ValueError names the bad one).
+
+        Parameters
+        ----------
+        **changes : float
+            New values by field name of :class:`Gains` (kp in 1/s^2, kd in 1/s, gamma_v, gamma_F,
+            gamma_u, gamma_i0 in their units).
+        """
         unknown = set(changes) - {f.name for f in fields(Gains)}
         if unknown:
             raise ValueError(f"unknown gain(s): {', '.join(sorted(unknown))}")
         self.gains = replace(self.gains, **{k: float(v) for k, v in changes.items()})
 
     def set_reference(self, reference: Trajectory) -> None:
+        """Replace the reference (from the next step on).
+
+        Parameters
+        ----------
+        reference : Trajectory
+            The new y_r(t) of the three channels.
+        """
         self.reference = reference
 
     def reference_at(self, t: float, delay: float = 0.0):
-        """(y_r, y_r', y_r'') at t; with reference_delay, delayed by the estimates' delay (Fig. 11)."""
+        """The reference at a time; with reference_delay, delayed by the estimates' delay (Fig. 11).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        delay : float, optional
+            The differentiator's delay, s (used only with reference_delay).
+
+        Returns
+        -------
+        tuple of ndarray, shape (3,)
+            (y_r, y_r', y_r''), m, m/s, m/s^2.
+        """
         return self.reference(t - delay if self.reference_delay else t)
 
     def warm(self) -> None:
@@ -260,24 +449,71 @@ class ControllerStage:
         return np.array([gains.kp, gains.kd, gains.gamma_v, gains.gamma_F, gains.gamma_u, gains.gamma_i0])
 
     def evaluate(self, law: str, est, ref):
-        """Input of `law` on estimates `est` (estimation.Estimates) and reference ref = (y_r, y_r', y_r'')."""
+        """The input of one law on given estimates and reference (kernel :func:`law_input`).
+
+        Parameters
+        ----------
+        law : str
+            One of LAWS.
+        est : estimation.Estimates
+            The estimates.
+        ref : array_like, shape (3, 3)
+            (y_r, y_r', y_r''), m, m/s, m/s^2.
+
+        Returns
+        -------
+        kind : str
+            The law's input choice.
+        values, y_hat, f_hat : ndarray, shape (3,)
+            The input (units of `kind`), the filtered measurement (m), the estimate of f (m/s^2).
+        """
         values, y_hat, f_hat = np.empty(3), np.empty(3), np.empty(3)
         kind = law_input(LAWS.index(law), est.vector(), np.ascontiguousarray(est.y, dtype=float), np.array(ref),
                          self.gain_vector, self.g, values, y_hat, f_hat)
         return _KINDS[kind], values, y_hat, f_hat
 
     def step(self, est, now: float | None = None) -> LawCommand:
-        """One control step at the estimates' time est.t (estimation.Estimates; kernel :func:`control_step`).
+        """One control step at the estimates' time est.t (kernel :func:`control_step`).
 
-        now: the time the step is taken (s, same clock as est.t); estimates older than
-        max_age are stale and, like invalid ones, give the landing command (no current).
+        Parameters
+        ----------
+        est : estimation.Estimates
+            The estimates of every law.
+        now : float, optional
+            The time the step is taken (s, same clock as est.t); estimates older than max_age
+            are stale and, like invalid ones, give the landing command (no current). None: no check.
+
+        Returns
+        -------
+        LawCommand
         """
         return self.step_vector(est.t, est.y, est.vector(), est.delay, est.valid, est.reason, now)
 
     def step_vector(self, t: float, y, est, delay: float, valid: bool, why_invalid: str = "",
                     now: float | None = None) -> LawCommand:
-        """:meth:`step` on the estimates as one vector ``est`` (30,) in the order of estimation.EST_FIELDS, with
-        the latest measurement y (3,) in m, their time t and the differentiator delay in s."""
+        """:meth:`step` on the estimates as one vector.
+
+        Parameters
+        ----------
+        t : float
+            Time of the estimates, s.
+        y : array_like, shape (3,)
+            Latest conditioned measurement, m.
+        est : array_like, shape (30,)
+            The estimates in the order of estimation.EST_FIELDS.
+        delay : float
+            The differentiator's delay, s.
+        valid : bool
+            Whether the estimates are valid.
+        why_invalid : str, optional
+            Why not (goes into the command's reason).
+        now : float, optional
+            The time the step is taken, s (see :meth:`step`).
+
+        Returns
+        -------
+        LawCommand
+        """
         ref = np.array(self.reference_at(t, delay))
         stale = now is not None and self.max_age > 0 and now - t > self.max_age
         values, y_hat, f_hat = np.empty(3), np.empty(3), np.empty(3)
