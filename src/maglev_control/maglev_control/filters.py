@@ -41,6 +41,23 @@ def notch_continuous(omega0: float = 942.0, Q: float = NOTCH_Q_DEFAULT):
     Realised as the normalised prototype (``w0 = 1``, from :func:`scipy.signal.tf2ss`)
     frequency-scaled by ``s -> s/w0`` (``A = w0 A1``, ``B = w0 B1``), which keeps all matrix
     entries of order ``w0`` instead of ``w0^2``.
+
+    Parameters
+    ----------
+    omega0 : float, optional
+        Notch centre w0, rad/s; default 942 (the plate's mode, Remark 9).
+    Q : float, optional
+        Quality factor, -; the -3 dB stopband is w0/Q wide.
+
+    Returns
+    -------
+    A, B, C, D : ndarray
+        The continuous realisation, (2, 2), (2, 1), (1, 2), (1, 1).
+
+    Raises
+    ------
+    ValueError
+        If omega0 or Q is not a finite number > 0.
     """
     import scipy.signal  # here, not at import time: it costs ~1 s of start-up per process
     if isinstance(omega0, bool) or not isinstance(omega0, Real) or not np.isfinite(omega0) or omega0 <= 0:
@@ -57,7 +74,21 @@ def notch(omega0: float = 942.0, Q: float = NOTCH_Q_DEFAULT, fs: float = 32000.0
 
     The discrete notch has its zeros exactly on the unit circle at ``exp(+-j omega0/fs)``
     (infinite attenuation at ``omega0``), unit gain at DC and at the Nyquist frequency.
-    SISO, ``channels`` identical channels.
+
+    Parameters
+    ----------
+    omega0 : float, optional
+        Notch centre, rad/s, below the Nyquist frequency pi fs; default 942.
+    Q : float, optional
+        Quality factor, -; default :data:`NOTCH_Q_DEFAULT`.
+    fs : float, optional
+        Sampling rate, Hz; default 32000.
+    channels : int, optional
+        Number of identical SISO channels.
+
+    Returns
+    -------
+    LinearFilter
     """
     fs = _check_fs(fs)
     _check_frequency(omega0, fs, "omega0")
@@ -80,6 +111,23 @@ def butterworth_continuous(order: int, wc: float):
     :func:`scipy.signal.tf2ss` and cascaded (better conditioned than one companion form
     of the whole polynomial for higher orders); it is frequency-scaled by ``wc`` (``A = wc A1``,
     ``B = wc B1``) for well-scaled matrices. ``order = 0`` is the identity (D = 1, no states).
+
+    Parameters
+    ----------
+    order : int
+        Filter order, >= 0.
+    wc : float
+        Cutoff (-3 dB) frequency, rad/s.
+
+    Returns
+    -------
+    A, B, C, D : ndarray
+        The continuous SISO realisation with `order` states.
+
+    Raises
+    ------
+    ValueError
+        For a negative or non-integer order, or a cutoff that is not a finite number > 0.
     """
     import scipy.signal  # here, not at import time: it costs ~1 s of start-up per process
     order = _check_order(order)
@@ -103,6 +151,21 @@ def butterworth_lowpass(order: int, wc: float, fs: float, channels: int = 1) -> 
 
     Identical (to rounding) to ``scipy.signal.butter(order, wc/(2 pi), fs=fs)``, which also
     prewarps at the cutoff. ``order = 0`` gives the identity (pass-through, no states).
+
+    Parameters
+    ----------
+    order : int
+        Filter order, >= 0.
+    wc : float
+        Cutoff frequency, rad/s, below the Nyquist frequency pi fs.
+    fs : float
+        Sampling rate, Hz.
+    channels : int, optional
+        Number of identical SISO channels.
+
+    Returns
+    -------
+    LinearFilter
     """
     order = _check_order(order)
     fs = _check_fs(fs)
@@ -119,6 +182,20 @@ def series(*filters: LinearFilter) -> LinearFilter:
     Intended for SISO filters but works for any chain whose output and input counts
     match. All filters must have the same number of channels (and the same ``fs``, when
     set). The new filter starts from the concatenated current states of the parts.
+
+    Parameters
+    ----------
+    *filters : LinearFilter
+        The parts, first to last.
+
+    Returns
+    -------
+    LinearFilter
+
+    Raises
+    ------
+    ValueError
+        If no filter is given, a part is not a LinearFilter, or the channels or rates differ.
     """
     if not filters:
         raise ValueError("series needs at least one filter")

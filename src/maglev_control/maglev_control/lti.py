@@ -101,6 +101,23 @@ def prewarp_step(fs: float, prewarp: float | None = None) -> float:
     Tustin maps ``s = (2/h) (z - 1)/(z + 1)``. Plain Tustin uses ``h = 1/fs``; prewarping at
     ``w_p`` uses ``h = 2 tan(w_p/(2 fs)) / w_p`` so that ``s = j w_p`` maps exactly onto
     ``z = exp(j w_p / fs)``.
+
+    Parameters
+    ----------
+    fs : float
+        Sampling rate, Hz.
+    prewarp : float, optional
+        Prewarp frequency w_p, rad/s, strictly between 0 and pi fs; None: plain Tustin.
+
+    Returns
+    -------
+    float
+        h, s.
+
+    Raises
+    ------
+    ValueError
+        If ``fs <= 0`` or the prewarp frequency is outside ``(0, pi fs)``.
     """
     fs = _check_fs(fs)
     if prewarp is None:
@@ -120,9 +137,25 @@ def tustin(A, B, C, D, fs: float, prewarp: float | None = None
     The returned realisation is scipy's: ``Ad = M (I + h/2 A)``, ``Bd = M h B``,
     ``Cd = C M``, ``Dd = D + C M B h/2`` with ``M = (I - h/2 A)^-1``.
 
-    Raises ValueError for inconsistent shapes, ``fs <= 0``, a prewarp frequency outside
-    ``(0, pi fs)``, or a continuous system with an eigenvalue at ``s = 2/h`` (it would be
-    mapped to ``z = infinity``).
+    Parameters
+    ----------
+    A, B, C, D : array_like
+        The continuous realisation, (n, n), (n, m), (p, n), (p, m); n = 0 (a static gain) is allowed.
+    fs : float
+        Sampling rate, Hz.
+    prewarp : float, optional
+        Prewarp frequency, rad/s; None: plain Tustin.
+
+    Returns
+    -------
+    Ad, Bd, Cd, Dd : ndarray
+        The discrete realisation, same shapes.
+
+    Raises
+    ------
+    ValueError
+        For inconsistent shapes, ``fs <= 0``, a prewarp frequency outside ``(0, pi fs)``, or a
+        continuous system with an eigenvalue at ``s = 2/h`` (it would be mapped to ``z = infinity``).
     """
     import scipy.signal  # here, not at import time: it costs ~1 s of start-up per process
     A, B, C, D = _as_ss(A, B, C, D)
@@ -149,6 +182,21 @@ def ss_series(first, second) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
 
     State ordering ``x = (x_first, x_second)``. Written out because scipy has no
     state-space interconnection routine; it is the textbook block formula.
+
+    Parameters
+    ----------
+    first, second : tuple of 4 array_like
+        ``(A, B, C, D)`` of the two systems; the outputs of `first` are the inputs of `second`.
+
+    Returns
+    -------
+    A, B, C, D : ndarray
+        The cascade.
+
+    Raises
+    ------
+    ValueError
+        If the output count of `first` is not the input count of `second`, or a realisation is invalid.
     """
     A1, B1, C1, D1 = _as_ss(*first)
     A2, B2, C2, D2 = _as_ss(*second)
@@ -164,7 +212,23 @@ def ss_series(first, second) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
 
 
 def ss_append(*systems) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Block-diagonal stacking of independent systems (inputs, outputs and states concatenated)."""
+    """Block-diagonal stacking of independent systems (inputs, outputs and states concatenated).
+
+    Parameters
+    ----------
+    *systems : tuple of 4 array_like
+        ``(A, B, C, D)`` of each system (static gains with no states allowed).
+
+    Returns
+    -------
+    A, B, C, D : ndarray
+        The stacked system.
+
+    Raises
+    ------
+    ValueError
+        If no system is given, or a realisation is invalid.
+    """
     if not systems:
         raise ValueError("ss_append needs at least one system")
     quads = [_as_ss(*s) for s in systems]
@@ -234,9 +298,27 @@ class LinearFilter:
     A block of samples is one call of the compiled recursion :func:`filter_block`, so feeding a
     signal in one block or in many smaller blocks gives the same bits.
 
-    Attributes ``n_states``, ``n_inputs``, ``n_outputs``, ``channels``; ``fs`` (Hz, optional,
-    informational: used as the default of :meth:`frequency_response`); ``state`` (channels,
-    n_states), the array the kernel updates in place.
+    Parameters
+    ----------
+    Ad, Bd, Cd, Dd : array_like
+        The discrete realisation, (n, n), (n, m), (p, n), (p, m).
+    channels : int
+        Number of independent channels, >= 1.
+    fs : float, optional
+        Sampling rate, Hz (informational: the default of :meth:`frequency_response`).
+
+    Attributes
+    ----------
+    n_states, n_inputs, n_outputs : int
+        n, m and p.
+    channels : int
+        Number of channels.
+    fs : float or None
+        Sampling rate, Hz.
+    state : ndarray, shape (channels, n_states)
+        The state, the array the kernel updates in place.
+    scratch : ndarray, shape (n_states,)
+        The kernel's scratch space.
     """
 
     def __init__(self, Ad, Bd, Cd, Dd, channels: int, *, fs: float | None = None):
@@ -251,7 +333,13 @@ class LinearFilter:
         self.scratch = np.zeros(self.n_states)  #: the kernel's scratch space
 
     def kernel_args(self) -> tuple:
-        """(Ad, Bd, Cd, Dd, state) as :func:`filter_block` takes them before (u, y), and its scratch after."""
+        """The realisation and the state as :func:`filter_block` takes them before (u, y).
+
+        Returns
+        -------
+        tuple
+            ``(Ad, Bd, Cd, Dd, state)``; the scratch space the kernel takes after (u, y) is :attr:`scratch`.
+        """
         return self.Ad, self.Bd, self.Cd, self.Dd, self.state
 
     def __repr__(self) -> str:
@@ -270,10 +358,25 @@ class LinearFilter:
 
     # ------------------------------------------------------------------ processing
     def process_block(self, u: np.ndarray) -> np.ndarray:
-        """Filter a block: ``u`` (M, channels, n_inputs) -> ``y`` (M, channels, n_outputs).
+        """Filter a block of samples (kernel :func:`filter_block`).
 
         The state is carried across calls, so feeding a signal in one block or in many
         smaller blocks gives the same output.
+
+        Parameters
+        ----------
+        u : array_like, shape (M, channels, n_inputs)
+            The inputs, sample by sample.
+
+        Returns
+        -------
+        ndarray, shape (M, channels, n_outputs)
+            The outputs.
+
+        Raises
+        ------
+        ValueError
+            For a wrong shape or non-finite inputs.
         """
         u = np.ascontiguousarray(u, dtype=float)
         if u.ndim != 3 or u.shape[1:] != (self.channels, self.n_inputs):
@@ -286,12 +389,39 @@ class LinearFilter:
         return y
 
     def step(self, u: np.ndarray) -> np.ndarray:
-        """One sample: ``u`` (channels, n_inputs) -> ``y`` (channels, n_outputs)."""
+        """Filter one sample (:meth:`process_block` of one row).
+
+        Parameters
+        ----------
+        u : array_like, shape (channels, n_inputs)
+            The input.
+
+        Returns
+        -------
+        ndarray, shape (channels, n_outputs)
+            The output.
+        """
         u = np.asarray(u, dtype=float)
         return self.process_block(u[None])[0]
 
     def steady_state(self, u0: np.ndarray) -> np.ndarray:
-        """State (channels, n_states) that stays put under the constant input ``u0`` (channels, n_inputs)."""
+        """The state that stays put under a constant input.
+
+        Parameters
+        ----------
+        u0 : array_like, shape (channels, n_inputs) or (n_inputs,)
+            The constant input (one row for all channels).
+
+        Returns
+        -------
+        ndarray, shape (channels, n_states)
+            x with x = Ad x + Bd u0.
+
+        Raises
+        ------
+        ValueError
+            For a wrong shape, non-finite values, or a pole at z = 1 (no unique steady state).
+        """
         u0 = self._check_u0(u0)
         if self.n_states == 0:
             return np.zeros((self.channels, 0))
@@ -315,15 +445,37 @@ class LinearFilter:
         return u0
 
     def reset(self, u0: np.ndarray | None = None) -> None:
-        """Zero state, or the steady state for the constant input ``u0`` (channels, n_inputs)."""
+        """Zero state, or the steady state for a constant input.
+
+        Parameters
+        ----------
+        u0 : array_like, shape (channels, n_inputs) or (n_inputs,), optional
+            The constant input (:meth:`steady_state`); None: zero state.
+        """
         self.state[:] = 0.0 if u0 is None else self.steady_state(u0)
 
     def get_state(self) -> np.ndarray:
-        """Copy of the state, shape (channels, n_states)."""
+        """Copy of the state.
+
+        Returns
+        -------
+        ndarray, shape (channels, n_states)
+        """
         return self.state.copy()
 
     def set_state(self, x) -> None:
-        """Set the state, shape (channels, n_states)."""
+        """Set the state.
+
+        Parameters
+        ----------
+        x : array_like, shape (channels, n_states)
+            The new state (finite).
+
+        Raises
+        ------
+        ValueError
+            For a wrong shape or non-finite values.
+        """
         x = np.asarray(x, dtype=float)
         if x.shape != (self.channels, self.n_states):
             raise ValueError(
@@ -334,11 +486,26 @@ class LinearFilter:
 
     # ----------------------------------------------------------------- analysis
     def frequency_response(self, omega, fs: float | None = None) -> np.ndarray:
-        """``H(exp(j omega / fs))`` for ``omega`` in rad/s: array (len(omega), n_outputs, n_inputs).
+        """The frequency response ``H(exp(j omega / fs))``.
 
         Evaluated directly as ``Cd (zI - Ad)^-1 Bd + Dd`` (batched solve) because
-        :func:`scipy.signal.dfreqresp` handles SISO systems only. ``fs`` defaults to the
-        filter's :attr:`fs`.
+        :func:`scipy.signal.dfreqresp` handles SISO systems only.
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies, rad/s (scalar or 1-D).
+        fs : float, optional
+            Sampling rate, Hz; default the filter's :attr:`fs`.
+
+        Returns
+        -------
+        ndarray of complex, shape (len(omega), n_outputs, n_inputs)
+
+        Raises
+        ------
+        ValueError
+            If no sampling rate is known, or omega is not a finite 1-D array.
         """
         if fs is None:
             if self.fs is None:

@@ -65,7 +65,17 @@ __all__ = ["DisturbanceObserver", "model_matrices", "observer_gain", "lowpass_or
 
 
 def model_matrices() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``A, b, c`` of model (9): a chain of three integrators, input into the second."""
+    """``A, b, c`` of model (9): a chain of three integrators, input into the second.
+
+    Returns
+    -------
+    A : ndarray, shape (3, 3)
+        Dynamics of x = (y, y', eta).
+    b : ndarray, shape (3,)
+        Input vector of v + g.
+    c : ndarray, shape (3,)
+        Output vector (y = c^T x).
+    """
     A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
     b = np.array([0.0, 1.0, 0.0])
     c = np.array([1.0, 0.0, 0.0])
@@ -98,7 +108,24 @@ def _check_poles(poles) -> np.ndarray:
 
 
 def observer_gain(poles=(-820.0, -840.0, -860.0)) -> np.ndarray:
-    """Gain ``l`` (3,) of (10) with ``eig(A - l c^T) = poles``, via scipy.signal.place_poles on ``(A^T, c)``."""
+    """Gain ``l`` of (10) with ``eig(A - l c^T) = poles``, via scipy.signal.place_poles on ``(A^T, c)``.
+
+    Parameters
+    ----------
+    poles : sequence of 3 complex, optional
+        Error-dynamics eigenvalues, 1/s: negative real parts, complex ones in conjugate pairs;
+        default (-820, -840, -860) (Sec. 4.2).
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        l = (l1, l2, l3), 1/s, 1/s^2, 1/s^3: the coefficients of prod (s - p_i).
+
+    Raises
+    ------
+    ValueError
+        If the poles are not three finite stable eigenvalues in conjugate pairs.
+    """
     import scipy.signal  # here, not at import time: it costs ~1 s of start-up per process
     p = _check_poles(poles)
     A, _, c = model_matrices()
@@ -126,6 +153,21 @@ def lowpass_orders(mu: float) -> tuple[int, int, int]:
 
     The observer alone falls with -20 dB/decade on each path (relative degree 1), so the
     missing order is ``mu - n - 1`` for n = 0, 1, 2; rounded half up, clipped at 0.
+
+    Parameters
+    ----------
+    mu : float
+        1 + min(alpha, beta) of the algebraic differentiator to be matched, > 0.
+
+    Returns
+    -------
+    tuple of 3 int
+        Orders after y_hat, y'_hat and eta_hat ((4, 3, 2) for mu = 5).
+
+    Raises
+    ------
+    ValueError
+        If mu is not a finite number > 0.
     """
     if isinstance(mu, bool) or not isinstance(mu, Real) or not np.isfinite(mu) or mu <= 0:
         raise ValueError(f"mu = 1 + min(alpha, beta) must be a finite number > 0, got {mu!r}")
@@ -137,18 +179,46 @@ class DisturbanceObserver:
 
     One observer per decoupled channel (3).
 
-    Parameters: ``fs`` sampling rate (Hz); ``poles`` error-dynamics eigenvalues (1/s, real
-    negative or complex-conjugate pairs with negative real part); ``g`` gravity (m/s^2);
-    ``lowpass_wc`` cutoff of the added Butterworth low-passes (rad/s); ``mu`` =
-    1 + min(alpha, beta) of the algebraic differentiator to be matched; ``channels``;
-    ``prewarp`` (keyword) Tustin prewarp frequency of the observer, default the mean
-    modulus of the poles (840 rad/s for the defaults).
+    Parameters
+    ----------
+    fs : float, optional
+        Sampling rate, Hz; default 32000.
+    poles : sequence of 3 complex, optional
+        Error-dynamics eigenvalues, 1/s (real negative, or complex-conjugate pairs with negative
+        real part); default (-820, -840, -860).
+    g : float, optional
+        Gravity, m/s^2.
+    lowpass_wc : float, optional
+        Cutoff of the added Butterworth low-passes, rad/s; default 840.
+    mu : float, optional
+        1 + min(alpha, beta) of the algebraic differentiator to be matched; default 5.
+    channels : int, optional
+        Number of channels; default 3.
+    prewarp : float, optional
+        Keyword only: Tustin prewarp frequency of the observer, rad/s; default the mean modulus of
+        the poles (840 rad/s for the defaults).
 
-    Attributes: ``gain`` (l), ``lowpass_orders``, ``prewarp``, ``fs``, ``g``, ``filter``
-    (the whole chain as one :class:`LinearFilter` with inputs (y, v + g) and outputs
-    (y_hat, y'_hat, eta_hat)), ``observer_discrete`` (Ad, Bd, Cd, Dd of the observer
-    alone, same input/output convention, in scipy's Tustin coordinates of the unscaled
-    (10); the chain itself uses a power-of-two diagonally balanced realisation).
+    Attributes
+    ----------
+    gain : ndarray, shape (3,)
+        l of (10).
+    lowpass_orders : tuple of 3 int
+        Orders of the low-passes after y_hat, y'_hat, eta_hat (:func:`lowpass_orders`).
+    prewarp : float
+        The observer's prewarp frequency, rad/s.
+    fs, g : float
+        Sampling rate (Hz) and gravity (m/s^2).
+    filter : LinearFilter
+        The whole chain, inputs (y, v + g), outputs (y_hat, y'_hat, eta_hat).
+    observer_discrete : tuple of 4 ndarray
+        Ad, Bd, Cd, Dd of the observer alone, same input/output convention, in scipy's Tustin
+        coordinates of the unscaled (10); the chain itself uses a power-of-two diagonally
+        balanced realisation.
+
+    Raises
+    ------
+    ValueError
+        For invalid poles, g, frequencies or channels, or poles beyond the Nyquist frequency.
     """
 
     def __init__(self, fs: float = 32000.0, poles=(-820.0, -840.0, -860.0), g: float = 9.81,
@@ -224,12 +294,22 @@ class DisturbanceObserver:
     def process_block(self, y: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Estimates for a block of samples.
 
-        ``y`` (M, channels): measurements at t_k (already notch-filtered by the sensor
-        stage); ``v`` (M, channels): input of (6) held over [t_k, t_{k+1}). Returns
-        (M, channels, 3): ``[..., 0] = y_hat``, ``[..., 1] = y'_hat``, ``[..., 2] = eta_hat``
-        at t_k, each after its low-pass. ``v[k]`` does not affect row ``k`` (only later
-        rows), so a control law may compute ``v[k]`` from row ``k``. The state is carried
-        across calls; the block length does not change the result (to rounding).
+        ``v[k]`` does not affect row ``k`` (only later rows), so a control law may compute
+        ``v[k]`` from row ``k``. The state is carried across calls; the block length does not
+        change the result (to rounding).
+
+        Parameters
+        ----------
+        y : array_like, shape (M, channels)
+            Measurements at t_k, m (already notch-filtered by the sensor stage).
+        v : array_like, shape (M, channels)
+            Input of (6) held over [t_k, t_{k+1}), m/s^2.
+
+        Returns
+        -------
+        ndarray, shape (M, channels, 3)
+            ``[..., 0] = y_hat`` (m), ``[..., 1] = y'_hat`` (m/s), ``[..., 2] = eta_hat`` (m/s^2)
+            at t_k, each after its low-pass.
         """
         return self.filter.process_block(self._inputs(y, v))
 
@@ -239,28 +319,58 @@ class DisturbanceObserver:
         return np.column_stack([y0, v0 + self.g])
 
     def reset(self, y0: np.ndarray, v0: np.ndarray) -> None:
-        """Steady state for constant ``y0``, ``v0`` (scalars or (channels,)).
+        """Steady state for constant measurements and inputs.
 
         Then y_hat = y0, y'_hat = 0 and eta_hat = -(v0 + g) (e.g. the plate resting on
         its support with v0 = 0: eta_hat = -g), and the outputs stay constant while the
         inputs do.
+
+        Parameters
+        ----------
+        y0 : float or array_like, shape (channels,)
+            Measurements, m.
+        v0 : float or array_like, shape (channels,)
+            Inputs v, m/s^2.
         """
         self.filter.reset(self._u0(y0, v0))
 
     def get_state(self) -> np.ndarray:
-        """Internal state of the whole chain (channels, n_states); opaque coordinates."""
+        """Internal state of the whole chain; opaque coordinates.
+
+        Returns
+        -------
+        ndarray, shape (channels, n_states)
+        """
         return self.filter.get_state()
 
     def set_state(self, x) -> None:
+        """Set the internal state of the whole chain (as :meth:`get_state` returns it).
+
+        Parameters
+        ----------
+        x : array_like, shape (channels, n_states)
+            The state, in the chain's opaque coordinates.
+        """
         self.filter.set_state(x)
 
     # ------------------------------------------------------------------ analysis
     def frequency_response(self, omega, *, lowpass: bool = True) -> np.ndarray:
-        """Discrete responses from ``y`` to (y_hat, y'_hat, eta_hat) at ``omega`` rad/s (Fig. 9).
+        """Discrete responses from ``y`` to (y_hat, y'_hat, eta_hat) (Fig. 9).
 
-        Returns (len(omega), 3) complex, with the low-passes (``lowpass=False``: the
-        observer alone). The sensor notch is not part of this chain; multiply by
+        The sensor notch is not part of this chain; multiply by
         ``notch(...).frequency_response(omega)[:, 0, 0][:, None]`` for Fig. 9's curves.
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies, rad/s.
+        lowpass : bool, optional
+            Keyword only: with the low-passes (default), or the observer alone.
+
+        Returns
+        -------
+        ndarray of complex, shape (len(omega), 3)
+            Per unit of y: -, 1/s, 1/s^2.
         """
         if lowpass:
             H = self.filter.frequency_response(omega, self.fs)
@@ -269,7 +379,20 @@ class DisturbanceObserver:
         return H[:, :, 0]
 
     def continuous_response(self, omega, *, lowpass: bool = True) -> np.ndarray:
-        """The continuous-time counterpart of :meth:`frequency_response` (analysis/tests)."""
+        """The continuous-time counterpart of :meth:`frequency_response` (analysis/tests).
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies, rad/s.
+        lowpass : bool, optional
+            Keyword only: with the (analog) low-passes (default), or the observer alone.
+
+        Returns
+        -------
+        ndarray of complex, shape (len(omega), 3)
+            The module's transfer functions from y at s = j omega.
+        """
         import scipy.signal  # here, not at import time: it costs ~1 s of start-up per process
         omega = np.atleast_1d(np.asarray(omega, dtype=float))
         s = 1j * omega
