@@ -185,7 +185,18 @@ def _gauss_jacobi(m: int, a: float, b: float):
 
 
 def amplitude_phase(response) -> tuple[np.ndarray, np.ndarray]:
-    """Amplitude (linear) and unwrapped phase (rad) of a complex frequency response."""
+    """Amplitude (linear) and unwrapped phase (rad) of a complex frequency response.
+
+    Parameters
+    ----------
+    response : array_like of complex
+        A frequency response, e.g. :meth:`AlgebraicDifferentiator.spectrum`.
+
+    Returns
+    -------
+    amplitude, phase : ndarray
+        ``abs(response)`` and its phase unwrapped along the last axis, rad.
+    """
     response = np.asarray(response)
     return np.abs(response), np.unwrap(np.angle(response))
 
@@ -193,12 +204,22 @@ def amplitude_phase(response) -> tuple[np.ndarray, np.ndarray]:
 class AlgebraicDifferentiator:
     """Continuous-time algebraic differentiator g^{(alpha,beta)}_{N,T,theta} (Appendix A).
 
-    :param alpha, beta: weight-function exponents, > -1 (real).  The n-th
-        derivative needs min(alpha, beta) > n - 1.
-    :param N: truncation order of the generalised Fourier expansion, integer >= 0.
-    :param T: window length in s.
-    :param theta: delay parameter in [-1, 1]; default 0 for N = 0 and the largest
-        root of P_{N+1}^{(alpha,beta)} for N >= 1 (minimal delay, as in AlgDiff).
+    Parameters
+    ----------
+    alpha, beta : float
+        Weight-function exponents, > -1.  The n-th derivative needs min(alpha, beta) > n - 1.
+    N : int, optional
+        Truncation order of the generalised Fourier expansion, >= 0; default 0.
+    T : float, optional
+        Window length, s; default 1.
+    theta : float, optional
+        Delay parameter in [-1, 1]; default 0 for N = 0 and the largest root of
+        P_{N+1}^{(alpha,beta)} for N >= 1 (minimal delay, as in AlgDiff).
+
+    Raises
+    ------
+    ValueError
+        For parameters outside these ranges.
     """
 
     def __init__(self, alpha: float, beta: float, N: int = 0, T: float = 1.0,
@@ -228,10 +249,28 @@ class AlgebraicDifferentiator:
     # -- construction ------------------------------------------------------
     @classmethod
     def from_cutoff(cls, alpha, beta, N, wc, ts=None, theta=None) -> "AlgebraicDifferentiator":
-        """Design from the cutoff frequency wc (rad/s), AlgDiff definition.
+        """Design from the cutoff frequency (AlgDiff definition, module docstring).
 
-        T = (wc T)/wc with (wc T) from :meth:`_wc_times_T`; if ts (s) is given,
-        T is floored to n_s ts and the actual cutoff is ``cutoff_frequency``.
+        T = (wc T)/wc with (wc T) from :meth:`_wc_times_T`; if ts is given, T is floored to
+        n_s ts and the actual cutoff is ``cutoff_frequency``.
+
+        Parameters
+        ----------
+        alpha, beta, N, theta
+            As the class.
+        wc : float
+            Cutoff frequency, rad/s.
+        ts : float, optional
+            Sampling period, s; T is then a whole number n_s >= 1 of samples.
+
+        Returns
+        -------
+        AlgebraicDifferentiator
+
+        Raises
+        ------
+        ValueError
+            For invalid parameters, or a window shorter than one sampling period.
         """
         wc = _positive(wc, "wc")
         proto = cls(alpha, beta, N, 1.0, theta)
@@ -239,7 +278,26 @@ class AlgebraicDifferentiator:
 
     @classmethod
     def from_window(cls, alpha, beta, N, T, ts=None, theta=None) -> "AlgebraicDifferentiator":
-        """Design from the window length T (s); if ts (s) is given, T is floored to n_s ts."""
+        """Design from the window length.
+
+        Parameters
+        ----------
+        alpha, beta, N, theta
+            As the class.
+        T : float
+            Window length, s.
+        ts : float, optional
+            Sampling period, s; T is then floored to a whole number n_s >= 1 of samples.
+
+        Returns
+        -------
+        AlgebraicDifferentiator
+
+        Raises
+        ------
+        ValueError
+            For invalid parameters, or a window shorter than one sampling period.
+        """
         proto = cls(alpha, beta, N, T, theta)
         return cls._floored(proto, proto.T, ts)
 
@@ -271,7 +329,23 @@ class AlgebraicDifferentiator:
                 f"T={self._T!r}, theta={self._theta!r})")
 
     def check_order(self, n) -> int:
-        """Return n as int or raise ValueError unless min(alpha, beta) > n - 1 (Appendix A)."""
+        """Check that the n-th derivative can be estimated: min(alpha, beta) > n - 1 (Appendix A).
+
+        Parameters
+        ----------
+        n : int
+            Derivative order, >= 0.
+
+        Returns
+        -------
+        int
+            n.
+
+        Raises
+        ------
+        ValueError
+            If n is not a non-negative integer or min(alpha, beta) <= n - 1.
+        """
         n = _order(n)
         if not min(self._alpha, self._beta) > n - 1:
             raise ValueError(f"derivative order n={n} needs min(alpha, beta) > n - 1 = {n - 1}, "
@@ -279,7 +353,17 @@ class AlgebraicDifferentiator:
         return n
 
     def allows(self, n) -> bool:
-        """True if the n-th derivative can be estimated (min(alpha, beta) > n - 1)."""
+        """Whether the n-th derivative can be estimated (min(alpha, beta) > n - 1).
+
+        Parameters
+        ----------
+        n : int
+            Derivative order.
+
+        Returns
+        -------
+        bool
+        """
         try:
             self.check_order(n)
         except ValueError:
@@ -287,9 +371,20 @@ class AlgebraicDifferentiator:
         return True
 
     def exactness_degree(self, n) -> int:
-        """Degree of exactness gamma (Kiltz 2017): polynomials of degree <= gamma are
-        differentiated exactly up to the delay; n+N+1 for N = 0 or theta a root of
-        P_{N+1}, n+N otherwise."""
+        """Degree of exactness gamma (Kiltz 2017) of the n-th derivative estimate.
+
+        Polynomials of degree <= gamma are differentiated exactly up to the delay.
+
+        Parameters
+        ----------
+        n : int
+            Derivative order (:meth:`check_order`).
+
+        Returns
+        -------
+        int
+            n + N + 1 for N = 0 or theta a root of P_{N+1}, n + N otherwise.
+        """
         n = self.check_order(n)
         a, b, N = self._alpha, self._beta, self._N
         if N == 0:
@@ -315,10 +410,22 @@ class AlgebraicDifferentiator:
         return np.where(inside, out, 0.0)
 
     def kernel(self, tau, n: int = 0) -> np.ndarray:
-        """g^(n)(tau) in 1/s^(n+1) for tau in s (array), zero outside [0, T].
+        """The kernel g^(n)(tau) of Appendix A, zero outside [0, T].
 
-        Appendix A kernel, derivatives via DLMF 18.9.16 (module docstring).  For
-        n - 1 < min(alpha, beta) < n the value at the corresponding window end is inf.
+        Derivatives via DLMF 18.9.16 (module docstring).  For n - 1 < min(alpha, beta) < n the
+        value at the corresponding window end is inf.
+
+        Parameters
+        ----------
+        tau : array_like
+            Times, s.
+        n : int, optional
+            Derivative order (:meth:`check_order`); default 0.
+
+        Returns
+        -------
+        ndarray
+            g^(n)(tau), 1/s^(n+1), shaped like `tau`.
         """
         n = self.check_order(n)
         tau = np.asarray(tau, dtype=float)
@@ -385,10 +492,20 @@ class AlgebraicDifferentiator:
         return self._grid_cache[key]
 
     def transfer(self, omega) -> np.ndarray:
-        """G(j omega) = int_0^T g(tau) e^{-j omega tau} dtau (dimensionless, G(0) = 1).
+        """The transfer function G(j omega) = int_0^T g(tau) e^{-j omega tau} dtau (G(0) = 1).
 
         Evaluated as int_{-1}^{1} w^{(alpha,beta)}(nu) p(nu) e^{-j omega T (1-nu)/2} dnu by
         Gauss-Jacobi quadrature with enough nodes for each |omega| T (absolute error ~1e-15).
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s.
+
+        Returns
+        -------
+        ndarray of complex
+            G(j omega), -, shaped like `omega`.
         """
         omega = np.asarray(omega, dtype=float)
         flat = omega.ravel()
@@ -405,8 +522,22 @@ class AlgebraicDifferentiator:
         return out.reshape(omega.shape)
 
     def spectrum(self, omega, n: int = 0) -> np.ndarray:
-        """Frequency response (j omega)^n G(j omega) of the n-th derivative estimator (A.1),
-        omega in rad/s, unit (rad/s)^n.  Use :func:`amplitude_phase` for amplitude/phase."""
+        """Frequency response (j omega)^n G(j omega) of the n-th derivative estimator (A.1).
+
+        Use :func:`amplitude_phase` for amplitude and phase.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s.
+        n : int, optional
+            Derivative order (:meth:`check_order`); default 0.
+
+        Returns
+        -------
+        ndarray of complex
+            The response, (rad/s)^n, shaped like `omega`.
+        """
         n = self.check_order(n)
         omega = np.asarray(omega, dtype=float)
         return (1j * omega) ** n * self.transfer(omega)
@@ -431,10 +562,31 @@ def _simpson_factors(n_s: int) -> np.ndarray:
 class DiscreteDifferentiator:
     """FIR realisation of an :class:`AlgebraicDifferentiator` sampled with ts (Appendix A).
 
-    :param diff: continuous differentiator; its T must be a whole number n_s of ts
-        (use ``from_cutoff``/``from_window`` with ``ts``).
-    :param ts: sampling period, s.
-    :param method: ``"midpoint"`` | ``"trapezoidal"`` | ``"simpson"`` (module docstring).
+    Parameters
+    ----------
+    diff : AlgebraicDifferentiator
+        The continuous differentiator; its T must be a whole number n_s of ts (use
+        ``from_cutoff``/``from_window`` with ``ts``).
+    ts : float
+        Sampling period, s.
+    method : str, optional
+        ``"midpoint"`` (default), ``"trapezoidal"`` or ``"simpson"`` (module docstring; aliases
+        such as "mid-point" are accepted).
+
+    Attributes
+    ----------
+    n_samples : int
+        n_s = T / ts.
+    L : int
+        Number of taps (n_s for the mid-point rule, n_s + 1 otherwise).
+    shift : float
+        The method's shift theta_m, samples.
+
+    Raises
+    ------
+    ValueError
+        For an unknown method, a T that is not a whole number of samples, or Simpson's rule with
+        n_s < 2.
     """
 
     def __init__(self, diff: AlgebraicDifferentiator, ts: float, method: str = "midpoint"):
@@ -466,8 +618,26 @@ class DiscreteDifferentiator:
         return (np.arange(self.L) + self.shift) * self.ts
 
     def check_order(self, n) -> int:
-        """Like :meth:`AlgebraicDifferentiator.check_order`; trapezoidal and Simpson also
-        need min(alpha, beta) >= n because they sample g^(n) at the window ends."""
+        """Like :meth:`AlgebraicDifferentiator.check_order`, for this method.
+
+        Trapezoidal and Simpson also need min(alpha, beta) >= n because they sample g^(n) at the
+        window ends.
+
+        Parameters
+        ----------
+        n : int
+            Derivative order.
+
+        Returns
+        -------
+        int
+            n.
+
+        Raises
+        ------
+        ValueError
+            If the n-th derivative cannot be estimated with this method.
+        """
         n = self.diff.check_order(n)
         if self.method != "midpoint" and min(self.diff.alpha, self.diff.beta) < n:
             raise ValueError(f"the {self.method} rule samples g^({n}) at the window ends, where it "
@@ -475,6 +645,17 @@ class DiscreteDifferentiator:
         return n
 
     def allows(self, n) -> bool:
+        """Whether the n-th derivative can be estimated with this method (:meth:`check_order`).
+
+        Parameters
+        ----------
+        n : int
+            Derivative order.
+
+        Returns
+        -------
+        bool
+        """
         try:
             self.check_order(n)
         except ValueError:
@@ -482,7 +663,18 @@ class DiscreteDifferentiator:
         return True
 
     def raw_weights(self, n: int) -> np.ndarray:
-        """Unnormalised weights w_n[j] = t_s q_j g^(n)(tau_j) (1/s^n), newest sample first."""
+        """Unnormalised weights w_n[j] = t_s q_j g^(n)(tau_j), newest sample first.
+
+        Parameters
+        ----------
+        n : int
+            Derivative order (:meth:`check_order`).
+
+        Returns
+        -------
+        ndarray, shape (L,)
+            w_n (q_j: the method's quadrature factors), 1/s^n.
+        """
         n = self.check_order(n)
         n_s = self.n_samples
         nu = 1.0 - 2.0 * (np.arange(self.L) + self.shift) / n_s  # exact at the window ends
@@ -495,14 +687,35 @@ class DiscreteDifferentiator:
         return w
 
     def normalisation(self, n: int) -> float:
-        """Phi_n = t_s^n / n! sum_j w_n[j] (-j)^n (Appendix A)."""
+        """The normalisation Phi_n = t_s^n / n! sum_j w_n[j] (-j)^n (Appendix A).
+
+        Parameters
+        ----------
+        n : int
+            Derivative order (:meth:`check_order`).
+
+        Returns
+        -------
+        float
+            Phi_n, -.
+        """
         w = self.raw_weights(n)
         j = np.arange(self.L, dtype=float)
         return float(self.ts ** n / math.factorial(n) * np.sum(w * (-j) ** n))
 
     def weights(self, n: int) -> np.ndarray:
-        """Normalised weights w_n[j]/Phi_n, length L, newest sample first:
-        xhat^(n)[k] = sum_j w[j] x[k-j]; unit 1/s^n."""
+        """Normalised weights w_n[j]/Phi_n, newest sample first: xhat^(n)[k] = sum_j w[j] x[k-j].
+
+        Parameters
+        ----------
+        n : int
+            Derivative order (:meth:`check_order`).
+
+        Returns
+        -------
+        ndarray, shape (L,)
+            The weights, 1/s^n (a copy).
+        """
         n = self.check_order(n)
         if n not in self._cache:
             w = self.raw_weights(n) / self.normalisation(n)
@@ -511,8 +724,20 @@ class DiscreteDifferentiator:
         return self._cache[n].copy()
 
     def estimate(self, x, n: int) -> np.ndarray:
-        """Causal FIR estimate xhat^(n)[k] = sum_j w[j] x[k-j] for k >= L-1 (NaN before),
-        delayed by :attr:`delay`."""
+        """Causal FIR estimate xhat^(n)[k] = sum_j w[j] x[k-j], delayed by :attr:`delay`.
+
+        Parameters
+        ----------
+        x : array_like, shape (n_x,)
+            Samples x[0..n_x-1], 1/ts apart.
+        n : int
+            Derivative order (:meth:`check_order`).
+
+        Returns
+        -------
+        ndarray, shape (n_x,)
+            xhat^(n)[k] for k >= L-1 (NaN before), units of x per s^n.
+        """
         x = np.asarray(x, dtype=float)
         w = self.weights(n)
         out = np.full(x.shape, np.nan)
@@ -527,9 +752,30 @@ class DiscreteDifferentiator:
         for signals of any shape and several orders at once: n an int gives an array shaped like
         x, a sequence of orders an array (len(n),) + x.shape.  Delayed by :attr:`delay`.
 
-        ``algorithm``: ``"direct"`` (np.convolve per lane), ``"fft"`` (overlap-save, see
-        :func:`_overlap_save`), ``"auto"`` (fft unless the window or the signal is short).  The
-        fft result equals the direct one to about 1e-13 of the estimate's range (bench/bench_estimator.py).
+        The fft result equals the direct one to about 1e-13 of the estimate's range
+        (bench/bench_estimator.py).
+
+        Parameters
+        ----------
+        x : array_like
+            Samples, 1/ts apart along `axis`.
+        n : int or sequence of int, optional
+            Derivative order(s) (:meth:`check_order`); default 0.
+        axis : int, optional
+            The time axis of `x`; default the last.
+        algorithm : {"auto", "direct", "fft"}, optional
+            ``"direct"`` (np.convolve per lane), ``"fft"`` (overlap-save, see
+            :func:`_overlap_save`), ``"auto"`` (fft unless the window or the signal is short).
+
+        Returns
+        -------
+        ndarray
+            Shaped like x for an int n, (len(n),) + x.shape for a sequence; NaN for k < L-1.
+
+        Raises
+        ------
+        ValueError
+            For an unknown algorithm or an order the method cannot estimate.
         """
         orders = [n] if np.ndim(n) == 0 else list(n)
         ws = [self.weights(k) for k in orders]
@@ -569,10 +815,23 @@ class DiscreteDifferentiator:
         return self.diff.delay - self.shift * self.ts
 
     def spectrum(self, omega, n: int, shifted: bool = False) -> np.ndarray:
-        """DTFT sum_j w[j] e^{-j omega j t_s} of :meth:`weights` at omega in rad/s
-        (== scipy.signal.freqz(weights(n), 1, omega*ts)).  ``shifted=True`` multiplies by
-        e^{-j omega theta_m t_s}, the response referred to the instant k + theta_m that the
-        method estimates (G_{n,d} of J_n)."""
+        """DTFT sum_j w[j] e^{-j omega j t_s} of :meth:`weights` (== scipy.signal.freqz(weights(n), 1, omega ts)).
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s.
+        n : int
+            Derivative order (:meth:`check_order`).
+        shifted : bool, optional
+            Multiply by e^{-j omega theta_m t_s}: the response referred to the instant k + theta_m
+            that the method estimates (G_{n,d} of J_n); default False.
+
+        Returns
+        -------
+        ndarray of complex
+            The response, (rad/s)^n, shaped like `omega`.
+        """
         omega = np.asarray(omega, dtype=float)
         z = np.exp(-1j * omega * self.ts)
         out = np.polynomial.polynomial.polyval(z, self.weights(n))
@@ -581,7 +840,20 @@ class DiscreteDifferentiator:
         return out
 
     def discretisation_error(self, n: int, omega_max: float | None = None) -> float:
-        """J_n (module docstring) on [0, omega_max], default the Nyquist frequency pi/t_s."""
+        """The discretisation error J_n (module docstring).
+
+        Parameters
+        ----------
+        n : int
+            Derivative order (:meth:`check_order`).
+        omega_max : float, optional
+            Upper end Omega of the integrals, rad/s; default the Nyquist frequency pi/t_s.
+
+        Returns
+        -------
+        float
+            J_n, - (linear).
+        """
         n = self.check_order(n)
         omega_max = math.pi / self.ts if omega_max is None else _positive(omega_max, "omega_max")
         omega, wq, G = self.diff._J_grid(omega_max)
@@ -590,7 +862,18 @@ class DiscreteDifferentiator:
         return float(np.sum(wq * np.abs(disc - cont) ** 2) / np.sum(wq * np.abs(cont) ** 2))
 
     def discretisation_error_db(self, n: int) -> float:
-        """20 log10(J_n) in dB, as in Table 1 (-inf if J_n == 0)."""
+        """20 log10(J_n) in dB, as in Table 1 (-inf if J_n == 0).
+
+        Parameters
+        ----------
+        n : int
+            Derivative order (:meth:`check_order`).
+
+        Returns
+        -------
+        float
+            The error on [0, pi/t_s], dB.
+        """
         J = self.discretisation_error(n)
         return float(20.0 * np.log10(J)) if J > 0 else -math.inf
 
@@ -662,12 +945,37 @@ def _finite_or_none(value: float):
 def design(alpha, beta, N, fs, wc=None, T=None, theta=None, method="midpoint") -> dict:
     """Design and analyse a sampled algebraic differentiator; returns a JSON-ready dict.
 
-    Exactly one of wc (rad/s) or T (s) must be given; fs in Hz.  T is floored to
-    n_s/fs and the actual cutoff reported.  Keys: alpha, beta, N, theta, mu, fs,
-    ts, method, T, n_samples, L, wc, wc_requested, T_requested, delay (s,
-    continuous delta_t), delay_discrete (s), J ("0", "1", "2" -> dB or None),
-    J_by_method (method -> the same), weights ("0", "1", "2" -> list, newest
-    sample first, or None), notes (why entries are None).
+    Exactly one of wc or T must be given.  T is floored to n_s/fs and the actual cutoff reported.
+
+    Parameters
+    ----------
+    alpha, beta : float
+        Weight exponents (Appendix A).
+    N : int
+        Truncation order.
+    fs : float
+        Sample rate, Hz.
+    wc : float, optional
+        Cutoff frequency, rad/s.
+    T : float, optional
+        Window length, s.
+    theta : float, optional
+        Delay parameter (default as :class:`AlgebraicDifferentiator`).
+    method : str, optional
+        Discretisation method; default "midpoint".
+
+    Returns
+    -------
+    dict
+        Keys: alpha, beta, N, theta, mu, fs, ts, method, T, n_samples, L, wc, wc_requested,
+        T_requested, delay (s, continuous delta_t), delay_discrete (s), J ("0", "1", "2" -> dB or
+        None), J_by_method (method -> the same), weights ("0", "1", "2" -> list, newest sample
+        first, or None), notes (why entries are None).
+
+    Raises
+    ------
+    ValueError
+        If not exactly one of wc and T is given, or the design is impossible.
     """
     fs = _positive(fs, "fs")
     ts = 1.0 / fs

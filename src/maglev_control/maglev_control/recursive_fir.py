@@ -1,4 +1,4 @@
-"""Recursive evaluation of sliding-window FIR sums with polynomial weights (Sec. 3.1, Appendix A).
+"""Recursive evaluation of sliding-window FIR sums with polynomial weights (Sec. 3.3.1, Appendix A).
 
 Pure numpy; no ROS imports.  Sample indices are dimensionless; the weights
 carry the unit of the estimate (1/s^n for the n-th derivative).
@@ -126,10 +126,31 @@ def _shift_matrix(m: int, W: int, degree: int, signs) -> np.ndarray:
 class WindowPolynomial:
     """Weights w_r[j] (R rows, W taps, newest first) as sign families of one polynomial plus end taps.
 
-    Use :meth:`fit`.  Attributes: ``W``, ``R``, ``degree``, ``signs``, ``coef`` (R, F, d+1)
-    on t_j (module docstring), ``taps_new`` (R, e0) for j = 0..e0-1, ``taps_old`` (R, e1) for
-    j = W-e1..W-1, ``ref_gain`` (R,) = sum_j (w_r[j] - tau_r[j]), ``fit_error`` (largest
-    residual of the fit over the interior, relative to each row's peak weight).
+    Use :meth:`fit`; the constructor takes its results as they are.
+
+    Parameters
+    ----------
+    W : int
+        Number of taps.
+    coef : array_like, shape (R, F, d + 1)
+        Legendre coefficients c[r, f, p] on t_j (module docstring), F = len(signs).
+    signs : sequence of int
+        The sign families sigma_f: (1,) or (1, -1).
+    taps_new : array_like, shape (R, e0)
+        End taps tau_r[j] for j = 0..e0-1 (newest end).
+    taps_old : array_like, shape (R, e1)
+        End taps for j = W-e1..W-1 (oldest end).
+    ref_gain : array_like, shape (R,)
+        sum_j (w_r[j] - tau_r[j]), the polynomial part's gain on the offset r.
+    fit_error : float
+        Largest residual of the fit over the interior, relative to each row's peak weight.
+
+    Attributes
+    ----------
+    R : int
+        Number of weight rows.
+    degree : int
+        The polynomial degree d.
     """
 
     def __init__(self, W, coef, signs, taps_new, taps_old, ref_gain, fit_error):
@@ -148,13 +169,36 @@ class WindowPolynomial:
 
     @classmethod
     def fit(cls, weights, degree: int, signs=(1,), ends=(0, 0), rtol: float = FIT_RTOL) -> "WindowPolynomial":
-        """Decompose `weights` (W,) or (R, W), newest tap first.
+        """Decompose FIR weights into sign families of a polynomial plus end taps.
 
         The polynomial part is fitted (Legendre least squares on t, numpy.polynomial.legendre) on the
         interior taps e0 <= j < W - e1, separately on even and odd j when signs = (1, -1); what the
-        polynomial leaves at the ends becomes the taps.  Raises NotPolynomialError if the interior
-        residual exceeds rtol times the row's peak |w|, or if the interior is too short to check
-        (it needs degree + 2 taps per parity class).
+        polynomial leaves at the ends becomes the taps.
+
+        Parameters
+        ----------
+        weights : array_like, shape (W,) or (R, W)
+            The weights, newest tap first.
+        degree : int
+            Polynomial degree d, >= 0.
+        signs : (1,) or (1, -1), optional
+            The sign families (module docstring); default (1,).
+        ends : tuple of 2 int, optional
+            (e0, e1): taps at the newest and at the oldest end left out of the fit; default (0, 0).
+        rtol : float, optional
+            Largest interior residual, relative to the row's peak |w|; default :data:`FIT_RTOL`.
+
+        Returns
+        -------
+        WindowPolynomial
+
+        Raises
+        ------
+        NotPolynomialError
+            If the interior residual exceeds rtol times the row's peak |w|, or if the interior is too
+            short to check (it needs degree + 2 taps per parity class).
+        ValueError
+            For a negative degree or other signs.
         """
         w = np.atleast_2d(np.asarray(weights, dtype=float))
         R, W = w.shape
@@ -197,7 +241,12 @@ class WindowPolynomial:
         return cls(W, coef, signs, taps_new, taps_old, ref_gain, err)
 
     def weights(self) -> np.ndarray:
-        """The represented weights (R, W), newest tap first."""
+        """The represented weights, newest tap first.
+
+        Returns
+        -------
+        ndarray, shape (R, W)
+        """
         P = _moment_rows(np.arange(self.W), self.W, self.degree, self.signs)
         out = self.coef.reshape(self.R, -1) @ P
         out[:, :self.e0] += self.taps_new
@@ -210,8 +259,23 @@ def kernel_structure(disc, n: int | None = None, shift: int = 0):
 
     The kernel g^(n) is a polynomial of degree alpha + beta + N - n in tau when alpha and beta are
     integers >= n (DLMF 18.9.16, module docstring of :mod:`.algdiff`); with n = None the degree of
-    g^(0) (which covers every order) is returned.  ``shift`` widens the end regions, for windows
-    that hold the weights moved by that many taps (eps = t_s in (24b)).
+    g^(0) (which covers every order) is returned.
+
+    Parameters
+    ----------
+    disc : DiscreteDifferentiator
+        The differentiator (its alpha, beta, N and method).
+    n : int, optional
+        Derivative order; None: the structure of g^(0), which covers every order.
+    shift : int, optional
+        Widens the end regions, for windows that hold the weights moved by that many taps
+        (eps = t_s in (24b)); default 0.
+
+    Returns
+    -------
+    tuple or None
+        (degree, signs, (e0, e1)) as :meth:`WindowPolynomial.fit` takes them; None for non-integer
+        alpha or beta, or min(alpha, beta) < n.
     """
     a, b, N = disc.diff.alpha, disc.diff.beta, disc.diff.N
     order = 0 if n is None else int(n)
@@ -224,7 +288,20 @@ def kernel_structure(disc, n: int | None = None, shift: int = 0):
 
 
 def default_anchor(W: int, e0: int = 0) -> int:
-    """Anchor spacing K: DEFAULT_ANCHOR, or for short windows the largest power of two <= W/4 (>= e0, >= 1)."""
+    """Anchor spacing K: DEFAULT_ANCHOR, or for short windows the largest power of two <= W/4 (>= e0, >= 1).
+
+    Parameters
+    ----------
+    W : int
+        Number of taps.
+    e0 : int, optional
+        Taps at the newest end (K must not be smaller); default 0.
+
+    Returns
+    -------
+    int
+        K, samples.
+    """
     K = DEFAULT_ANCHOR
     while K > 1 and 4 * K > W:
         K //= 2
@@ -232,13 +309,42 @@ def default_anchor(W: int, e0: int = 0) -> int:
 
 
 def default_resync(W: int, K: int) -> int:
-    """Re-synchronisation interval S: the largest multiple of K <= W/4, at least K (see SlidingPolynomialFIR)."""
+    """Re-synchronisation interval S: the largest multiple of K <= W/4, at least K (see SlidingPolynomialFIR).
+
+    Parameters
+    ----------
+    W : int
+        Number of taps.
+    K : int
+        Anchor spacing, samples.
+
+    Returns
+    -------
+    int
+        S, samples.
+    """
     return K * max(1, W // (4 * K))
 
 
 def engine_shape(W: int, degree: int, signs, ends) -> dict:
-    """Sizes of the SlidingPolynomialFIR for a window of W taps with default anchor and resync
-    (nz moments, anchor K, resync S, e1 old-end taps), without building it (for the cost model)."""
+    """Sizes of the SlidingPolynomialFIR with default anchor and resync, without building it (for the cost model).
+
+    Parameters
+    ----------
+    W : int
+        Number of taps.
+    degree : int
+        Polynomial degree d.
+    signs : sequence of int
+        The sign families.
+    ends : tuple of 2 int
+        (e0, e1) end taps.
+
+    Returns
+    -------
+    dict
+        ``{"nz": moments F (d + 1), "K": anchor spacing, "S": resync interval, "e1": old-end taps}``.
+    """
     K = default_anchor(W, ends[0])
     return {"nz": len(signs) * (degree + 1), "K": K, "S": default_resync(W, K), "e1": ends[1]}
 
@@ -256,13 +362,24 @@ class SlidingPolynomialFIR:
     at an anchor is a by-product of the shift; between anchors it costs one product over the m
     samples entered since the anchor.  Every S samples: one product over the window (O(F (d+1) W)).
 
-    :param poly: the decomposed weights.
-    :param anchor: anchor spacing K, samples (default :func:`default_anchor`).
-    :param resync: re-synchronisation interval S, samples, a multiple of K (default: the largest
-        multiple of K <= W/4, at least K).  The shift by s samples magnifies rounding errors of
-        the state about like the kernel polynomial continued s samples past its window end, so S
-        stays a fraction of W (measured: W/4 keeps the error at the direct FIR's own rounding
-        level over the Fig. 6 grid, W/2 costs a factor 10-100).
+    Parameters
+    ----------
+    poly : WindowPolynomial
+        The decomposed weights.
+    anchor : int, optional
+        Anchor spacing K, samples, >= max(1, e0) (default :func:`default_anchor`).
+    resync : int, optional
+        Re-synchronisation interval S, samples, a multiple of K (default :func:`default_resync`:
+        the largest multiple of K <= W/4, at least K).  The shift by s samples magnifies rounding
+        errors of the state about like the kernel polynomial continued s samples past its window
+        end, so S stays a fraction of W (measured: W/4 keeps the error at the direct FIR's own
+        rounding level over the Fig. 6 grid, W/2 costs a factor 10-100).
+
+    Raises
+    ------
+    ValueError
+        For an anchor spacing below max(1, e0), or a resync interval that is not a positive
+        multiple of it.
     """
 
     def __init__(self, poly: WindowPolynomial, anchor: int | None = None, resync: int | None = None):
@@ -378,12 +495,31 @@ class SlidingPolynomialFIR:
         self._a = a + K
 
     def estimate(self, hist, end: int, k: int) -> np.ndarray:
-        """y (R, cols) at the absolute sample index k, whose sample is row end-1 of `hist`.
+        """The sums y_r[k] at the absolute sample index k, whose sample is row end-1 of `hist`.
 
         Needs rows back to the window start of the anchor in use (W + K rows are always enough
         when estimates are asked for at least once per anchor); with fewer, it re-synchronises
-        at the newest anchor whose window is there.  The result is an internal buffer,
-        overwritten by the next call.
+        at the newest anchor whose window is there.
+
+        Parameters
+        ----------
+        hist : ndarray, shape (rows, cols)
+            The history: samples oldest first, one column per signal.
+        end : int
+            One past the row of sample k.
+        k : int
+            Absolute index of the newest sample (counted from sample 0; anchors are where
+            k + 1 = 0 (mod K)).
+
+        Returns
+        -------
+        ndarray, shape (R, cols)
+            y_r[k] for each weight row and column: an internal buffer, overwritten by the next call.
+
+        Raises
+        ------
+        ValueError
+            If `hist` does not hold a whole window for the anchor before k.
         """
         m = (k + 1) % self.K  # anchors end every K-th sample: k + 1 = 0 (mod K)
         a_t = k - m
@@ -426,8 +562,25 @@ class SlidingPolynomialFIR:
 def stream(poly: WindowPolynomial, x, block: int = 1, anchor: int | None = None, resync: int | None = None):
     """Estimates of the recursion, fed by blocks, at k = a0 + block, a0 + 2 block, ... (a test helper).
 
-    x: (n,) or (n, cols) samples, all in memory (they are the history); a0 = S ceil(W/S) - 1 is the
-    first re-synchronisation anchor with a complete window.  Returns (k (n_est,), y (n_est, R, cols)).
+    a0 = S ceil(W/S) - 1 is the first re-synchronisation anchor with a complete window.
+
+    Parameters
+    ----------
+    poly : WindowPolynomial
+        The decomposed weights.
+    x : array_like, shape (n,) or (n, cols)
+        Samples, all in memory (they are the history).
+    block : int, optional
+        Samples between estimates; default 1.
+    anchor, resync : int, optional
+        As :class:`SlidingPolynomialFIR`.
+
+    Returns
+    -------
+    k : ndarray, shape (n_est,)
+        The sample indices of the estimates.
+    y : ndarray, shape (n_est, R, cols)
+        The estimates.
     """
     x = np.asarray(x, dtype=float)
     x2 = x.reshape(x.shape[0], -1)
@@ -441,7 +594,21 @@ def stream(poly: WindowPolynomial, x, block: int = 1, anchor: int | None = None,
 
 
 def direct(weights, x, ks) -> np.ndarray:
-    """Direct FIR y[k] = sum_j w[j] x[k-j] (weights (R, W) newest first) at the indices ks, (n, R, cols)."""
+    """Direct FIR y[k] = sum_j w[j] x[k-j] at given sample indices (the reference for the recursion).
+
+    Parameters
+    ----------
+    weights : array_like, shape (W,) or (R, W)
+        The weights, newest tap first.
+    x : array_like, shape (n,) or (n, cols)
+        Samples.
+    ks : array_like of int, shape (n_k,)
+        Sample indices, each >= W - 1.
+
+    Returns
+    -------
+    ndarray, shape (n_k, R, cols)
+    """
     w = np.atleast_2d(np.asarray(weights, dtype=float))
     x2 = np.asarray(x, dtype=float).reshape(np.shape(x)[0], -1)
     W = w.shape[1]
@@ -483,6 +650,28 @@ def modelled_cost_us(W: int, R: int, cols: int, block: int, nz: int, K: int, S: 
     direct: the compiled direct sums over W taps.  recursive: per anchor the shift with its three
     products and two additions, per S samples one exact ((nz + 1 + R) x W) product, and between
     anchors the anchor table (two products, once per anchor) and one (R x m) product per estimate.
+
+    Parameters
+    ----------
+    W : int
+        Number of taps.
+    R : int
+        Number of weight rows.
+    cols : int
+        Number of signal columns.
+    block : int
+        Samples per estimate (the block size M).
+    nz : int
+        Number of moments F (d + 1).
+    K, S : int
+        Anchor spacing and re-synchronisation interval, samples.
+    e1 : int, optional
+        Taps at the oldest end; default 1.
+
+    Returns
+    -------
+    dict
+        ``{"direct": us, "recursive": us}`` per estimate.
     """
     M = max(1, int(block))
     direct = DIRECT_US + DIRECT_US_PER_TAP * W

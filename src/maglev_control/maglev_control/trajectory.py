@@ -38,8 +38,24 @@ def _quintic_coefficients(dt, p0, v0, a0, p1, v1, a1):
 
 @kernel
 def reference_at(t_knots, coef, pos, vel, acc, t, out):
-    """(y_r, y_r', y_r'') at time t (s) into out (3, channels): the quintic of the segment holding t,
-    in Horner form; before the first waypoint its values, after the last one the last."""
+    """The reference and its first two derivatives at one time (the quintic of the segment holding t).
+
+    The quintic is evaluated in Horner form; before the first waypoint the reference is that
+    waypoint's values, after the last one the last one's.
+
+    Parameters
+    ----------
+    t_knots : ndarray, shape (n,)
+        Waypoint times, s, strictly increasing.
+    coef : ndarray, shape (6, n - 1, channels)
+        Coefficients c_0..c_5 of each segment's quintic in s = t - t_knots[k] (SI units).
+    pos, vel, acc : ndarray, shape (n, channels)
+        Waypoint positions (m), velocities (m/s) and accelerations (m/s^2).
+    t : float
+        Time, s.
+    out : ndarray, shape (3, channels)
+        Filled with (y_r, y_r', y_r''), m, m/s, m/s^2.
+    """
     n = t_knots.shape[0]
     if t <= t_knots[0]:
         out[0], out[1], out[2] = pos[0], vel[0], acc[0]
@@ -59,14 +75,32 @@ def reference_at(t_knots, coef, pos, vel, acc, t, out):
 
 @kernel
 def reference_series(t_knots, coef, pos, vel, acc, times, out):
-    """:func:`reference_at` at every time of ``times`` (n,) into out (n, 3, channels)."""
+    """:func:`reference_at` at every time of a series.
+
+    Parameters
+    ----------
+    t_knots, coef, pos, vel, acc : ndarray
+        As :func:`reference_at`.
+    times : ndarray, shape (n_t,)
+        Times, s.
+    out : ndarray, shape (n_t, 3, channels)
+        Filled with (y_r, y_r', y_r'') at each time.
+    """
     for i in range(times.shape[0]):
         reference_at(t_knots, coef, pos, vel, acc, times[i], out[i])
 
 
 @dataclass(frozen=True)
 class Waypoints:
-    """Times (n,) in s and positions/velocities/accelerations (n, 3) in SI units."""
+    """The waypoints of a :class:`Trajectory`.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Times, s, strictly increasing.
+    pos, vel, acc : ndarray, shape (n, channels)
+        Positions (m), velocities (m/s) and accelerations (m/s^2) of the channels (3 for the plate).
+    """
 
     t: np.ndarray
     pos: np.ndarray
@@ -75,7 +109,26 @@ class Waypoints:
 
 
 class Trajectory:
-    """Piecewise quintic reference y_r(t) with its first two derivatives."""
+    """Piecewise quintic reference y_r(t) with its first two derivatives.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Waypoint times, s, strictly increasing, n >= 1.
+    pos : array_like, shape (n, channels)
+        Waypoint positions, m.
+    vel, acc : array_like, shape (n, channels), optional
+        Waypoint velocities (m/s) and accelerations (m/s^2); default zero.
+
+    Attributes
+    ----------
+    waypoints : Waypoints
+
+    Raises
+    ------
+    ValueError
+        For no waypoint, mismatched shapes, non-finite values or times that do not increase.
+    """
 
     def __init__(self, t, pos, vel=None, acc=None):
         t = np.asarray(t, dtype=float).reshape(-1)
@@ -102,19 +155,39 @@ class Trajectory:
 
     @property
     def channels(self) -> int:
+        """Number of channels (3 for the plate)."""
         return self.waypoints.pos.shape[1]
 
     @property
     def t_end(self) -> float:
+        """Time of the last waypoint, s (the reference holds from there on)."""
         return float(self.waypoints.t[-1])
 
     def kernel_args(self) -> tuple:
-        """(knot times, coefficients, positions, velocities, accelerations) for :func:`reference_at`."""
+        """The arrays :func:`reference_at` takes before t.
+
+        Returns
+        -------
+        tuple
+            ``(t_knots, coef, pos, vel, acc)``.
+        """
         wp = self.waypoints
         return wp.t, self._coef, wp.pos, wp.vel, wp.acc
 
     def __call__(self, t):
-        """(y_r, y_r', y_r'') at time(s) t; each (3,) for scalar t, else (len(t), 3)."""
+        """(y_r, y_r', y_r'') at time(s) t (kernels :func:`reference_at`, :func:`reference_series`).
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time(s), s.
+
+        Returns
+        -------
+        tuple of 3 ndarray
+            Position (m), velocity (m/s), acceleration (m/s^2); each (channels,) for a scalar t,
+            else (len(t), channels).
+        """
         if np.ndim(t) == 0:
             out = np.empty((3, self.channels))
             reference_at(*self.kernel_args(), float(t), out)
@@ -125,22 +198,58 @@ class Trajectory:
         return out[:, 0], out[:, 1], out[:, 2]
 
     def delayed(self, delay: float) -> "Trajectory":
-        """The same reference shifted later by `delay` s (Fig. 11's delay compensation)."""
+        """The same reference shifted later (Fig. 11's delay compensation).
+
+        Parameters
+        ----------
+        delay : float
+            The shift, s.
+
+        Returns
+        -------
+        Trajectory
+        """
         wp = self.waypoints
         return Trajectory(wp.t + delay, wp.pos, wp.vel, wp.acc)
 
     @classmethod
     def hold(cls, position) -> "Trajectory":
-        """A constant reference."""
+        """A constant reference.
+
+        Parameters
+        ----------
+        position : array_like, shape (channels,)
+            The held position, m.
+
+        Returns
+        -------
+        Trajectory
+        """
         return cls([0.0], [np.asarray(position, dtype=float)])
 
     @classmethod
     def from_segments(cls, initial, segments) -> "Trajectory":
-        """Rest-to-rest quintic transitions per channel.
+        """Rest-to-rest quintic transitions per channel (e.g. the tilt of Fig. 12).
 
-        initial: (3,) start positions, m. segments: for each channel a list of
-        (t_start, duration, target) in s, s, m; transitions of one channel must
-        not overlap. The result has waypoints at the union of all breakpoints.
+        The result has waypoints at the union of all breakpoints (and t = 0).
+
+        Parameters
+        ----------
+        initial : array_like, shape (channels,)
+            Start positions, m.
+        segments : sequence of sequences
+            For each channel a list of transitions (t_start, duration, target) in s, s, m; the
+            transitions of one channel must not overlap.
+
+        Returns
+        -------
+        Trajectory
+
+        Raises
+        ------
+        ValueError
+            For a segment list per channel missing, a duration that is not positive, or overlapping
+            transitions.
         """
         initial = np.asarray(initial, dtype=float)
         nch = initial.size
