@@ -24,6 +24,21 @@ ARMED, RAMPING, DISARMED = "armed", "ramping", "disarmed"
 
 @dataclass(frozen=True)
 class DriverConfig:
+    """The watchdog's times.
+
+    Parameters
+    ----------
+    timeout : float
+        Time without a command before the ramp starts, s, > 0 (this machine stalls for tens of ms).
+    ramp_time : float
+        Time of the ramp from the last current to zero, s, > 0.
+
+    Raises
+    ------
+    ValueError
+        Unless both are positive.
+    """
+
     timeout: float = 0.25  #: s without a command before the ramp starts (this machine stalls for tens of ms)
     ramp_time: float = 0.2  #: s from the last current to zero
 
@@ -33,7 +48,32 @@ class DriverConfig:
 
 
 class CurrentDriver:
-    """Watchdog between the commands and the coils (see the module docstring)."""
+    """Watchdog between the commands and the coils (see the module docstring).
+
+    Before the first command the watchdog does not run: the output stays zero without a timeout.
+
+    Parameters
+    ----------
+    config : DriverConfig, optional
+        The times; default ``DriverConfig()``.
+
+    Attributes
+    ----------
+    state : str
+        ARMED, RAMPING or DISARMED.
+    reason : str
+        Why the ramp started ("" while armed).
+    last : ndarray, shape (4,)
+        Last commanded currents, A.
+    t_command : float or None
+        Time of the last accepted command (or of the re-arm), s.
+    t_ramp : float or None
+        Time the ramp started, s.
+    ignored : int
+        Commands refused while ramping or disarmed.
+    trips : int
+        Ramps started.
+    """
 
     def __init__(self, config: DriverConfig | None = None):
         self.config = config or DriverConfig()
@@ -46,7 +86,20 @@ class CurrentDriver:
         self.trips = 0  #: ramps started
 
     def command(self, currents, t: float) -> bool:
-        """A new command at time t; False (and counted) while ramping or disarmed."""
+        """Accept a new command; refused (and counted) while ramping or disarmed.
+
+        Parameters
+        ----------
+        currents : array_like, shape (4,)
+            Commanded currents, A.
+        t : float
+            Time, s.
+
+        Returns
+        -------
+        bool
+            True if accepted.
+        """
         if self.state != ARMED:
             self.ignored += 1
             return False
@@ -55,13 +108,35 @@ class CurrentDriver:
         return True
 
     def trip(self, t: float, reason: str) -> None:
-        """Start the ramp now (also what a timeout does)."""
+        """Start the ramp at time t (also what a timeout does, at the timeout's time); only while armed.
+
+        Parameters
+        ----------
+        t : float
+            Start of the ramp, s.
+        reason : str
+            Why (shown by :meth:`status`).
+        """
         if self.state == ARMED:
             self.state, self.t_ramp, self.reason = RAMPING, t, reason
             self.trips += 1
 
     def output(self, t: float) -> np.ndarray:
-        """The currents to apply at time t, A."""
+        """The currents to apply at a time; advances the watchdog.
+
+        A command older than the timeout starts the ramp (at the time the timeout expired); the
+        end of the ramp disarms the driver.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (not earlier than the last command).
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            Currents, A: the last command while armed, its ramp-down while ramping, zero when disarmed.
+        """
         cfg = self.config
         if self.state == ARMED:
             if self.t_command is not None and t - self.t_command > cfg.timeout:
@@ -77,7 +152,18 @@ class CurrentDriver:
         return np.zeros_like(self.last)
 
     def rearm(self, t: float) -> str:
-        """Accept commands again (from zero current); returns what changed."""
+        """Accept commands again (from zero current; the timeout counts from t).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+
+        Returns
+        -------
+        str
+            What changed, e.g. "driver re-armed (was disarmed)".
+        """
         before = self.state
         self.state, self.reason = ARMED, ""
         self.last = np.zeros_like(self.last)
@@ -85,5 +171,11 @@ class CurrentDriver:
         return f"driver re-armed (was {before})"
 
     def status(self) -> str:
-        """One line: 'armed', or 'ramping: <reason>', or 'disarmed: <reason>'."""
+        """The state as the plate's DRIVER message carries it.
+
+        Returns
+        -------
+        str
+            'armed', or 'ramping: <reason>', or 'disarmed: <reason>'.
+        """
         return self.state if self.state == ARMED else f"{self.state}: {self.reason}"

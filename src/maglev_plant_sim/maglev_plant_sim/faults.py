@@ -24,8 +24,8 @@ Bad-data faults (NaN, Inf, frozen, out of range) exercise the sensor node's chec
 
 Current faults act on the actual coil current (after the current-loop lag);
 the result is limited to [i_min, i_max] (0..8 A). Several current faults on one
-magnet compose in the order they were added. Sensor faults add to the raw
-(noisy, quantised) reading.
+magnet compose in the order they were added. Sensor faults act on the raw
+(noisy, quantised) reading, in the order they were added.
 
 Timing: a fault is active at time t iff t_start <= t < t_end, evaluated with a
 tolerance of :data:`T_EPS` (1 ns) so that a fault with t_start = n * ts takes
@@ -64,15 +64,41 @@ _CURRENT_CODES = tuple(KINDS.index(k) for k in CURRENT_KINDS)
 
 @kernel
 def fault_active(row, t):
-    """Whether the fault of table row ``row`` is active at time t (s): t_start <= t < t_end, within T_EPS."""
+    """Whether the fault of a table row is active at time t: t_start <= t < t_end, within T_EPS.
+
+    Parameters
+    ----------
+    row : ndarray, shape (7,)
+        A row of :attr:`FaultSchedule.table`.
+    t : float
+        Time, s.
+
+    Returns
+    -------
+    bool
+    """
     return t >= row[START] - T_EPS and t < row[END] - T_EPS
 
 
 @kernel
 def current_map(table, t, a, b):
-    """The affine map i -> a i + b (4,) of the current faults active at time t; True if any is.
+    """The affine map i -> a i + b of the current faults active at time t.
 
     In the order added: additive i + K, multiplicative (1 + K) i; a lost magnet gives 0.
+
+    Parameters
+    ----------
+    table : ndarray, shape (n_faults, 7)
+        The fault table (:attr:`FaultSchedule.table`).
+    t : float
+        Time, s.
+    a, b : ndarray, shape (4,)
+        Filled with the map of magnets 1..4 (a: -, b: A); identity where no fault is active.
+
+    Returns
+    -------
+    bool
+        True if any current fault is active.
     """
     any_on = False
     dead = 0  # bit j: magnet j + 1 is lost
@@ -100,16 +126,40 @@ def current_map(table, t, a, b):
 
 @kernel
 def faulty_current(x, a, b, lo, hi):
-    """The actual coil current under the current map: a x + b limited to [lo, hi], A."""
+    """The actual coil current under the current map: a x + b limited to [lo, hi].
+
+    Parameters
+    ----------
+    x : float
+        The current loop's current, A.
+    a, b : float
+        The map of :func:`current_map` (-, A).
+    lo, hi : float
+        Current limits i_min, i_max, A.
+
+    Returns
+    -------
+    float
+        The current, A.
+    """
     return min(max(a * x + b, lo), hi)
 
 
 @kernel
 def sensor_faults(table, t, y):
-    """Apply the sensor faults active at time t to one row of raw readings y (4,), m, in the order added.
+    """Apply the sensor faults active at time t to one row of raw readings, in the order added.
 
     Steps add; NaN, Inf and a value replace; a frozen sensor holds the reading of its first active
     sample (kept in the table's HELD columns, across blocks).
+
+    Parameters
+    ----------
+    table : ndarray, shape (n_faults, 7)
+        The fault table (:attr:`FaultSchedule.table`); the HELD columns of frozen sensors are updated.
+    t : float
+        Time of the sample, s.
+    y : ndarray, shape (4,)
+        Raw readings of sensors 1..4, m; changed in place.
     """
     for r in range(table.shape[0]):
         kind = int(table[r, KIND])
@@ -133,7 +183,21 @@ def sensor_faults(table, t, y):
 
 @dataclass(frozen=True)
 class KindSpec:
-    """What a fault kind acts on and the unit and range of its value."""
+    """What a fault kind acts on and the unit and range of its value.
+
+    Parameters
+    ----------
+    default : float
+        Default value (the paper's fault where there is one).
+    unit : str
+        Unit of the value: "A", "m" or "-".
+    range : tuple of 2 float
+        (low, high) allowed values.
+    target : str
+        "magnet" or "sensor": what the channel numbers.
+    doc : str
+        What the value means.
+    """
 
     default: float  #: default value (the paper's fault where there is one)
     unit: str  #: unit of the value: "A", "m" or "-"
@@ -191,11 +255,31 @@ def _check_real(name, value) -> float:
 
 @dataclass(frozen=True)
 class Fault:
-    """One abrupt fault on magnet/sensor ``channel`` (1..4)."""
+    """One abrupt fault on magnet/sensor ``channel`` (1..4).
+
+    Parameters
+    ----------
+    kind : str
+        One of :data:`KINDS`.
+    channel : int
+        1..4: the magnet number for current faults, the sensor number for sensor faults.
+    value : float
+        A (current_additive), - (current_multiplicative, K-bar_i), m (sensor_step, sensor_value);
+        ignored for magnet_loss, sensor_nan, sensor_inf and sensor_frozen (:data:`KIND_SPEC`).
+    t_start : float
+        Start, s: the Heaviside step (26) at t_start.
+    t_end : float or None
+        Exclusive end, s, after t_start; None: forever.
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind, a channel outside 1..4, non-finite numbers or t_end <= t_start.
+    """
 
     kind: str  #: one of :data:`KINDS`
     channel: int  #: 1..4 (magnet number for current faults, sensor number for sensor faults)
-    value: float = 0.0  #: A (additive), - (multiplicative K), m (sensor step); ignored for magnet_loss
+    value: float = 0.0  #: A (current_additive), - (multiplicative K), m (sensor_step, sensor_value); else ignored
     t_start: float = 0.0  #: s, Heaviside step (26) at t_start
     t_end: float | None = None  #: s, exclusive end; None = forever
 
@@ -212,10 +296,22 @@ class Fault:
 
     @property
     def acts_on_current(self) -> bool:
+        """Whether the fault acts on a coil current (:data:`CURRENT_KINDS`)."""
         return self.kind in CURRENT_KINDS
 
     def mask(self, t) -> np.ndarray | bool:
-        """Whether the fault is active at time(s) t (array or scalar)."""
+        """Whether the fault is active: t_start <= t < t_end, within T_EPS.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time(s), s.
+
+        Returns
+        -------
+        bool or ndarray of bool
+            A bool for a scalar t, else an array shaped like t.
+        """
         t = np.asarray(t, dtype=float)
         on = t >= self.t_start - T_EPS
         if self.t_end is not None:
@@ -223,8 +319,18 @@ class Fault:
         return on if on.ndim else bool(on)
 
     def first_sample(self, fs: float) -> int:
-        """The first sample n (at f_s in Hz) the fault acts on: the first n with n/fs >= t_start - T_EPS,
-        the rule of :meth:`mask` at the sample instants."""
+        """The first sample the fault acts on: the first n with n/fs >= t_start - T_EPS (:meth:`mask`).
+
+        Parameters
+        ----------
+        fs : float
+            Sample rate f_s, Hz.
+
+        Returns
+        -------
+        int
+            n, >= 0.
+        """
         n = max(0, math.ceil((self.t_start - T_EPS) * fs))
         while n / fs < self.t_start - T_EPS:
             n += 1
@@ -236,8 +342,31 @@ class Fault:
 def from_settings(kind: str, channel, value, at: float, delay: float, duration: float, now: float) -> Fault:
     """The fault that ``inject_<kind>`` schedules from its settings; ValueError names a bad combination.
 
-    at >= 0: it starts at sim time `at` (s, not before `now`, the next sample's time); at < 0: it
-    starts `delay` s after `now`. duration > 0: it ends `duration` s later (exclusive); 0: until cleared.
+    Parameters
+    ----------
+    kind : str
+        One of :data:`KINDS`.
+    channel : int
+        Magnet or sensor 1..4.
+    value : float
+        The fault's value (:class:`Fault`).
+    at : float
+        >= 0: the fault starts at sim time `at`, s (not before `now`); < 0: see `delay`.
+    delay : float
+        With at < 0: the fault starts `delay` s after `now`; with at >= 0 it must not be positive.
+    duration : float
+        > 0: the fault ends `duration` s after its start (exclusive); 0: it lasts until cleared.
+    now : float
+        The next sample's time, s.
+
+    Returns
+    -------
+    Fault
+
+    Raises
+    ------
+    ValueError
+        If both at >= 0 and delay > 0 are set, `at` is in the past, or the fault itself is invalid.
     """
     pre = f"faults.{kind}."
     if at >= 0.0 and delay > 0.0:
@@ -251,12 +380,42 @@ def from_settings(kind: str, channel, value, at: float, delay: float, duration: 
 
 
 def format_time(t: float) -> str:
-    """A sim time in s as the plate's messages print it: to the us, or to the ns where it needs them."""
+    """A sim time as the plate's messages print it: to the us, or to the ns where it needs them.
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+
+    Returns
+    -------
+    str
+        Six decimals, or nine when the time is not a whole number of microseconds.
+    """
     return f"{t:.6f}" if abs(t * 1e6 - round(t * 1e6)) < 1e-6 else f"{t:.9f}"
 
 
 class FaultSchedule:
-    """A set of faults with the current and sensor maps they induce."""
+    """A set of faults with the current and sensor maps they induce.
+
+    Parameters
+    ----------
+    i_min, i_max : float, optional
+        Current limits of the faulty currents, A; default 0 and 8.
+
+    Attributes
+    ----------
+    table : ndarray, shape (n_faults, 7)
+        The faults as the kernels read them, one row each, in the order added (columns KIND,
+        CHANNEL, VALUE_COL, START, END, HELD, HELD_VALUE).
+    version : int
+        Incremented on every change (cache key for users).
+
+    Raises
+    ------
+    ValueError
+        Unless i_min < i_max are finite.
+    """
 
     def __init__(self, i_min: float = 0.0, i_max: float = 8.0):
         if not (math.isfinite(i_min) and math.isfinite(i_max)) or i_max <= i_min:
@@ -285,7 +444,18 @@ class FaultSchedule:
 
     # --- editing -----------------------------------------------------------------
     def add(self, fault) -> int:
-        """Add a :class:`Fault` (or a mapping of its fields); returns its id."""
+        """Add a fault.
+
+        Parameters
+        ----------
+        fault : Fault or mapping
+            The fault, or a mapping of its fields.
+
+        Returns
+        -------
+        int
+            Its id (for :meth:`remove`).
+        """
         if not isinstance(fault, Fault):
             if hasattr(fault, "keys"):
                 fault = Fault(**dict(fault))
@@ -298,16 +468,37 @@ class FaultSchedule:
         return fid
 
     def remove(self, fault_id: int) -> bool:
-        """Remove the fault with id ``fault_id``; True if it existed."""
+        """Remove a fault.
+
+        Parameters
+        ----------
+        fault_id : int
+            Its id (:meth:`add`).
+
+        Returns
+        -------
+        bool
+            True if it existed.
+        """
         found = self._faults.pop(fault_id, None) is not None
         if found:
             self._changed()
         return found
 
     def clear(self, kind=None, channel=None) -> int:
-        """Remove the faults matching ``kind`` and ``channel`` (None = any).
+        """Remove the faults matching a kind and a channel.
 
-        Returns the number removed.
+        Parameters
+        ----------
+        kind : str, optional
+            One of :data:`KINDS`; None: any.
+        channel : int, optional
+            1..4; None: any.
+
+        Returns
+        -------
+        int
+            The number removed.
         """
         if kind is not None:
             _check_kind(kind)
@@ -328,7 +519,12 @@ class FaultSchedule:
         return list(self._faults.values())
 
     def items(self) -> list[tuple[int, Fault]]:
-        """(id, fault) pairs in the order added."""
+        """The faults with their ids, in the order added.
+
+        Returns
+        -------
+        list of (int, Fault)
+        """
         return list(self._faults.items())
 
     def __len__(self) -> int:
@@ -336,22 +532,44 @@ class FaultSchedule:
 
     @property
     def has_current_faults(self) -> bool:
+        """Whether any fault (active or not) acts on a coil current."""
         return any(f.acts_on_current for f in self._faults.values())
 
     @property
     def has_sensor_faults(self) -> bool:
+        """Whether any fault (active or not) acts on a sensor reading."""
         return any(f.kind in SENSOR_KINDS for f in self._faults.values())
 
     def active(self, t) -> list[Fault]:
-        """Faults active at time t (scalar), in the order added."""
+        """The faults active at a time, in the order added.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+
+        Returns
+        -------
+        list of Fault
+        """
         t = float(t)
         return [f for f in self._faults.values() if f.mask(t)]
 
     def listing(self, t: float | None, fs: float) -> list[dict]:
-        """Active and scheduled faults at the newest sample's time t (s; None: before the first sample).
+        """Active and scheduled faults at the newest sample's time; faults ended by then are removed.
 
-        Faults that no later sample can see (ended by t) are removed. One dict per fault: id, kind,
-        channel, value, unit, t_start, t_end, first_sample (at f_s in Hz), state "active" | "scheduled".
+        Parameters
+        ----------
+        t : float or None
+            The newest sample's time, s; None: before the first sample.
+        fs : float
+            Sample rate f_s, Hz (for first_sample).
+
+        Returns
+        -------
+        list of dict
+            One per remaining fault: id, kind, channel, value, unit, t_start, t_end, first_sample,
+            state "active" | "scheduled".
         """
         out = []
         for fid, f in self.items():
@@ -367,7 +585,15 @@ class FaultSchedule:
     def current_affine(self, t):
         """Affine current map at time(s) t: i_faulty = clip(a * i + b) (:func:`current_map`).
 
-        Returns (a, b), each of shape t.shape + (4,).
+        Parameters
+        ----------
+        t : float or array_like
+            Time(s), s.
+
+        Returns
+        -------
+        a, b : ndarray, shape t.shape + (4,)
+            The map of magnets 1..4 (-, A).
         """
         t = np.asarray(t, dtype=float)
         a, b = np.empty(t.shape + (4,)), np.empty(t.shape + (4,))
@@ -376,17 +602,42 @@ class FaultSchedule:
         return a, b
 
     def apply_current(self, t, i) -> np.ndarray:
-        """Actual coil currents i (4,) at time t -> faulty currents, limited to [i_min, i_max]."""
+        """The faulty currents of given actual coil currents at a time, limited to [i_min, i_max].
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        i : array_like, shape (4,)
+            Coil currents (the current loop's output), A.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            The currents in the coils, A.
+        """
         i = np.asarray(i, dtype=float)
         a, b = self.current_affine(t)
         return np.array([faulty_current(x, p, q, self.i_min, self.i_max)
                          for x, p, q in zip(np.ravel(i), np.ravel(a), np.ravel(b))]).reshape(np.shape(a))
 
     def apply_sensor(self, t, y) -> np.ndarray:
-        """Raw readings y ((4,) at scalar t, or (M, 4) at t of shape (M,)) -> faulty readings, m.
+        """The faulty readings of given raw readings (kernel :func:`sensor_faults`, sample by sample).
 
-        The kernel :func:`sensor_faults`, sample by sample. A frozen sensor holds the reading of its first
-        active sample (kept in the table, across blocks)."""
+        A frozen sensor holds the reading of its first active sample (kept in the table, across blocks).
+
+        Parameters
+        ----------
+        t : float or array_like, shape (M,)
+            Time(s) of the samples, s.
+        y : array_like, shape (4,) or (M, 4)
+            Raw readings of sensors 1..4, m (copied).
+
+        Returns
+        -------
+        ndarray
+            The faulty readings, m, shaped like y.
+        """
         y = np.array(y, dtype=float)
         rows = y.reshape(-1, 4)
         times = np.broadcast_to(np.asarray(t, dtype=float), rows.shape[:1])

@@ -64,16 +64,49 @@ H_REST, K_STOP, C_STOP, K_FACE, C_FACE, OMEGA2, C2, GRAVITY, INV_F_SAT = range(9
 
 @kernel
 def truth_force(x, h, d0, d1, inv_f_sat):
-    """Magnet force at current x (A) and gap h (m): eq. (2) at max(h, 0) with the true d_j, then the
-    iron saturation F = F0 / (1 + F0 / f_sat); N."""
+    """True magnet force: eq. (2) at max(h, 0) with the true d_j, then the iron saturation F = F0 / (1 + F0 / f_sat).
+
+    Parameters
+    ----------
+    x : float
+        Coil current, A.
+    h : float
+        Air gap, m.
+    d0, d1 : float
+        The magnet's true force law d(h) = d0 + d1 h, A/sqrt(N) and A/(sqrt(N) m).
+    inv_f_sat : float
+        1 / f_sat, 1/N (0: no saturation).
+
+    Returns
+    -------
+    float
+        F, N.
+    """
     F0 = magnet_force(x, max(h, 0.0), d0, d1)
     return F0 / (1.0 + F0 * inv_f_sat)
 
 
 @kernel
 def contact_force(h, v, P):
-    """Upward force of the stops at a corner with gap h (m) and rate v (m/s): the screw pushes up for
-    h > h_rest, the magnet face pushes down for h <= 0 (unilateral spring-dampers); N."""
+    """Upward force of the stops at a corner (unilateral spring-dampers).
+
+    The screw pushes up for h > h_rest, the magnet face pushes down for h <= 0.
+
+    Parameters
+    ----------
+    h : float
+        Air gap, m.
+    v : float
+        Gap rate h', m/s.
+    P : ndarray, shape (9,)
+        The scalar constants of the equations of motion (indices H_REST, K_STOP, C_STOP, K_FACE,
+        C_FACE, ...; :meth:`Plate.kernel_args`).
+
+    Returns
+    -------
+    float
+        The force, N (> 0 up, from a screw; < 0 down, from a magnet face; 0 between).
+    """
     if h > P[H_REST]:
         return max(0.0, P[K_STOP] * (h - P[H_REST]) + P[C_STOP] * v)
     if h <= 0.0:
@@ -83,9 +116,29 @@ def contact_force(h, v, P):
 
 @kernel
 def gap_accelerations(h, v, x, G, w, phi, D0, D1, P, acc):
-    """h'' = g 1 + phi (-2 zeta w a' - w^2 a) - G U (the module docstring), m/s^2, into acc (4,).
+    """The gap accelerations h'' = g 1 + phi (-2 zeta omega a' - omega^2 a) - G U (the module docstring).
 
-    h, v, x: gaps (m), gap rates (m/s) and coil currents (A) at the corners; U_j = F_j + the stops.
+    U_j = F_j (:func:`truth_force`) + the stops (:func:`contact_force`); a = w . h is the modal
+    coordinate.
+
+    Parameters
+    ----------
+    h, v : ndarray, shape (4,)
+        Gaps (m) and gap rates (m/s) at the magnet corners.
+    x : ndarray, shape (4,)
+        Coil currents, A.
+    G : ndarray, shape (4, 4)
+        Compliance of the corners to corner forces, 1/kg (G_jk of the module docstring).
+    w : ndarray, shape (4,)
+        The modal coordinate's row: a = w . h (zero without the bending mode).
+    phi : ndarray, shape (4,)
+        The mode shape at the magnet corners, -.
+    D0, D1 : ndarray, shape (4,)
+        The true force law of each magnet.
+    P : ndarray, shape (9,)
+        The scalar constants (H_REST, ..., OMEGA2 = omega^2, C2 = 2 zeta omega, GRAVITY, INV_F_SAT).
+    acc : ndarray, shape (4,)
+        Filled with h'', m/s^2.
     """
     U0 = truth_force(x[0], h[0], D0[0], D1[0], P[INV_F_SAT]) + contact_force(h[0], v[0], P)
     U1 = truth_force(x[1], h[1], D0[1], D1[1], P[INV_F_SAT]) + contact_force(h[1], v[1], P)
@@ -99,12 +152,30 @@ def gap_accelerations(h, v, x, G, w, phi, D0, D1, P, acc):
 
 @kernel
 def rk4_substep(state, command, a, b, faulted, lo, hi, dt, Eh, Ef, G, w, phi, D0, D1, P, work):
-    """One classical RK4 step of dt (s) of the gaps and rates, with the exact first-order current lag.
+    """One classical RK4 step of the gaps and rates, with the exact first-order current lag.
 
-    state (12,) = (h, h', i) in m, m/s, A, updated in place; command (4,) the held coil command, A;
-    (a, b, faulted) the current faults' map (:func:`.faults.current_map`) acting on the lagged current.
-    The currents at the step's start, middle and end are the lag's exact values there. ``work``
-    (12, 4) is scratch space.
+    The currents at the step's start, middle and end are the lag's exact values there.
+
+    Parameters
+    ----------
+    state : ndarray, shape (12,)
+        (h, h', i) in m, m/s, A (i: the current loop's output, before faults); updated in place.
+    command : ndarray, shape (4,)
+        The held coil command, A.
+    a, b : ndarray, shape (4,)
+        The current faults' map i -> a i + b (:func:`.faults.current_map`), acting on the lagged current.
+    faulted : bool
+        Whether any current fault is active (else a, b are not used).
+    lo, hi : float
+        Current limits i_min, i_max, A (after the faults).
+    dt : float
+        Step, s.
+    Eh, Ef : float
+        exp(-dt / (2 tau_i)) and exp(-dt / tau_i): the lag over half and the whole step.
+    G, w, phi, D0, D1, P
+        As :func:`gap_accelerations`.
+    work : ndarray, shape (>= 11, 4)
+        Scratch space.
     """
     h, v, i = state[0:4], state[4:8], state[8:12]
     xa, xm, xe, k1, k2, k3, k4, v2, v3, v4, hs = (work[0], work[1], work[2], work[3], work[4], work[5], work[6],
@@ -138,13 +209,39 @@ def rk4_substep(state, command, a, b, faulted, lo, hi, dt, Eh, Ef, G, w, phi, D0
 @kernel
 def plate_block(state, n0, fs, substeps, command, faults, lo, hi, dt, Eh, Ef, G, w, phi, D0, D1, P, S, noise,
                 noise_std, quant, Y):
-    """Hold the coil command (4, A, already limited) for the M = Y.shape[0] samples n0, n0 + 1, ...
+    """Hold the coil command for the M = Y.shape[0] samples n0, n0 + 1, ... and read the sensors.
 
-    Row k of Y (M, 4) is the raw reading of sample n0 + k at t = (n0 + k) / fs, taken before the
-    state is integrated over that sample period: the sensors S h (rigid and bending), plus
-    noise_std * noise[k], quantised to quant (0: not), then the sensor faults. ``faults`` is the
-    fault table (:class:`.faults.FaultSchedule`); the current map is evaluated at each sample
-    instant and held over the period.
+    Row k of Y is the raw reading of sample n0 + k at t = (n0 + k) / fs, taken before the state is
+    integrated over that sample period: the sensors S h (rigid and bending), plus
+    noise_std * noise[k], quantised to quant (0: not), then the sensor faults. The current map is
+    evaluated at each sample instant and held over the period.
+
+    Parameters
+    ----------
+    state : ndarray, shape (12,)
+        (h, h', i) in m, m/s, A; updated in place.
+    n0 : int
+        Index of the block's first sample.
+    fs : float
+        Sample rate, Hz.
+    substeps : int
+        RK4 steps per sample.
+    command : ndarray, shape (4,)
+        The coil command, A, already limited to [lo, hi].
+    faults : ndarray, shape (n_faults, 7)
+        The fault table (:attr:`.faults.FaultSchedule.table`); its HELD columns are updated.
+    lo, hi, dt, Eh, Ef, G, w, phi, D0, D1, P
+        As :func:`rk4_substep` (dt = 1 / (fs substeps)).
+    S : ndarray, shape (4, 4)
+        Sensor readings per gaps: readings = S h.
+    noise : ndarray, shape (M, 4)
+        Standard normal draws of the sensor noise.
+    noise_std : float
+        Noise standard deviation, m.
+    quant : float
+        Quantisation step, m (0: none).
+    Y : ndarray, shape (M, 4)
+        Filled with the raw readings of sensors 1..4, m.
     """
     M = Y.shape[0]
     work = np.empty((13, 4))
@@ -167,7 +264,34 @@ def plate_block(state, n0, fs, substeps, command, faults, lo, hi, dt, Eh, Ef, G,
 
 
 class Plate:
-    """Simulated plate stage, stepped in blocks of samples at fs (kernel :func:`plate_block`)."""
+    """Simulated plate stage, stepped in blocks of samples at fs (kernel :func:`plate_block`).
+
+    Parameters
+    ----------
+    truth : TruthParameters or dict, optional
+        The plant's parameters (a dict goes through :meth:`TruthParameters.from_dict`); default
+        ``TruthParameters()``.
+    fs : float, optional
+        Sample rate f_s, Hz; default 32000.
+    seed : int, optional
+        Seed of the sensor noise; default 0.
+    substeps : int, optional
+        RK4 steps per sample, >= 1; default 1.
+
+    Attributes
+    ----------
+    state : ndarray, shape (12,)
+        (h_1..4 m, h'_1..4 m/s, i_1..4 A), the array the kernels update in place.
+    faults : FaultSchedule
+        The fault injection.
+    ts : float
+        Sampling period, s.
+
+    Raises
+    ------
+    ValueError
+        For invalid truth parameters, fs or substeps, or a bending mode shape that is a rigid-body pattern.
+    """
 
     def __init__(self, truth: TruthParameters | None = None, fs: float = 32000.0,
                  seed: int = 0, substeps: int = 1):
@@ -238,7 +362,13 @@ class Plate:
         self._rng = np.random.default_rng(self.seed)
 
     def rest_gaps(self) -> np.ndarray:
-        """Magnet gaps of the static equilibrium on the four screws, m."""
+        """Magnet gaps of the static equilibrium on the four screws.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            h_1..h_4, m.
+        """
         tp = self.truth
         k, hs = tp.k_stop, tp.h_rest
         if k == 0.0 or tp.g == 0.0:
@@ -255,13 +385,29 @@ class Plate:
 
     # --------------------------------------------------------------- helpers
     def hover_state(self, gap: float) -> tuple[np.ndarray, np.ndarray]:
-        """Equilibrium with the rigid plate flat at distance ``gap`` (m).
+        """Equilibrium with the rigid plate flat at a distance.
 
         Corner forces are the minimum-norm solution of the rigid equations
         (equal forces m g / 4 for the symmetric layout), the bending mode sits
-        at its static deflection under them. Returns (gaps h_j in m, coil
-        currents in A) computed from the truth (mass, force-law error,
-        saturation); with them the plate has zero acceleration.
+        at its static deflection under them. Gaps and currents are computed from the truth
+        (mass, force-law error, saturation); with them the plate has zero acceleration.
+
+        Parameters
+        ----------
+        gap : float
+            Distance of the rigid plate, m.
+
+        Returns
+        -------
+        h : ndarray, shape (4,)
+            Magnet gaps, m.
+        i : ndarray, shape (4,)
+            Coil currents, A.
+
+        Raises
+        ------
+        ValueError
+            If a hover force exceeds the saturation force f_sat.
         """
         tp = self.truth
         U = np.linalg.pinv(self._Gr) @ np.full(4, tp.g)
@@ -276,19 +422,54 @@ class Plate:
         return h, d * np.sqrt(np.maximum(U, 0.0))
 
     def hover_currents(self, gap: float) -> np.ndarray:
-        """Coil currents (A) of :meth:`hover_state` at ``gap`` (m)."""
+        """Coil currents of :meth:`hover_state`.
+
+        Parameters
+        ----------
+        gap : float
+            Distance of the rigid plate, m.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            Currents, A.
+        """
         return self.hover_state(gap)[1]
 
     def set_hover(self, gap: float) -> np.ndarray:
-        """Put the plate into the (unstable) hover equilibrium at ``gap`` (m),
-        zero rates, coil currents at their hover values; returns those currents."""
+        """Put the plate into the (unstable) hover equilibrium: zero rates, coil currents at their hover values.
+
+        Parameters
+        ----------
+        gap : float
+            Distance of the rigid plate, m (:meth:`hover_state`).
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            The hover currents, A.
+        """
         h, i = self.hover_state(gap)
         self.set_state(h, None, i)
         return i
 
     def set_state(self, gaps, rates=None, currents=None) -> None:
-        """Set magnet gaps h (4, m), gap rates h' (4, m/s; default 0) and coil
-        currents (4, A; default 0). t, n and the RNG are kept."""
+        """Set the gaps, rates and coil currents; t, n and the RNG are kept.
+
+        Parameters
+        ----------
+        gaps : array_like, shape (4,)
+            Magnet gaps h, m.
+        rates : array_like, shape (4,), optional
+            Gap rates h', m/s; default 0.
+        currents : array_like, shape (4,), optional
+            Coil currents (the current loop's output), A, within [i_min, i_max]; default 0.
+
+        Raises
+        ------
+        ValueError
+            For non-finite values or currents outside [i_min, i_max].
+        """
         h = np.asarray(gaps, dtype=float).reshape(4)
         v = np.zeros(4) if rates is None else np.asarray(rates, dtype=float).reshape(4)
         i = np.zeros(4) if currents is None else np.asarray(currents, dtype=float).reshape(4)
@@ -345,7 +526,20 @@ class Plate:
         return (self._Tinv @ self.state[0:4])[:3]
 
     def magnet_forces(self, currents=None, gaps=None) -> np.ndarray:
-        """True magnet forces F_j (N) for the given (default: actual) currents and gaps (:func:`truth_force`)."""
+        """True magnet forces F_j (:func:`truth_force`).
+
+        Parameters
+        ----------
+        currents : array_like, shape (4,), optional
+            Coil currents, A; default the actual ones (:attr:`currents`).
+        gaps : array_like, shape (4,), optional
+            Air gaps, m; default the actual ones.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            F_j, N.
+        """
         i = self.currents if currents is None else np.asarray(currents, dtype=float)
         h = self.gaps if gaps is None else np.asarray(gaps, dtype=float)
         return np.array([truth_force(float(i[j]), float(h[j]), self._D0[j], self._D1[j], self._P[INV_F_SAT])
@@ -357,25 +551,55 @@ class Plate:
         return self.magnet_forces()
 
     def contact_forces(self) -> np.ndarray:
-        """Upward contact forces at the magnet corners (screws > 0, faces < 0), N (:func:`contact_force`)."""
+        """Upward contact forces at the magnet corners (:func:`contact_force`).
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            N: screws > 0, faces < 0.
+        """
         return np.array([contact_force(self.state[j], self.state[4 + j], self._P) for j in range(4)])
 
     def gap_accelerations(self) -> np.ndarray:
-        """h'' at the present state and actual currents, m/s^2 (:func:`gap_accelerations`)."""
+        """h'' at the present state and actual currents (:func:`gap_accelerations`).
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            m/s^2.
+        """
         acc = np.empty(4)
         gap_accelerations(self.state[0:4].copy(), self.state[4:8].copy(), self.currents, self._G, self._w,
                           self._phi, self._D0, self._D1, self._P, acc)
         return acc
 
     def sensor_accelerations(self) -> np.ndarray:
-        """Noise-free sensor accelerations y'' (4,) at the present state, m/s^2."""
+        """Noise-free sensor accelerations y'' at the present state.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            m/s^2.
+        """
         return self._S @ self.gap_accelerations()
 
     def current_gains(self, gap: float, step: float = 1e-4) -> np.ndarray:
-        """The input gain of the current law (20) at hover: -d y_k'' / d i_k (3,), m/(A s^2).
+        """The input gain of the current law (20) at hover: -d y_k'' / d i_k.
 
-        A step test on a copy of this plate hovering at ``gap`` (m): the current of channel k steps by
-        ``step`` A, with i_4 = (i_2 + i_3) / 2 as in (18), and the sensor acceleration of that channel is read.
+        A step test on a copy of this plate hovering at ``gap``: the current of channel k steps by
+        ``step``, with i_4 = (i_2 + i_3) / 2 as in (18), and the sensor acceleration of that channel is read.
+
+        Parameters
+        ----------
+        gap : float
+            Hover distance, m (:meth:`hover_state`).
+        step : float, optional
+            Current step, A; default 1e-4.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            The gains of channels 1..3, m/(A s^2).
         """
         plate = copy.deepcopy(self)
         h, i0 = plate.hover_state(gap)
@@ -394,23 +618,63 @@ class Plate:
 
     # -------------------------------------------------------------- stepping
     def kernel_args(self) -> tuple:
-        """The constants :func:`plate_block` takes after (state, n0, fs, substeps, command, faults)."""
+        """The constants :func:`plate_block` takes after (state, n0, fs, substeps, command, faults).
+
+        Returns
+        -------
+        tuple
+            ``(lo, hi, dt, Eh, Ef, G, w, phi, D0, D1, P, S)``.
+        """
         tp = self.truth
         return (tp.i_min, tp.i_max, self._dt, self._Eh, self._Ef, self._G, self._w, self._phi, self._D0, self._D1,
                 self._P, self._S)
 
     def noise(self, samples: int) -> np.ndarray:
-        """The sensor noise of the next ``samples`` samples, (samples, 4) standard normal draws (none when
-        the truth has no noise: the generator's stream does not depend on how it is cut into blocks)."""
+        """Standard normal draws for the sensor noise of the next samples.
+
+        The generator's stream does not depend on how it is cut into blocks; without noise
+        (``noise_std == 0``) nothing is drawn.
+
+        Parameters
+        ----------
+        samples : int
+            Number of samples.
+
+        Returns
+        -------
+        ndarray, shape (samples, 4)
+            The draws (zeros without noise).
+        """
         return self._rng.standard_normal((samples, 4)) if self.truth.noise_std > 0.0 else np.zeros((samples, 4))
 
     def warm(self, M: int) -> None:
-        """Load (or compile) the kernels for blocks of M on a copy of this plate (see
-        maglev_control.sensor.SensorConditioning.warm); the plate itself is unchanged."""
+        """Load (or compile) the kernels for blocks of M on a copy of this plate; the plate is unchanged.
+
+        Parameters
+        ----------
+        M : int
+            Samples per block (see maglev_control.sensor.SensorConditioning.warm).
+        """
         copy.deepcopy(self).step_block(np.zeros(4), M)
 
     def command(self, i_cmd) -> np.ndarray:
-        """The coil command (4,) limited to [i_min, i_max], A; ValueError for a bad shape or non-finite values."""
+        """The coil command limited to [i_min, i_max].
+
+        Parameters
+        ----------
+        i_cmd : array_like, 4 values
+            Commanded currents, A.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            The limited command, A.
+
+        Raises
+        ------
+        ValueError
+            For a bad shape or non-finite values.
+        """
         ic = np.array(i_cmd, dtype=float).reshape(-1)
         if ic.size != 4:
             raise ValueError(f"i_cmd must have 4 entries, got shape {np.shape(i_cmd)}")
@@ -419,10 +683,25 @@ class Plate:
         return np.clip(ic, self.truth.i_min, self.truth.i_max)
 
     def step_block(self, i_cmd, M: int) -> np.ndarray:
-        """Hold the commanded currents ``i_cmd`` (4, A) for ``M`` samples.
+        """Hold the commanded currents for M samples (kernel :func:`plate_block`).
 
-        Returns the raw readings (M, 4) in m: row k is sample n0 + k taken at
-        t = (n0 + k) ts, before the state is integrated over that sample period.
+        Parameters
+        ----------
+        i_cmd : array_like, 4 values
+            Commanded currents, A (limited by :meth:`command`).
+        M : int
+            Number of samples, >= 0.
+
+        Returns
+        -------
+        ndarray, shape (M, 4)
+            The raw readings of sensors 1..4, m: row k is sample n0 + k (n0 = :attr:`n` before the
+            call) taken at t = (n0 + k) ts, before the state is integrated over that sample period.
+
+        Raises
+        ------
+        ValueError
+            For a bad M or command.
         """
         if isinstance(M, bool) or int(M) != M or M < 0:
             raise ValueError(f"M must be a non-negative integer, got {M!r}")

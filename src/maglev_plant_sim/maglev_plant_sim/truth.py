@@ -13,8 +13,10 @@ ordered 1..4 as eq. (4) numbers them: 1 at (-x, +y), 2 at (-x, -y),
 
 Setting every ``*_err`` to zero, ``bend_enabled=False``, ``f_sat=0`` and the
 sensor noise and quantisation to zero (see :meth:`TruthParameters.ideal`) makes
-the truth coincide with the controllers' model, which reproduces eq. (1)
-exactly.
+the plate's equations of motion those of the controllers' model, eq. (1) with
+(2), between the mechanical stops. What remains is the current loop: the coil
+currents follow the command with the first-order lag ``tau_i``, which the model
+does not have.
 """
 from __future__ import annotations
 
@@ -55,7 +57,63 @@ def _p(default, doc: str):
 
 @dataclass(frozen=True)
 class TruthParameters:
-    """Every parameter of the simulated plant, SI units, with its reason."""
+    """Every parameter of the simulated plant, SI units, with its reason.
+
+    Each field's one-line description is :meth:`doc`; the comments in the source give the reasons.
+    The true values the plant uses are the properties ``*_true``.
+
+    Parameters
+    ----------
+    m : float
+        Nominal plate mass (Table 2), kg.
+    m_err, Jx_err, Jy_err : float
+        Relative errors of the true mass and moments of inertia, - (true = nominal (1 + err)), > -1.
+    Jx, Jy : float
+        Nominal moments of inertia about x_b and y_b (Table 2), kg m^2.
+    ldx, ldy : float
+        Sensor offsets along x and y, m.
+    lfx, lfy : float
+        Magnet (force) offsets along x and y, m.
+    g : float
+        Gravitational acceleration, m/s^2.
+    d0 : tuple of 4 float
+        Offsets d0_1..d0_4 of the force law d_j(h) = d0_j + d1_j h, A/sqrt(N).
+    d1 : tuple of 4 float
+        Slopes d1_1..d1_4 of d_j(h), A/(sqrt(N) m).
+    d_err : tuple of 4 float
+        Relative errors e_1..e_4 of d_j per magnet, - (true d = d (1 + e)).
+    f_sat : float
+        Iron saturation force, N (F = F0 / (1 + F0/f_sat); 0 disables it).
+    tau_i : float
+        Time constant of the first-order current loop, s.
+    i_min, i_max : float
+        Coil current limits, A.
+    bend_enabled : bool
+        Include the lightly damped plate bending (twist) mode (Remark 9).
+    bend_omega : float
+        Structural (zero-current) frequency of the bending mode, rad/s.
+    bend_zeta : float
+        Damping ratio of the bending mode, -.
+    bend_mass : float
+        Modal mass of the bending mode, kg.
+    bend_shape_f, bend_shape_d : tuple of 4 float
+        Mode shape at the magnet and at the sensor corners 1..4, -.
+    noise_std : float
+        Standard deviation of the white sensor noise, m.
+    quant : float
+        Quantisation step of the sensor readings, m (0: none).
+    h_rest : float
+        Gap at which the plate rests on the screws, m.
+    k_stop, c_stop : float
+        Screw contact stiffness (N/m) and damping (N s/m) per corner.
+    k_face, c_face : float
+        Magnet-face contact (h < 0) stiffness (N/m) and damping (N s/m).
+
+    Raises
+    ------
+    ValueError
+        For a value of the wrong type, non-finite or out of its range (the message names it).
+    """
 
     # --- rigid plate: nominal Table 2 and relative model error ----------------
     #: 4.69 kg: plate mass of Table 2 (nominal, what the model uses).
@@ -268,14 +326,41 @@ class TruthParameters:
     # --- documentation ---------------------------------------------------------
     @classmethod
     def doc(cls, name: str) -> str:
-        """The one-line description of parameter `name`, with its unit (plate_sim's truth.<name>)."""
+        """The one-line description of a parameter, with its unit (plate_sim's truth.<name>).
+
+        Parameters
+        ----------
+        name : str
+            A field name.
+
+        Returns
+        -------
+        str
+
+        Raises
+        ------
+        StopIteration
+            For a name that is not a field.
+        """
         return next(f.metadata["doc"] for f in fields(cls) if f.name == name)
 
     # --- construction / serialisation -------------------------------------------
     @classmethod
     def ideal(cls, **overrides) -> "TruthParameters":
-        """Truth equal to the controllers' model: no model error, rigid plate,
-        no saturation, noise-free unquantised sensors (contacts are kept)."""
+        """Truth equal to the controllers' model but for the current loop's lag and the contacts.
+
+        No model error, rigid plate, no saturation, noise-free unquantised sensors; the contacts and
+        the first-order current loop (``tau_i``) are kept.
+
+        Parameters
+        ----------
+        **overrides
+            Fields to set otherwise (as :meth:`from_dict`).
+
+        Returns
+        -------
+        TruthParameters
+        """
         base = dict(m_err=0.0, Jx_err=0.0, Jy_err=0.0, d_err=(0.0, 0.0, 0.0, 0.0),
                     f_sat=0.0, bend_enabled=False, noise_std=0.0, quant=0.0)
         base.update(overrides)
@@ -285,7 +370,19 @@ class TruthParameters:
     def from_dict(cls, d) -> "TruthParameters":
         """Build from a mapping; missing keys keep their defaults.
 
-        Unknown keys raise ValueError naming them (typos must not be ignored).
+        Parameters
+        ----------
+        d : mapping or None
+            Field values by name; None: all defaults.
+
+        Returns
+        -------
+        TruthParameters
+
+        Raises
+        ------
+        ValueError
+            For unknown keys, naming them (typos must not be ignored), or invalid values.
         """
         if d is None:
             return cls()
@@ -298,7 +395,12 @@ class TruthParameters:
         return cls(**dict(d))
 
     def to_dict(self) -> dict:
-        """Plain dict (tuples as lists), round-trips through :meth:`from_dict`."""
+        """Plain dict (tuples as lists), round-trips through :meth:`from_dict`.
+
+        Returns
+        -------
+        dict
+        """
         out = {}
         for f in fields(self):
             val = getattr(self, f.name)
