@@ -49,7 +49,21 @@ PAPER_BLOCK = 1
 
 @dataclass
 class Stages:
-    """The five stages of one closed loop, and its sampling (f_s in Hz, M samples per block)."""
+    """The five stages of one closed loop, and its sampling.
+
+    Parameters
+    ----------
+    plate : Plate
+    sensor : SensorConditioning
+    estimator : EstimatorStage
+    controller : ControllerStage
+    allocator : Allocator
+        The stages, in the graph's order.
+    fs : float
+        Sample rate f_s, Hz.
+    M : int
+        Samples per block (per control step).
+    """
 
     plate: Plate
     sensor: SensorConditioning
@@ -61,7 +75,19 @@ class Stages:
 
 
 def build_stages(cfg: dict | None = None) -> Stages:
-    """The five stages from a loaded configuration (config.load())."""
+    """The five stages from a loaded configuration, built as the nodes build them.
+
+    Parameters
+    ----------
+    cfg : dict, optional
+        Parameters per node (``config.load()``, the default): plate_sim, sensor, estimator,
+        controller, allocator.
+
+    Returns
+    -------
+    Stages
+        f_s and M from the plate_sim node's parameters.
+    """
     cfg = cfg or configuration.load()
     est = make_estimator(cfg["estimator"])
     fs, M = sampling(cfg["plate_sim"])
@@ -70,7 +96,17 @@ def build_stages(cfg: dict | None = None) -> Stages:
 
 
 def to_fault(spec) -> Fault:
-    """The plate's Fault of a scenario's FaultSpec."""
+    """The plate's Fault of a scenario's FaultSpec.
+
+    Parameters
+    ----------
+    spec : FaultSpec
+        A scenario's fault (kind, channel, value, t and t_end in s).
+
+    Returns
+    -------
+    Fault
+    """
     return Fault(kind=spec.kind, channel=spec.channel, value=spec.value, t_start=spec.t, t_end=spec.t_end)
 
 
@@ -91,11 +127,25 @@ LOG_FIELDS = {
 
 
 class Log:
-    """The records of a run, one row per control step (arrays preallocated for `steps` rows).
+    """The records of a run, one row per control step (arrays preallocated).
 
     Each field of :data:`LOG_FIELDS` is an attribute holding the rows so far; ``law`` holds the
-    laws' names. ``aborted`` says why the run stopped before the scenario's end ("" when it ran
-    to the end).
+    laws' names, ``saturated`` booleans.
+
+    Parameters
+    ----------
+    steps : int
+        Rows to preallocate.
+
+    Attributes
+    ----------
+    buffers : dict of str to ndarray
+        The preallocated arrays, one per field of :data:`LOG_FIELDS` (``law`` as codes into
+        laws.LAW_CODES).
+    n : int
+        Rows written.
+    aborted : str
+        Why the run stopped before the scenario's end ("" when it ran to the end).
     """
 
     def __init__(self, steps: int):
@@ -114,26 +164,69 @@ class Log:
         return buffers[name][:self.n]
 
     def append(self, record: dict) -> None:
-        """One step's records (the dict :meth:`ClosedLoop.step` returns)."""
+        """Write one step's records as the next row.
+
+        Parameters
+        ----------
+        record : dict
+            The dict :meth:`ClosedLoop.step` returns (keys of :data:`LOG_FIELDS`; ``law`` a name).
+        """
         for key, value in record.items():
             self.buffers[key][self.n] = LAW_CODES.index(value) if key == "law" else value
         self.n += 1
 
     def arrays(self) -> dict:
+        """Copies of the rows so far.
+
+        Returns
+        -------
+        dict of str to ndarray
+            One per field of :data:`LOG_FIELDS`, as the attributes give them.
+        """
         return {k: getattr(self, k).copy() for k in LOG_FIELDS}
 
 
 @kernel
 def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controller, allocator, currents, applied,
                       noise, log, row):
-    """``steps`` control steps of the five stages' kernels in the graph's order (ClosedLoop.step).
+    """Control steps of the five stages' kernels in the graph's order (as :meth:`ClosedLoop.step`).
 
-    The arguments are the stages' kernel arguments (each stage's ``kernel_args()``, see
-    :meth:`ClosedLoop.run`; ``est`` is the estimates vector the estimator's kernel fills);
-    ``currents`` (4,) and ``applied`` (4, 3) carry the allocator's
-    output from step to step, ``noise`` holds the plate's sensor noise of all ``steps * M``
-    samples, and the records go to the rows ``row, row + 1, ...`` of the log buffers
-    (:data:`LOG_FIELDS`, in its order).
+    The stage arguments are the stages' kernel arguments as :meth:`ClosedLoop.steps` assembles them.
+    Estimates are never stale here (as :meth:`ClosedLoop.step`, which gives the controller no ``now``).
+
+    Parameters
+    ----------
+    steps : int
+        Number of control steps.
+    n0 : int
+        Index of the first step's first sample.
+    M : int
+        Samples per block.
+    fs : float
+        Sample rate, Hz.
+    plate : tuple
+        ``(state, substeps, fault table, Plate.kernel_args(), noise_std, quant)``.
+    sensor : tuple
+        ``SensorConditioning.kernel_args(M)``.
+    estimator : tuple
+        ``EstimatorStage.kernel_args(M)``.
+    est : ndarray, shape (30,)
+        The estimates vector the estimator's kernel fills (the estimator's ``bank.out``).
+    controller : tuple
+        ``(law code, fallback code, unused flag, gain vector, g, Trajectory.kernel_args(), reference delay)``
+        (the delay in s, 0 without reference_delay).
+    allocator : tuple
+        ``Allocator.kernel_args()``.
+    currents : ndarray, shape (4,)
+        The commanded currents, A; carried from step to step (in: the previous step's).
+    applied : ndarray, shape (4, 3)
+        The applied inputs, carried likewise.
+    noise : ndarray, shape (steps M, 4)
+        The plate's standard normal sensor noise draws for all samples.
+    log : tuple of ndarray
+        The log buffers, in the order of :data:`LOG_FIELDS`.
+    row : int
+        The row of the first step's records.
     """
     state, substeps, faults, plate_consts, noise_std, quant = plate
     law, fallback, valid_ref, gains, g, reference, delay = controller
@@ -173,7 +266,24 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
 
 
 class ClosedLoop:
-    """Runs the five stages in the graph's order."""
+    """Runs the five stages in the graph's order.
+
+    Parameters
+    ----------
+    cfg : dict, optional
+        Parameters per node for :func:`build_stages` (default ``config.load()``).
+    stages : Stages, optional
+        The stages to run, instead of building them from `cfg`.
+
+    Attributes
+    ----------
+    currents : ndarray, shape (4,)
+        The commanded currents of the last step, A.
+    applied : ndarray, shape (4, 3)
+        The inputs they realise (allocation.INPUT_KINDS rows).
+    k : int
+        Control steps done.
+    """
 
     def __init__(self, cfg: dict | None = None, stages: Stages | None = None):
         self.stages = stages or build_stages(cfg)
@@ -182,7 +292,13 @@ class ClosedLoop:
         self.k = 0
 
     def step(self) -> dict:
-        """One control step; returns the records of this step."""
+        """One control step, the stages called one by one.
+
+        Returns
+        -------
+        dict
+            The step's records, keys of :data:`LOG_FIELDS` (``law`` a name).
+        """
         s = self.stages
         raw = s.plate.step_block(self.currents, s.M)
         t = sample_time(self.k * s.M + s.M - 1, s.fs)
@@ -197,12 +313,25 @@ class ClosedLoop:
                     gaps=s.plate.gaps, law=cmd.law)
 
     def compiled(self) -> bool:
-        """Whether :meth:`steps` can run the compiled loop: every stage started, the direct differentiator."""
+        """Whether :meth:`steps` can run the compiled loop: every stage started, the direct differentiator.
+
+        Returns
+        -------
+        bool
+        """
         s = self.stages
         return s.sensor.started and s.estimator.started and s.estimator.bank.path == "direct"
 
     def steps(self, n: int, log: Log) -> None:
-        """n control steps into `log`, in the compiled loop when :meth:`compiled`, else step by step."""
+        """Control steps into a log, in the compiled loop when :meth:`compiled`, else step by step.
+
+        Parameters
+        ----------
+        n : int
+            Number of steps.
+        log : Log
+            Receives one row per step (room for them must be left).
+        """
         if not self.compiled():
             for _ in range(n):
                 log.append(self.step())
@@ -225,7 +354,19 @@ class ClosedLoop:
         self.k += n
 
     def first_step_at(self, t: float, k: int) -> int:
-        """The first step index >= k whose time (its newest sample's stamp) is >= t."""
+        """The first step index >= k whose time (its newest sample's stamp) is >= t.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        k : int
+            Smallest step index.
+
+        Returns
+        -------
+        int
+        """
         s = self.stages
         k = max(k, int(np.floor((t * s.fs - s.M + 1) / s.M)) - 1)
         while sample_time(k * s.M + s.M - 1, s.fs) < t:
@@ -233,10 +374,24 @@ class ClosedLoop:
         return k
 
     def run(self, scenario: Scenario, progress=None, abort=None) -> Log:
-        """Run a scenario from rest; `progress(t, duration)` is called now and then.
+        """Run a scenario: its reference, its faults (added to the plate's) and its law switches.
 
-        `abort(t, log)`, when given, is called at the same points (about 100 times per run) with the
-        log so far; a non-empty string it returns stops the run there and is kept as `log.aborted`.
+        The run starts from the stages' present state: from rest for a new ClosedLoop.
+
+        Parameters
+        ----------
+        scenario : Scenario
+            The scenario (duration in s).
+        progress : callable, optional
+            ``progress(t, duration)``, called now and then (about 100 times per run), t in s.
+        abort : callable, optional
+            ``abort(t, log)``, called at the same points with the log so far; a non-empty string it
+            returns stops the run there and is kept as ``log.aborted``.
+
+        Returns
+        -------
+        Log
+            One row per control step.
         """
         s = self.stages
         s.controller.set_reference(scenario.trajectory())
@@ -271,7 +426,31 @@ class ClosedLoop:
 
 def simulate(scenario: Scenario, law: str | None = None, cfg: dict | None = None, fs: float | None = None,
              block: int | None = None, seed: int | None = None, progress=None, abort=None) -> Log:
-    """Run one scenario in-process with optional overrides of law, f_s, M and seed (`abort`: see ClosedLoop.run)."""
+    """Run one scenario in-process with optional overrides of law, f_s, M and seed.
+
+    The scenario's own parameters override the configuration; `law` overrides those.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    law : str, optional
+        The controller's law (one of laws.LAWS).
+    cfg : dict, optional
+        Parameters per node; default ``config.load()`` (copied, not changed).
+    fs : float, optional
+        Sample rate f_s of every node, Hz.
+    block : int, optional
+        Block size M of every node.
+    seed : int, optional
+        The plate's noise seed.
+    progress, abort : callable, optional
+        As :meth:`ClosedLoop.run`.
+
+    Returns
+    -------
+    Log
+    """
     cfg = {k: dict(v) for k, v in (cfg or configuration.load()).items()}
     for node in cfg:
         if fs is not None:
@@ -288,9 +467,11 @@ def simulate(scenario: Scenario, law: str | None = None, cfg: dict | None = None
 
 
 def compile_kernels() -> None:
-    """Compile (or load from the cache) every kernel the nodes and the in-process loop call: a few steps of
-    the stages one by one and of the compiled loop, at M = 1 and M = 32. ``scripts/setup.sh`` runs it once,
-    so that no node compiles at start-up."""
+    """Compile (or load from the cache) every kernel the nodes and the in-process loop call.
+
+    It runs a few steps of the stages one by one and of the compiled loop, at M = 1 and M = 32.
+    ``scripts/setup.sh`` runs it once, so that no node compiles at start-up.
+    """
     scenario = load_scenario("vertical")
     for M in (1, 32):
         short = replace(scenario, duration=4 * M / 32000.0)
