@@ -433,8 +433,7 @@ class AlgebraicDifferentiator:
 
     @property
     def delay(self) -> float:
-        """Estimation delay delta_t in s (Appendix A): (alpha+1)/(alpha+beta+2) T for N = 0,
-        (1 - theta) T / 2 otherwise."""
+        """Estimation delay delta_t, s (Appendix A): (alpha+1)/(alpha+beta+2) T for N = 0, else (1 - theta) T / 2."""
         if self._N == 0:
             return (self._alpha + 1.0) / (self._alpha + self._beta + 2.0) * self._T
         return (1.0 - self._theta) * self._T / 2.0
