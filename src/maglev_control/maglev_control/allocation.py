@@ -239,21 +239,3 @@ class Allocator:
         applied_inputs(np.ascontiguousarray(currents, dtype=float), np.ascontiguousarray(h_c, dtype=float),
                        self.Minp, self.d0, self.d1, out)
         return out
-
-    def rest(self, h) -> Allocation:
-        """Zero currents (plate on its screws).
-
-        Parameters
-        ----------
-        h : array_like, shape (4,)
-            Measured air gaps, m, clamped to [h_min, h_max] (a NaN stays NaN here, unlike in
-            :meth:`step`, and makes that magnet's applied u NaN).
-
-        Returns
-        -------
-        Allocation
-            Zero currents, nothing saturated, and the inputs zero currents realise.
-        """
-        h_c = np.clip(np.asarray(h, dtype=float), self.config.h_min, self.config.h_max)
-        z = np.zeros(4)
-        return Allocation(currents=z, saturated=np.zeros(4, bool), h=h_c, applied=self.applied_inputs(z, h_c))

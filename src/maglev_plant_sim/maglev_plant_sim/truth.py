@@ -339,10 +339,13 @@ class TruthParameters:
 
         Raises
         ------
-        StopIteration
+        ValueError
             For a name that is not a field.
         """
-        return next(f.metadata["doc"] for f in fields(cls) if f.name == name)
+        for f in fields(cls):
+            if f.name == name:
+                return f.metadata["doc"]
+        raise ValueError(f"unknown truth parameter {name!r}")
 
     # --- construction / serialisation -------------------------------------------
     @classmethod

@@ -213,7 +213,7 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
     est : ndarray, shape (30,)
         The estimates vector the estimator's kernel fills (the estimator's ``bank.out``).
     controller : tuple
-        ``(law code, fallback code, unused flag, gain vector, g, Trajectory.kernel_args(), reference delay)``
+        ``(law code, fallback code, gain vector, g, Trajectory.kernel_args(), reference delay)``
         (the delay in s, 0 without reference_delay).
     allocator : tuple
         ``Allocator.kernel_args()``.
@@ -231,7 +231,7 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         The row of the first step's records.
     """
     state, substeps, faults, plate_consts, noise_std, quant = plate
-    law, fallback, valid_ref, gains, g, reference, delay = controller
+    law, fallback, gains, g, reference, delay = controller
     t_log, y_log, yhat_log, yr_log, ehat_log, fhat_log, cur_log, coil_log, sat_log, gaps_log, law_log = log
     raw, y, h = np.empty((M, 4)), np.empty((M, 3)), np.empty((M, 4))
     invalid, frozen, failed = np.zeros(4, np.int64), np.zeros(4, np.int64), np.zeros(4, np.int64)
@@ -332,8 +332,16 @@ class ClosedLoop:
         n : int
             Number of steps.
         log : Log
-            Receives one row per step (room for them must be left).
+            Receives one row per step.
+
+        Raises
+        ------
+        ValueError
+            If the log has no room left for n rows.
         """
+        room = len(log.buffers["t"]) - log.n
+        if n > room:
+            raise ValueError(f"the log has room for {room} more steps, not {n}")
         if not self.compiled():
             for _ in range(n):
                 log.append(self.step())
@@ -343,7 +351,7 @@ class ClosedLoop:
         delay = s.estimator.delay if ctl.reference_delay else 0.0  # ControllerStage.reference_at
         plate = (s.plate.state, s.plate.substeps, s.plate.faults.table, s.plate.kernel_args(), s.plate.truth.noise_std,
                  s.plate.truth.quant)
-        controller = (LAWS.index(ctl.law), LAWS.index(ctl.fallback), True, ctl.gain_vector, ctl.g,
+        controller = (LAWS.index(ctl.law), LAWS.index(ctl.fallback), ctl.gain_vector, ctl.g,
                       ctl.reference.kernel_args(), delay)
         self.currents = np.array(self.currents, dtype=float)
         self.applied = np.array(self.applied, dtype=float)
