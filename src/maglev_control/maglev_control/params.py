@@ -83,3 +83,30 @@ def is_finite_number(x: Any) -> bool:
         True for a finite int or float (a bool is not a number here).
     """
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def sampling(params: dict) -> tuple[float, int]:
+    """The sample rate and the block size of a parameter dictionary.
+
+    Parameters
+    ----------
+    params : dict
+        A node's parameters; ``fs`` (Hz, default 32000) and ``block_size`` (default 32).
+
+    Returns
+    -------
+    fs : float
+        Sample rate f_s, Hz.
+    M : int
+        Samples per block; the control period is M / f_s.
+
+    Raises
+    ------
+    ValueError
+        If fs is not positive or M is below 1.
+    """
+    fs = float(params.get("fs", 32000.0))
+    M = int(params.get("block_size", 32))
+    if not fs > 0 or M < 1:
+        raise ValueError(f"need fs > 0 and block_size >= 1, got fs={fs}, block_size={M}")
+    return fs, M

@@ -15,7 +15,7 @@ from .laws import MAX_AGE, ControllerStage, Gains
 from .liftoff import LiftOff
 from .model import ControllerModel
 from .observer import observer_gain
-from .params import config_from_params
+from .params import config_from_params, sampling
 from .sensor import SensorConditioning, SensorConfig
 
 __all__ = ["NS_PER_S", "sample_ns", "sample_time", "sampling", "estimator_params", "check_estimator",
@@ -38,33 +38,6 @@ def sample_time(n: int, fs: float) -> float:
         ``sample_ns(n, fs) * 1e-9``, s (the stamp rounded to whole ns, as in the graph).
     """
     return sample_ns(n, fs) * 1e-9
-
-
-def sampling(params: dict) -> tuple[float, int]:
-    """The sample rate and the block size of a parameter dictionary.
-
-    Parameters
-    ----------
-    params : dict
-        A node's parameters; ``fs`` (Hz, default 32000) and ``block_size`` (default 32).
-
-    Returns
-    -------
-    fs : float
-        Sample rate f_s, Hz.
-    M : int
-        Samples per block; the control period is M / f_s.
-
-    Raises
-    ------
-    ValueError
-        If fs is not positive or M is below 1.
-    """
-    fs = float(params.get("fs", 32000.0))
-    M = int(params.get("block_size", 32))
-    if not fs > 0 or M < 1:
-        raise ValueError(f"need fs > 0 and block_size >= 1, got fs={fs}, block_size={M}")
-    return fs, M
 
 
 def estimator_params(params: dict) -> dict:

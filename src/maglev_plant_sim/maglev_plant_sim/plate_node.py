@@ -40,7 +40,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from maglev_control.stages import sampling
+from maglev_control.params import sampling
 from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Diagnostics, Inbox, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare
