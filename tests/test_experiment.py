@@ -6,6 +6,8 @@ import sys
 import pytest
 from graph_harness import ros_env, unique_domain_id
 
+from maglev_bringup import config
+
 pytestmark = pytest.mark.graph
 
 
@@ -21,7 +23,10 @@ def test_fault_experiment_through_the_graph_and_its_bag_equal_the_in_process_run
                  env=ros_env(unique_domain_id()))
     assert out.returncode == 0, out.stderr[-3000:]
     graph = json.loads(out.stdout)
-    sim = json.loads(maglev("sim", "--law", "mfc_F", "--experiment", "actuator_additive", "--json").stdout)
+    # the same block size as the graph (maglev.yaml); `maglev sim` alone runs at the paper's M = 1
+    block = str(config.load()["controller"]["block_size"])
+    sim = json.loads(maglev("sim", "--law", "mfc_F", "--experiment", "actuator_additive", "--block", block,
+                            "--json").stdout)
     out = maglev("analyze", str(bag), "--json")
     assert out.returncode == 0, out.stderr
     analysed = json.loads(out.stdout)
