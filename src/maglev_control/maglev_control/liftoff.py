@@ -64,7 +64,7 @@ class LiftOff:
             y_r from y0 at t0 to hover_gap at t0 + duration, held afterwards.
         """
         y0 = np.full(3, REST_GAP) if y0 is None else np.asarray(y0, dtype=float)
-        return Trajectory.from_segments(list(y0), [[(t0, t0 + self.duration, self.hover_gap)]] * 3)
+        return Trajectory.from_segments(list(y0), [[(t0, self.duration, self.hover_gap)]] * 3)  # (start, duration, gap)
 
 
 class DriverWatch:
