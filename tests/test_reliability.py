@@ -129,7 +129,7 @@ def test_lockstep_survives_a_killed_node_and_lands_when_none_answers():
         ok, msg = t.call_trigger(contract.REARM)
         assert ok and "re-armed" in msg, msg
         wait_hover(w, "the plate lifted again after rearm")
-        assert w.driver_state() == "armed"
+        assert contract.driver_state(w.driver_state()) == "armed"
 
 
 def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
@@ -166,13 +166,14 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
         ok, msg = t.call_trigger(contract.REARM)
         assert ok and "re-armed" in msg, msg
         t.wait_for(lambda: np.any(w.truth()[1] > 0.1), 60, "current in the coils again after rearm")
-        assert w.driver_state() == "armed"
+        assert contract.driver_state(w.driver_state()) == "armed"
 
 
 def test_realtime_stale_estimates_give_the_landing_command():
-    """Real time: the estimator stalls for 0.4 s (less than driver.timeout); the estimates of its backlog are
-    older than the controller's max_age (0.1 s) when they arrive, and each such step commands the landing,
-    named on the log and /diagnostics; the driver stays armed."""
+    """Real time: the estimator stalls for 0.4 s (less than driver.timeout); its queue keeps the newest 100 blocks
+    (qos.DATA_REALTIME: latest wins), so the backlog it finds is bounded and it counts the blocks it never got;
+    the estimates of that backlog are older than the controller's max_age (0.1 s) when they arrive, and each
+    such step commands the landing, named on the log and /diagnostics; the driver stays armed."""
     dom = unique_domain_id()
     overrides = {"plate_sim.driver.timeout": 5.0}
     with GraphProcess(mode="realtime", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
@@ -186,7 +187,9 @@ def test_realtime_stale_estimates_give_the_landing_command():
         line = graph.wait_output("estimates stale", timeout=30)
         assert "land took over from mbc" in line and "ms old (max_age 100 ms)" in line, line
         t.wait_for(lambda: "estimates stale" in w.message("maglev/controller"), 30, "controller diagnostics name it")
-        assert w.driver_state() == "armed"
+        t.wait_for(lambda: int(w.values("maglev/estimator").get("lost_blocks", 0)) > 0, 30,
+                   "the estimator counts the blocks its bounded queue let go")
+        assert contract.driver_state(w.driver_state()) == "armed"
 
 
 def test_bad_sensor_data_is_bypassed_and_reported():

@@ -9,10 +9,12 @@ When the current driver trips (a lockstep peer died, or commands stopped in real
 currents ramp to zero and the plate falls onto its screws. After ``~/rearm`` the driver
 (:data:`maglev_msgs_py.contract.DRIVER`) says ``armed`` again (:class:`DriverWatch` tells), and
 
-- the controller lifts off again with the same LiftOff, from the last measured gaps at the
-  last control instant;
-- the estimators restart as at their first block (``EstimatorStage.restart``): the inputs
-  applied while disarmed were not the commanded ones.
+- the blocks from before the re-arm still queued anywhere are dropped (``DriverWatch.gate``;
+  they are obsolete, see :mod:`maglev_control.stream`);
+- at the first block after it, the controller lifts off again with the same LiftOff, from the
+  gaps measured in that block at its time;
+- at the same block the estimators restart as at their first block (``EstimatorStage.restart``,
+  ``InputPairing.restart``): the inputs applied while disarmed were not the commanded ones.
 """
 from __future__ import annotations
 
@@ -20,12 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from maglev_msgs_py.contract import DRIVER_ARMED, driver_state
+from maglev_msgs_py.contract import DRIVER_ARMED, driver_rearmed_after, driver_state
 
 from .model import REST_GAP
 from .trajectory import Trajectory
 
-__all__ = ["LiftOff", "DriverWatch", "REST_GAP"]
+__all__ = ["LiftOff", "DriverWatch", "REST_GAP", "BEFORE_REARM", "RESTART"]
 
 
 @dataclass(frozen=True)
@@ -67,21 +69,83 @@ class LiftOff:
         return Trajectory.from_segments(list(y0), [[(t0, self.duration, self.hover_gap)]] * 3)  # (start, duration, gap)
 
 
+#: What :meth:`DriverWatch.gate` says of a block.
+BEFORE_REARM, RESTART = "before re-arm", "restart"
+
+
 class DriverWatch:
-    """Tells, from the current driver's status messages, when it re-arms after a trip.
+    """Tells, from the current driver's status messages, when it re-arms after a trip, and which block
+    the control side restarts from.
+
+    The driver's message after a re-arm names the newest block published before it
+    (:func:`maglev_msgs_py.contract.driver_rearmed_status`); the blocks stamped up to it are from before
+    the re-arm (obsolete: the plate landed on them), and the first block stamped after it is where the
+    stages restart from the measured state (:meth:`gate`). A re-arm is a message that says "armed" and
+    differs from the one before: a node that was stalled while the driver tripped sees only the last
+    message of the latched topic, and still tells. The first message a node gets is its baseline (a
+    node started or respawned after a re-arm does not restart again).
 
     Attributes
     ----------
     state : str
         The driver's state in the last message (contract.DRIVER_ARMED before the first).
+    restart_after : int or None
+        While a restart is pending: blocks stamped up to this (ns) are from before the re-arm.
     """
 
     def __init__(self):
         self.state = DRIVER_ARMED
+        self.restart_after: int | None = None
+        self._text: str | None = None
+        self._restarted = -1  # the last block a restart happened at, ns
 
-    def rearmed(self, status: str) -> bool:
-        """Take one status message (contract.DRIVER); True if the driver was not armed and now is."""
+    def rearmed(self, status: str, newest: int = -1) -> bool:
+        """Take one status message (contract.DRIVER); True if it tells of a re-arm.
+
+        Parameters
+        ----------
+        status : str
+            The message's text.
+        newest : int
+            The node's clock when the message arrives, ns: the blocks up to it are taken as from before
+            the re-arm when the message does not name the block (-1: the next block restarts).
+
+        Returns
+        -------
+        bool
+            True on a re-arm: a restart is then pending (:meth:`gate`).
+        """
         state = driver_state(status)
-        again = state == DRIVER_ARMED and self.state != DRIVER_ARMED
-        self.state = state
+        again = state == DRIVER_ARMED and self._text is not None and status != self._text and (
+            self.state != DRIVER_ARMED or driver_rearmed_after(status) is not None)
+        self.state, self._text = state, status
+        if again:
+            after = driver_rearmed_after(status)
+            self.restart_after = int(newest) if after is None else after
+            if self._restarted > self.restart_after:  # heard late: the stage restarted after it already
+                self.restart_after = None
         return again
+
+    def restarted(self, stamp: int) -> None:
+        """The stage restarted at block `stamp` (ns) for another reason (a gap in the stream, see
+        maglev_control.stream): a re-arm named before it needs no restart of its own."""
+        self._restarted = int(stamp)
+        if self.restart_after is not None and self._restarted > self.restart_after:
+            self.restart_after = None
+
+    def gate(self, stamp: int) -> str:
+        """What a block stamped `stamp` (ns) is to a pending restart.
+
+        Returns
+        -------
+        str
+            :data:`BEFORE_REARM` (from before the re-arm: drop it), :data:`RESTART` (the first block
+            after it: restart the stage here; said once) or "" (no restart pending).
+        """
+        if self.restart_after is None:
+            return ""
+        if stamp <= self.restart_after:
+            return BEFORE_REARM
+        self.restart_after = None
+        self._restarted = int(stamp)
+        return RESTART

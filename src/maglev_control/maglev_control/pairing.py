@@ -12,6 +12,9 @@ t_k - M/f_s. The estimators must run on those inputs (as realised: the allocator
 - the first block, and the first after a :meth:`InputPairing.restart`, saw no input
   (the plate at rest, zeros).
 
+A queued block that became obsolete while it waited (the plate moved on: a landing stepped on
+without waiting) is dropped with :meth:`InputPairing.drop`, not paired.
+
 If the inputs of a block never arrive (a lost currents message), :meth:`InputPairing.ready`
 with ``force`` uses the latest ones, and the blocks after it do not wait again until
 currents arrive.
@@ -63,6 +66,24 @@ class InputPairing:
     def restart(self) -> None:
         """The next block is a first block again (no input applied before it)."""
         self.first = True
+
+    def drop(self, before: int) -> list[int]:
+        """Remove the queued blocks stamped before `before` (ns): obsolete ones (maglev_control.stream).
+
+        Parameters
+        ----------
+        before : int
+            Blocks with a smaller stamp are dropped, ns.
+
+        Returns
+        -------
+        list of int
+            The stamps dropped, oldest first.
+        """
+        out = []
+        while self.blocks and self.blocks[0][0] < before:
+            out.append(self.blocks.popleft()[0])
+        return out
 
     def add_block(self, stamp: int, data) -> None:
         """Queue block `stamp` (ns) with the data to hand back with its inputs."""

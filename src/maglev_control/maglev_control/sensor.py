@@ -223,6 +223,11 @@ class SensorConditioning:
         if self.notch is not None:
             self.notch.reset(raw0.reshape(4, 1))
 
+    def restart(self) -> None:
+        """Start again as at the first block: the next block sets the filters' state from its first readings
+        (after a gap in the stream: the filters must not see a jump). The sensor selection stays."""
+        self.started = False
+
     def kernel_args(self, M: int) -> tuple:
         """The state, constants and scratch space :func:`condition_block` takes after ``raw`` for blocks of M."""
         n = self.notch

@@ -67,7 +67,8 @@ FAULT_KINDS = ("current_additive", "current_multiplicative", "sensor_step", "mag
 INJECT_SERVICE = {k: f"{NAMESPACE}/{PLATE_NODE}/inject_{k}" for k in FAULT_KINDS}
 CLEAR_FAULTS = f"{NAMESPACE}/{PLATE_NODE}/clear_faults"
 REARM = f"{NAMESPACE}/{PLATE_NODE}/rearm"
-#: std_msgs/String (latched): the current driver's state, "armed" | "ramping: why" | "disarmed: why"
+#: std_msgs/String (latched): the current driver's state, "armed" | "ramping: why" | "disarmed: why", and after a
+#: re-arm "armed: re-armed after block t=<s> s" (:func:`driver_rearmed_status`)
 DRIVER = f"{NAMESPACE}/plate/driver"
 #: The states of the current driver, as the first word of a DRIVER message.
 DRIVER_ARMED, DRIVER_RAMPING, DRIVER_DISARMED = "armed", "ramping", "disarmed"
@@ -227,7 +228,8 @@ def driver_state(status: str) -> str:
     Parameters
     ----------
     status : str
-        The message text, ``"armed"``, ``"ramping: <why>"`` or ``"disarmed: <why>"``.
+        The message text, ``"armed"`` (also ``"armed: re-armed after ..."``), ``"ramping: <why>"`` or
+        ``"disarmed: <why>"``.
 
     Returns
     -------
@@ -235,6 +237,64 @@ def driver_state(status: str) -> str:
         :data:`DRIVER_ARMED`, :data:`DRIVER_RAMPING` or :data:`DRIVER_DISARMED` (the first word).
     """
     return status.split(":", 1)[0].strip()
+
+
+def driver_rearmed_status(after_ns: int) -> str:
+    """The :data:`DRIVER` message of a driver re-armed after block `after_ns`.
+
+    Parameters
+    ----------
+    after_ns : int
+        The stamp of the newest block published before the re-arm, ns: blocks up to it were stepped while
+        the driver was tripped, the next one is the first after the re-arm.
+
+    Returns
+    -------
+    str
+        ``"armed: re-armed after block t=<s> s"`` with the stamp's nine decimals (exact ns). A node that
+        missed the "ramping" and "disarmed" messages (a latched topic keeps only the last; a stalled
+        node sees only that) still tells a re-arm by the text.
+    """
+    return f"{DRIVER_ARMED}: {driver_rearmed_note(after_ns)}"
+
+
+def driver_rearmed_note(after_ns: int) -> str:
+    """What follows ``"armed: "`` in :func:`driver_rearmed_status`'s message.
+
+    Parameters
+    ----------
+    after_ns : int
+        The stamp of the newest block published before the re-arm, ns (>= 0).
+
+    Returns
+    -------
+    str
+        ``"re-armed after block t=<s> s"``.
+    """
+    after_ns = max(0, int(after_ns))
+    return f"re-armed after block t={after_ns // NS_PER_S}.{after_ns % NS_PER_S:09d} s"
+
+
+def driver_rearmed_after(status: str) -> int | None:
+    """The stamp of :func:`driver_rearmed_status`'s message, ns; None for any other message.
+
+    Parameters
+    ----------
+    status : str
+        A :data:`DRIVER` message's text.
+
+    Returns
+    -------
+    int or None
+        The stamp of the newest block published before the re-arm, ns.
+    """
+    head = f"{DRIVER_ARMED}: re-armed after block t="
+    if not status.startswith(head) or not status.endswith(" s"):
+        return None
+    whole, _, frac = status[len(head):-2].partition(".")
+    if not (whole.isdigit() and len(frac) == 9 and frac.isdigit()):
+        return None
+    return int(whole) * NS_PER_S + int(frac)
 
 
 #: Conditioned blocks carry per-sensor counts of invalid raw samples in JointState.velocity (4 values)
@@ -251,6 +311,9 @@ def driver_state(status: str) -> str:
 #: 1 kHz) on 2 busy cores. "latched": the last value reaches late joiners (status, references).
 QOS_PROFILES = {
     "data": ("keep_last", 2000, "reliable", "volatile"),
+    # the data path's subscriptions in real time: latest wins beyond 100 blocks (0.1 s at 1 kHz, the controller's
+    # max_age): a node that stalled finds at most that much backlog, not seconds of it
+    "data_realtime": ("keep_last", 100, "reliable", "volatile"),
     "latched": ("keep_last", 1, "reliable", "transient_local"),
     "clock": ("keep_last", 10, "reliable", "volatile"),
     "diagnostics": ("keep_last", 50, "reliable", "volatile"),  # as diagnostic_updater publishes it

@@ -14,6 +14,14 @@ def profile(kind: str) -> QoSProfile:
 
 #: Data path (blocks, estimates, commands): reliable, deep.
 DATA = profile("data")
+#: The data path's subscriptions of the nodes in real time: reliable, latest wins beyond 100 blocks.
+DATA_REALTIME = profile("data_realtime")
+
+
+def data_path(lockstep: bool) -> QoSProfile:
+    """The QoS of a node's data-path subscription: every block in lockstep (DATA), latest wins in real time
+    (DATA_REALTIME: a backlog older than that can no longer matter, see maglev_control.stream)."""
+    return DATA if lockstep else DATA_REALTIME
 #: Status topics (active law, faults): the last value is delivered to late joiners.
 LATCHED = profile("latched")
 #: /clock

@@ -44,6 +44,7 @@ class CurrentDriver:
         self.t_ramp = None  #: time the ramp started
         self.ignored = 0  #: commands refused while disarmed
         self.trips = 0  #: ramps started
+        self.note = ""  #: said after "armed" in the status (the stepper: after which block it re-armed)
 
     def command(self, currents, t: float) -> bool:
         """A new command at time t; False (and counted) while ramping or disarmed."""
@@ -76,14 +77,17 @@ class CurrentDriver:
             self.state = DISARMED
         return np.zeros_like(self.last)
 
-    def rearm(self, t: float) -> str:
-        """Accept commands again (from zero current); returns what changed."""
+    def rearm(self, t: float, note: str = "") -> str:
+        """Accept commands again (from zero current); returns what changed. `note` follows "armed" in the
+        status."""
         before = self.state
-        self.state, self.reason = ARMED, ""
+        self.state, self.reason, self.note = ARMED, "", note
         self.last = np.zeros_like(self.last)
         self.t_command = t
         return f"driver re-armed (was {before})"
 
     def status(self) -> str:
-        """One line: 'armed', or 'ramping: <reason>', or 'disarmed: <reason>'."""
-        return self.state if self.state == ARMED else f"{self.state}: {self.reason}"
+        """One line: 'armed' (or 'armed: <note>'), or 'ramping: <reason>', or 'disarmed: <reason>'."""
+        if self.state == ARMED:
+            return f"{ARMED}: {self.note}" if self.note else ARMED
+        return f"{self.state}: {self.reason}"

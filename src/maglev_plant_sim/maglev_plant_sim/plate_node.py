@@ -34,6 +34,7 @@ import sys
 import time
 
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -138,7 +139,8 @@ class PlateSimNode(Node):
         self.currents_codec = cdr.JointStateCodec.for_spec(contract.CURRENTS_SPEC)
         self.inbox = Inbox("command", self._fast_currents, self._slow_currents, st.command,
                            lambda text: self.report("warn", text))
-        self.create_subscription(JointState, contract.CURRENTS, self.inbox, qos.DATA, raw=True)
+        self.create_subscription(JointState, contract.CURRENTS, self.inbox, qos.data_path(self.mode == "lockstep"),
+                                 raw=True)
         for kind in contract.FAULT_KINDS:
             self.create_service(Trigger, contract.INJECT_SERVICE[kind],
                                 lambda req, res, k=kind: self._inject(k, res))
@@ -259,6 +261,9 @@ class PlateSimNode(Node):
         self.driver_pub.publish(String(data=self.driver.status()))
         if self.driver.state != ARMED:
             self.get_logger().error(f"current driver {self.driver.status()}")
+
+    def driver_heard(self) -> bool:
+        return self.driver_pub.wait_for_all_acked(Duration(seconds=0))
 
     def ticks(self, on: bool) -> None:
         if not on:

@@ -10,14 +10,18 @@ States (:class:`State`)::
 
     IDLE --start--> CONNECTING --graph complete--> SETTLING --SETTLE_S--> RUNNING
     RUNNING --stop_at reached--> FINISHED --stop_at moved on--> RUNNING
-    RUNNING --MAX_TIMEOUTS lockstep timeouts--> DISARMED --rearm--> RUNNING
+    RUNNING --MAX_TIMEOUTS lockstep timeouts--> DISARMED --rearm--> REARMING --every node heard--> RUNNING
 
 lockstep
     The plate is the only clock. After block k it waits for the currents stamped with block k's
     stamp and steps block k+1 when they arrive. Currents with other stamps are reported and
     ignored. Without an answer for ``lockstep_timeout`` wall seconds the block is published again;
     after MAX_TIMEOUTS in a row the current driver trips, the plate steps on by itself while the
-    currents ramp to zero and it falls onto its screws (LAND_S), and waits for ``rearm``.
+    currents ramp to zero and it falls onto its screws (LAND_S), and waits for ``rearm``. After
+    the re-arm it publishes the driver's status naming the last block before it
+    (``contract.driver_rearmed_status``) and steps the next block only once every subscriber has
+    that message (at most REARM_WAIT_S): a node that was stalled, or is busy dropping its backlog,
+    then takes the re-arm before the first block after it, and restarts there.
 real time
     ``tick`` (a wall timer of period M/f_s) steps one block with the latest currents (the last are
     held when the answer is late). Stamps are wall time: start_wall_ns + sample_ns(n, f_s). A tick
@@ -31,13 +35,13 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from maglev_msgs_py.contract import NS_PER_S, REARM, sample_ns
+from maglev_msgs_py.contract import NS_PER_S, REARM, driver_rearmed_note, sample_ns
 
 from .driver import ARMED, CurrentDriver
 from .faults import format_time
 from .plate import Plate
 
-__all__ = ["State", "Output", "Stepper", "SETTLE_S", "MAX_TIMEOUTS", "LAND_S", "format_stamp"]
+__all__ = ["State", "Output", "Stepper", "SETTLE_S", "MAX_TIMEOUTS", "LAND_S", "REARM_WAIT_S", "format_stamp"]
 
 #: Wall seconds between "graph connected" and block 0 (discovery of the matching endpoints).
 SETTLE_S = 0.5
@@ -45,6 +49,8 @@ SETTLE_S = 0.5
 MAX_TIMEOUTS = 10
 #: Sim seconds the plate keeps stepping after a lockstep trip once the ramp is done (it falls and settles).
 LAND_S = 0.3
+#: Lockstep: wall seconds the first block after a re-arm waits at most for every node to have the driver's status.
+REARM_WAIT_S = 1.0
 
 
 class State(enum.StrEnum):
@@ -56,6 +62,7 @@ class State(enum.StrEnum):
     RUNNING = "running"  #: stepping
     FINISHED = "finished"  #: stop_at reached; a later stop_at resumes
     DISARMED = "disarmed"  #: lockstep peer lost: the plate has landed; rearm steps on
+    REARMING = "rearming"  #: lockstep: re-armed; the next block follows once every node has heard of it
 
 
 class Output(Protocol):
@@ -81,6 +88,9 @@ class Output(Protocol):
 
     def driver_changed(self) -> None:
         """Publish the current driver's state now."""
+
+    def driver_heard(self) -> bool:
+        """True once every subscriber of the driver's state has its last message."""
 
     def ticks(self, on: bool) -> None:
         """Real time: start (or reset) the tick timer of period M/f_s, or stop it."""
@@ -135,6 +145,7 @@ class Stepper:
         self.tick_late_max = self.lag = self.lag_max = 0.0  #: real time: timer lateness, stamp lag, s
         self._tick_prev: float | None = None
         self._settle_until = 0.0
+        self._rearm_until = 0.0
         self.missing = ""  #: what the graph still lacks while connecting
         self.stop_line = ""  #: why the plate stopped (disarmed)
 
@@ -277,7 +288,11 @@ class Stepper:
 
     # -------------------------------------------------------------- lockstep
     def watchdog(self) -> None:
-        """Lockstep, called often: republish a block whose answer is late; land after MAX_TIMEOUTS."""
+        """Lockstep, called often: republish a block whose answer is late; land after MAX_TIMEOUTS; step on
+        after a re-arm once every node has heard of it."""
+        if self.state == State.REARMING:
+            self._resume()
+            return
         if self.state != State.RUNNING or self.pending is None:
             return
         timeout = self.lockstep_timeout
@@ -315,15 +330,30 @@ class Stepper:
         """Re-arm the driver (and, after a landing, step on in lockstep): (success, message)."""
         if self.driver.state == ARMED and self.state != State.DISARMED:
             return True, "driver already armed"
-        message = self.driver.rearm(self.plate.t)
+        # the status names the last block before the re-arm: the control side restarts after it (liftoff)
+        message = self.driver.rearm(self.plate.t, driver_rearmed_note(self.last_stamp or 0))
         self.stop_line = ""
         self.out.driver_changed()
         if self.state == State.DISARMED:  # lockstep: step on, waiting for each command again
             self.timeouts_in_row = 0
-            self.state = State.RUNNING
-            self.step()
-            message += f"; stepping in lockstep from t={format_stamp(self.last_sim_ns)} s"
+            self.state = State.REARMING
+            self._rearm_until = self.monotonic() + REARM_WAIT_S
+            message += (f"; stepping in lockstep from t={format_stamp(self.last_sim_ns + sample_ns(self.M, self.fs))}"
+                        " s once every node has heard of it")
+            self._resume()
         return True, message
+
+    def _resume(self) -> None:
+        """Lockstep, re-armed: step the next block once every node has the driver's status (or after
+        REARM_WAIT_S, saying which did not answer in time)."""
+        heard = self.out.driver_heard()
+        if not heard and self.monotonic() < self._rearm_until:
+            return
+        if not heard:
+            self.out.report("warn", f"re-armed: not every node had the driver's status after {REARM_WAIT_S} s; "
+                            "stepping on", log=True)
+        self.state = State.RUNNING
+        self.step()
 
     # -------------------------------------------------------------- real time
     def tick(self) -> None:
@@ -356,6 +386,8 @@ class Stepper:
             return "graph connected; starting"
         if self.state == State.FINISHED:
             return f"finished: stop_at reached at t={t} s"
+        if self.state == State.REARMING:
+            return "re-armed: waiting until every node has the driver's status"
         if not self.lockstep:
             return f"stepping in real time, t={t} s, {self.misses} deadline misses"
         return f"stepping in lockstep, t={t} s"

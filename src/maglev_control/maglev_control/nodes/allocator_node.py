@@ -1,4 +1,7 @@
-"""The `allocator` node: the active law's input -> four current commands (maglev_control.allocation)."""
+"""The `allocator` node: the active law's input -> four current commands (maglev_control.allocation).
+
+Obsolete commands (a backlog after a stall, maglev_control.stream) are dropped, not answered.
+"""
 from __future__ import annotations
 
 import sys
@@ -15,7 +18,7 @@ from ..allocation import INPUT_KINDS, AllocatorConfig
 from ..messages import currents_values
 from ..params import config_from_params
 from ..stages import make_allocator, sampling
-from .common import StreamCheck, inbox, sampling_params
+from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
 
 _D = AllocatorConfig()
 PARAMS = sampling_params() + [
@@ -33,7 +36,8 @@ class AllocatorNode(Node):
         self.fs, self.M = sampling(self.params)
         self.stage = make_allocator(self.params)
         self.stage.warm()  # load the compiled kernels now, not at the first message
-        self.check = StreamCheck(self.fs, self.M)
+        self.lockstep = lockstep(self)
+        self.check = StreamCheck(self.fs, self.M, backlog_horizon(self.lockstep))
         self.saturated_steps = np.zeros(4, dtype=int)
         self.steps = 0
         self.last_error = ""
@@ -43,7 +47,7 @@ class AllocatorNode(Node):
         self._kind = INPUT_KINDS[0]  # the kind of the last command: tried first
         self.inbox = inbox(self, "command", self._fast, self._slow, self._command)
         self.pub = self.create_publisher(JointState, contract.CURRENTS, qos.DATA)
-        self.create_subscription(JointState, contract.COMMAND, self.inbox, qos.DATA, raw=True)
+        self.create_subscription(JointState, contract.COMMAND, self.inbox, qos.data_path(self.lockstep), raw=True)
         self.diag = Diagnostics(self, self._status)
 
     @staticmethod
@@ -78,7 +82,7 @@ class AllocatorNode(Node):
         return convert.stamp_ns(msg), kind, v[kind], v["h"]
 
     def _command(self, stamp: int, kind: str, values: np.ndarray, h: np.ndarray) -> None:
-        if not self.check.accept(stamp):
+        if not self.check.accept(stamp, newest(self)):
             self.check.resend(stamp, self.pub)
             return
         alloc = self.stage.step(kind, values, h)
@@ -87,11 +91,12 @@ class AllocatorNode(Node):
         self.saturated_steps += alloc.saturated
 
     def _status(self):
-        values = {"steps": self.steps, "rejected_messages": self.inbox.rejected,
+        values = {"steps": self.steps, "rejected_messages": self.inbox.rejected, **self.check.values(),
                   **{f"saturated_steps_i{j + 1}": int(n) for j, n in enumerate(self.saturated_steps)},
                   "i_max": self.params["i_max"], "a": list(self.params["a"])}
-        level = "warn" if self.inbox.rejected else "ok"
-        msg = self.last_error or ("saturating" if self.saturated_steps.any() else "allocating")
+        level = "warn" if self.inbox.rejected or self.check.dropped else "ok"
+        msg = self.last_error or (self.check.last_problem if self.check.dropped else
+                                  "saturating" if self.saturated_steps.any() else "allocating")
         return [convert.diagnostic_status("maglev/allocator", level, msg, values)]
 
 

@@ -1,9 +1,16 @@
-"""Parameters, inputs and stream bookkeeping shared by the four control-side nodes."""
+"""Parameters, inputs and stream bookkeeping shared by the four control-side nodes.
+
+The stream bookkeeping and the backlog rule are the core's (maglev_control.stream.StreamCheck); here is
+what a node gives it: its clock (:func:`newest`) and the rule's horizon (:func:`backlog_horizon`).
+"""
 from __future__ import annotations
 
-from maglev_msgs_py.contract import NS_PER_S
 from maglev_msgs_py.node_tools import Inbox
 from maglev_msgs_py.parameters import Param
+
+from ..stream import StreamCheck
+
+__all__ = ["StreamCheck", "sampling_params", "inbox", "lockstep", "backlog_horizon", "newest"]
 
 
 def sampling_params() -> list[Param]:
@@ -22,58 +29,20 @@ def inbox(node, what: str, fast, slow, deliver) -> Inbox:
     return Inbox(what, fast, slow, deliver, report)
 
 
-class StreamCheck:
-    """Detects lost, repeated and reordered blocks from their stamps (exactly M / f_s apart).
+def lockstep(node) -> bool:
+    """True if the node runs in lockstep (the launcher sets use_sim_time there: the plate's /clock)."""
+    return bool(node.get_parameter("use_sim_time").value)
 
-    It also keeps the node's answer to the newest block (`sent`): in lockstep the plate
-    republishes a block whose command did not come back, and each node that has already
-    answered that block sends its answer again (`resend`), so a message lost anywhere on
-    the path is recovered by the first node that did not see it.
-    """
 
-    def __init__(self, fs: float, M: int):
-        self.period = int(round(M * NS_PER_S / fs))
-        self.last = None
-        self.lost = self.repeated = self.reordered = self.resent = 0
-        self.last_problem = ""
-        self._answer = None  # (stamp, message) last published
+def backlog_horizon(lockstep_mode: bool) -> float | None:
+    """The horizon of the backlog rule (maglev_control.stream): 0 s in lockstep; None in real time, where a
+    node's queue keeps the newest blocks only (qos.DATA_REALTIME) and the controller's max_age marks stale
+    estimates (the stamps there also carry the simulated plate's own lag when its timer falls behind, so a node
+    cannot tell the age of its queue from them)."""
+    return 0.0 if lockstep_mode else None
 
-    def publish(self, stamp: int, publisher, message) -> None:
-        """Publish the answer to block `stamp` and remember it."""
-        publisher.publish(message)
-        self._answer = (stamp, message)
 
-    def resend(self, stamp: int, publisher) -> bool:
-        """A repeat of block `stamp`: publish its answer again if this node has one (True)."""
-        if self._answer is None or self._answer[0] != stamp:
-            return False
-        publisher.publish(self._answer[1])
-        self.resent += 1
-        self.last_problem = f"repeated block t={stamp * 1e-9:.6f} s: answer sent again"
-        return True
-
-    def accept(self, stamp: int) -> bool:
-        """True if the block is new and should be processed; counts what is wrong otherwise."""
-        if self.last is None:
-            self.last = stamp
-            return True
-        d = stamp - self.last
-        if d == self.period:
-            self.last = stamp
-            return True
-        if d == 0:
-            self.repeated += 1
-            self.last_problem = f"repeated block t={stamp * 1e-9:.6f} s ignored"
-            return False
-        if d < 0:
-            self.reordered += 1
-            self.last_problem = f"out-of-order block t={stamp * 1e-9:.6f} s ignored"
-            return False
-        self.lost += d // self.period - 1 if d % self.period == 0 else 1
-        self.last_problem = f"{max(1, d // self.period - 1)} block(s) lost before t={stamp * 1e-9:.6f} s"
-        self.last = stamp
-        return True
-
-    def values(self) -> dict:
-        return {"lost_blocks": self.lost, "repeated_blocks": self.repeated, "reordered_blocks": self.reordered,
-                "answers_resent": self.resent}
+def newest(node) -> int:
+    """The stamp of the newest block this node knows the plate has published, ns: its clock (sim time from
+    /clock in lockstep, wall time in real time)."""
+    return node.get_clock().now().nanoseconds

@@ -4,7 +4,10 @@
 time, so a switch lands between two control steps, atomically. Gains are
 live-tunable; an integer literal for a double gain is accepted. The reference
 is the default lift-off (maglev_control.liftoff) until one arrives, and a new
-lift-off from where the plate lies after the current driver re-arms.
+lift-off from the gaps measured in the first block after the current driver
+re-arms, or (lockstep) after a gap in the stream: the plate stepped on without this
+controller, so it landed. Obsolete estimates (a backlog after a stall,
+maglev_control.stream) and those from before a re-arm are dropped, not answered.
 """
 from __future__ import annotations
 
@@ -22,12 +25,12 @@ from rclpy.node import Node
 
 from ..allocation import INPUT_KINDS
 from ..laws import LAWS, MAX_AGE, Gains
-from ..liftoff import REST_GAP, DriverWatch, LiftOff
+from ..liftoff import BEFORE_REARM, REST_GAP, RESTART, DriverWatch, LiftOff
 from ..messages import command_values, estimates_from_values, law_code
 from ..params import config_from_params
 from ..stages import make_controller, sampling
 from ..trajectory import Trajectory
-from .common import StreamCheck, inbox, sampling_params
+from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
 
 _G = Gains()
 _L = LiftOff()
@@ -62,7 +65,8 @@ class ControllerNode(Node):
         self.stage.warm()  # load the compiled kernels now, not at the first message
         self.liftoff = LiftOff.from_params(self.params)
         self.driver = DriverWatch()
-        self.check = StreamCheck(self.fs, self.M)
+        self.lockstep = lockstep(self)
+        self.check = StreamCheck(self.fs, self.M, backlog_horizon(self.lockstep))
         self.t_last, self.y_last = 0.0, None  # the last control instant (s) and its measurement (m)
         self.fallbacks = 0
         self.last_error = ""
@@ -73,18 +77,24 @@ class ControllerNode(Node):
         self.inbox = inbox(self, "estimates", self.in_codec.decode, self._slow, self._estimates)
         self.pub = self.create_publisher(JointState, contract.COMMAND, qos.DATA)
         self.law_pub = self.create_publisher(String, contract.ACTIVE_LAW, qos.LATCHED)
-        self.create_subscription(JointState, contract.ESTIMATES, self.inbox, qos.DATA, raw=True)
+        self.create_subscription(JointState, contract.ESTIMATES, self.inbox, qos.data_path(self.lockstep), raw=True)
         self.create_subscription(JointTrajectory, contract.REFERENCE, self._on_reference, qos.REFERENCE)
         self.create_subscription(String, contract.DRIVER, self._on_driver, qos.LATCHED)
         self.diag = Diagnostics(self, self._status)
         self._show_law(self.stage.law)
 
     def _on_driver(self, msg: String):
-        if self.driver.rearmed(msg.data):
-            self.stage.set_reference(self.liftoff.reference(self.y_last, self.t_last))
-            y0 = np.full(3, REST_GAP) if self.y_last is None else self.y_last
-            self.get_logger().info(f"current driver re-armed: lift-off from {np.round(y0 * 1e3, 3)} mm "
-                                   f"at t={self.t_last:.3f} s to {self.liftoff.hover_gap * 1e3:g} mm")
+        if self.driver.rearmed(msg.data, newest(self)):
+            after = self.driver.restart_after
+            self.get_logger().info(f"current driver re-armed: lift-off to {self.liftoff.hover_gap * 1e3:g} mm from "
+                                   + ("the block it lifted off from already (heard late)" if after is None else
+                                      f"the first block after t={after * 1e-9:.6f} s"))
+
+    def _lift_off(self, y0: np.ndarray, t0: float) -> None:
+        """The re-arm's lift-off, from the gaps y0 (3,) measured at t0 (s)."""
+        self.stage.set_reference(self.liftoff.reference(y0, t0))
+        self.get_logger().info(f"lift-off from {np.round(y0 * 1e3, 3)} mm at t={t0:.3f} s to "
+                               f"{self.liftoff.hover_gap * 1e3:g} mm")
 
     @staticmethod
     def _validate(p: dict):
@@ -135,10 +145,20 @@ class ControllerNode(Node):
         return convert.stamp_ns(msg), convert.msg_to_values(msg, contract.ESTIMATES_SPEC)
 
     def _estimates(self, stamp: int, v: dict) -> None:
-        if not self.check.accept(stamp):
+        if not self.check.accept(stamp, newest(self)):
             self.check.resend(stamp, self.pub)
             return
+        gate = self.driver.gate(stamp)
+        if gate == BEFORE_REARM:
+            self.check.drop(stamp, "from before the re-arm")
+            return
         t = stamp * 1e-9
+        if gate == RESTART or (self.check.gap and self.lockstep):
+            # the first block after a re-arm, or (lockstep) after blocks the plate stepped without this
+            # controller (it landed meanwhile): lift off from what this block measured
+            if gate != RESTART:
+                self.driver.restarted(stamp)
+            self._lift_off(np.array(v["y"], dtype=float), t)
         self.t_last, self.y_last = t, v["y"]
         cmd = self.stage.step(estimates_from_values(t, v), self.get_clock().now().nanoseconds * 1e-9)
         codec = self.out_codecs.get(cmd.kind)
@@ -158,11 +178,11 @@ class ControllerNode(Node):
 
     def _status(self):
         values = {"law": self.stage.law, "fallback_law": self.params["fallback"], "fallback_steps": self.fallbacks,
-                  "rejected_messages": self.inbox.rejected, "t": round(self.t_last, 6),
+                  "rejected_messages": self.inbox.rejected, "t": round(self.t_last, 6), **self.check.values(),
                   **{k: self.params[k] for k in GAINS}}
         level = "warn" if self.fallbacks or self.inbox.rejected else "ok"
-        return [convert.diagnostic_status("maglev/controller", level,
-                                          self.last_error or f"law {self.stage.law} active", values)]
+        message = self.last_error or f"law {self.stage.law} active"
+        return [convert.diagnostic_status("maglev/controller", level, message, values)]
 
 
 main = node_main(ControllerNode)

@@ -4,7 +4,10 @@ Block k of conditioned samples saw the inputs the allocator computed at the
 previous control instant; maglev_control.pairing pairs them (by stamp in
 lockstep, use_sim_time: exactly what the in-process simulator computes; the
 latest in real time). After the current driver re-arms the estimators restart
-as at the first block (maglev_control.liftoff).
+as at the first block after it (maglev_control.liftoff). Obsolete blocks (a backlog
+after a stall, maglev_control.stream), also those that became obsolete while they
+waited for their inputs, are dropped; the block after dropped or missing ones
+restarts the estimators from its measurements.
 """
 from __future__ import annotations
 
@@ -21,12 +24,12 @@ from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
 from ..estimation import EstimatorConfig
-from ..liftoff import DriverWatch
+from ..liftoff import BEFORE_REARM, RESTART, DriverWatch
 from ..messages import applied_inputs, estimates_values
 from ..pairing import InputPairing
 from ..params import config_from_params
 from ..stages import check_estimator, estimator_params, make_estimator, sampling
-from .common import StreamCheck, inbox, sampling_params
+from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
 
 _D = EstimatorConfig()
 PARAMS = sampling_params() + [
@@ -57,8 +60,8 @@ class EstimatorNode(Node):
         self.fs, self.M = sampling(self.params)
         self.stage = make_estimator(self.params)
         self.stage.warm(self.M)  # load the compiled kernels now, not at the first message
-        self.lockstep = bool(self.get_parameter("use_sim_time").value)
-        self.check = StreamCheck(self.fs, self.M)
+        self.lockstep = lockstep(self)
+        self.check = StreamCheck(self.fs, self.M, backlog_horizon(self.lockstep))
         self.pairing = InputPairing(self.check.period, self.lockstep)
         self.driver = DriverWatch()
         self.waiting_since = None
@@ -73,8 +76,9 @@ class EstimatorNode(Node):
         self.currents_in = inbox(self, "currents message", self._fast_currents, self._slow_currents,
                                  self._currents)
         self.pub = self.create_publisher(JointState, contract.ESTIMATES, qos.DATA)
-        self.create_subscription(JointState, contract.CONDITIONED, self.cond_in, qos.DATA, raw=True)
-        self.create_subscription(JointState, contract.CURRENTS, self.currents_in, qos.DATA, raw=True)
+        data = qos.data_path(self.lockstep)
+        self.create_subscription(JointState, contract.CONDITIONED, self.cond_in, data, raw=True)
+        self.create_subscription(JointState, contract.CURRENTS, self.currents_in, data, raw=True)
         self.create_subscription(String, contract.DRIVER, self._on_driver, qos.LATCHED)
         self.timer = wall_timer(self, 0.05, self._check_wait)
         self.diag = Diagnostics(self, self._status)
@@ -98,10 +102,14 @@ class EstimatorNode(Node):
             self.get_logger().info("rebuilt " + " and ".join(rebuilt) + ": " + self._design_text())
 
     def _on_driver(self, msg: String):
-        if self.driver.rearmed(msg.data):
-            self.pairing.restart()
-            self.stage.restart()
-            self.get_logger().info("current driver re-armed: estimators restart from the next block")
+        if self.driver.rearmed(msg.data, newest(self)):
+            after = self.driver.restart_after
+            if after is None:  # heard late: they restarted at a block after it already
+                self.get_logger().info("current driver re-armed; the estimators restarted after it already")
+                return
+            self._drop_queued(after + 1, "from before the re-arm")
+            self.get_logger().info(f"current driver re-armed: estimators restart at the first block after "
+                                   f"t={after * 1e-9:.6f} s")
 
     # -- conditioned blocks
     def _fast_conditioned(self, data: bytes):
@@ -116,11 +124,17 @@ class EstimatorNode(Node):
         return stamp, block, len(msg.effort) == 0 or msg.effort[0] > 0.5
 
     def _conditioned(self, stamp: int, block: np.ndarray, valid) -> None:
-        if not self.check.accept(stamp):
+        if not self.check.accept(stamp, newest(self)):
             self.check.resend(stamp, self.pub)
             self.get_logger().warn(self.check.last_problem, throttle_duration_sec=1.0)
             return
-        self.pairing.add_block(stamp, (block[:, :3], block[-1, 3:], bool(valid)))
+        gate = self.driver.gate(stamp)
+        if gate == BEFORE_REARM:
+            self.check.drop(stamp, "from before the re-arm")
+            return
+        if gate == RESTART:  # the first block after a re-arm: it saw no input (maglev_control.liftoff)
+            self.pairing.restart()
+        self.pairing.add_block(stamp, (block[:, :3], block[-1, 3:], bool(valid), gate == RESTART or self.check.gap))
         self._drain()
 
     # -- applied inputs
@@ -140,14 +154,33 @@ class EstimatorNode(Node):
         return convert.stamp_ns(msg), applied
 
     def _currents(self, stamp: int, applied: np.ndarray) -> None:
+        if self.pairing.lost:
+            self.get_logger().info(f"applied inputs arrive again (t={stamp * 1e-9:.6f} s)")
         self.pairing.add_applied(stamp, applied)
         self._drain()
 
     # -- estimates
+    def _drop_queued(self, before: int, why: str) -> bool:
+        """Drop the queued blocks stamped before `before` (ns); the block after them restarts the estimators."""
+        dropped = self.pairing.drop(before)
+        if not dropped:
+            return False
+        queued = self.pairing.blocks
+        self.check.drop(dropped[-1], why, len(dropped), gap=not queued)
+        if queued:
+            stamp, (y, h, valid, _) = queued[0]
+            queued[0] = (stamp, (y, h, valid, True))
+        return True
+
     def _drain(self, force: bool = False):
         processed = False
-        for stamp, (y, h, valid), applied, problem in self.pairing.ready(force):
+        if self.check.horizon_ns is not None:  # blocks that became obsolete while they waited for their inputs
+            processed = self._drop_queued(newest(self) - self.check.horizon_ns, "obsolete while waiting for its inputs")
+        for stamp, (y, h, valid, restart), applied, problem in self.pairing.ready(force):
             processed = True
+            if restart:  # after a re-arm or a gap: the estimators start from this block's measurements
+                self.stage.restart()
+                self.driver.restarted(stamp)
             if problem:
                 self.last_error = problem
                 self.get_logger().error(problem, throttle_duration_sec=1.0)
@@ -165,7 +198,7 @@ class EstimatorNode(Node):
     def _status(self):
         d = self.stage.differentiator
         rejected = self.cond_in.rejected + self.currents_in.rejected
-        problems = self.pairing.timeouts or rejected or self.check.lost or self.check.repeated
+        problems = self.pairing.timeouts or rejected or self.check.lost or self.check.repeated or self.check.dropped
         values = {**self.check.values(), "pair_timeouts": self.pairing.timeouts, "rejected_messages": rejected,
                   "n_samples": d.n_samples, "delay_ms": round(d.delay * 1e3, 6),
                   "wc_rad_s": round(d.diff.cutoff_frequency, 3), "method": d.method,

@@ -1,4 +1,8 @@
-"""The `sensor` node: raw gap readings -> conditioned y and h (maglev_control.sensor)."""
+"""The `sensor` node: raw gap readings -> conditioned y and h (maglev_control.sensor).
+
+Obsolete raw blocks (a backlog after a stall: maglev_control.stream) are dropped; the block after dropped
+or missing ones restarts the conditioning from its own readings (``SensorConditioning.restart``).
+"""
 from __future__ import annotations
 
 import sys
@@ -15,7 +19,7 @@ from ..model import PlateModel
 from ..params import config_from_params
 from ..sensor import SensorConfig, plane_maps
 from ..stages import make_sensor, sampling
-from .common import StreamCheck, inbox, sampling_params
+from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
 
 _D = SensorConfig()
 PARAMS = sampling_params() + [
@@ -41,7 +45,8 @@ class SensorNode(Node):
         self.fs, self.M = sampling(self.params)
         self.stage = make_sensor(self.params)
         self.stage.warm(self.M)  # load the compiled kernels now, not at the first message
-        self.check = StreamCheck(self.fs, self.M)
+        self.lockstep = lockstep(self)
+        self.check = StreamCheck(self.fs, self.M, backlog_horizon(self.lockstep))
         self.invalid_total = np.zeros(4, dtype=int)
         self.last_error = ""
         self.last_raw = None
@@ -51,7 +56,8 @@ class SensorNode(Node):
                                              len(contract.RAW_NAMES), 1)
         self.inbox = inbox(self, "raw message", self._fast, self._slow, self._process)
         self.pub = self.create_publisher(JointState, contract.CONDITIONED, qos.DATA)
-        self.sub = self.create_subscription(JointState, contract.RAW, self.inbox, qos.DATA, raw=True)
+        self.sub = self.create_subscription(JointState, contract.RAW, self.inbox, qos.data_path(self.lockstep),
+                                            raw=True)
         self.diag = Diagnostics(self, self._status)
 
     @staticmethod
@@ -78,10 +84,12 @@ class SensorNode(Node):
         return convert.msg_to_block(msg, contract.RAW_NAMES, self.M)
 
     def _process(self, stamp: int, raw: np.ndarray):
-        if not self.check.accept(stamp):
+        if not self.check.accept(stamp, newest(self)):
             self.check.resend(stamp, self.pub)
             self.get_logger().warn(self.check.last_problem, throttle_duration_sec=1.0)
             return
+        if self.check.gap:  # after dropped or missing blocks: the filters restart from this block's readings
+            self.stage.restart()
         cond = self.stage.process_block(raw)
         out = self.out_codec.encode(stamp, np.hstack([cond.y, cond.h]), cond.invalid.astype(float),
                                     (1.0 if cond.valid else 0.0,))
@@ -95,7 +103,8 @@ class SensorNode(Node):
     def _status(self):
         level = "ok"
         msg = "conditioning"
-        if self.invalid_total.any() or self.inbox.rejected or self.check.lost or self.check.repeated:
+        if self.invalid_total.any() or self.inbox.rejected or self.check.lost or self.check.repeated or \
+                self.check.dropped:
             level, msg = "warn", self.last_error or self.check.last_problem or "invalid samples"
         if self.stage.note:
             level, msg = "warn", self.stage.note
