@@ -18,6 +18,7 @@ DOCUMENTED = [
     "maglev_control.params",
     "maglev_control.liftoff",
     "maglev_control.pairing",
+    "maglev_control.stream",
     "maglev_control.messages",
     "maglev_plant_sim.stepper",
     "maglev_plant_sim.factory",

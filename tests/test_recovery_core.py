@@ -4,7 +4,7 @@ The graph tests of the same behaviour are in test_reliability.py; the soak is be
 """
 import numpy as np
 
-from maglev_control.liftoff import BEFORE_REARM, RESTART, DriverWatch, LiftOff
+from maglev_control.liftoff import BEFORE_REARM, REST_GAP, RESTART, DriverWatch, KeepUp, LiftOff
 from maglev_control.pairing import InputPairing
 from maglev_control.stream import StreamCheck
 from maglev_msgs_py.contract import driver_rearmed_after, driver_rearmed_status
@@ -139,3 +139,156 @@ def test_a_re_arm_heard_after_the_stage_restarted_past_it_restarts_nothing_more(
     w.restarted(300 * P)  # a restart during a landing, before the re-arm it then hears of
     assert w.rearmed(driver_rearmed_status(600 * P)) and w.restart_after == 600 * P
     assert w.gate(601 * P) == RESTART
+
+
+def test_keep_up_lands_when_most_recent_steps_are_late_and_says_why():
+    k = KeepUp(late_age=0.01, landing_time=1.0, window=100, late_fraction=0.5)
+    y = np.array([2e-3, 2.1e-3, 2e-3])
+    for i in range(100):
+        assert k.observe(i * 1e-3, 0.002, y) is None  # on time
+    descent = None
+    for i in range(100, 151):
+        descent = k.observe(i * 1e-3, 0.030, y)
+        if descent is not None:
+            break
+    assert descent is not None and i == 150 and k.state == KeepUp.DESCENDING, "51 late of the last 100"
+    t0 = i * 1e-3
+    assert np.allclose(descent(t0)[0], y) and np.allclose(descent(t0 + 1.0)[0], REST_GAP)
+    assert "cannot keep up: 51 of the last 100 steps" in k.reason and "up to 30 ms" in k.reason
+    assert not k.landed(t0 + 0.5) and k.landed(t0 + 1.0)
+    assert k.reason.startswith("landed: ") and "rearm" in k.reason
+    k.clear()
+    assert k.state == KeepUp.FLYING and k.reason == ""
+    assert KeepUp(late_age=0.0).observe(0.0, 10.0, y) is None  # off
+
+
+def _run(loop, n, age=None):
+    """n steps of the in-process loop, the controller told the estimates are `age` s old; gaps and currents."""
+    s = loop.stages
+    gaps, cur, laws = [], [], []
+    for _ in range(n):
+        raw = s.plate.step_block(loop.currents, s.M)
+        t = (loop.k * s.M + s.M - 1) / s.fs
+        cond = s.sensor.process_block(raw)
+        est = s.estimator.process_block(cond.y, loop.applied, t, cond.valid, cond.reason)
+        cmd = s.controller.step(est, None if age is None else t + age)
+        alloc = s.allocator.step(cmd.kind, cmd.values, cond.h[-1])
+        loop.currents, loop.applied = alloc.currents, alloc.applied
+        loop.k += 1
+        gaps.append(s.plate.gaps.copy())
+        cur.append(s.plate.currents.copy())
+        laws.append(cmd.law)
+    return np.array(gaps), np.array(cur), laws
+
+
+def test_a_graph_that_cannot_keep_up_lands_the_plate_level_and_slowly():
+    """The controller is told its estimates are 20 ms old (late, not stale): after 51 steps it descends to the
+    screws in landing_time with the active law, level, and arrives slowly; then no current. Cutting the currents
+    at once (estimates stale) drops it from 2 mm: several times faster onto the screws."""
+    from maglev_bringup.offline.simulation import ClosedLoop
+    from maglev_control.stages import keep_up
+
+    def hovering():
+        loop = ClosedLoop()
+        loop.stages.controller.keep_up = keep_up({})  # the graph's default: late_age 10 ms, landing 1 s
+        _run(loop, 2500)  # the default lift-off to 2 mm in 2 s, then hover
+        assert np.all(np.abs(loop.stages.plate.gaps - 2e-3) < 0.05e-3)
+        return loop
+
+    loop = hovering()
+    dt = loop.stages.M / loop.stages.fs
+    gaps, cur, laws = _run(loop, 1200, age=0.02)
+    assert loop.stages.controller.keep_up.state == KeepUp.LANDED
+    assert laws[60] == "mbc" and laws[-1] == "land"
+    assert np.all(np.abs(gaps[-1] - REST_GAP) < 0.05e-3) and np.all(cur[-1] < 1e-6)
+    assert np.max(np.ptp(gaps, axis=1)) < 0.2e-3, "level all the way down"
+    speed = np.max(np.abs(np.diff(gaps.mean(axis=1)))) / dt
+    assert speed < 0.01, f"descends at most 10 mm/s, got {speed * 1e3:.1f} mm/s"
+
+    cut = hovering()
+    cut_gaps, _, cut_laws = _run(cut, 200, age=0.2)  # stale: the landing command at once
+    assert cut_laws[0] == "land"
+    cut_speed = np.max(np.abs(np.diff(cut_gaps.mean(axis=1)))) / dt
+    assert cut_speed > 5 * speed, (cut_speed, speed)
+
+
+class _Out:
+    """A Stepper's node side, recorded (maglev_plant_sim.stepper.Output)."""
+
+    def __init__(self):
+        self.blocks, self.statuses, self.heard = [], [], False
+
+    def publish(self, stamp, raw):
+        self.blocks.append(stamp)
+
+    def republish(self):
+        self.blocks.append(self.blocks[-1])
+
+    def report(self, level, message, publish=False, log=False):
+        pass
+
+    def info(self, message):
+        pass
+
+    def error(self, message):
+        pass
+
+    def status_changed(self):
+        pass
+
+    def driver_changed(self):
+        self.statuses.append(self.driver.status())
+
+    def driver_heard(self):
+        return self.heard
+
+    def ticks(self, on):
+        pass
+
+
+def _stepper(lockstep=True):
+    from maglev_plant_sim.driver import CurrentDriver
+    from maglev_plant_sim.factory import make_plate
+    from maglev_plant_sim.stepper import Stepper
+    clock = [0.0]
+    out = _Out()
+    out.driver = CurrentDriver()
+    st = Stepper(make_plate({"block_size": M}), out.driver, FS, M, lockstep, out, monotonic=lambda: clock[0])
+    return st, out, clock
+
+
+def test_after_a_re_arm_the_plate_steps_once_every_node_has_heard_and_names_the_block_before():
+    from maglev_plant_sim.stepper import REARM_WAIT_S, State
+    st, out, clock = _stepper()
+    st.begin()
+    for _ in range(3):
+        st.command(out.blocks[-1], np.full(4, 1.0))
+    st.land("test")
+    assert st.state == State.DISARMED
+    last = out.blocks[-1]
+    ok, msg = st.rearm()
+    assert ok and st.state == State.REARMING and out.blocks[-1] == last, "no block before every node heard"
+    assert out.statuses[-1] == driver_rearmed_status(last) and driver_rearmed_after(out.statuses[-1]) == last
+    out.heard = True
+    st.watchdog()
+    assert st.state == State.RUNNING and out.blocks[-1] == last + P
+    # a node that never answers (stopped) delays it by REARM_WAIT_S at most
+    st.land("again")
+    out.heard = False
+    st.rearm()
+    clock[0] += REARM_WAIT_S + 0.01
+    st.watchdog()
+    assert st.state == State.RUNNING
+
+
+def test_a_re_arm_while_armed_without_current_lifts_off_again_and_with_current_changes_nothing():
+    st, out, _ = _stepper(lockstep=False)
+    st.begin()
+    n = len(out.statuses)
+    st.command(out.blocks[-1], np.full(4, 1.5))
+    ok, msg = st.rearm()
+    assert ok and msg == "driver already armed" and len(out.statuses) == n
+    st.tick()
+    st.command(out.blocks[-1], np.zeros(4))  # the controller landed the plate by itself
+    ok, msg = st.rearm()
+    assert ok and "lifts off again" in msg and driver_rearmed_after(out.statuses[-1]) == out.blocks[-1]

@@ -29,6 +29,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from .jit import kernel
+from .liftoff import KeepUp
 from .trajectory import Trajectory
 
 LAWS = ("mbc", "mfc_v", "mfc_F", "mfc_u", "mfc_i")
@@ -203,9 +204,12 @@ class ControllerStage:
     """
 
     def __init__(self, gains: Gains | None = None, law: str = "mbc", reference: Trajectory | None = None,
-                 reference_delay: bool = False, g: float = 9.81, fallback: str = "mbc", max_age: float = MAX_AGE):
+                 reference_delay: bool = False, g: float = 9.81, fallback: str = "mbc", max_age: float = MAX_AGE,
+                 keep_up: KeepUp | None = None):
         self.gains = gains or Gains()
         self.max_age = float(max_age)  #: estimates older than this (s) at step(est, now) are stale; 0: no check
+        #: the watch on late estimates and the gentle landing (liftoff.KeepUp); off unless given
+        self.keep_up = keep_up or KeepUp(late_age=0.0)
         self._law = self._check_law(law)
         self._fallback = self._check_law(fallback)
         self.reference = reference or Trajectory.hold([2e-3, 2e-3, 2e-3])
@@ -251,7 +255,11 @@ class ControllerStage:
 
     def warm(self) -> None:
         """Load (or compile) the kernels of :meth:`step` (see SensorConditioning.warm); the stage is unchanged."""
-        self.step_vector(0.0, np.full(3, 5.5e-3), np.zeros(30), 0.0, True, "", now=0.0)
+        keep_up, self.keep_up = self.keep_up, KeepUp(late_age=0.0)
+        try:
+            self.step_vector(0.0, np.full(3, 5.5e-3), np.zeros(30), 0.0, True, "", now=0.0)
+        finally:
+            self.keep_up = keep_up
 
     @property
     def gain_vector(self) -> np.ndarray:
@@ -270,7 +278,9 @@ class ControllerStage:
         """One control step at the estimates' time est.t (estimation.Estimates; kernel :func:`control_step`).
 
         now: the time the step is taken (s, same clock as est.t); estimates older than
-        max_age are stale and, like invalid ones, give the landing command (no current).
+        max_age are stale and, like invalid ones, give the landing command (no current). With `now`,
+        the age of every step also feeds :attr:`keep_up` (liftoff.KeepUp): when the graph cannot keep
+        up, the reference becomes a descent to the screws and, after it, the command the landing.
         """
         return self.step_vector(est.t, est.y, est.vector(), est.delay, est.valid, est.reason, now)
 
@@ -278,13 +288,21 @@ class ControllerStage:
                     now: float | None = None) -> LawCommand:
         """:meth:`step` on the estimates as one vector ``est`` (30,) in the order of estimation.EST_FIELDS, with
         the latest measurement y (3,) in m, their time t and the differentiator delay in s."""
+        if now is not None:
+            descent = self.keep_up.observe(t, now - t, y)
+            if descent is not None:
+                self.reference = descent
+        landed = self.keep_up.landed(t)
         ref = np.array(self.reference_at(t, delay))
         stale = now is not None and self.max_age > 0 and now - t > self.max_age
         values, y_hat, f_hat = np.empty(3), np.empty(3), np.empty(3)
-        law, kind, why = control_step(LAWS.index(self._law), LAWS.index(self._fallback), bool(valid), stale,
+        law, kind, why = control_step(LAWS.index(self._law), LAWS.index(self._fallback), bool(valid) and not landed,
+                                      stale,
                                       np.ascontiguousarray(est, dtype=float), np.ascontiguousarray(y, dtype=float),
                                       ref, self.gain_vector, self.g, values, y_hat, f_hat)
-        if why == INVALID_ESTIMATES:
+        if landed:
+            reason = self.keep_up.reason
+        elif why == INVALID_ESTIMATES:
             reason = f"estimates invalid: {why_invalid}"
         elif why == STALE_ESTIMATES:
             reason = f"estimates stale: {(now - t) * 1e3:.1f} ms old (max_age {self.max_age * 1e3:g} ms)"

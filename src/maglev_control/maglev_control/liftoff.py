@@ -18,6 +18,7 @@ currents ramp to zero and the plate falls onto its screws. After ``~/rearm`` the
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,7 +28,7 @@ from maglev_msgs_py.contract import DRIVER_ARMED, driver_rearmed_after, driver_s
 from .model import REST_GAP
 from .trajectory import Trajectory
 
-__all__ = ["LiftOff", "DriverWatch", "REST_GAP", "BEFORE_REARM", "RESTART"]
+__all__ = ["LiftOff", "KeepUp", "DriverWatch", "REST_GAP", "BEFORE_REARM", "RESTART"]
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,91 @@ class LiftOff:
         """
         y0 = np.full(3, REST_GAP) if y0 is None else np.asarray(y0, dtype=float)
         return Trajectory.from_segments(list(y0), [[(t0, self.duration, self.hover_gap)]] * 3)  # (start, duration, gap)
+
+
+class KeepUp:
+    """Whether the graph keeps up with the control period, and the gentle landing when it does not.
+
+    A control step is *late* when its estimates are older than `late_age` when it is taken (the
+    controller's clock: wall time in real time; in lockstep the plate waits, and the age is 0). A loop
+    whose steps act on late data has lost its timing: its laws were designed for M / f_s, and acting on
+    older data tilts the plate into saturation. When more than `late_fraction` of the last `window`
+    steps were late, the controller lands the plate gently instead of cutting the currents:
+
+    1. descending: the reference becomes a rest-to-rest quintic from the gaps measured at that step to
+       :data:`REST_GAP` in `landing_time` (:class:`LiftOff`), tracked by the active law, so the plate
+       comes down level and arrives at the screws at rest;
+    2. landed: after `landing_time` the plate rests on its screws and the command is the landing (no
+       current), held until :meth:`clear` (a re-arm: ``~/rearm`` lifts off again).
+
+    Estimates older than the controller's ``max_age`` still give the landing command in the step itself
+    (laws.ControllerStage): data that old cannot be acted on at all, not even for a descent.
+
+    Parameters
+    ----------
+    late_age : float
+        Age beyond which a step is late, s; 0: no watch.
+    landing_time : float
+        Duration of the descent, s.
+    window : int
+        Steps the late fraction is taken over (also the fewest steps before it can decide).
+    late_fraction : float
+        Fraction of late steps in the window that starts the landing.
+
+    Attributes
+    ----------
+    state : str
+        "flying", "descending" or "landed".
+    reason : str
+        Why it lands ("" while flying).
+    """
+
+    FLYING, DESCENDING, LANDED = "flying", "descending", "landed"
+
+    def __init__(self, late_age: float = 0.01, landing_time: float = 1.0, window: int = 100,
+                 late_fraction: float = 0.5):
+        self.late_age, self.landing_time = float(late_age), float(landing_time)
+        self.window, self.late_fraction = int(window), float(late_fraction)
+        self._late: deque = deque(maxlen=self.window)
+        self._oldest = 0.0
+        self.state, self.reason = self.FLYING, ""
+        self.t_end = 0.0
+
+    def observe(self, t: float, age: float, y) -> Trajectory | None:
+        """One control step at `t` (s) on estimates `age` s old with the measured gaps `y` (3,), m.
+
+        Returns
+        -------
+        Trajectory or None
+            The descent when the landing starts at this step (the controller's reference from now on).
+        """
+        if self.late_age <= 0 or self.state != self.FLYING:
+            return None
+        late = age > self.late_age
+        self._late.append(late)
+        self._oldest = max(self._oldest, age) if late else self._oldest
+        n_late = sum(self._late)
+        if len(self._late) < self.window or n_late <= self.late_fraction * self.window:
+            return None
+        self.state, self.t_end = self.DESCENDING, t + self.landing_time
+        self.reason = (f"the graph cannot keep up: {n_late} of the last {self.window} steps acted on estimates older "
+                       f"than {self.late_age * 1e3:g} ms (up to {self._oldest * 1e3:.0f} ms); landing in "
+                       f"{self.landing_time:g} s")
+        return LiftOff(REST_GAP, self.landing_time).reference(np.asarray(y, dtype=float), t)
+
+    def landed(self, t: float) -> bool:
+        """True once the descent is over at `t` (s): the command is then the landing (no current)."""
+        if self.state == self.DESCENDING and t >= self.t_end:
+            self.state = self.LANDED
+            self.reason = "landed: " + self.reason.split(": ", 1)[1].rsplit("; landing in", 1)[0] + \
+                "; call ~/rearm of plate_sim to lift off again"
+        return self.state == self.LANDED
+
+    def clear(self) -> None:
+        """Fly again (a re-arm): forget the late steps and the landing."""
+        self._late.clear()
+        self._oldest = 0.0
+        self.state, self.reason = self.FLYING, ""
 
 
 #: What :meth:`DriverWatch.gate` says of a block.

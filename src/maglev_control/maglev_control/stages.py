@@ -12,14 +12,14 @@ from maglev_msgs_py.contract import NS_PER_S, sample_ns
 from .allocation import Allocator, AllocatorConfig
 from .estimation import EstimatorConfig, EstimatorStage
 from .laws import MAX_AGE, ControllerStage, Gains
-from .liftoff import LiftOff
+from .liftoff import KeepUp, LiftOff
 from .model import ControllerModel
 from .observer import observer_gain
 from .params import config_from_params
 from .sensor import SensorConditioning, SensorConfig
 
 __all__ = ["NS_PER_S", "sample_ns", "sample_time", "sampling", "estimator_params", "check_estimator",
-           "make_sensor", "make_estimator", "make_controller", "make_allocator"]
+           "make_sensor", "make_estimator", "make_controller", "keep_up", "make_allocator"]
 
 
 def sample_time(n: int, fs: float) -> float:
@@ -148,8 +148,9 @@ def make_controller(params: dict) -> ControllerStage:
     ----------
     params : dict
         The controller node's parameters: ``law``, ``fallback``, ``max_age`` (s),
-        ``reference_delay``, the gains of (7)-(21) and ``hover_gap`` (m), ``liftoff_time`` (s)
-        of the lift-off (:class:`~maglev_control.liftoff.LiftOff`).
+        ``reference_delay``, the gains of (7)-(21), ``hover_gap`` (m), ``liftoff_time`` (s)
+        of the lift-off (:class:`~maglev_control.liftoff.LiftOff`) and ``late_age``, ``landing_time``
+        (s) of the gentle landing (:func:`keep_up`).
 
     Returns
     -------
@@ -157,9 +158,28 @@ def make_controller(params: dict) -> ControllerStage:
     """
     stage = ControllerStage(config_from_params(Gains, params), law=params.get("law", "mbc"),
                             reference_delay=bool(params.get("reference_delay", False)),
-                            fallback=params.get("fallback", "mbc"), max_age=float(params.get("max_age", MAX_AGE)))
+                            fallback=params.get("fallback", "mbc"), max_age=float(params.get("max_age", MAX_AGE)),
+                            keep_up=keep_up(params))
     stage.set_reference(LiftOff.from_params(params).reference())
     return stage
+
+
+def keep_up(params: dict) -> KeepUp:
+    """The controller's watch on late estimates and its gentle landing (:class:`~maglev_control.liftoff.KeepUp`).
+
+    Parameters
+    ----------
+    params : dict
+        The controller node's parameters: ``late_age`` (s, 0: off; default 0.01) and ``landing_time``
+        (s, default 1.0).
+
+    Returns
+    -------
+    KeepUp
+    """
+    d = KeepUp()
+    return KeepUp(late_age=float(params.get("late_age", d.late_age)),
+                  landing_time=float(params.get("landing_time", d.landing_time)))
 
 
 def make_allocator(params: dict) -> Allocator:

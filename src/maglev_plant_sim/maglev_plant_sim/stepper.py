@@ -21,7 +21,10 @@ lockstep
     the re-arm it publishes the driver's status naming the last block before it
     (``contract.driver_rearmed_status``) and steps the next block only once every subscriber has
     that message (at most REARM_WAIT_S): a node that was stalled, or is busy dropping its backlog,
-    then takes the re-arm before the first block after it, and restarts there.
+    then takes the re-arm before the first block after it, and restarts there. A ``rearm`` while the
+    driver is armed but commands no current (the controller landed the plate by itself because the
+    graph could not keep up: maglev_control.liftoff.KeepUp) publishes such a status too, so the
+    control side lifts off again.
 real time
     ``tick`` (a wall timer of period M/f_s) steps one block with the latest currents (the last are
     held when the answer is late). Stamps are wall time: start_wall_ns + sample_ns(n, f_s). A tick
@@ -329,7 +332,14 @@ class Stepper:
     def rearm(self) -> tuple[bool, str]:
         """Re-arm the driver (and, after a landing, step on in lockstep): (success, message)."""
         if self.driver.state == ARMED and self.state != State.DISARMED:
-            return True, "driver already armed"
+            if np.any(np.abs(self.driver.last) > 0.0) or self.last_stamp is None:
+                return True, "driver already armed"
+            # armed but commanding no current: the controller landed the plate by itself (liftoff.KeepUp).
+            # A new status naming the last block tells the control side to lift off again from there.
+            self.driver.note = driver_rearmed_note(self.last_stamp)
+            self.out.driver_changed()
+            return True, (f"driver already armed, no current commanded: the control side lifts off again after "
+                          f"t={format_stamp(self.last_stamp)} s")
         # the status names the last block before the re-arm: the control side restarts after it (liftoff)
         message = self.driver.rearm(self.plate.t, driver_rearmed_note(self.last_stamp or 0))
         self.stop_line = ""

@@ -25,15 +25,16 @@ from rclpy.node import Node
 
 from ..allocation import INPUT_KINDS
 from ..laws import LAWS, MAX_AGE, Gains
-from ..liftoff import BEFORE_REARM, REST_GAP, RESTART, DriverWatch, LiftOff
+from ..liftoff import BEFORE_REARM, REST_GAP, RESTART, DriverWatch, KeepUp, LiftOff
 from ..messages import command_values, estimates_from_values, law_code
 from ..params import config_from_params
-from ..stages import make_controller, sampling
+from ..stages import keep_up, make_controller, sampling
 from ..trajectory import Trajectory
 from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
 
 _G = Gains()
 _L = LiftOff()
+_K = KeepUp()
 PARAMS = sampling_params() + [
     Param("law", "mbc", "Active control law: mbc (7), mfc_v (14), mfc_F (17), mfc_u (19), mfc_i (21).", choices=LAWS),
     Param("fallback", "mbc", "Law that takes over in the same step when the active law's output is not finite.",
@@ -52,6 +53,12 @@ PARAMS = sampling_params() + [
           "re-arm), m.", (0.8e-3, REST_GAP)),
     Param("liftoff_time", _L.duration, "Duration of the default lift-off from the rest gap (and after a re-arm), s.",
           (0.1, 60.0)),
+    Param("late_age", _K.late_age, f"A step whose estimates are older than this (node clock) is late; when more than "
+          f"{_K.late_fraction:.0%} of the last {_K.window} steps are late the graph cannot keep up and the plate lands "
+          "gently (a descent to the screws in landing_time, then no current, until a re-arm); s, 0: no watch. "
+          "In lockstep the age is 0.", (0.0, 10.0)),
+    Param("landing_time", _K.landing_time, "Duration of that gentle landing's descent from the measured gaps to "
+          "the screws, s.", (0.05, 60.0)),
 ]
 GAINS = ("kp", "kd", "gamma_v", "gamma_F", "gamma_u", "gamma_i0")
 
@@ -70,6 +77,7 @@ class ControllerNode(Node):
         self.t_last, self.y_last = 0.0, None  # the last control instant (s) and its measurement (m)
         self.fallbacks = 0
         self.last_error = ""
+        self.keep_up_reason = ""
         self.shown_law = None
         # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
         self.in_codec = cdr.ValuesCodec(contract.ESTIMATES_SPEC)
@@ -117,6 +125,9 @@ class ControllerNode(Node):
             self.stage.set_fallback(p["fallback"])
         if "max_age" in changed:
             self.stage.max_age = float(p["max_age"])
+        if changed & {"late_age", "landing_time"}:  # a landing under way goes on until a re-arm
+            new, keep = keep_up(p), self.stage.keep_up
+            keep.late_age, keep.landing_time = new.late_age, new.landing_time
         if changed & {"hover_gap", "liftoff_time"}:
             self.liftoff = LiftOff.from_params(p)
             self.get_logger().info("lift-off changed: it applies at the next re-arm (the reference in use stays)")
@@ -158,7 +169,9 @@ class ControllerNode(Node):
             # controller (it landed meanwhile): lift off from what this block measured
             if gate != RESTART:
                 self.driver.restarted(stamp)
+            self.stage.keep_up.clear()
             self._lift_off(np.array(v["y"], dtype=float), t)
+        landing = self.stage.keep_up.state
         self.t_last, self.y_last = t, v["y"]
         cmd = self.stage.step(estimates_from_values(t, v), self.get_clock().now().nanoseconds * 1e-9)
         codec = self.out_codecs.get(cmd.kind)
@@ -169,6 +182,12 @@ class ControllerNode(Node):
                                                  "y_hat": cmd.y_hat, "e_hat": cmd.e_hat, "f_hat": cmd.f_hat,
                                                  "law": law_code(cmd.law), "fallback": float(cmd.fallback)})
         self.check.publish(stamp, self.pub, data)
+        if self.stage.keep_up.state != landing:  # the gentle landing began or ended here
+            self.keep_up_reason = self.last_error = self.stage.keep_up.reason
+            self.get_logger().error(self.keep_up_reason)
+        if self.stage.keep_up.state == KeepUp.DESCENDING:
+            self._show_law(f"{self.stage.law} (landing: the graph cannot keep up)")
+            return
         if cmd.fallback:
             self.fallbacks += 1
             self.last_error = cmd.reason
@@ -177,11 +196,14 @@ class ControllerNode(Node):
         self._show_law(self.stage.law if not cmd.fallback else f"{cmd.law} (fallback from {self.stage.law})")
 
     def _status(self):
+        keep = self.stage.keep_up
         values = {"law": self.stage.law, "fallback_law": self.params["fallback"], "fallback_steps": self.fallbacks,
                   "rejected_messages": self.inbox.rejected, "t": round(self.t_last, 6), **self.check.values(),
-                  **{k: self.params[k] for k in GAINS}}
+                  "keep_up": keep.state, **{k: self.params[k] for k in GAINS}}
         level = "warn" if self.fallbacks or self.inbox.rejected else "ok"
         message = self.last_error or f"law {self.stage.law} active"
+        if keep.state != KeepUp.FLYING:  # the gentle landing: why, as long as it lasts
+            level, message = ("error" if keep.state == KeepUp.LANDED else "warn"), keep.reason
         return [convert.diagnostic_status("maglev/controller", level, message, values)]
 
 
