@@ -27,6 +27,8 @@ DOCUMENTED = [
     "maglev_bringup.results.runs",
     "maglev_bringup.results.tables",
     "maglev_bringup.graph.client",
+    "maglev_bringup.graph.capacity",
+    "maglev_bringup.offline.calibration",
     "maglev_bringup.cli",
     "maglev_bringup.cli.output",
     "maglev_bringup.cli.ros_experiment",

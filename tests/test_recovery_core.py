@@ -292,3 +292,15 @@ def test_a_re_arm_while_armed_without_current_lifts_off_again_and_with_current_c
     st.command(out.blocks[-1], np.zeros(4))  # the controller landed the plate by itself
     ok, msg = st.rearm()
     assert ok and "lifts off again" in msg and driver_rearmed_after(out.statuses[-1]) == out.blocks[-1]
+
+
+def test_the_calibration_spreads_a_process_per_node_over_the_free_cores_and_a_container_over_one():
+    from maglev_bringup.graph.capacity import NODE_OVERHEAD, Capacity, sustainable_period
+    cpu = NODE_OVERHEAD * (0.3e-3 + 5.5 * 0.16e-3)
+    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 2.0, False), cpu / 2)
+    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 8.0, False), cpu / 5), "five processes at most"
+    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 2.0, True), cpu), "one executor: one core"
+    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 0.5, True), 2 * cpu)
+    slow = Capacity(0.3e-3, 0.16e-3, 1.5, False)  # 1.89 ms of CPU on 1.5 free cores
+    assert slow.line(1e-3).startswith("warning: real time at M/f_s = 1.000 ms: this machine sustains about 1.26 ms")
+    assert not slow.line(2e-3).startswith("warning") and "\n" not in slow.line(1e-3)

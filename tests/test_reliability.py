@@ -140,8 +140,13 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
     # a generous timeout: on a busy machine a start-up stall of a few hundred ms would trip the driver at once
     # max_age off: a process per node cannot keep up with 1 kHz here, its estimates grow stale and the
     # controller would land the plate (tested below); this test needs currents to flow
-    overrides = {"plate_sim.driver.timeout": 1.0, "plate_sim.driver.ramp_time": 0.2, "controller.max_age": 0.0}
+    # late_age off: nor may the controller land the plate because its graph cannot keep up (KeepUp)
+    overrides = {"plate_sim.driver.timeout": 1.0, "plate_sim.driver.ramp_time": 0.2, "controller.max_age": 0.0,
+                 "controller.late_age": 0.0}
     with GraphProcess(mode="realtime", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
+        # the launcher measured what the machine sustains and said it in one line (graph.capacity)
+        line = graph.wait_output("real time at M/f_s = 1.000 ms: this machine sustains about", 60)
+        assert "ms per block" in line, line
         graph.wait_ready(t, timeout=90)
         w = Watch(t)
         t.wait_for(lambda: w.state and np.any(w.truth()[1] > 0.1), 120, "current in the coils (lift-off)")

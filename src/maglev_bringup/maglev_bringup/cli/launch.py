@@ -52,9 +52,31 @@ def add_parser(sub) -> None:
     p.add_argument("--respawn", type=float, nargs="?", const=1.0, default=None, metavar="S",
                    help="start a node that died on its own again after S seconds (default 1; like ros2 launch's "
                         "respawn=True)")
+    p.add_argument("--calibrate", action=argparse.BooleanOptionalAction, default=True,
+                   help="real time: first measure what this machine sustains (the stages and a message between "
+                        "processes, about a second) and say in one line whether M/f_s can be kept up with "
+                        "(default: on; maglev_bringup.graph.capacity)")
     p.add_argument("--stop-timeout", type=float, default=DEFAULT_STOP_TIMEOUT, metavar="S",
                    help="seconds to wait for the nodes after SIGINT/SIGTERM before SIGKILL "
                         f"(default {DEFAULT_STOP_TIMEOUT:.0f})")
+
+
+def calibrate(graph: Graph) -> str:
+    """The one line on what this machine sustains in real time against the graph's M/f_s (graph.capacity)."""
+    import yaml
+
+    from ..config import load
+    from ..graph.capacity import Capacity, free_cores, message_cost  # rclpy: only when it is needed
+    from ..offline.calibration import block_time
+
+    cfg = load(graph.params_file)
+    for label, values in graph.parameters.items():  # the --set overrides (block_size, fs, ...)
+        cfg.setdefault(label, {}).update({k: yaml.safe_load(v) for k, v in values.items()})
+    plate = cfg["plate_sim"]
+    M, fs = int(plate.get("block_size", 32)), float(plate.get("fs", 32000.0))
+    cores = free_cores()
+    cap = Capacity(block_time(cfg), message_cost(M, not graph.container, env=graph.env), cores, graph.container)
+    return cap.line(M / fs)
 
 
 def run(args) -> int:
@@ -67,6 +89,8 @@ def run(args) -> int:
     graph.say(f"ROS_DOMAIN_ID={graph.domain_id} ({source}), {DISCOVERY_ENV}={env[DISCOVERY_ENV]}, "
               f"mode {graph.mode}, params {graph.params_file}"
               + (f", {len(graph.nodes)} nodes in one container process" if graph.container else ""))
+    if graph.mode == "realtime" and args.calibrate:
+        graph.say(calibrate(graph))
     received: list[int] = []
 
     def on_signal(signum, frame):  # noqa: ARG001
