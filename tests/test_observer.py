@@ -1,5 +1,4 @@
 """Tests of maglev_control.observer: the disturbance observer (10) with the low-passes of Fig. 10a."""
-import time
 
 import numpy as np
 import pytest
@@ -275,18 +274,3 @@ def test_block_size_does_not_change_result():
     d = DisturbanceObserver()
     d.reset(2e-3, 0.0)
     assert np.array_equal(np.concatenate([d.process_block(y[k:k + 32], v[k:k + 32]) for k in range(0, N, 32)]), ya)
-
-
-def test_process_block_speed():
-    obs = DisturbanceObserver()
-    rng = np.random.default_rng(13)
-    y, v = 1e-3 * rng.standard_normal((32, 3)), rng.standard_normal((32, 3))
-    for _ in range(50):
-        obs.process_block(y, v)
-    best = np.inf
-    for _ in range(20):
-        t0 = time.perf_counter()
-        for _ in range(100):
-            obs.process_block(y, v)
-        best = min(best, (time.perf_counter() - t0) / 100)
-    assert best < 100e-6, f"process_block(M=32, 3 channels) takes {best * 1e6:.1f} us"

@@ -164,12 +164,12 @@ def test_recording_the_lockstep_graph(tmp_path):
     print(f"\ngraph: {len(ours)} messages on {len(counts)} topics in {run_s:.1f} s of lockstep "
           f"({len(ours) / run_s:.0f} msg/s, {n_expected / run_s:.0f} control steps/s) recorded, none lost")
 
-    # bag timestamps are receive times on the recorder's sim clock: in order, and mostly within two blocks
-    # of the sample (either way: the recorder's /clock may run behind or ahead of a backlog of data)
+    # bag timestamps are receive times on the recorder's sim clock: in order, and within the run's sim time.
+    # How far a receive time lags its sample depends on the load (the recorder's /clock may run behind or ahead
+    # of a backlog of data), so it is not asserted here.
     cur = [(ts, stamp(m)) for tp, ts, m in ours if tp == contract.CURRENTS]
     assert all(a[0] <= b[0] for a, b in zip(cur, cur[1:]))
-    far = [(ts, s) for ts, s in cur if abs(ts - s) > 2 * BLOCK_NS]
-    assert len(far) <= len(cur) // 5, far[:5]
+    assert all(0 <= ts <= cur[-1][1] + 10 ** 9 for ts, _ in cur), "receive times are sim times of the run"
 
     # the independent reader sees the same messages
     theirs = mcap_messages(bag_a)
