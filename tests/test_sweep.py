@@ -16,7 +16,7 @@ import pytest
 
 from maglev_bringup import cli
 from maglev_bringup.sweep import claims, figures, realisability, spec as specs
-from maglev_bringup.sweep.errors import SweepError
+from maglev_bringup.errors import SweepError
 from maglev_bringup.sweep.points import SafetyRoutine, make_points
 from maglev_bringup.sweep.table import RESULT_COLUMNS, Table, read
 
