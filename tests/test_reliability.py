@@ -180,7 +180,9 @@ def test_realtime_stale_estimates_give_the_landing_command():
     the estimates of that backlog are older than the controller's max_age (0.1 s) when they arrive, and each
     such step commands the landing, named on the log and /diagnostics; the driver stays armed."""
     dom = unique_domain_id()
-    overrides = {"plate_sim.driver.timeout": 5.0}
+    # late_age off: this test is about the stale estimates themselves; a graph that cannot keep up would
+    # otherwise also land the plate gently (KeepUp), and the diagnostics would say that instead
+    overrides = {"plate_sim.driver.timeout": 5.0, "controller.late_age": 0.0}
     with GraphProcess(mode="realtime", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
         w = Watch(t)

@@ -89,8 +89,11 @@ def run(args) -> int:
     graph.say(f"ROS_DOMAIN_ID={graph.domain_id} ({source}), {DISCOVERY_ENV}={env[DISCOVERY_ENV]}, "
               f"mode {graph.mode}, params {graph.params_file}"
               + (f", {len(graph.nodes)} nodes in one container process" if graph.container else ""))
-    if graph.mode == "realtime" and args.calibrate:
-        graph.say(calibrate(graph))
+    if graph.mode == "realtime" and args.calibrate and "plate_sim" in graph.parameters:
+        try:
+            graph.say(calibrate(graph))
+        except Exception as exc:  # noqa: BLE001 - a calibration that fails must not stop the graph
+            graph.say(f"real time: could not measure what this machine sustains ({type(exc).__name__}: {exc})")
     received: list[int] = []
 
     def on_signal(signum, frame):  # noqa: ARG001

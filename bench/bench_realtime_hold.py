@@ -1,0 +1,97 @@
+"""Real time: which control rates hold the plate at 2 mm with under 0.1 % late blocks, in a container and per process.
+
+    .venv/bin/python bench/bench_realtime_hold.py [--blocks 32,48,64,80,96] [--seconds 20]
+                                                  [--compositions container,processes]
+
+For each composition and block size M (rate f_s / M): ``maglev launch --mode realtime [--container]
+--set <node>.block_size=M`` (ROS domain $BENCH_DOMAIN_ID, default 178), wait up to 40 s for the default
+lift-off to reach 2 mm, then watch for --seconds: the plate's late blocks (deadline misses: a tick at which
+the previous block had not been answered, from plate_sim's /diagnostics), whether every plate state stayed
+within 0.1 mm of 2 mm, and the controller's keep_up state. A rate *holds* when the plate hovered all the
+window with under 0.1 % late blocks. Also prints the launcher's calibration line. The last line is one JSON
+object with the highest rate that holds per composition.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_recovery import BAND, HOVER, Launch, Watch, wait  # noqa: E402
+
+NODES = ("plate_sim", "sensor", "estimator", "controller", "allocator")
+
+
+def run_one(M: int, container: bool, seconds: float, dom: int, env: dict) -> dict:
+    argv = [sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", "realtime"]
+    argv += ["--container"] if container else []
+    for n in NODES:
+        argv += ["--set", f"{n}.block_size={M}"]
+    launch = Launch(argv, env)
+    watch = Watch(dom)
+    out = {"M": M, "rate_hz": round(32000.0 / M, 1), "composition": "container" if container else "processes"}
+    try:
+        cal = wait(lambda: any("this machine sustains" in ln for ln in launch.since(0)), 60.0)
+        out["calibration"] = next((ln for ln in launch.since(0) if "this machine sustains" in ln), "")
+        hovered = cal is not None and wait(watch.hovering, 40.0)
+        plate = lambda: watch.diag.get("maglev/plate_sim", (0, "", {}))[2]  # noqa: E731
+        if hovered is None:
+            out.update(holds=False, why="never hovered at 2 mm", keep_up=watch.diag.get(
+                "maglev/controller", (0, "", {}))[2].get("keep_up"), driver=watch.driver)
+            return out
+        time.sleep(1.5)
+        p0 = dict(plate())
+        t_end = time.monotonic() + seconds
+        worst, n_states = 0.0, 0
+        while time.monotonic() < t_end:
+            tr = watch.truth()
+            if tr is not None:
+                worst = max(worst, float(np.max(np.abs(tr[2] - HOVER))))
+                n_states += 1
+            time.sleep(0.01)
+        time.sleep(1.2)  # the next diagnostics
+        p1 = dict(plate())
+        steps = int(p1.get("steps", 0)) - int(p0.get("steps", 0))
+        misses = int(p1.get("deadline_misses", 0)) - int(p0.get("deadline_misses", 0))
+        late = misses / max(1, steps)
+        keep = watch.diag.get("maglev/controller", (0, "", {}))[2].get("keep_up")
+        out.update(steps=steps, late_blocks=misses, late_pct=round(100 * late, 3),
+                   worst_gap_error_mm=round(worst * 1e3, 3), keep_up=keep, driver=watch.driver,
+                   sim_per_wall=p1.get("sim_per_wall"),
+                   holds=bool(worst < BAND and late < 1e-3 and keep == "flying"))
+        return out
+    finally:
+        watch.close()
+        launch.stop()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--blocks", default="32,48,64,80,96")
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--compositions", default="container,processes")
+    args = ap.parse_args()
+    dom = int(os.environ.get("BENCH_DOMAIN_ID", "178"))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    os.environ.update(ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    best = {}
+    for comp in [c.strip() for c in args.compositions.split(",") if c.strip()]:
+        best[comp] = None
+        for M in [int(b) for b in args.blocks.split(",")]:
+            r = run_one(M, comp == "container", args.seconds, dom, env)
+            print(json.dumps(r), flush=True)
+            if r.get("holds") and (best[comp] is None or r["rate_hz"] > best[comp]["rate_hz"]):
+                best[comp] = {"M": M, "rate_hz": r["rate_hz"], "late_pct": r["late_pct"]}
+    print(json.dumps({"bench": "realtime_hold", "seconds": args.seconds, "highest_holding": best,
+                      "load_average": round(os.getloadavg()[0], 2)}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
