@@ -304,3 +304,31 @@ def test_the_calibration_spreads_a_process_per_node_over_the_free_cores_and_a_co
     slow = Capacity(0.3e-3, 0.16e-3, 1.5, False)  # 1.89 ms of CPU on 1.5 free cores
     assert slow.line(1e-3).startswith("warning: real time at M/f_s = 1.000 ms: this machine sustains about 1.26 ms")
     assert not slow.line(2e-3).startswith("warning") and "\n" not in slow.line(1e-3)
+
+
+def test_a_real_time_tick_that_fires_late_steps_every_block_due_and_the_stamps_stay_wall_time():
+    from maglev_plant_sim.driver import CurrentDriver
+    from maglev_plant_sim.factory import make_plate
+    from maglev_plant_sim.stepper import MAX_CATCH_UP, Stepper
+    wall = [10 ** 12]
+    out = _Out()
+    out.driver = CurrentDriver()
+    st = Stepper(make_plate({"block_size": M}), out.driver, FS, M, False, out, monotonic=lambda: wall[0] * 1e-9,
+                 wall_ns=lambda: wall[0])
+    st.begin()
+    assert out.blocks == [wall[0]]
+    for _ in range(3):  # on time
+        wall[0] += P
+        st.tick()
+    assert len(out.blocks) == 4 and out.blocks[-1] == wall[0] and st.misses == 3  # nobody answered
+    wall[0] += 4 * P  # the timer fired 3 periods late: 4 blocks are due
+    st.tick()
+    assert len(out.blocks) == 8 and out.blocks[-1] == wall[0] and st.caught_up == 3
+    assert np.all(np.diff(out.blocks) == P), "consecutive stamps M/f_s apart"
+    wall[0] += 50 * P  # a long stall: at most MAX_CATCH_UP now, the rest at the next ticks
+    st.tick()
+    assert len(out.blocks) == 8 + MAX_CATCH_UP and st.lag > 0
+    for _ in range(6):
+        wall[0] += P
+        st.tick()
+    assert out.blocks[-1] == wall[0] and np.all(np.diff(out.blocks) == P)

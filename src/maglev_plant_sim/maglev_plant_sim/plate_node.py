@@ -391,7 +391,7 @@ class PlateSimNode(Node):
                   "driver": self.driver.state, "driver_trips": self.driver.trips,
                   "commands_ignored_disarmed": self.driver.ignored}
         if not st.lockstep:
-            values.update({"timer_late_max_ms": f"{st.tick_late_max * 1e3:.3f}",
+            values.update({"timer_late_max_ms": f"{st.tick_late_max * 1e3:.3f}", "blocks_caught_up": st.caught_up,
                            "lag_ms": f"{st.lag * 1e3:.3f}", "lag_max_ms": f"{st.lag_max * 1e3:.3f}"})
             st.tick_late_max = 0.0
             st.lag_max = st.lag

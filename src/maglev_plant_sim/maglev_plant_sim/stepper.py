@@ -28,7 +28,10 @@ lockstep
 real time
     ``tick`` (a wall timer of period M/f_s) steps one block with the latest currents (the last are
     held when the answer is late). Stamps are wall time: start_wall_ns + sample_ns(n, f_s). A tick
-    at which the previous block has not been answered is a deadline miss.
+    at which the previous block has not been answered is a deadline miss. A tick that fires late
+    steps every block due by then (at most MAX_CATCH_UP), each a deadline miss but the last: the
+    plant does not wait for the computer, and the stamps stay wall time (a plate that fell behind
+    would make every estimate look old to the controller).
 """
 from __future__ import annotations
 
@@ -44,7 +47,8 @@ from .driver import ARMED, CurrentDriver
 from .faults import format_time
 from .plate import Plate
 
-__all__ = ["State", "Output", "Stepper", "SETTLE_S", "MAX_TIMEOUTS", "LAND_S", "REARM_WAIT_S", "format_stamp"]
+__all__ = ["State", "Output", "Stepper", "SETTLE_S", "MAX_TIMEOUTS", "LAND_S", "REARM_WAIT_S", "MAX_CATCH_UP",
+           "format_stamp"]
 
 #: Wall seconds between "graph connected" and block 0 (discovery of the matching endpoints).
 SETTLE_S = 0.5
@@ -52,6 +56,8 @@ SETTLE_S = 0.5
 MAX_TIMEOUTS = 10
 #: Sim seconds the plate keeps stepping after a lockstep trip once the ramp is done (it falls and settles).
 LAND_S = 0.3
+#: Real time: blocks stepped at most in one tick when the timer fired late (the plate catches up with wall time).
+MAX_CATCH_UP = 10
 #: Lockstep: wall seconds the first block after a re-arm waits at most for every node to have the driver's status.
 REARM_WAIT_S = 1.0
 
@@ -141,6 +147,7 @@ class Stepper:
         self.timeouts = self.timeouts_in_row = 0
         self.late = self.future = 0  #: commands ignored: repeated or late; from the future
         self.misses = 0  #: real time: deadline misses
+        self.caught_up = 0  #: real time: blocks stepped on top of a tick's own (its timer fired late)
         self.answered = True  #: real time: the last block was answered before this tick
         self.last_applied: int | None = None  #: real time: stamp of the last applied command
         self.start_wall_ns = 0
@@ -380,8 +387,19 @@ class Stepper:
         if self.stop_reached():
             self._finish()
             return
-        self.answered = False
-        self.step()
+        # the blocks due by now: more than one when the timer fired late. The plant does not wait for the
+        # computer; stepping them keeps the stamps wall time (at most MAX_CATCH_UP per tick).
+        wall = self.wall_ns()
+        due = (wall - self.start_wall_ns - sample_ns(self.plate.n + self.M - 1, self.fs)) // sample_ns(self.M, self.fs)
+        n = int(min(max(1, due + 1), MAX_CATCH_UP))
+        if n > 1 and self.driver.state == ARMED:
+            self.misses += n - 1  # stepped without their answers
+        self.caught_up += n - 1
+        for _ in range(n):
+            self.answered = False
+            self.step()
+            if self.stop_reached():
+                break
         self.lag = (self.wall_ns() - self.last_stamp) * 1e-9
         self.lag_max = max(self.lag_max, self.lag)
 
