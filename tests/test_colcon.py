@@ -28,6 +28,8 @@ from graph_harness import GraphProcess, TestNode, descendants, ros_env, unique_d
 
 from maglev_bringup.graph.launcher import read_graph
 
+pytestmark = pytest.mark.graph
+
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / "src"
 COLCON = Path(sys.executable).parent / "colcon"

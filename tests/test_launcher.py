@@ -224,6 +224,7 @@ def test_launch_file_compiles_and_names_the_yaml_nodes(monkeypatch, tmp_path):
 # ---------------------------------------------------------------- with ROS (dummy graph)
 
 
+@pytest.mark.graph
 def test_launch_graph_namespace_params_domain_and_sigint(dummy_env, dummy_params):
     dom = unique_domain_id()
     other = unique_domain_id()
@@ -260,6 +261,7 @@ def test_launch_graph_namespace_params_domain_and_sigint(dummy_env, dummy_params
                    "the nodes to leave the ROS graph")
 
 
+@pytest.mark.graph
 def test_sigterm_stops_cleanly(dummy_env, dummy_params):
     dom = unique_domain_id()
     with GraphProcess(params=dummy_params, domain_id=dom, env=dummy_env) as graph, TestNode(dom) as t:
@@ -270,6 +272,7 @@ def test_sigterm_stops_cleanly(dummy_env, dummy_params):
         assert "SIGTERM: stopping" in graph.output()
 
 
+@pytest.mark.graph
 def test_crashing_node_is_reported_and_the_others_keep_running(dummy_env, dummy_params):
     dom = unique_domain_id()
     with GraphProcess(params=dummy_params, overrides={"alpha.crash_after": 1.0}, domain_id=dom,
@@ -284,6 +287,7 @@ def test_crashing_node_is_reported_and_the_others_keep_running(dummy_env, dummy_
         assert graph.stop(signal.SIGINT, timeout=STOP_BOUND) == 1, graph.output()  # a node failed
 
 
+@pytest.mark.graph
 def test_exit_on_failure_stops_the_graph(dummy_env, dummy_params):
     dom = unique_domain_id()
     with GraphProcess(params=dummy_params, overrides={"beta.crash_after": 1.0}, domain_id=dom, env=dummy_env,
@@ -294,6 +298,7 @@ def test_exit_on_failure_stops_the_graph(dummy_env, dummy_params):
         assert "[alpha] alpha: stopped" in graph.output()
 
 
+@pytest.mark.graph
 def test_graph_api_and_sigkill_of_stragglers(dummy_env, dummy_params):
     dom = unique_domain_id()
     lines = []
@@ -314,6 +319,7 @@ def test_graph_api_and_sigkill_of_stragglers(dummy_env, dummy_params):
         assert ("alpha", "stdout", "alpha: stopped") in lines
 
 
+@pytest.mark.graph
 def test_wait_ready_fails_fast_when_a_node_dies(dummy_env, dummy_params):
     dom = unique_domain_id()
     with TestNode(dom) as t, launcher.Graph(params=dummy_params, overrides={"alpha.crash_after": 0.5},
@@ -332,6 +338,7 @@ def test_unknown_node_in_overrides_is_an_error(dummy_env, dummy_params):
 # ---------------------------------------------------------------- the real graph
 
 
+@pytest.mark.graph
 def test_real_graph_smoke():
     """The package's maglev.yaml: all five nodes come up in /maglev (lockstep), then stop on SIGINT."""
     from maglev_msgs_py import contract

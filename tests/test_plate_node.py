@@ -33,6 +33,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+pytestmark = pytest.mark.graph
+
 CFG = configuration.default_path()
 FS, M = 32000.0, 32
 PERIOD_NS = sample_ns(M, FS)  # 1 ms

@@ -20,7 +20,7 @@ import pytest
 
 from maglev_bringup.sweep.table import read
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.graph]
 
 FIXTURES = Path(__file__).parent / "fixtures"
 TINY = FIXTURES / "sweep_tiny.yaml"
