@@ -129,7 +129,7 @@ def test_lockstep_survives_a_killed_node_and_lands_when_none_answers():
         ok, msg = t.call_trigger(contract.REARM)
         assert ok and "re-armed" in msg, msg
         wait_hover(w, "the plate lifted again after rearm")
-        assert w.driver_state() == "armed"
+        assert contract.driver_state(w.driver_state()) == "armed"
 
 
 def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
@@ -140,8 +140,13 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
     # a generous timeout: on a busy machine a start-up stall of a few hundred ms would trip the driver at once
     # max_age off: a process per node cannot keep up with 1 kHz here, its estimates grow stale and the
     # controller would land the plate (tested below); this test needs currents to flow
-    overrides = {"plate_sim.driver.timeout": 1.0, "plate_sim.driver.ramp_time": 0.2, "controller.max_age": 0.0}
+    # late_age off: nor may the controller land the plate because its graph cannot keep up (KeepUp)
+    overrides = {"plate_sim.driver.timeout": 1.0, "plate_sim.driver.ramp_time": 0.2, "controller.max_age": 0.0,
+                 "controller.late_age": 0.0}
     with GraphProcess(mode="realtime", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
+        # the launcher measured what the machine sustains and said it in one line (graph.capacity)
+        line = graph.wait_output("real time at M/f_s = 1.000 ms: this machine sustains about", 60)
+        assert "ms per block" in line, line
         graph.wait_ready(t, timeout=90)
         w = Watch(t)
         t.wait_for(lambda: w.state and np.any(w.truth()[1] > 0.1), 120, "current in the coils (lift-off)")
@@ -166,15 +171,18 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
         ok, msg = t.call_trigger(contract.REARM)
         assert ok and "re-armed" in msg, msg
         t.wait_for(lambda: np.any(w.truth()[1] > 0.1), 60, "current in the coils again after rearm")
-        assert w.driver_state() == "armed"
+        assert contract.driver_state(w.driver_state()) == "armed"
 
 
 def test_realtime_stale_estimates_give_the_landing_command():
-    """Real time: the estimator stalls for 0.4 s (less than driver.timeout); the estimates of its backlog are
-    older than the controller's max_age (0.1 s) when they arrive, and each such step commands the landing,
-    named on the log and /diagnostics; the driver stays armed."""
+    """Real time: the estimator stalls for 0.4 s (less than driver.timeout); its queue keeps the newest 100 blocks
+    (qos.DATA_REALTIME: latest wins), so the backlog it finds is bounded and it counts the blocks it never got;
+    the estimates of that backlog are older than the controller's max_age (0.1 s) when they arrive, and each
+    such step commands the landing, named on the log and /diagnostics; the driver stays armed."""
     dom = unique_domain_id()
-    overrides = {"plate_sim.driver.timeout": 5.0}
+    # late_age off: this test is about the stale estimates themselves; a graph that cannot keep up would
+    # otherwise also land the plate gently (KeepUp), and the diagnostics would say that instead
+    overrides = {"plate_sim.driver.timeout": 5.0, "controller.late_age": 0.0}
     with GraphProcess(mode="realtime", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
         w = Watch(t)
@@ -186,7 +194,9 @@ def test_realtime_stale_estimates_give_the_landing_command():
         line = graph.wait_output("estimates stale", timeout=30)
         assert "land took over from mbc" in line and "ms old (max_age 100 ms)" in line, line
         t.wait_for(lambda: "estimates stale" in w.message("maglev/controller"), 30, "controller diagnostics name it")
-        assert w.driver_state() == "armed"
+        t.wait_for(lambda: int(w.values("maglev/estimator").get("lost_blocks", 0)) > 0, 30,
+                   "the estimator counts the blocks its bounded queue let go")
+        assert contract.driver_state(w.driver_state()) == "armed"
 
 
 def test_bad_sensor_data_is_bypassed_and_reported():

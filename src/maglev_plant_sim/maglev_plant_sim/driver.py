@@ -84,6 +84,7 @@ class CurrentDriver:
         self.t_ramp = None  #: time the ramp started
         self.ignored = 0  #: commands refused while disarmed
         self.trips = 0  #: ramps started
+        self.note = ""  #: said after "armed" in the status (the stepper: after which block it re-armed)
 
     def command(self, currents, t: float) -> bool:
         """Accept a new command; refused (and counted) while ramping or disarmed.
@@ -151,13 +152,15 @@ class CurrentDriver:
             self.state = DISARMED
         return np.zeros_like(self.last)
 
-    def rearm(self, t: float) -> str:
+    def rearm(self, t: float, note: str = "") -> str:
         """Accept commands again (from zero current; the timeout counts from t).
 
         Parameters
         ----------
         t : float
             Time, s.
+        note : str, optional
+            Said after "armed" in the status (the stepper: after which block it re-armed).
 
         Returns
         -------
@@ -165,7 +168,7 @@ class CurrentDriver:
             What changed, e.g. "driver re-armed (was disarmed)".
         """
         before = self.state
-        self.state, self.reason = ARMED, ""
+        self.state, self.reason, self.note = ARMED, "", note
         self.last = np.zeros_like(self.last)
         self.t_command = t
         return f"driver re-armed (was {before})"
@@ -176,6 +179,8 @@ class CurrentDriver:
         Returns
         -------
         str
-            'armed', or 'ramping: <reason>', or 'disarmed: <reason>'.
+            'armed' (or 'armed: <note>'), or 'ramping: <reason>', or 'disarmed: <reason>'.
         """
-        return self.state if self.state == ARMED else f"{self.state}: {self.reason}"
+        if self.state == ARMED:
+            return f"{ARMED}: {self.note}" if self.note else ARMED
+        return f"{self.state}: {self.reason}"

@@ -4,7 +4,10 @@
 time, so a switch lands between two control steps, atomically. Gains are
 live-tunable; an integer literal for a double gain is accepted. The reference
 is the default lift-off (maglev_control.liftoff) until one arrives, and a new
-lift-off from where the plate lies after the current driver re-arms.
+lift-off from the gaps measured in the first block after the current driver
+re-arms, or (lockstep) after a gap in the stream: the plate stepped on without this
+controller, so it landed. Obsolete estimates (a backlog after a stall,
+maglev_control.stream) and those from before a re-arm are dropped, not answered.
 """
 from __future__ import annotations
 
@@ -22,15 +25,16 @@ from rclpy.node import Node
 
 from ..allocation import INPUT_KINDS
 from ..laws import LAWS, MAX_AGE, Gains
-from ..liftoff import REST_GAP, DriverWatch, LiftOff
+from ..liftoff import BEFORE_REARM, REST_GAP, RESTART, DriverWatch, KeepUp, LiftOff
 from ..messages import command_values, estimates_from_values, law_code
 from ..params import config_from_params
-from ..stages import make_controller, sampling
+from ..stages import keep_up, make_controller, sampling
 from ..trajectory import Trajectory
-from .common import StreamCheck, inbox, sampling_params
+from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
 
 _G = Gains()
 _L = LiftOff()
+_K = KeepUp()
 PARAMS = sampling_params() + [
     Param("law", "mbc", "Active control law: mbc (7), mfc_v (14), mfc_F (17), mfc_u (19), mfc_i (21).", choices=LAWS),
     Param("fallback", "mbc", "Law that takes over in the same step when the active law's output is not finite.",
@@ -49,6 +53,12 @@ PARAMS = sampling_params() + [
           "re-arm), m.", (0.8e-3, REST_GAP)),
     Param("liftoff_time", _L.duration, "Duration of the default lift-off from the rest gap (and after a re-arm), s.",
           (0.1, 60.0)),
+    Param("late_age", _K.late_age, f"A step whose estimates are older than this (node clock) is late; when more than "
+          f"{_K.late_fraction:.0%} of the last {_K.window} steps are late the graph cannot keep up and the plate lands "
+          "gently (a descent to the screws in landing_time, then no current, until a re-arm); s, 0: no watch. "
+          "In lockstep the age is 0.", (0.0, 10.0)),
+    Param("landing_time", _K.landing_time, "Duration of that gentle landing's descent from the measured gaps to "
+          "the screws, s.", (0.05, 60.0)),
 ]
 GAINS = ("kp", "kd", "gamma_v", "gamma_F", "gamma_u", "gamma_i0")
 
@@ -62,10 +72,12 @@ class ControllerNode(Node):
         self.stage.warm()  # load the compiled kernels now, not at the first message
         self.liftoff = LiftOff.from_params(self.params)
         self.driver = DriverWatch()
-        self.check = StreamCheck(self.fs, self.M)
+        self.lockstep = lockstep(self)
+        self.check = StreamCheck(self.fs, self.M, backlog_horizon(self.lockstep))
         self.t_last, self.y_last = 0.0, None  # the last control instant (s) and its measurement (m)
         self.fallbacks = 0
         self.last_error = ""
+        self.keep_up_reason = ""
         self.shown_law = None
         # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
         self.in_codec = cdr.ValuesCodec(contract.ESTIMATES_SPEC)
@@ -73,18 +85,24 @@ class ControllerNode(Node):
         self.inbox = inbox(self, "estimates", self.in_codec.decode, self._slow, self._estimates)
         self.pub = self.create_publisher(JointState, contract.COMMAND, qos.DATA)
         self.law_pub = self.create_publisher(String, contract.ACTIVE_LAW, qos.LATCHED)
-        self.create_subscription(JointState, contract.ESTIMATES, self.inbox, qos.DATA, raw=True)
+        self.create_subscription(JointState, contract.ESTIMATES, self.inbox, qos.data_path(self.lockstep), raw=True)
         self.create_subscription(JointTrajectory, contract.REFERENCE, self._on_reference, qos.REFERENCE)
         self.create_subscription(String, contract.DRIVER, self._on_driver, qos.LATCHED)
         self.diag = Diagnostics(self, self._status)
         self._show_law(self.stage.law)
 
     def _on_driver(self, msg: String):
-        if self.driver.rearmed(msg.data):
-            self.stage.set_reference(self.liftoff.reference(self.y_last, self.t_last))
-            y0 = np.full(3, REST_GAP) if self.y_last is None else self.y_last
-            self.get_logger().info(f"current driver re-armed: lift-off from {np.round(y0 * 1e3, 3)} mm "
-                                   f"at t={self.t_last:.3f} s to {self.liftoff.hover_gap * 1e3:g} mm")
+        if self.driver.rearmed(msg.data, newest(self)):
+            after = self.driver.restart_after
+            self.get_logger().info(f"current driver re-armed: lift-off to {self.liftoff.hover_gap * 1e3:g} mm from "
+                                   + ("the block it lifted off from already (heard late)" if after is None else
+                                      f"the first block after t={after * 1e-9:.6f} s"))
+
+    def _lift_off(self, y0: np.ndarray, t0: float) -> None:
+        """The re-arm's lift-off, from the gaps y0 (3,) measured at t0 (s)."""
+        self.stage.set_reference(self.liftoff.reference(y0, t0))
+        self.get_logger().info(f"lift-off from {np.round(y0 * 1e3, 3)} mm at t={t0:.3f} s to "
+                               f"{self.liftoff.hover_gap * 1e3:g} mm")
 
     @staticmethod
     def _validate(p: dict):
@@ -107,6 +125,9 @@ class ControllerNode(Node):
             self.stage.set_fallback(p["fallback"])
         if "max_age" in changed:
             self.stage.max_age = float(p["max_age"])
+        if changed & {"late_age", "landing_time"}:  # a landing under way goes on until a re-arm
+            new, keep = keep_up(p), self.stage.keep_up
+            keep.late_age, keep.landing_time = new.late_age, new.landing_time
         if changed & {"hover_gap", "liftoff_time"}:
             self.liftoff = LiftOff.from_params(p)
             self.get_logger().info("lift-off changed: it applies at the next re-arm (the reference in use stays)")
@@ -135,10 +156,22 @@ class ControllerNode(Node):
         return convert.stamp_ns(msg), convert.msg_to_values(msg, contract.ESTIMATES_SPEC)
 
     def _estimates(self, stamp: int, v: dict) -> None:
-        if not self.check.accept(stamp):
+        if not self.check.accept(stamp, newest(self)):
             self.check.resend(stamp, self.pub)
             return
+        gate = self.driver.gate(stamp)
+        if gate == BEFORE_REARM:
+            self.check.drop(stamp, "from before the re-arm")
+            return
         t = stamp * 1e-9
+        if gate == RESTART or (self.check.gap and self.lockstep):
+            # the first block after a re-arm, or (lockstep) after blocks the plate stepped without this
+            # controller (it landed meanwhile): lift off from what this block measured
+            if gate != RESTART:
+                self.driver.restarted(stamp)
+            self.stage.keep_up.clear()
+            self._lift_off(np.array(v["y"], dtype=float), t)
+        landing = self.stage.keep_up.state
         self.t_last, self.y_last = t, v["y"]
         cmd = self.stage.step(estimates_from_values(t, v), self.get_clock().now().nanoseconds * 1e-9)
         codec = self.out_codecs.get(cmd.kind)
@@ -149,6 +182,12 @@ class ControllerNode(Node):
                                                  "y_hat": cmd.y_hat, "e_hat": cmd.e_hat, "f_hat": cmd.f_hat,
                                                  "law": law_code(cmd.law), "fallback": float(cmd.fallback)})
         self.check.publish(stamp, self.pub, data)
+        if self.stage.keep_up.state != landing:  # the gentle landing began or ended here
+            self.keep_up_reason = self.last_error = self.stage.keep_up.reason
+            self.get_logger().error(self.keep_up_reason)
+        if self.stage.keep_up.state == KeepUp.DESCENDING:
+            self._show_law(f"{self.stage.law} (landing: the graph cannot keep up)")
+            return
         if cmd.fallback:
             self.fallbacks += 1
             self.last_error = cmd.reason
@@ -157,12 +196,15 @@ class ControllerNode(Node):
         self._show_law(self.stage.law if not cmd.fallback else f"{cmd.law} (fallback from {self.stage.law})")
 
     def _status(self):
+        keep = self.stage.keep_up
         values = {"law": self.stage.law, "fallback_law": self.params["fallback"], "fallback_steps": self.fallbacks,
-                  "rejected_messages": self.inbox.rejected, "t": round(self.t_last, 6),
-                  **{k: self.params[k] for k in GAINS}}
+                  "rejected_messages": self.inbox.rejected, "t": round(self.t_last, 6), **self.check.values(),
+                  "keep_up": keep.state, **{k: self.params[k] for k in GAINS}}
         level = "warn" if self.fallbacks or self.inbox.rejected else "ok"
-        return [convert.diagnostic_status("maglev/controller", level,
-                                          self.last_error or f"law {self.stage.law} active", values)]
+        message = self.last_error or f"law {self.stage.law} active"
+        if keep.state != KeepUp.FLYING:  # the gentle landing: why, as long as it lasts
+            level, message = ("error" if keep.state == KeepUp.LANDED else "warn"), keep.reason
+        return [convert.diagnostic_status("maglev/controller", level, message, values)]
 
 
 main = node_main(ControllerNode)

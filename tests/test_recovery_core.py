@@ -1,0 +1,334 @@
+"""Recovery after a stall, in the core (no ROS): the backlog rule, the re-arm's restart, the pairing's drop.
+
+The graph tests of the same behaviour are in test_reliability.py; the soak is bench/bench_recovery.py.
+"""
+import numpy as np
+
+from maglev_control.liftoff import BEFORE_REARM, REST_GAP, RESTART, DriverWatch, KeepUp, LiftOff
+from maglev_control.pairing import InputPairing
+from maglev_control.stream import StreamCheck
+from maglev_msgs_py.contract import driver_rearmed_after, driver_rearmed_status
+
+FS, M = 32000.0, 32
+P = 1_000_000  # the period M / f_s, ns
+
+
+class Pub:
+    def __init__(self):
+        self.sent = []
+
+    def publish(self, message):
+        self.sent.append(message)
+
+
+def test_in_order_blocks_are_accepted_and_repeats_answered_again():
+    c = StreamCheck(FS, M, horizon=0.0)
+    pub = Pub()
+    assert c.accept(0, newest=0)
+    c.publish(0, pub, "a0")
+    assert c.accept(P, newest=P) and not c.gap
+    c.publish(P, pub, "a1")
+    assert not c.accept(P, newest=P)  # the plate republished the block it waits for
+    assert c.resend(P, pub) and pub.sent == ["a0", "a1", "a1"]
+    assert c.values()["repeated_blocks"] == 1 and c.values()["dropped_blocks"] == 0
+
+
+def test_a_backlog_older_than_the_plate_is_dropped_and_the_block_it_waits_for_answered():
+    """Lockstep: the plate landed (stepped on without waiting) to t = 500 ms while the node stalled; the node's
+    clock is there, so its queued blocks 2..499 are dropped at a stamp comparison each and 500 is processed."""
+    c = StreamCheck(FS, M, horizon=0.0)
+    pub = Pub()
+    assert c.accept(P, newest=P)
+    c.publish(P, pub, "a1")
+    processed = [k for k in range(2, 501) if c.accept(k * P, newest=500 * P)]
+    assert processed == [500]
+    assert c.gap, "the block after dropped ones starts a new stretch"
+    assert c.values()["dropped_blocks"] == 498 and c.values()["lost_blocks"] == 0
+    assert "dropped 498 obsolete block(s)" in c.last_problem
+    assert not c.accept(1 * P, newest=500 * P)  # a repeat of an obsolete block: no answer sent again
+    assert not c.resend(P, pub) and pub.sent == ["a1"]
+
+
+def test_blocks_an_upstream_node_dropped_are_skipped_not_lost():
+    c = StreamCheck(FS, M, horizon=0.0)
+    assert c.accept(P, newest=P)
+    assert c.accept(400 * P, newest=400 * P) and c.gap
+    v = c.values()
+    assert v["skipped_blocks"] == 398 and v["lost_blocks"] == 0
+    # without the rule (or a block missing that the plate may still wait for) it is a loss
+    c = StreamCheck(FS, M)
+    assert c.accept(P) and c.accept(4 * P) and c.values()["lost_blocks"] == 2
+
+
+def test_real_time_horizon_is_max_age():
+    c = StreamCheck(FS, M, horizon=0.1)
+    now = 10 * 10 ** 9
+    assert c.accept(now - 50 * P, newest=now)  # 50 ms old: still of use
+    assert not c.accept(now - 49 * P - 101 * P, newest=now)  # older than 100 ms
+    assert not c.accept(now - 49 * P, newest=now + 200 * P)  # the node stalled 200 ms: obsolete by now
+    assert c.values()["dropped_blocks"] == 2
+    c.set_horizon(None)
+    assert c.accept(now - 48 * P, newest=now + 10 ** 9)  # rule off
+
+
+def test_the_re_arm_drops_what_came_before_it_and_restarts_at_the_first_block_after():
+    w = DriverWatch()
+    assert not w.rearmed("armed", 0)  # the first message is the baseline
+    assert not w.rearmed("ramping: no current command", 100 * P)
+    assert not w.rearmed("disarmed: no current command", 400 * P)
+    assert w.gate(300 * P) == ""  # no restart pending
+    status = driver_rearmed_status(500 * P)
+    assert status == "armed: re-armed after block t=0.500000000 s" and driver_rearmed_after(status) == 500 * P
+    assert w.rearmed(status, 520 * P) and w.restart_after == 500 * P, "the block the plate names, not the clock"
+    assert w.gate(480 * P) == BEFORE_REARM
+    assert w.gate(500 * P) == BEFORE_REARM
+    assert w.gate(501 * P) == RESTART
+    assert w.gate(502 * P) == "", "the restart is said once"
+    assert not w.rearmed(status, 600 * P), "the same message again (a late joiner's copy) is no re-arm"
+
+
+def test_a_node_stalled_through_the_trip_still_tells_the_re_arm():
+    """The driver topic is latched with depth 1: a node stopped while the driver ramped and disarmed sees
+    only the last message."""
+    w = DriverWatch()
+    assert not w.rearmed("armed")
+    assert w.rearmed(driver_rearmed_status(2 * 10 ** 9)) and w.restart_after == 2 * 10 ** 9
+    assert w.rearmed(driver_rearmed_status(5 * 10 ** 9)), "a second re-arm"
+    late = DriverWatch()  # a node respawned after a re-arm: the latched message is its baseline
+    assert not late.rearmed(driver_rearmed_status(5 * 10 ** 9)) and late.gate(0) == ""
+    plain = DriverWatch()  # a driver that says only "armed" (no block named): the node's clock stands in
+    assert not plain.rearmed("disarmed: x") and plain.rearmed("armed", 7 * P) and plain.restart_after == 7 * P
+    assert driver_rearmed_after("armed") is None and driver_rearmed_after("armed: re-armed after block t=1.5 s") is None
+
+
+def test_pairing_drops_blocks_that_became_obsolete_while_waiting():
+    p = InputPairing(P, lockstep=True)
+    p.add_applied(0, np.ones((4, 3)))
+    p.add_block(P, "b1")
+    assert [s for s, *_ in p.ready()] == [P]
+    p.add_block(2 * P, "b2")  # waits for the inputs of P, which never come: the allocator stalled
+    p.add_block(3 * P, "b3")
+    assert list(p.ready()) == [] and p.waiting
+    assert p.drop(3 * P) == [2 * P]
+    assert [b[0] for b in p.blocks] == [3 * P]
+    p.restart()  # a re-arm: the next block saw no input
+    p.add_applied(2 * P, np.full((4, 3), 2.0))
+    out = list(p.ready())
+    assert [s for s, *_ in out] == [3 * P] and np.all(out[0][2] == 0.0)
+
+
+def test_the_lift_off_after_a_re_arm_takes_liftoff_time_wherever_it_starts():
+    """The lift-off of a re-arm at t0 reaches the hover gap at t0 + duration (it once lasted t0 + duration: a
+    re-arm at t = 30 s lifted the plate over 32 s)."""
+    lift = LiftOff(hover_gap=2e-3, duration=2.0)
+    y0 = np.array([5.5e-3, 5.4e-3, 5.5e-3])
+    for t0 in (0.0, 2.2, 30.0):
+        ref = lift.reference(y0, t0)
+        assert np.allclose(ref(t0)[0], y0)
+        assert np.allclose(ref(t0 + 1.0)[0], (y0 + 2e-3) / 2, atol=1e-9)  # a quintic is half way at mid-time
+        assert np.allclose(ref(t0 + 2.0)[0], 2e-3) and np.allclose(ref(t0 + 2.0)[1], 0.0)
+
+
+def test_a_re_arm_heard_after_the_stage_restarted_past_it_restarts_nothing_more():
+    w = DriverWatch()
+    w.rearmed("armed")
+    w.rearmed("disarmed: x")
+    w.restarted(520 * P)  # a gap in the stream after the landing made the stage restart at 520
+    assert w.rearmed(driver_rearmed_status(510 * P)) and w.restart_after is None
+    assert w.gate(521 * P) == ""
+    w.restarted(300 * P)  # a restart during a landing, before the re-arm it then hears of
+    assert w.rearmed(driver_rearmed_status(600 * P)) and w.restart_after == 600 * P
+    assert w.gate(601 * P) == RESTART
+
+
+def test_keep_up_lands_when_most_recent_steps_are_late_and_says_why():
+    k = KeepUp(late_age=0.01, landing_time=1.0, window=100, late_fraction=0.5)
+    y = np.array([2e-3, 2.1e-3, 2e-3])
+    for i in range(100):
+        assert k.observe(i * 1e-3, 0.002, y) is None  # on time
+    descent = None
+    for i in range(100, 151):
+        descent = k.observe(i * 1e-3, 0.030, y)
+        if descent is not None:
+            break
+    assert descent is not None and i == 150 and k.state == KeepUp.DESCENDING, "51 late of the last 100"
+    t0 = i * 1e-3
+    assert np.allclose(descent(t0)[0], y) and np.allclose(descent(t0 + 1.0)[0], REST_GAP)
+    assert "cannot keep up: 51 of the last 100 steps" in k.reason and "up to 30 ms" in k.reason
+    assert not k.landed(t0 + 0.5) and k.landed(t0 + 1.0)
+    assert k.reason.startswith("landed: ") and "rearm" in k.reason
+    k.clear()
+    assert k.state == KeepUp.FLYING and k.reason == ""
+    assert KeepUp(late_age=0.0).observe(0.0, 10.0, y) is None  # off
+
+
+def _run(loop, n, age=None):
+    """n steps of the in-process loop, the controller told the estimates are `age` s old; gaps and currents."""
+    s = loop.stages
+    gaps, cur, laws = [], [], []
+    for _ in range(n):
+        raw = s.plate.step_block(loop.currents, s.M)
+        t = (loop.k * s.M + s.M - 1) / s.fs
+        cond = s.sensor.process_block(raw)
+        est = s.estimator.process_block(cond.y, loop.applied, t, cond.valid, cond.reason)
+        cmd = s.controller.step(est, None if age is None else t + age)
+        alloc = s.allocator.step(cmd.kind, cmd.values, cond.h[-1])
+        loop.currents, loop.applied = alloc.currents, alloc.applied
+        loop.k += 1
+        gaps.append(s.plate.gaps.copy())
+        cur.append(s.plate.currents.copy())
+        laws.append(cmd.law)
+    return np.array(gaps), np.array(cur), laws
+
+
+def test_a_graph_that_cannot_keep_up_lands_the_plate_level_and_slowly():
+    """The controller is told its estimates are 20 ms old (late, not stale): after 51 steps it descends to the
+    screws in landing_time with the active law, level, and arrives slowly; then no current. Cutting the currents
+    at once (estimates stale) drops it from 2 mm: several times faster onto the screws."""
+    from maglev_bringup.offline.simulation import ClosedLoop
+    from maglev_control.stages import keep_up
+
+    def hovering():
+        loop = ClosedLoop()
+        loop.stages.controller.keep_up = keep_up({})  # the graph's default: late_age 10 ms, landing 1 s
+        _run(loop, 2500)  # the default lift-off to 2 mm in 2 s, then hover
+        assert np.all(np.abs(loop.stages.plate.gaps - 2e-3) < 0.05e-3)
+        return loop
+
+    loop = hovering()
+    dt = loop.stages.M / loop.stages.fs
+    gaps, cur, laws = _run(loop, 1200, age=0.02)
+    assert loop.stages.controller.keep_up.state == KeepUp.LANDED
+    assert laws[60] == "mbc" and laws[-1] == "land"
+    assert np.all(np.abs(gaps[-1] - REST_GAP) < 0.05e-3) and np.all(cur[-1] < 1e-6)
+    assert np.max(np.ptp(gaps, axis=1)) < 0.2e-3, "level all the way down"
+    speed = np.max(np.abs(np.diff(gaps.mean(axis=1)))) / dt
+    assert speed < 0.01, f"descends at most 10 mm/s, got {speed * 1e3:.1f} mm/s"
+
+    cut = hovering()
+    cut_gaps, _, cut_laws = _run(cut, 200, age=0.2)  # stale: the landing command at once
+    assert cut_laws[0] == "land"
+    cut_speed = np.max(np.abs(np.diff(cut_gaps.mean(axis=1)))) / dt
+    assert cut_speed > 5 * speed, (cut_speed, speed)
+
+
+class _Out:
+    """A Stepper's node side, recorded (maglev_plant_sim.stepper.Output)."""
+
+    def __init__(self):
+        self.blocks, self.statuses, self.heard = [], [], False
+
+    def publish(self, stamp, raw):
+        self.blocks.append(stamp)
+
+    def republish(self):
+        self.blocks.append(self.blocks[-1])
+
+    def report(self, level, message, publish=False, log=False):
+        pass
+
+    def info(self, message):
+        pass
+
+    def error(self, message):
+        pass
+
+    def status_changed(self):
+        pass
+
+    def driver_changed(self):
+        self.statuses.append(self.driver.status())
+
+    def driver_heard(self):
+        return self.heard
+
+    def ticks(self, on):
+        pass
+
+
+def _stepper(lockstep=True):
+    from maglev_plant_sim.driver import CurrentDriver
+    from maglev_plant_sim.factory import make_plate
+    from maglev_plant_sim.stepper import Stepper
+    clock = [0.0]
+    out = _Out()
+    out.driver = CurrentDriver()
+    st = Stepper(make_plate({"block_size": M}), out.driver, FS, M, lockstep, out, monotonic=lambda: clock[0])
+    return st, out, clock
+
+
+def test_after_a_re_arm_the_plate_steps_once_every_node_has_heard_and_names_the_block_before():
+    from maglev_plant_sim.stepper import REARM_WAIT_S, State
+    st, out, clock = _stepper()
+    st.begin()
+    for _ in range(3):
+        st.command(out.blocks[-1], np.full(4, 1.0))
+    st.land("test")
+    assert st.state == State.DISARMED
+    last = out.blocks[-1]
+    ok, msg = st.rearm()
+    assert ok and st.state == State.REARMING and out.blocks[-1] == last, "no block before every node heard"
+    assert out.statuses[-1] == driver_rearmed_status(last) and driver_rearmed_after(out.statuses[-1]) == last
+    out.heard = True
+    st.watchdog()
+    assert st.state == State.RUNNING and out.blocks[-1] == last + P
+    # a node that never answers (stopped) delays it by REARM_WAIT_S at most
+    st.land("again")
+    out.heard = False
+    st.rearm()
+    clock[0] += REARM_WAIT_S + 0.01
+    st.watchdog()
+    assert st.state == State.RUNNING
+
+
+def test_a_re_arm_while_armed_without_current_lifts_off_again_and_with_current_changes_nothing():
+    st, out, _ = _stepper(lockstep=False)
+    st.begin()
+    n = len(out.statuses)
+    st.command(out.blocks[-1], np.full(4, 1.5))
+    ok, msg = st.rearm()
+    assert ok and msg == "driver already armed" and len(out.statuses) == n
+    st.tick()
+    st.command(out.blocks[-1], np.zeros(4))  # the controller landed the plate by itself
+    ok, msg = st.rearm()
+    assert ok and "lifts off again" in msg and driver_rearmed_after(out.statuses[-1]) == out.blocks[-1]
+
+
+def test_the_calibration_spreads_a_process_per_node_over_the_free_cores_and_a_container_over_one():
+    from maglev_bringup.graph.capacity import NODE_OVERHEAD, Capacity, sustainable_period
+    cpu = NODE_OVERHEAD * (0.3e-3 + 5.5 * 0.16e-3)
+    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 2.0, False), cpu / 2)
+    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 8.0, False), cpu / 5), "five processes at most"
+    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 2.0, True), cpu), "one executor: one core"
+    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 0.5, True), 2 * cpu)
+    slow = Capacity(0.3e-3, 0.16e-3, 1.5, False)  # 1.89 ms of CPU on 1.5 free cores
+    assert slow.line(1e-3).startswith("warning: real time at M/f_s = 1.000 ms: this machine sustains about 1.26 ms")
+    assert not slow.line(2e-3).startswith("warning") and "\n" not in slow.line(1e-3)
+
+
+def test_a_real_time_tick_that_fires_late_steps_every_block_due_and_the_stamps_stay_wall_time():
+    from maglev_plant_sim.driver import CurrentDriver
+    from maglev_plant_sim.factory import make_plate
+    from maglev_plant_sim.stepper import MAX_CATCH_UP, Stepper
+    wall = [10 ** 12]
+    out = _Out()
+    out.driver = CurrentDriver()
+    st = Stepper(make_plate({"block_size": M}), out.driver, FS, M, False, out, monotonic=lambda: wall[0] * 1e-9,
+                 wall_ns=lambda: wall[0])
+    st.begin()
+    assert out.blocks == [wall[0]]
+    for _ in range(3):  # on time
+        wall[0] += P
+        st.tick()
+    assert len(out.blocks) == 4 and out.blocks[-1] == wall[0] and st.misses == 3  # nobody answered
+    wall[0] += 4 * P  # the timer fired 3 periods late: 4 blocks are due
+    st.tick()
+    assert len(out.blocks) == 8 and out.blocks[-1] == wall[0] and st.caught_up == 3
+    assert np.all(np.diff(out.blocks) == P), "consecutive stamps M/f_s apart"
+    wall[0] += 50 * P  # a long stall: at most MAX_CATCH_UP now, the rest at the next ticks
+    st.tick()
+    assert len(out.blocks) == 8 + MAX_CATCH_UP and st.lag > 0
+    for _ in range(6):
+        wall[0] += P
+        st.tick()
+    assert out.blocks[-1] == wall[0] and np.all(np.diff(out.blocks) == P)
