@@ -73,6 +73,9 @@ def graph(request):
     with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom) as g, \
             TestNode(dom) as t:
         g.wait_ready(t, timeout=120)
+        time.sleep(1.0)  # discovery of anything else on the domain
+        extra = {n: k for n in NODES if (k := servers(t, n)) != 1}
+        assert not extra, f"domain {dom}: parameter servers per node {extra}, expected one each"
         yield g, t
         if DEAD or not g.alive():
             g.dump()
@@ -361,10 +364,16 @@ def count(node: str, accepted: bool) -> None:
     OUTCOMES["accepted" if accepted else "refused"] += 1
 
 
+def servers(t, node: str) -> int:
+    """How many servers answer the node's get_parameters (more than one: another graph shares the domain)."""
+    return t.node.count_services(f"{full_name(node)}/get_parameters")
+
+
 def assert_unchanged(t, info: NodeInfo, what: str) -> None:
     now = get_values(t, info.node, info.initial)
     diff = {k: (info.initial[k], now[k]) for k in info.initial if now[k] != info.initial[k]}
-    assert not diff, f"{what}: the node's parameters changed (before, after): {diff}"
+    assert not diff, f"{what}: the node's parameters changed (before, after): {diff} " \
+                     f"({servers(t, info.node)} server(s) of its parameter services)"
 
 
 def restore(t, info: NodeInfo, names) -> None:
@@ -519,6 +528,10 @@ FIXED = [
     ("allocator", [("a", T.INTEGER_ARRAY, [0, 0, 1])], False),
     ("allocator", [("a", T.DOUBLE_ARRAY, [0.5, 0.5, math.nan])], True),
     ("allocator", [("i_max", T.DOUBLE, 0.0)], True),
+    # one name twice in an atomic request, the first invalid: the last value won the validation and the
+    # request was accepted (found by the atomic-request property in the full suite); now refused
+    ("allocator", [("a", T.INTEGER_ARRAY, []), ("a", T.DOUBLE_ARRAY, [0.5, 0.0, 0.5])], True),
+    ("allocator", [("a", T.DOUBLE_ARRAY, [0.5, 0.0, 0.5]), ("a", T.DOUBLE_ARRAY, [0.5, 0.0, 0.5])], True),
     ("plate_sim", [("mode", T.STRING, "realtime")], True),
     ("plate_sim", [("truth.m", T.DOUBLE, 1.0)], True),
     ("plate_sim", [("stop_at", T.INTEGER, 3), ("faults.sensor_step.channel", T.INTEGER, 5)], True),

@@ -345,6 +345,9 @@ class ControllerStage:
         The law that takes over when the active law's input is not finite; default "mbc".
     max_age : float, optional
         Estimates older than this (s) at ``step(est, now)`` are stale; 0: no check.
+    keep_up : liftoff.KeepUp, optional
+        The watch on late estimates and the gentle landing when the graph cannot keep up;
+        default off (``KeepUp(late_age=0)``).
 
     Raises
     ------

@@ -331,8 +331,10 @@ class SensorConditioning:
             self.notch.reset(raw0.reshape(4, 1))
 
     def restart(self) -> None:
-        """Start again as at the first block: the next block sets the filters' state from its first readings
-        (after a gap in the stream: the filters must not see a jump). The sensor selection stays."""
+        """Start again as at the first block (after a gap in the stream); the sensor selection stays.
+
+        The next block sets the filters' state from its first readings, so the filters do not see a jump.
+        """
         self.started = False
 
     def kernel_args(self, M: int) -> tuple:

@@ -7,7 +7,9 @@ callbacks in rclpy's order:
 1. pre-set: an INTEGER for a DOUBLE parameter is converted (``ros2 param set
    /maglev/controller kp 5000`` sends an integer);
 2. rclpy's own checks: type, range, read-only;
-3. on-set: the node's ``validate(candidate)`` sees the full candidate set
+3. on-set: a request that names a parameter twice is refused (rclpy would
+   store the last copy, whatever the checks made of the first); then the
+   node's ``validate(candidate)`` sees the full candidate set
    (current values with the changes applied) and returns None or a reason;
    a reason rejects the whole request and nothing changes;
 4. still on-set, as the last step: the node's ``apply(candidate, changed)``
@@ -118,6 +120,11 @@ def declare(node, params: Sequence[Param], overrides: Mapping[str, Any] | None =
         return out
 
     def on_set(parameters):
+        names = [p.name for p in parameters]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:  # rclpy would store the last; the validation must not judge one copy and store another
+            return SetParametersResult(successful=False,
+                                       reason=f"{', '.join(twice)} given more than once in one request")
         candidate = values(node, params)
         changed = set()
         for p in parameters:
