@@ -19,7 +19,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from maglev_bringup.graph.launcher import MODES, node_parameters, read_graph
+from maglev_bringup.graph.launcher import MODES, node_parameters, read_graph, transport_env
 from maglev_msgs_py.contract import NAMESPACE as _NS
 
 NAMESPACE = _NS.lstrip("/")  # launch_ros takes the namespace without its leading slash
@@ -41,12 +41,14 @@ def graph_nodes(params_file, mode="", container=""):
         # one process; the container adds each node's use_sim_time/mode for `mode` itself
         return [Node(package="maglev_bringup", executable="maglev_container", name="container",
                      namespace=NAMESPACE, output="screen", parameters=[str(graph.params_file)],
+                     additional_env=transport_env(),
                      arguments=["--mode", mode, *(f"{s.package}/{s.executable}" for s in graph.nodes)])]
     return [
         # name given: launch_ros files the dict under /maglev/<name>, which wins over the file's
         # sections (under /** it could lose to the node's own section of the file)
         Node(package=spec.package, executable=spec.executable, name=spec.node_name, namespace=NAMESPACE,
-             output="screen", parameters=[str(graph.params_file), node_parameters(spec, mode)])
+             output="screen", parameters=[str(graph.params_file), node_parameters(spec, mode)],
+             additional_env=transport_env())
         for spec in graph.nodes
     ]
 

@@ -22,6 +22,11 @@ def default_path() -> Path:
     return Path(str(resources.files("maglev_bringup") / "config" / "maglev.yaml"))
 
 
+def dds_profiles_path() -> Path:
+    """The package's Fast DDS profiles, maglev_bringup/config/fastdds.xml (a 50 ms heartbeat; see the file)."""
+    return Path(str(resources.files("maglev_bringup") / "config" / "fastdds.xml"))
+
+
 def read_yaml(path: Path, what: str = "configuration file", error=None):
     """Parsed YAML of `path`; a missing, unreadable or broken file raises `error` (ConfigError) with one line.
 

@@ -60,13 +60,15 @@ import yaml
 
 from maglev_msgs_py.contract import NAMESPACE
 
-from ..config import default_path, read_yaml
+from ..config import default_path, dds_profiles_path, read_yaml
 from ..errors import ConfigError
 
 MODES = ("lockstep", "realtime")
 #: the node that receives `-p mode:=<mode>` (it owns /clock in lockstep mode)
 MODE_NODE = "plate_sim"
 DISCOVERY_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+#: Fast DDS reads its XML profiles from the file these name (the first one set); the graph's own otherwise
+DDS_PROFILES_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 DEFAULT_STOP_TIMEOUT = 10.0
 #: the label of the one process of a graph started with container=True, and its module
 CONTAINER_LABEL = "container"
@@ -224,8 +226,19 @@ def child_env(env: Mapping[str, str] | None = None, domain_id: int | None = None
         out[DISCOVERY_ENV] = "SUBNET"
     elif not out.get(DISCOVERY_ENV):
         out[DISCOVERY_ENV] = "LOCALHOST"
+    out.update(transport_env(out))
     out["PYTHONUNBUFFERED"] = "1"  # children's lines arrive when they are written
     return out
+
+
+def transport_env(env: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The Fast DDS profiles of the graph (config/fastdds.xml: a heartbeat every 50 ms, so a sample lost while
+    a node stalled is repaired within ~50 ms, not Fast DDS's default 3 s), unless `env` names a profiles file
+    of the user's; {} then."""
+    env = os.environ if env is None else env
+    if any(env.get(k) for k in DDS_PROFILES_ENV):
+        return {}
+    return {DDS_PROFILES_ENV[0]: str(dds_profiles_path())}
 
 
 # ---------------------------------------------------------------- processes
