@@ -141,14 +141,18 @@ def test_discovery_environment():
     assert launcher.child_env(user, domain_id=5)["ROS_DOMAIN_ID"] == "5"
 
 
-def test_the_graph_gets_the_fast_dds_profiles_unless_the_user_has_their_own():
-    """config/fastdds.xml (a 50 ms heartbeat: a sample lost in a stall is repaired before the plate trips)."""
-    path = Path(launcher.child_env({})["FASTRTPS_DEFAULT_PROFILES_FILE"])
+def test_the_graph_gets_its_fast_dds_transport_unless_the_user_chose_one():
+    """config/fastdds.xml (a 50 ms heartbeat: a sample lost in a stall is repaired before the plate trips) and
+    UDP only (a process that stalled does not come back deaf), each unless the environment says otherwise."""
+    env = launcher.child_env({})
+    path = Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"])
     assert path.name == "fastdds.xml" and "<heartbeatPeriod>" in path.read_text()
+    assert env["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
     for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
         env = launcher.child_env({key: "/my/profiles.xml"})
         assert env[key] == "/my/profiles.xml"
         assert [k for k in env if k.endswith("_DEFAULT_PROFILES_FILE")] == [key]
+    assert launcher.child_env({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"})["FASTDDS_BUILTIN_TRANSPORTS"] == "DEFAULT"
 
 
 def test_configuration_errors_are_one_line(dummy_env, dummy_params, tmp_path):

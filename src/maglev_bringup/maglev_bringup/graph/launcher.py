@@ -69,6 +69,8 @@ MODE_NODE = "plate_sim"
 DISCOVERY_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 #: Fast DDS reads its XML profiles from the file these name (the first one set); the graph's own otherwise
 DDS_PROFILES_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+#: Fast DDS's choice of built-in transports (DEFAULT: shared memory and UDP; the graph's: UDPv4)
+BUILTIN_TRANSPORTS_ENV = "FASTDDS_BUILTIN_TRANSPORTS"
 DEFAULT_STOP_TIMEOUT = 10.0
 #: the label of the one process of a graph started with container=True, and its module
 CONTAINER_LABEL = "container"
@@ -232,13 +234,21 @@ def child_env(env: Mapping[str, str] | None = None, domain_id: int | None = None
 
 
 def transport_env(env: Mapping[str, str] | None = None) -> dict[str, str]:
-    """The Fast DDS profiles of the graph (config/fastdds.xml: a heartbeat every 50 ms, so a sample lost while
-    a node stalled is repaired within ~50 ms, not Fast DDS's default 3 s), unless `env` names a profiles file
-    of the user's; {} then."""
+    """How the graph's Fast DDS transports its messages, where `env` (default os.environ) does not say otherwise.
+
+    - the profiles file config/fastdds.xml: a heartbeat every 50 ms, so a sample lost while a node stalled is
+      repaired within ~50 ms, not Fast DDS's default 3 s (unless a profiles file is named);
+    - UDP only (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``, unless set): Fast DDS 2.14's shared-memory transport
+      declares the port of a process that stops reading (a stall, a debugger, SIGSTOP) a zombie and
+      regenerates it, and the process, once it runs again, listens on a port nobody writes to: deaf for good.
+    """
     env = os.environ if env is None else env
-    if any(env.get(k) for k in DDS_PROFILES_ENV):
-        return {}
-    return {DDS_PROFILES_ENV[0]: str(dds_profiles_path())}
+    out = {}
+    if not any(env.get(k) for k in DDS_PROFILES_ENV):
+        out[DDS_PROFILES_ENV[0]] = str(dds_profiles_path())
+    if not env.get(BUILTIN_TRANSPORTS_ENV):
+        out[BUILTIN_TRANSPORTS_ENV] = "UDPv4"
+    return out
 
 
 # ---------------------------------------------------------------- processes
