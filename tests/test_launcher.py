@@ -228,6 +228,7 @@ def test_launch_file_compiles_and_names_the_yaml_nodes(monkeypatch, tmp_path):
             assert n.kwargs["parameters"][1] == launcher.node_parameters(s, effective)
             assert n.kwargs["parameters"][1]["use_sim_time"] == (effective == "lockstep")
             assert ("mode" in n.kwargs["parameters"][1]) == (s.executable == "plate_sim")
+            assert n.kwargs["additional_env"] == launcher.transport_env()  # the graph's Fast DDS transport
     LaunchConfiguration.values.update(mode="realtime", container="true")  # one process: the container
     (node,) = opaque[0].kwargs["function"](object())
     assert (node.kwargs["package"], node.kwargs["executable"]) == ("maglev_bringup", "maglev_container")

@@ -281,6 +281,40 @@ def test_after_a_re_arm_the_plate_steps_once_every_node_has_heard_and_names_the_
     assert st.state == State.RUNNING
 
 
+def test_the_first_block_after_a_re_arm_trips_the_driver_only_after_the_grace():
+    """A node respawned just before the re-arm may answer late (discovery); later blocks trip as always."""
+    from maglev_plant_sim.stepper import MAX_TIMEOUTS, REARM_GRACE_S, State
+    st, out, clock = _stepper()
+    st.lockstep_timeout = 0.2
+    st.begin()
+    st.command(out.blocks[-1], np.full(4, 1.0))
+    st.land("test")
+    out.heard = True
+    st.rearm()
+    st.watchdog()
+    first = out.blocks[-1]
+    for _ in range(MAX_TIMEOUTS + 5):  # 3 s of timeouts: republished, no trip
+        clock[0] += 0.21
+        st.watchdog()
+    assert st.state == State.RUNNING and st.timeouts_in_row == MAX_TIMEOUTS + 5 and out.blocks[-1] == first
+    st.command(first, np.full(4, 1.0))  # the respawned node answers: the next block trips as before
+    assert out.blocks[-1] == first + P
+    for _ in range(MAX_TIMEOUTS):
+        clock[0] += 0.21
+        st.watchdog()
+    assert st.state == State.DISARMED
+    # a first block nobody ever answers trips once the grace is over
+    st.rearm()
+    st.watchdog()
+    for _ in range(MAX_TIMEOUTS):
+        clock[0] += 0.21
+        st.watchdog()
+    assert st.state == State.RUNNING
+    clock[0] += REARM_GRACE_S
+    st.watchdog()
+    assert st.state == State.DISARMED
+
+
 def test_a_re_arm_while_armed_without_current_lifts_off_again_and_with_current_changes_nothing():
     st, out, _ = _stepper(lockstep=False)
     st.begin()

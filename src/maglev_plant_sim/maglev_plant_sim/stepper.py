@@ -21,7 +21,9 @@ lockstep
     the re-arm it publishes the driver's status naming the last block before it
     (``contract.driver_rearmed_status``) and steps the next block only once every subscriber has
     that message (at most REARM_WAIT_S): a node that was stalled, or is busy dropping its backlog,
-    then takes the re-arm before the first block after it, and restarts there. A ``rearm`` while the
+    then takes the re-arm before the first block after it, and restarts there. That first block is
+    republished as any other, but its timeouts trip the driver only after REARM_GRACE_S (a node
+    respawned just before the re-arm may still be discovering its peers). A ``rearm`` while the
     driver is armed but commands no current (the controller landed the plate by itself because the
     graph could not keep up: maglev_control.liftoff.KeepUp) publishes such a status too, so the
     control side lifts off again.
@@ -60,6 +62,11 @@ LAND_S = 0.3
 MAX_CATCH_UP = 10
 #: Lockstep: wall seconds the first block after a re-arm waits at most for every node to have the driver's status.
 REARM_WAIT_S = 1.0
+#: Lockstep: wall seconds the first block after a re-arm may go unanswered before its timeouts can trip the driver
+#: again. A node respawned just before the re-arm may still be discovering its peers (the recovery soak saw a
+#: respawned controller answer its first block ~5 s after it started, on the loaded 2-core VM), and a plate that
+#: trips again before that lands for good.
+REARM_GRACE_S = 10.0
 
 
 class State(enum.StrEnum):
@@ -156,6 +163,7 @@ class Stepper:
         self._tick_prev: float | None = None
         self._settle_until = 0.0
         self._rearm_until = 0.0
+        self._grace_until = 0.0  #: lockstep: the first block after a re-arm does not trip the driver before this
         self.missing = ""  #: what the graph still lacks while connecting
         self.stop_line = ""  #: why the plate stopped (disarmed)
 
@@ -270,6 +278,7 @@ class Stepper:
             return
         self.pending = None
         self.timeouts_in_row = 0
+        self._grace_until = 0.0
         self.cmd = cur
         self.driver.command(cur, self.plate.t)
         if self.state != State.RUNNING:
@@ -311,12 +320,14 @@ class Stepper:
         self.timeouts += 1
         self.timeouts_in_row += 1
         t = format_stamp(self.pending)
-        if self.timeouts_in_row >= MAX_TIMEOUTS:
+        if self.timeouts_in_row >= MAX_TIMEOUTS and self.monotonic() >= self._grace_until:
             self.land(f"no current command for block t={t} s after {MAX_TIMEOUTS} timeouts of {timeout} s "
                       "in a row")
             return
+        of = f"of {MAX_TIMEOUTS} in a row" if self.monotonic() >= self._grace_until else \
+            f"in a row; the first block after the re-arm waits up to {REARM_GRACE_S:g} s"
         self.out.report("error", f"no current command for block t={t} s after {timeout} s; republishing "
-                        f"(timeout {self.timeouts_in_row} of {MAX_TIMEOUTS} in a row)", publish=True, log=True)
+                        f"(timeout {self.timeouts_in_row} {of})", publish=True, log=True)
         self.out.republish()
         self.sent_at = self.monotonic()
 
@@ -370,6 +381,7 @@ class Stepper:
             self.out.report("warn", f"re-armed: not every node had the driver's status after {REARM_WAIT_S} s; "
                             "stepping on", log=True)
         self.state = State.RUNNING
+        self._grace_until = self.monotonic() + REARM_GRACE_S
         self.step()
 
     # -------------------------------------------------------------- real time

@@ -8,7 +8,7 @@
   does once the reader answers a heartbeat. Fast DDS sends one every 3 s by default, longer than the lockstep
   plate waits before it trips the current driver (10 x lockstep_timeout: 2 s at 0.2 s), so a node that
   resumed after a stall could stay silent through the whole re-arm. A heartbeat every 50 ms repairs a loss
-  within about that.
+  within about that. (The launcher also sets FASTDDS_BUILTIN_TRANSPORTS=UDPv4: see transport_env.)
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
