@@ -150,8 +150,13 @@ class Watch:
         return got[0] * 1e-9, got[1][:4], got[1][4:8]
 
     def hovering(self) -> bool:
+        """The newest plate state is at 2 mm, and stamped after the last re-arm's block (this node may still be
+        taking states from before the trip: seen in cycle 93 of seed 2, counted as hovering at once)."""
         tr = self.truth()
-        return tr is not None and bool(np.all(np.abs(tr[2] - HOVER) < BAND))
+        after = self.contract.driver_rearmed_after(self.driver or "")
+        if tr is None or (after is not None and tr[0] * 1e9 <= after):
+            return False
+        return bool(np.all(np.abs(tr[2] - HOVER) < BAND))
 
     def call_rearm(self, timeout: float = 30.0) -> tuple[bool, str]:
         if not self.rearm.wait_for_service(timeout_sec=timeout):
