@@ -27,6 +27,18 @@ def dds_profiles_path() -> Path:
     return Path(str(resources.files("maglev_bringup") / "config" / "fastdds.xml"))
 
 
+def check_keys(where: str, data: dict, allowed, required=(), error=None) -> None:
+    """Raise `error` (ConfigError) with one line for a key of `data` not in `allowed`, or a `required` one missing."""
+    error = error or ConfigError
+    unknown = sorted(str(k) for k in data if k not in allowed)
+    if unknown:
+        raise error(f"{where}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} "
+                    f"(allowed: {', '.join(allowed)})")
+    for key in required:
+        if key not in data:
+            raise error(f"{where}: missing key '{key}'")
+
+
 def read_yaml(path: Path, what: str = "configuration file", error=None):
     """Parsed YAML of `path`; a missing, unreadable or broken file raises `error` (ConfigError) with one line.
 

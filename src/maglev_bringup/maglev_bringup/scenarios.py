@@ -38,7 +38,7 @@ from maglev_control.trajectory import Trajectory
 from maglev_msgs_py.contract import FAULT_KINDS, NODES
 from maglev_plant_sim.faults import KIND_SPEC
 
-from .config import read_yaml
+from .config import check_keys, read_yaml
 from .errors import ScenarioError
 
 #: The experiments of Section 4 that make up Table 3, in its row order.
@@ -122,13 +122,7 @@ def _list(where: str, value, n: int | None = None, what: str = "numbers") -> lis
 
 
 def _keys(where: str, data: dict, allowed, required=()) -> None:
-    unknown = sorted(str(k) for k in data if k not in allowed)
-    if unknown:
-        raise ScenarioError(f"{where}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} "
-                            f"(allowed: {', '.join(allowed)})")
-    for key in required:
-        if key not in data:
-            raise ScenarioError(f"{where}: missing key '{key}'")
+    check_keys(where, data, allowed, required, ScenarioError)
 
 
 #: Keys of a scenario file and of one of its faults.

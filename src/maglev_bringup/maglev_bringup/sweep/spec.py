@@ -42,6 +42,7 @@ from pathlib import Path
 
 import yaml
 
+from ..config import check_keys
 from ..errors import SweepError
 
 #: Keys of a spec file, and of one of its ``grids``.
@@ -167,13 +168,7 @@ def load(name_or_path: str) -> Spec:
 
 
 def _keys(where: str, data: dict, allowed, required=()) -> None:
-    unknown = sorted(str(k) for k in data if k not in allowed)
-    if unknown:
-        raise SweepError(f"{where}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} "
-                         f"(allowed: {', '.join(allowed)})")
-    for key in required:
-        if key not in data:
-            raise SweepError(f"{where}: missing key '{key}'")
+    check_keys(where, data, allowed, required, SweepError)
 
 
 def _number(where: str, value, positive: bool = False) -> float:
