@@ -1,11 +1,11 @@
 """Real time: which control rates hold the plate at 2 mm with under 0.1 % late blocks, in a container and per process.
 
     .venv/bin/python bench/bench_realtime_hold.py [--blocks 32,48,64,80,96] [--seconds 20]
-                                                  [--compositions container,processes]
+                                                  [--compositions container,processes] [--rt-priority N]
 
 For each composition and block size M (rate f_s / M): ``maglev launch --mode realtime [--container]
---set <node>.block_size=M`` (ROS domain $BENCH_DOMAIN_ID, default 178), wait up to 40 s for the default
-lift-off to reach 2 mm, then watch for --seconds: the plate's late blocks (deadline misses: a tick at which
+--set <node>.block_size=M [--rt-priority N]`` (ROS domain $BENCH_DOMAIN_ID, default 178), wait up to 40 s for
+the default lift-off to reach 2 mm, then watch for --seconds: the plate's late blocks (deadline misses: a tick at which
 the previous block had not been answered, from plate_sim's /diagnostics), whether every plate state stayed
 within 0.1 mm of 2 mm, and the controller's keep_up state. A rate *holds* when the plate hovered all the
 window with under 0.1 % late blocks. Also prints the launcher's calibration line. The last line is one JSON
@@ -28,9 +28,10 @@ from bench_recovery import BAND, HOVER, Launch, Watch, wait  # noqa: E402
 NODES = ("plate_sim", "sensor", "estimator", "controller", "allocator")
 
 
-def run_one(M: int, container: bool, seconds: float, dom: int, env: dict) -> dict:
+def run_one(M: int, container: bool, seconds: float, dom: int, env: dict, rt_priority: int = 0) -> dict:
     argv = [sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", "realtime"]
     argv += ["--container"] if container else []
+    argv += ["--rt-priority", str(rt_priority)] if rt_priority else []
     for n in NODES:
         argv += ["--set", f"{n}.block_size={M}"]
     launch = Launch(argv, env)
@@ -76,6 +77,8 @@ def main() -> int:
     ap.add_argument("--blocks", default="32,48,64,80,96")
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--compositions", default="container,processes")
+    ap.add_argument("--rt-priority", type=int, default=0, help="the nodes' SCHED_FIFO priority (maglev launch "
+                    "--rt-priority; 0: the normal scheduler)")
     args = ap.parse_args()
     dom = int(os.environ.get("BENCH_DOMAIN_ID", "178"))
     env = dict(os.environ, ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
@@ -84,11 +87,12 @@ def main() -> int:
     for comp in [c.strip() for c in args.compositions.split(",") if c.strip()]:
         best[comp] = None
         for M in [int(b) for b in args.blocks.split(",")]:
-            r = run_one(M, comp == "container", args.seconds, dom, env)
+            r = run_one(M, comp == "container", args.seconds, dom, env, args.rt_priority)
             print(json.dumps(r), flush=True)
             if r.get("holds") and (best[comp] is None or r["rate_hz"] > best[comp]["rate_hz"]):
                 best[comp] = {"M": M, "rate_hz": r["rate_hz"], "late_pct": r["late_pct"]}
-    print(json.dumps({"bench": "realtime_hold", "seconds": args.seconds, "highest_holding": best,
+    print(json.dumps({"bench": "realtime_hold", "seconds": args.seconds, "rt_priority": args.rt_priority,
+                      "highest_holding": best,
                       "load_average": round(os.getloadavg()[0], 2)}), flush=True)
     return 0
 

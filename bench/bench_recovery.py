@@ -1,7 +1,8 @@
 """Fault-recovery soak: stall or kill a node of the running graph, again and again; does the plate fly again?
 
     .venv/bin/python bench/bench_recovery.py [--mode lockstep|realtime] [--cycles 100] [--seed 1]
-                                             [--block M] [--container] [--set NODE.PARAM=VALUE ...] [-v]
+                                             [--block M] [--container] [--rt-priority N]
+                                             [--set NODE.PARAM=VALUE ...] [-v]
 
 Starts the real launcher, ``maglev launch --respawn 0.5`` (a subprocess, ROS domain $BENCH_DOMAIN_ID,
 default 170), waits until the plate hovers at 2 mm, then repeats cycles of:
@@ -120,7 +121,8 @@ class Watch:
         self.rearm = self.node.create_client(Trigger, contract.REARM)
         self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self.executor.add_node(self.node)
-        threading.Thread(target=self._spin, daemon=True).start()
+        self._spinner = threading.Thread(target=self._spin, daemon=True)
+        self._spinner.start()
 
     def _spin(self):
         from rclpy.executors import ExternalShutdownException
@@ -172,6 +174,7 @@ class Watch:
     def close(self) -> None:
         import rclpy
         self.executor.shutdown(timeout_sec=5.0)
+        self._spinner.join(5.0)  # spin has returned: no callback can meet the destroyed node
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
@@ -194,6 +197,8 @@ def main() -> int:
     ap.add_argument("--block", type=int, default=None, help="block size M of every node (default: maglev.yaml)")
     ap.add_argument("--container", action="store_true", help="every node in one process (then every stall or "
                     "kill hits the whole graph: only stalls of it are meaningful)")
+    ap.add_argument("--rt-priority", type=int, default=0, help="the nodes' SCHED_FIFO priority (maglev launch "
+                    "--rt-priority; 0: the normal scheduler)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE")
     ap.add_argument("--actions", default="stall,kill", help="comma-separated: stall, kill")
     ap.add_argument("--hover-timeout", type=float, default=120.0, help="wall s to hover again after the re-arm")
@@ -211,6 +216,7 @@ def main() -> int:
         overrides += [f"{n}.block_size={args.block}" for n in ("plate_sim",) + NODES]
     argv = [sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", args.mode, "--respawn", "0.5"]
     argv += ["--container"] if args.container else []
+    argv += ["--rt-priority", str(args.rt_priority)] if args.rt_priority else []
     for o in overrides:
         argv += ["--set", o]
     print(f"bench_recovery: {' '.join(argv[2:])} (ROS_DOMAIN_ID={dom}), {args.cycles} cycles, seed {args.seed}",
@@ -323,6 +329,7 @@ def main() -> int:
     ok = [r for r in results if r["recovered"]]
     hover = np.array([r["hover_s"] for r in ok]) if ok else np.array([np.nan])
     summary = {"bench": "recovery", "mode": args.mode, "container": args.container, "block": args.block,
+               "rt_priority": args.rt_priority,
                "cycles": len(results), "recoveries": len(ok),
                "hover_again_median_s": round(float(np.median(hover)), 2),
                "hover_again_max_s": round(float(np.max(hover)), 2),

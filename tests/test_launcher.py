@@ -25,6 +25,7 @@ from graph_harness import GraphProcess, TestNode, descendants, ros_env, unique_d
 from maglev_bringup.graph import launcher
 from maglev_bringup.config import default_path
 from maglev_bringup.errors import ConfigError
+from maglev_msgs_py import scheduling
 
 HERE = Path(__file__).resolve().parent
 FIXTURES = HERE / "fixtures"
@@ -155,6 +156,31 @@ def test_the_graph_gets_its_fast_dds_transport_unless_the_user_chose_one():
     assert launcher.child_env({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"})["FASTDDS_BUILTIN_TRANSPORTS"] == "DEFAULT"
 
 
+def test_the_real_time_priority_reaches_the_nodes_environment(dummy_env, dummy_params, tmp_path):
+    """--rt-priority / the file's rt_priority become MAGLEV_RT_PRIORITY of every node (0: the user's own, if any);
+    a bad one is a ConfigError naming where it came from."""
+    ENV = scheduling.ENV
+    assert ENV not in launcher.child_env({}) and launcher.child_env({}, rt_priority=20)[ENV] == "20"
+    assert launcher.child_env({ENV: "7"})[ENV] == "7" and launcher.child_env({ENV: "7"}, rt_priority=9)[ENV] == "9"
+    assert launcher.read_graph().rt_priority == 0  # maglev.yaml: the normal scheduler
+    assert launcher.Graph(params=dummy_params, env={}).rt_priority == 0
+    g = launcher.Graph(params=dummy_params, env={}, rt_priority=30)
+    assert g.rt_priority == 30 and g.env[ENV] == "30"
+    with pytest.raises(ConfigError, match="--rt-priority: .*1 to 99"):
+        launcher.Graph(params=dummy_params, rt_priority=120)
+    data = yaml.safe_load(dummy_params.read_text())
+    for value, why in ((15, None), (100, "1 to 99"), ("high", "an integer")):
+        data["/maglev/launcher"]["ros__parameters"]["rt_priority"] = value
+        path = tmp_path / f"rt_{value}.yaml"
+        path.write_text(yaml.safe_dump(data))
+        if why is None:
+            assert launcher.read_graph(path).rt_priority == 15
+            assert launcher.Graph(params=path, env={}).env[ENV] == "15"
+        else:
+            with pytest.raises(ConfigError, match=f"rt_{value}.yaml: /maglev/launcher rt_priority: .*{why}"):
+                launcher.read_graph(path)
+
+
 def test_configuration_errors_are_one_line(dummy_env, dummy_params, tmp_path):
     env = ros_env(unique_domain_id(), dummy_env)
     bad = tmp_path / "bad.yaml"
@@ -163,7 +189,8 @@ def test_configuration_errors_are_one_line(dummy_env, dummy_params, tmp_path):
              (["--params", str(dummy_params), "--set", "novalue"], "NODE.PARAM=VALUE"),
              (["--params", str(dummy_params), "--set", "alpha.value=a: b"], "not a YAML scalar"),
              (["--params", str(bad)], "no executable 'nosuch' in package 'maglev_dummy'"),
-             (["--params", str(tmp_path / "missing.yaml")], "not found")]
+             (["--params", str(tmp_path / "missing.yaml")], "not found"),
+             (["--params", str(dummy_params), "--rt-priority", "100"], "--rt-priority: real-time priority must be")]
     for args, text in cases:
         r = subprocess.run([sys.executable, "-m", "maglev_bringup.cli", "launch", *args], env=env,
                            capture_output=True, text=True, timeout=60)
@@ -182,7 +209,7 @@ def test_launch_file_compiles_and_names_the_yaml_nodes(monkeypatch, tmp_path):
             made.append(self)
 
     class LaunchConfiguration:
-        values = {"params_file": str(default_path()), "mode": "", "container": ""}
+        values = {"params_file": str(default_path()), "mode": "", "container": "", "rt_priority": ""}
 
         def __init__(self, name):
             self.name = name
@@ -211,7 +238,7 @@ def test_launch_file_compiles_and_names_the_yaml_nodes(monkeypatch, tmp_path):
 
     entities = module.generate_launch_description()
     args = {e.args[0]: e.kwargs for e in entities if e.args}
-    assert set(args) == {"params_file", "mode", "container"}
+    assert set(args) == {"params_file", "mode", "container", "rt_priority"}
     assert args["params_file"]["default_value"] == str(default_path())
     opaque = [e for e in entities if "function" in e.kwargs]
     assert len(opaque) == 1
@@ -234,6 +261,12 @@ def test_launch_file_compiles_and_names_the_yaml_nodes(monkeypatch, tmp_path):
     assert (node.kwargs["package"], node.kwargs["executable"]) == ("maglev_bringup", "maglev_container")
     assert node.kwargs["arguments"] == ["--mode", "realtime", *(f"{s.package}/{s.executable}" for s in graph.nodes)]
     assert node.kwargs["parameters"] == [str(default_path())] and node.kwargs["namespace"] == "maglev"
+    LaunchConfiguration.values.update(rt_priority="40")  # rt_priority:=40: every process's environment
+    (node,) = opaque[0].kwargs["function"](object())
+    assert node.kwargs["additional_env"] == {**launcher.transport_env(), scheduling.ENV: "40"}
+    LaunchConfiguration.values.update(rt_priority="400")
+    with pytest.raises(RuntimeError, match="rt_priority: .*1 to 99"):
+        opaque[0].kwargs["function"](object())
 
 
 # ---------------------------------------------------------------- with ROS (dummy graph)
@@ -343,6 +376,28 @@ def test_wait_ready_fails_fast_when_a_node_dies(dummy_env, dummy_params):
         assert g.failures == [("alpha", 3)]
         with pytest.raises(RuntimeError, match="alpha"):
             g.wait_ready(t.node, 5.0)
+
+
+@pytest.mark.graph
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs CAP_SYS_NICE here")
+def test_rt_priority_puts_every_node_process_under_sched_fifo(dummy_env, dummy_params):
+    """Graph(rt_priority=N): each node process, once up, runs every thread under SCHED_FIFO and logs one line."""
+    dom = unique_domain_id()
+    lines = []
+    with TestNode(dom) as t, launcher.Graph(params=dummy_params, env=ros_env(dom, dummy_env), rt_priority=1,
+                                            output=lambda *a: lines.append(a)) as g:
+        g.wait_ready(t.node, READY_TIMEOUT)
+        t.wait_responsive(DUMMY_EXES, READY_TIMEOUT)
+        t.wait_for(lambda: sum("SCHED_FIFO priority 1" in line for _, _, line in lines) == len(DUMMY_EXES),
+                   READY_TIMEOUT, "the scheduling line of every node")
+        for label, pid in g.pids().items():
+            policies = set()
+            for tid in os.listdir(f"/proc/{pid}/task"):
+                try:
+                    policies.add(os.sched_getscheduler(int(tid)))
+                except ProcessLookupError:  # a thread that ended meanwhile
+                    pass
+            assert policies == {os.SCHED_FIFO}, (label, policies)
 
 
 def test_unknown_node_in_overrides_is_an_error(dummy_env, dummy_params):

@@ -4,8 +4,10 @@
 base of stamps; plain data), ``cdr`` (the data path's JointState as CDR bytes, no rclpy), ``qos`` (the
 rclpy profiles of the contract), ``convert`` (messages to numpy and back), ``parameters`` (declaring
 parameters with descriptors, all-or-nothing validation), ``node_tools`` (a node's main and spin loop,
-raw inputs, /diagnostics, the one-line start-up error).
+raw inputs, /diagnostics, the one-line start-up error), ``scheduling`` (SCHED_FIFO for a node process's
+threads, MAGLEV_RT_PRIORITY; no rclpy).
 
-May import: numpy, rclpy and common_interfaces (``qos``, ``convert``, ``parameters``, ``node_tools``);
+May import: numpy, threadpoolctl (``scheduling``), rclpy and common_interfaces (``qos``, ``convert``,
+``parameters``, ``node_tools``);
 nothing of the other maglev packages.
 """

@@ -6,6 +6,7 @@ exits with status 2 (:func:`error_exit`); a bad message is counted and reported,
 """
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -20,7 +21,7 @@ from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
-from . import contract, qos
+from . import contract, qos, scheduling
 
 try:
     from rclpy.experimental import EventsExecutor
@@ -49,9 +50,16 @@ def run(node_factories, args=None) -> int:
     maglev_bringup.graph.container). The EventsExecutor's spin() never returns to Python, so
     neither rclpy's nor Python's signal handling can stop it; the nodes are spun with
     spin_once in a loop instead, and Python's handlers (rclpy's are switched off) end
-    the loop. A node that cannot start (bad parameter file) prints one line and exits 2.
+    the loop. A node that cannot start (bad parameter file, a bad MAGLEV_RT_PRIORITY) prints one
+    line and exits 2. Once the nodes are built, what they hold is moved out of the garbage
+    collector's sight (gc.freeze: no 77 ms full collections while running), and MAGLEV_RT_PRIORITY=N
+    (1-99) runs the process's threads under SCHED_FIFO (:mod:`maglev_msgs_py.scheduling`).
     """
     factories = list(node_factories) if isinstance(node_factories, (list, tuple)) else [node_factories]
+    try:
+        rt_priority = scheduling.from_env()
+    except ValueError as exc:
+        return error_exit(exc)
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -67,6 +75,14 @@ def run(node_factories, args=None) -> int:
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
+        # What the nodes built (kernels, scipy, the stages: ~110 000 objects) lives as long as the process; a
+        # full collection of it took 77 ms here, a real-time stall the size of 25 blocks at M = 96. Frozen, it
+        # is never scanned again: a full collection then sees only what the messages leave behind.
+        gc.collect()
+        gc.freeze()
+        applied, line = scheduling.apply(rt_priority)
+        if line:
+            (nodes[0].get_logger().info if applied else nodes[0].get_logger().warning)(line)
         checked = time.monotonic()
         while not stop:
             executor.spin_once(timeout_sec=0.1)
@@ -110,6 +126,34 @@ def node_main(node_class) -> Callable:
     main.node_class = node_class
     main.__doc__ = f"Run {node_class.__name__} in this process until SIGINT/SIGTERM."
     return main
+
+
+class Throttled:
+    """A log call made at most once per `period` seconds of wall time: ``warn = Throttled(logger.warning)``.
+
+    For what a node may log at every block (a fault state, a rejected message). rclpy's own
+    ``throttle_duration_sec`` throttles only after it has found its caller (``inspect.getframeinfo``,
+    ``os.path.realpath``): about 1.5 ms a call here, 41 % of a real-time container's time when the
+    controller warned at every step (py-spy, M = 64, 2026-12-18), which kept the graph behind real time
+    and so in the state it warned about. A throttled call here costs one clock read.
+
+    Parameters
+    ----------
+    log : callable
+        ``log(text)``, e.g. ``node.get_logger().error``.
+    period : float
+        Seconds between two calls that reach `log`.
+    """
+
+    def __init__(self, log: Callable[[str], object], period: float = 1.0):
+        self.log, self.period = log, period
+        self._last = -float("inf")
+
+    def __call__(self, text: str) -> None:
+        now = time.monotonic()
+        if now - self._last >= self.period:
+            self._last = now
+            self.log(text)
 
 
 def wall_timer(node, period: float, callback):

@@ -43,7 +43,7 @@ from std_srvs.srv import Trigger
 
 from maglev_control.params import sampling
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, Inbox, node_main, wall_timer
+from maglev_msgs_py.node_tools import Diagnostics, Inbox, Throttled, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare
 
 from .driver import ARMED, CurrentDriver, DriverConfig
@@ -111,6 +111,7 @@ PARAMS = [
 class PlateSimNode(Node):
     def __init__(self):
         super().__init__(contract.PLATE_NODE, namespace=contract.NAMESPACE)
+        self._warn = Throttled(self.get_logger().warning)  # a late or bad command may come at every block
         self.params = p = declare(self, PARAMS, validate=self._validate, apply=self._apply)
         self.fs, self.M = sampling(p)
         self.mode = p["mode"]
@@ -282,12 +283,11 @@ class PlateSimNode(Node):
         now = time.monotonic()
         prev = self._events.get(level)
         self._events[level] = (now, message)
-        logger = self.get_logger()
         if level == "error":
             if log:
-                logger.error(message)
+                self.get_logger().error(message)
         else:
-            logger.warn(message, throttle_duration_sec=1.0)
+            self._warn(message)
         if publish or ((prev is None or prev[1] != message) and now - self._diag_at >= 0.2):
             self.diag.publish()
 

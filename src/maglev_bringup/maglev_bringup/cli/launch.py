@@ -1,6 +1,6 @@
 """`maglev launch`: start the maglev graph without the `launch` package, supervise it, stop it on a signal.
 
-    maglev launch [--mode lockstep|realtime] [--params FILE] [--network] [--container]
+    maglev launch [--mode lockstep|realtime] [--params FILE] [--network] [--container] [--rt-priority N]
                   [--set NODE.PARAM=VALUE ...] [--exit-on-failure] [--respawn [S]]
 
 The graph and its processes are :class:`maglev_bringup.graph.launcher.Graph`.
@@ -12,12 +12,15 @@ import os
 import signal
 import time
 
+from maglev_msgs_py import scheduling
+
 from ..graph.launcher import DEFAULT_STOP_TIMEOUT, DISCOVERY_ENV, MODES, Graph, parse_overrides
 
 EPILOG = f"""\
 environment:
   ROS_DOMAIN_ID                   honoured as set (printed at start); default 0
   {DISCOVERY_ENV}   LOCALHOST unless you set it; --network sets SUBNET
+  {scheduling.ENV}              --rt-priority sets it for the nodes; a node reads it itself
 
 The nodes and the default mode come from the parameters file's /maglev/launcher
 section (nodes: ["package/executable", ...] in start order). Every output line
@@ -48,6 +51,10 @@ def add_parser(sub) -> None:
                    help="every node in one process on one executor, as a component container (lockstep runs "
                         "about 3x faster); --no-container: a process per node (default: the file's "
                         "/maglev/launcher container, false)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="1-99: once up, every node process runs its threads under SCHED_FIFO at priority N (real "
+                        "time on a loaded machine; needs CAP_SYS_NICE or `ulimit -r`); 0: the normal scheduler "
+                        "(default: the file's /maglev/launcher rt_priority, 0)")
     p.add_argument("--exit-on-failure", action="store_true", help="stop the whole graph when one node dies")
     p.add_argument("--respawn", type=float, nargs="?", const=1.0, default=None, metavar="S",
                    help="start a node that died on its own again after S seconds (default 1; like ros2 launch's "
@@ -83,12 +90,13 @@ def run(args) -> int:
     """The `maglev launch` command: start, supervise, forward signals, stop."""
     graph = Graph(mode=args.mode, params=args.params, overrides=parse_overrides(args.overrides),
                   network=args.network, exit_on_failure=args.exit_on_failure, stop_timeout=args.stop_timeout,
-                  respawn=args.respawn, container=args.container)
+                  respawn=args.respawn, container=args.container, rt_priority=args.rt_priority)
     env = graph.env
     source = "from the environment" if os.environ.get("ROS_DOMAIN_ID") else "default"
     graph.say(f"ROS_DOMAIN_ID={graph.domain_id} ({source}), {DISCOVERY_ENV}={env[DISCOVERY_ENV]}, "
               f"mode {graph.mode}, params {graph.params_file}"
-              + (f", {len(graph.nodes)} nodes in one container process" if graph.container else ""))
+              + (f", {len(graph.nodes)} nodes in one container process" if graph.container else "")
+              + (f", SCHED_FIFO priority {graph.rt_priority}" if graph.rt_priority else ""))
     if graph.mode == "realtime" and args.calibrate and "plate_sim" in graph.parameters:
         try:
             graph.say(calibrate(graph))

@@ -65,6 +65,10 @@
     # false: a process per node (ros2 run); true: every node in one process, one
     # executor (maglev_bringup.graph.container; lockstep steps ~3x faster)
     container: false
+    # real time: 1-99 runs every node process's threads under SCHED_FIFO at this
+    # priority once the nodes are up (needs CAP_SYS_NICE or `ulimit -r`); 0: the
+    # normal scheduler (maglev_msgs_py.scheduling, docs/graph.md)
+    rt_priority: 0
     # the graph `maglev launch` and maglev.launch.py start: "package/executable"
     # (as `ros2 run` names them), in start order
     nodes:

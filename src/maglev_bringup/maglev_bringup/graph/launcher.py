@@ -6,6 +6,8 @@ file (the package's maglev.yaml by default)::
     /maglev/launcher:
       ros__parameters:
         mode: lockstep
+        container: false
+        rt_priority: 0       # 1-99: SCHED_FIFO for the nodes' threads (MAGLEV_RT_PRIORITY)
         nodes: [maglev_plant_sim/plate_sim, maglev_control/sensor, ...]
 
 Each "package/executable" entry is resolved the way `ros2 run` names it: the
@@ -58,6 +60,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import yaml
 
+from maglev_msgs_py import scheduling
 from maglev_msgs_py.contract import NAMESPACE
 
 from ..config import default_path, dds_profiles_path, read_yaml
@@ -104,6 +107,7 @@ class GraphSpec:
     nodes: list[NodeSpec]
     params_file: Path
     container: bool = False  #: every node in one process (maglev_bringup.graph.container)
+    rt_priority: int = 0  #: SCHED_FIFO priority of the nodes' threads, 1-99; 0: the normal scheduler
 
 
 def _normalise(dist_name: str) -> str:
@@ -160,7 +164,11 @@ def read_graph(params_file: str | Path | None = None) -> GraphSpec:
     container = section.get("container", False)
     if not isinstance(container, bool):
         raise ConfigError(f"{path}: /maglev/launcher container must be true or false; got {container!r}")
-    return GraphSpec(mode=mode, nodes=nodes, params_file=path, container=container)
+    try:
+        rt = scheduling.priority(section.get("rt_priority", 0))
+    except ValueError as exc:
+        raise ConfigError(f"{path}: /maglev/launcher rt_priority: {exc}") from None
+    return GraphSpec(mode=mode, nodes=nodes, params_file=path, container=container, rt_priority=rt)
 
 
 def parse_nodes(entries: Iterable, where: str) -> list[NodeSpec]:
@@ -219,9 +227,13 @@ def _check_value(key: str, text: str) -> None:
 
 
 def child_env(env: Mapping[str, str] | None = None, domain_id: int | None = None,
-              network: bool = False) -> dict[str, str]:
-    """The nodes' environment: ROS_DOMAIN_ID as given, discovery LOCALHOST unless set or --network."""
+              network: bool = False, rt_priority: int = 0) -> dict[str, str]:
+    """The nodes' environment: ROS_DOMAIN_ID as given, discovery LOCALHOST unless set or --network, the graph's
+    Fast DDS transport (:func:`transport_env`), and MAGLEV_RT_PRIORITY when `rt_priority` is 1-99 (0 leaves
+    what `env` says)."""
     out = dict(os.environ if env is None else env)
+    if rt_priority:
+        out[scheduling.ENV] = str(scheduling.priority(rt_priority))
     if domain_id is not None:
         out["ROS_DOMAIN_ID"] = str(int(domain_id))
     if network:
@@ -281,6 +293,8 @@ class Graph:
       container   True: every node in one process (maglev_bringup.graph.container; labels and pids then
                   name the one process "container"); False: a process per node; None: the file's
                   /maglev/launcher container (default false)
+      rt_priority 1-99: the nodes' threads run under SCHED_FIFO at this priority (maglev_msgs_py.scheduling);
+                  0: the normal scheduler; None: the file's /maglev/launcher rt_priority (default 0)
     start(); stop(sig=SIGINT, timeout) -> {label: exit code}; alive(); wait_ready(node, timeout);
     failures: [(label, exit code)] of nodes that died on their own; lines: recent output.
     """
@@ -290,7 +304,7 @@ class Graph:
                  env: Mapping[str, str] | None = None, domain_id: int | None = None, network: bool = False,
                  output: Callable[[str, str, str], None] | None = None, exit_on_failure: bool = False,
                  stop_timeout: float = DEFAULT_STOP_TIMEOUT, keep_lines: int = 5000, respawn: float | None = None,
-                 container: bool | None = None):
+                 container: bool | None = None, rt_priority: int | None = None):
         spec = read_graph(params)
         self.params_file = spec.params_file
         self.mode = mode or spec.mode
@@ -303,7 +317,11 @@ class Graph:
                 n = NodeSpec(package, exe)
             specs.append(n)
         self.nodes: list[NodeSpec] = specs
-        self.env = child_env(env, domain_id, network)
+        try:
+            self.rt_priority = spec.rt_priority if rt_priority is None else scheduling.priority(rt_priority)
+        except ValueError as exc:
+            raise ConfigError(f"--rt-priority: {exc}") from None
+        self.env = child_env(env, domain_id, network, self.rt_priority)
         self.output = output or _print_line
         self.exit_on_failure = exit_on_failure
         self.respawn = respawn

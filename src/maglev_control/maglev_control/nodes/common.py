@@ -5,7 +5,7 @@ what a node gives it: its clock (:func:`newest`) and the rule's horizon (:func:`
 """
 from __future__ import annotations
 
-from maglev_msgs_py.node_tools import Inbox
+from maglev_msgs_py.node_tools import Inbox, Throttled
 from maglev_msgs_py.parameters import Param
 
 from ..stream import StreamCheck
@@ -23,9 +23,11 @@ def sampling_params() -> list[Param]:
 def inbox(node, what: str, fast, slow, deliver) -> Inbox:
     """An Inbox (node_tools) whose rejected messages are logged (at most once a second) and kept as
     ``node.last_error`` for the diagnostics."""
+    log = Throttled(node.get_logger().error)
+
     def report(text: str) -> None:
         node.last_error = text
-        node.get_logger().error(text, throttle_duration_sec=1.0)
+        log(text)
     return Inbox(what, fast, slow, deliver, report)
 
 

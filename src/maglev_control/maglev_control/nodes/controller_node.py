@@ -19,7 +19,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, node_main
+from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
@@ -89,6 +89,7 @@ class ControllerNode(Node):
         self.create_subscription(JointTrajectory, contract.REFERENCE, self._on_reference, qos.REFERENCE)
         self.create_subscription(String, contract.DRIVER, self._on_driver, qos.LATCHED)
         self.diag = Diagnostics(self, self._status)
+        self._warn_fallback = Throttled(self.get_logger().warning)  # at every step while it lasts
         self._show_law(self.stage.law)
 
     def _on_driver(self, msg: String):
@@ -191,8 +192,7 @@ class ControllerNode(Node):
         if cmd.fallback:
             self.fallbacks += 1
             self.last_error = cmd.reason
-            self.get_logger().warn(f"{cmd.law} took over from {self.stage.law}: {cmd.reason}",
-                                   throttle_duration_sec=1.0)
+            self._warn_fallback(f"{cmd.law} took over from {self.stage.law}: {cmd.reason}")
         self._show_law(self.stage.law if not cmd.fallback else f"{cmd.law} (fallback from {self.stage.law})")
 
     def _status(self):

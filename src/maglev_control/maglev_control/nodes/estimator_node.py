@@ -19,7 +19,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, node_main, wall_timer
+from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
@@ -82,6 +82,8 @@ class EstimatorNode(Node):
         self.create_subscription(String, contract.DRIVER, self._on_driver, qos.LATCHED)
         self.timer = wall_timer(self, 0.05, self._check_wait)
         self.diag = Diagnostics(self, self._status)
+        self._warn_stream = Throttled(self.get_logger().warning)  # at every block while they last
+        self._log_problem = Throttled(self.get_logger().error)
         self.get_logger().info(self._design_text())
 
     def _design_text(self) -> str:
@@ -126,7 +128,7 @@ class EstimatorNode(Node):
     def _conditioned(self, stamp: int, block: np.ndarray, valid) -> None:
         if not self.check.accept(stamp, newest(self)):
             self.check.resend(stamp, self.pub)
-            self.get_logger().warn(self.check.last_problem, throttle_duration_sec=1.0)
+            self._warn_stream(self.check.last_problem)
             return
         gate = self.driver.gate(stamp)
         if gate == BEFORE_REARM:
@@ -183,7 +185,7 @@ class EstimatorNode(Node):
                 self.driver.restarted(stamp)
             if problem:
                 self.last_error = problem
-                self.get_logger().error(problem, throttle_duration_sec=1.0)
+                self._log_problem(problem)
             est = self.stage.process_block(y, applied, stamp * 1e-9, valid, "" if valid else "sensor block invalid")
             self.check.publish(stamp, self.pub, self.out_codec.encode(stamp, estimates_values(est, h)))
         if not self.pairing.waiting:

@@ -11,7 +11,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, node_main
+from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
@@ -59,6 +59,8 @@ class SensorNode(Node):
         self.sub = self.create_subscription(JointState, contract.RAW, self.inbox, qos.data_path(self.lockstep),
                                             raw=True)
         self.diag = Diagnostics(self, self._status)
+        self._warn_stream = Throttled(self.get_logger().warning)  # at every block while they last
+        self._log_invalid = Throttled(self.get_logger().error)
 
     @staticmethod
     def _validate(p: dict):
@@ -86,7 +88,7 @@ class SensorNode(Node):
     def _process(self, stamp: int, raw: np.ndarray):
         if not self.check.accept(stamp, newest(self)):
             self.check.resend(stamp, self.pub)
-            self.get_logger().warn(self.check.last_problem, throttle_duration_sec=1.0)
+            self._warn_stream(self.check.last_problem)
             return
         if self.check.gap:  # after dropped or missing blocks: the filters restart from this block's readings
             self.stage.restart()
@@ -98,7 +100,7 @@ class SensorNode(Node):
         self.invalid_total += cond.invalid
         if cond.reason:
             self.last_error = cond.reason
-            self.get_logger().error(cond.reason, throttle_duration_sec=1.0)
+            self._log_invalid(cond.reason)
 
     def _status(self):
         level = "ok"

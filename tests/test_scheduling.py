@@ -1,0 +1,106 @@
+"""Real-time scheduling of a node process (maglev_msgs_py.scheduling): MAGLEV_RT_PRIORITY, SCHED_FIFO, BLAS.
+
+Claims: a priority is 0 or 1-99 and anything else is one clear error; 0 changes nothing; 1-99 puts every
+thread of the process under SCHED_FIFO with BLAS on one thread; without the permission the process keeps the
+normal scheduler and says why in one line (never raises); the launcher and the launch file pass it on.
+"""
+from __future__ import annotations
+
+import json
+import os
+import resource
+import subprocess
+import sys
+
+import pytest
+
+from maglev_msgs_py import scheduling
+
+CHILD = """
+import json, os, resource, sys
+from maglev_msgs_py import scheduling
+from threadpoolctl import threadpool_info
+import numpy  # BLAS loaded, its threads started
+if sys.argv[1] == "drop":  # no real-time priority allowed: ulimit -r 0, and no CAP_SYS_NICE (not root)
+    resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
+    if os.geteuid() == 0:
+        os.setuid(65534)  # nobody, after the imports (it may not read root's files)
+applied, line = scheduling.apply(int(sys.argv[2]))
+policies = sorted({os.sched_getscheduler(int(t)) for t in os.listdir("/proc/self/task")})
+blas = sorted({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+print(json.dumps({"applied": applied, "line": line, "policies": policies, "blas": blas}))
+"""
+
+
+def _child(*args: str) -> dict:
+    r = subprocess.run([sys.executable, "-c", CHILD, *args], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def _permitted(prio: int) -> bool:
+    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= prio
+
+
+@pytest.mark.parametrize("value, want", [(None, 0), ("", 0), (0, 0), ("0", 0), (1, 1), ("50", 50), (99, 99)])
+def test_a_priority_is_0_or_1_to_99(value, want):
+    assert scheduling.priority(value) == want
+
+
+@pytest.mark.parametrize("value, why", [(100, "1 to 99"), (-1, "1 to 99"), ("abc", "an integer"),
+                                        (1.5, "an integer"), (True, "an integer"), ("5.0", "an integer")])
+def test_anything_else_is_one_clear_error(value, why):
+    with pytest.raises(ValueError, match=why):
+        scheduling.priority(value)
+
+
+def test_the_environment_variable_is_named_in_its_error():
+    assert scheduling.from_env({}) == 0
+    assert scheduling.from_env({scheduling.ENV: " 20 "}) == 20
+    with pytest.raises(ValueError, match=f"{scheduling.ENV}=fast: .*an integer"):
+        scheduling.from_env({scheduling.ENV: "fast"})
+
+
+def test_priority_0_changes_nothing():
+    before = os.sched_getscheduler(0)
+    assert scheduling.apply(0) == (False, "")
+    assert os.sched_getscheduler(0) == before
+
+
+@pytest.mark.graph
+@pytest.mark.skipif(not _permitted(1), reason="SCHED_FIFO needs CAP_SYS_NICE or ulimit -r >= 1 here")
+def test_every_thread_runs_under_sched_fifo_with_blas_on_one_thread():
+    got = _child("keep", "1")
+    assert got["applied"] and "SCHED_FIFO priority 1" in got["line"], got
+    assert got["policies"] == [os.SCHED_FIFO], got
+    assert got["blas"] == [1], got
+
+
+@pytest.mark.graph
+def test_without_the_permission_the_normal_scheduler_stays_and_one_line_says_why():
+    got = _child("drop", "1")
+    assert not got["applied"] and "not permitted" in got["line"] and "ulimit -r" in got["line"], got
+    assert got["policies"] == [os.SCHED_OTHER], got
+
+
+def test_a_bad_value_stops_a_node_with_one_line(monkeypatch, capsys):
+    """node_tools.run reads MAGLEV_RT_PRIORITY before anything else: exit 2 and `maglev: error: ...`."""
+    from maglev_msgs_py import node_tools
+    monkeypatch.setenv(scheduling.ENV, "100")
+    assert node_tools.run(lambda: pytest.fail("no node is built")) == node_tools.EXIT_ERROR
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"maglev: error: {scheduling.ENV}=100: "), err
+
+
+def test_a_throttled_log_call_reaches_the_logger_at_most_once_a_period(monkeypatch):
+    """node_tools.Throttled: what a node logs at every block reaches rclpy's logger once a period (rclpy's own
+    throttle inspects the caller's frame first, 1.5 ms a call: it kept a real-time graph behind)."""
+    from maglev_msgs_py import node_tools
+    now = [100.0]
+    monkeypatch.setattr(node_tools.time, "monotonic", lambda: now[0])
+    got = []
+    log = node_tools.Throttled(got.append, period=1.0)
+    for k in range(25):  # 2.5 s of calls every 0.1 s
+        now[0] = 100.0 + k / 10
+        log(f"call {k}")
+    assert got == ["call 0", "call 10", "call 20"]
