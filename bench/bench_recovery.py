@@ -16,6 +16,9 @@ default 170), waits until the plate hovers at 2 mm, then repeats cycles of:
 4. call the real ``/maglev/plate_sim/rearm`` service and wait until the plate hovers at 2 mm again (all four
    gaps within 0.1 mm of 2 mm, read from ``/maglev/plate/state``, and still there a second later).
 
+With --container every cycle stalls the one process instead (the plate and its current driver too) for a random
+0.5-3 s and resumes it: in real time the driver then finds no command for longer than driver.timeout and trips.
+
 A cycle recovers when step 4 succeeds within ``--hover-timeout`` wall seconds; the time to hover is from the
 re-arm to the first state at hover. A cycle that does not recover prints the launcher's last lines and the
 nodes' diagnostics. Prints one line per cycle, then cycles, recoveries, median/max time to hover; the last
@@ -195,8 +198,8 @@ def main() -> int:
     ap.add_argument("--cycles", type=int, default=100)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--block", type=int, default=None, help="block size M of every node (default: maglev.yaml)")
-    ap.add_argument("--container", action="store_true", help="every node in one process (then every stall or "
-                    "kill hits the whole graph: only stalls of it are meaningful)")
+    ap.add_argument("--container", action="store_true", help="every node in one process (then every cycle stalls "
+                    "the whole graph, plate included, for 0.5-3 s and resumes it; real time: the driver then trips)")
     ap.add_argument("--rt-priority", type=int, default=0, help="the nodes' SCHED_FIFO priority (maglev launch "
                     "--rt-priority; 0: the normal scheduler)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE")
@@ -254,9 +257,13 @@ def main() -> int:
             t0 = time.monotonic()
             os.kill(pid, signal.SIGSTOP if action == "stall" else signal.SIGKILL)
             try:
+                if args.container:  # the whole graph stops, the plate and its driver too: resume it after a
+                    res["stall_s"] = round(rng.uniform(0.5, 3.0), 2)  # while (a debugger's pause); it trips then
+                    time.sleep(res["stall_s"])
+                    os.kill(pid, signal.SIGCONT)
                 tripped = wait(lambda: watch.driver.startswith("disarmed"), args.trip_timeout)
                 res["trip_s"] = None if tripped is None else round(tripped, 2)
-                if action == "stall":
+                if action == "stall" and not args.container:
                     if args.mode == "lockstep":  # the landing steps on in sim time; wait until it is done
                         wait(lambda: watch.diag.get("maglev/plate_sim", (0, "", {}))[2].get("state") == "disarmed",
                              30.0)
