@@ -11,7 +11,8 @@ default 170), waits until the plate hovers at 2 mm, then repeats cycles of:
    holds the current driver's watchdog) and, at random, stall it (SIGSTOP) or kill it (SIGKILL: the launcher
    respawns it);
 2. wait for the trip: the current driver (``/maglev/plate/driver``) ramps the currents to zero and disarms
-   (lockstep: after 10 lockstep timeouts; real time: after driver.timeout), and the plate lands;
+   (lockstep: after 10 lockstep timeouts; real time: after driver.timeout), and the plate lands; or the
+   controller lands it by itself (real time: its estimates came too late, ``keep_up`` landed);
 3. resume the node (SIGCONT), or wait until the respawned node publishes its /diagnostics;
 4. call the real ``/maglev/plate_sim/rearm`` service and wait until the plate hovers at 2 mm again (all four
    gaps within 0.1 mm of 2 mm, read from ``/maglev/plate/state``, and still there a second later).
@@ -163,6 +164,10 @@ class Watch:
             return False
         return bool(np.all(np.abs(tr[2] - HOVER) < BAND))
 
+    def landed(self) -> bool:
+        """The controller landed the plate by itself (liftoff.KeepUp; the driver stays armed): a re-arm lifts off."""
+        return self.diag.get("maglev/controller", (0, "", {}))[2].get("keep_up") == "landed"
+
     def call_rearm(self, timeout: float = 30.0) -> tuple[bool, str]:
         if not self.rearm.wait_for_service(timeout_sec=timeout):
             return False, "rearm service not available"
@@ -261,9 +266,11 @@ def main() -> int:
                     res["stall_s"] = round(rng.uniform(0.5, 3.0), 2)  # while (a debugger's pause); it trips then
                     time.sleep(res["stall_s"])
                     os.kill(pid, signal.SIGCONT)
-                tripped = wait(lambda: watch.driver.startswith("disarmed"), args.trip_timeout)
+                tripped = wait(lambda: watch.driver.startswith("disarmed") or watch.landed(), args.trip_timeout)
                 res["trip_s"] = None if tripped is None else round(tripped, 2)
-                if action == "stall" and not args.container:
+                if args.container:
+                    pass  # resumed above
+                elif action == "stall":
                     if args.mode == "lockstep":  # the landing steps on in sim time; wait until it is done
                         wait(lambda: watch.diag.get("maglev/plate_sim", (0, "", {}))[2].get("state") == "disarmed",
                              30.0)
@@ -276,7 +283,7 @@ def main() -> int:
                     if not alive:
                         res["why"] = "the respawned node never published its diagnostics"
                 res["down_s"] = round(time.monotonic() - t0, 2)
-                if not watch.driver.startswith("armed"):
+                if not watch.driver.startswith("armed") or watch.landed():
                     t_rearm = time.monotonic()
                     ok, msg = watch.call_rearm()
                     if not ok:

@@ -162,6 +162,29 @@ def test_keep_up_lands_when_most_recent_steps_are_late_and_says_why():
     assert KeepUp(late_age=0.0).observe(0.0, 10.0, y) is None  # off
 
 
+def test_after_a_re_arm_the_stall_s_backlog_is_not_counted_as_falling_behind():
+    """The blocks that queued during a stall drain after the re-arm on late estimates: KeepUp counts from the
+    first fresh step (a real-time container stalled 3.5 s landed again on them), but at most
+    REARM_GRACE_WINDOWS windows later, so a graph that cannot keep up at all still lands."""
+    from maglev_control.liftoff import REARM_GRACE_WINDOWS
+    y = np.array([2e-3, 2e-3, 2e-3])
+    k = KeepUp(late_age=0.01, window=100)
+    k.clear()  # the re-arm
+    for i in range(300):  # 300 steps of backlog, 1.5 s down to 0.3 s old
+        assert k.observe(i * 3e-3, 1.5 - i * 4e-3, y) is None
+    for i in range(300, 400):  # caught up: on time from here
+        assert k.observe(i * 3e-3, 0.002, y) is None
+    assert k.state == KeepUp.FLYING
+    for i in range(400, 600):  # now falling behind counts again
+        if k.observe(i * 3e-3, 0.030, y) is not None:
+            break
+    assert k.state == KeepUp.DESCENDING and i == 450
+    never = KeepUp(late_age=0.01, window=100)
+    never.clear()
+    n = next(i for i in range(5000) if never.observe(i * 3e-3, 0.5, y) is not None)
+    assert n == REARM_GRACE_WINDOWS * 100 + 100 - 1, "never caught up: the grace, then one window"
+
+
 def _run(loop, n, age=None):
     """n steps of the in-process loop, the controller told the estimates are `age` s old; gaps and currents."""
     s = loop.stages

@@ -70,6 +70,10 @@ class LiftOff:
         return Trajectory.from_segments(list(y0), [[(t0, self.duration, self.hover_gap)]] * 3)  # (start, duration, gap)
 
 
+#: After a re-arm, KeepUp leaves at most this many windows of late steps uncounted while the backlog drains.
+REARM_GRACE_WINDOWS = 5
+
+
 class KeepUp:
     """Whether the graph keeps up with the control period, and the gentle landing when it does not.
 
@@ -84,6 +88,13 @@ class KeepUp:
        comes down level and arrives at the screws at rest;
     2. landed: after `landing_time` the plate rests on its screws and the command is the landing (no
        current), held until :meth:`clear` (a re-arm: ``~/rearm`` lifts off again).
+
+    After a re-arm (:meth:`clear`) the blocks that queued while a node or the machine stalled still drain
+    through the graph, on estimates that are late by the stall. They are not counted: the window starts
+    at the first step on estimates no older than `late_age`, or after :data:`REARM_GRACE_WINDOWS` windows
+    of steps, whichever comes first (a graph that cannot keep up at all still lands). Without this, a
+    real-time container stalled for 3.5 s and re-armed landed again on its backlog 2 s after the re-arm
+    (ages up to 1.5 s; the recovery soak, 2026-12-18).
 
     Estimates older than the controller's ``max_age`` still give the landing command in the step itself
     (laws.ControllerStage): data that old cannot be acted on at all, not even for a descent.
@@ -117,6 +128,7 @@ class KeepUp:
         self._oldest = 0.0
         self.state, self.reason = self.FLYING, ""
         self.t_end = 0.0
+        self._grace = 0  #: steps after a re-arm still to pass uncounted unless a fresh one comes first
 
     def observe(self, t: float, age: float, y) -> Trajectory | None:
         """One control step at `t` (s) on estimates `age` s old with the measured gaps `y` (3,), m.
@@ -129,6 +141,10 @@ class KeepUp:
         if self.late_age <= 0 or self.state != self.FLYING:
             return None
         late = age > self.late_age
+        if self._grace > 0:  # after a re-arm: the stall's backlog drains first
+            self._grace = 0 if not late else self._grace - 1
+            if late:
+                return None
         self._late.append(late)
         self._oldest = max(self._oldest, age) if late else self._oldest
         n_late = sum(self._late)
@@ -149,10 +165,12 @@ class KeepUp:
         return self.state == self.LANDED
 
     def clear(self) -> None:
-        """Fly again (a re-arm): forget the late steps and the landing."""
+        """Fly again (a re-arm): forget the late steps and the landing; count again from the first step on
+        fresh estimates (at most :data:`REARM_GRACE_WINDOWS` windows later)."""
         self._late.clear()
         self._oldest = 0.0
         self.state, self.reason = self.FLYING, ""
+        self._grace = REARM_GRACE_WINDOWS * self.window
 
 
 #: What :meth:`DriverWatch.gate` says of a block.
