@@ -364,6 +364,8 @@ def test_the_calibration_spreads_a_process_per_node_over_the_free_cores_and_a_co
 
 
 def test_a_real_time_tick_that_fires_late_steps_every_block_due_and_the_stamps_stay_wall_time():
+    """Up to MAX_CATCH_UP blocks due are stepped at once; more (the plate's own process stalled) move its time
+    line on instead of catching up for seconds."""
     from maglev_plant_sim.driver import CurrentDriver
     from maglev_plant_sim.factory import make_plate
     from maglev_plant_sim.stepper import MAX_CATCH_UP, Stepper
@@ -382,10 +384,12 @@ def test_a_real_time_tick_that_fires_late_steps_every_block_due_and_the_stamps_s
     st.tick()
     assert len(out.blocks) == 8 and out.blocks[-1] == wall[0] and st.caught_up == 3
     assert np.all(np.diff(out.blocks) == P), "consecutive stamps M/f_s apart"
-    wall[0] += 50 * P  # a long stall: at most MAX_CATCH_UP now, the rest at the next ticks
+    wall[0] += 50 * P  # the plate itself stopped: MAX_CATCH_UP blocks now, its time line moves on by the rest
     st.tick()
-    assert len(out.blocks) == 8 + MAX_CATCH_UP and st.lag > 0
+    assert len(out.blocks) == 8 + MAX_CATCH_UP and st.skipped == 50 - MAX_CATCH_UP
+    assert out.blocks[-1] == wall[0] and st.lag == 0, "wall time again at once: no seconds of catching up"
+    assert out.blocks[8] - out.blocks[7] == (50 - MAX_CATCH_UP + 1) * P, "the gap the control side sees"
     for _ in range(6):
         wall[0] += P
         st.tick()
-    assert out.blocks[-1] == wall[0] and np.all(np.diff(out.blocks) == P)
+    assert out.blocks[-1] == wall[0] and np.all(np.diff(out.blocks[8:]) == P)

@@ -392,6 +392,7 @@ class PlateSimNode(Node):
                   "commands_ignored_disarmed": self.driver.ignored}
         if not st.lockstep:
             values.update({"timer_late_max_ms": f"{st.tick_late_max * 1e3:.3f}", "blocks_caught_up": st.caught_up,
+                           "blocks_skipped": st.skipped,
                            "lag_ms": f"{st.lag * 1e3:.3f}", "lag_max_ms": f"{st.lag_max * 1e3:.3f}"})
             st.tick_late_max = 0.0
             st.lag_max = st.lag

@@ -33,7 +33,12 @@ real time
     at which the previous block has not been answered is a deadline miss. A tick that fires late
     steps every block due by then (at most MAX_CATCH_UP), each a deadline miss but the last: the
     plant does not wait for the computer, and the stamps stay wall time (a plate that fell behind
-    would make every estimate look old to the controller).
+    would make every estimate look old to the controller). More than MAX_CATCH_UP blocks due means
+    the plate itself was stopped (its process stalled): it steps MAX_CATCH_UP and moves its time line
+    on by the rest (``skipped``), so the stamps are wall time again at once and the control side sees
+    a gap. A simulated plant catching up seconds at twice real time is what no real plant does, and
+    no control loop can follow it: a real-time container stalled for 2-4 s and re-armed did not fly
+    again until the catch-up was over (the recovery soak, 2026-12-18).
 """
 from __future__ import annotations
 
@@ -155,6 +160,7 @@ class Stepper:
         self.late = self.future = 0  #: commands ignored: repeated or late; from the future
         self.misses = 0  #: real time: deadline misses
         self.caught_up = 0  #: real time: blocks stepped on top of a tick's own (its timer fired late)
+        self.skipped = 0  #: real time: blocks the time line moved on by (more than MAX_CATCH_UP were due)
         self.answered = True  #: real time: the last block was answered before this tick
         self.last_applied: int | None = None  #: real time: stamp of the last applied command
         self.start_wall_ns = 0
@@ -403,6 +409,10 @@ class Stepper:
         # computer; stepping them keeps the stamps wall time (at most MAX_CATCH_UP per tick).
         wall = self.wall_ns()
         due = (wall - self.start_wall_ns - sample_ns(self.plate.n + self.M - 1, self.fs)) // sample_ns(self.M, self.fs)
+        if due + 1 > MAX_CATCH_UP:  # the plate itself was stopped: step MAX_CATCH_UP, skip the rest of the time
+            skip = int(due + 1 - MAX_CATCH_UP)
+            self.start_wall_ns += sample_ns(skip * self.M, self.fs)
+            self.skipped += skip
         n = int(min(max(1, due + 1), MAX_CATCH_UP))
         if n > 1 and self.driver.state == ARMED:
             self.misses += n - 1  # stepped without their answers
