@@ -14,16 +14,19 @@ default 170), waits until the plate hovers at 2 mm, then repeats cycles of:
    (lockstep: after 10 lockstep timeouts; real time: after driver.timeout), and the plate lands; or the
    controller lands it by itself (real time: its estimates came too late, ``keep_up`` landed);
 3. resume the node (SIGCONT), or wait until the respawned node publishes its /diagnostics;
-4. call the real ``/maglev/plate_sim/rearm`` service and wait until the plate hovers at 2 mm again (all four
-   gaps within 0.1 mm of 2 mm, read from ``/maglev/plate/state``, and still there a second later).
+4. call the real ``/maglev/plate_sim/rearm`` service (again, while it refuses because the plate still lands in
+   real time) and wait until the plate hovers at 2 mm again (all four
+   gaps within 0.1 mm of 2 mm, read from ``/maglev/plate/state``, for a second in a row: a lift-off that passes
+   through the band and swings out again has not arrived yet).
 
 With --container every cycle stalls the one process instead (the plate and its current driver too) for a random
-0.5-3 s and resumes it: in real time the driver then finds no command for longer than driver.timeout and trips.
+0.5-3 s and resumes it; in real time the plate's time line then moves on (maglev_plant_sim.stepper), and the
+graph flies through it or trips (``trip`` None: it did not).
 
 A cycle recovers when step 4 succeeds within ``--hover-timeout`` wall seconds; the time to hover is from the
-re-arm to the first state at hover. A cycle that does not recover prints the launcher's last lines and the
-nodes' diagnostics. Prints one line per cycle, then cycles, recoveries, median/max time to hover; the last
-line is one JSON object. Lockstep by default with lockstep_timeout 0.2 s (the trip after 2 s).
+re-arm (or, without a trip, the resume) to the start of that second. A cycle that does not recover prints the
+launcher's last lines and the nodes' diagnostics. Prints one line per cycle, then cycles, recoveries, median/max
+time to hover; the last line is one JSON object. Lockstep by default with lockstep_timeout 0.2 s (the trip after 2 s).
 """
 from __future__ import annotations
 
@@ -41,6 +44,8 @@ from pathlib import Path
 import numpy as np
 
 HOVER, BAND = 2.0e-3, 0.1e-3
+#: Seconds in a row within BAND of HOVER that count as hovering again.
+HOLD_S = 1.0
 NODES = ("sensor", "estimator", "controller", "allocator")
 MODULE = {"sensor": "maglev_control.nodes.sensor_node", "estimator": "maglev_control.nodes.estimator_node",
           "controller": "maglev_control.nodes.controller_node", "allocator": "maglev_control.nodes.allocator_node",
@@ -187,6 +192,23 @@ class Watch:
         rclpy.try_shutdown(context=self.context)
 
 
+def held_for(pred, hold: float, timeout: float, poll: float = 0.02) -> tuple[float | None, bool]:
+    """Poll `pred` until it has been true for `hold` s in a row: (monotonic time it became true, True), or
+    (None, whether it was ever true) after `timeout` s."""
+    t0, since, entered = time.monotonic(), None, False
+    while time.monotonic() - t0 < timeout:
+        now = time.monotonic()
+        if pred():
+            entered = True
+            since = now if since is None else since
+            if now - since >= hold:
+                return since, True
+        else:
+            since = None
+        time.sleep(poll)
+    return None, entered
+
+
 def wait(pred, timeout: float, poll: float = 0.02):
     """Poll `pred` until true (returns the wall time waited) or `timeout` (returns None)."""
     t0 = time.monotonic()
@@ -284,8 +306,12 @@ def main() -> int:
                         res["why"] = "the respawned node never published its diagnostics"
                 res["down_s"] = round(time.monotonic() - t0, 2)
                 if not watch.driver.startswith("armed") or watch.landed():
-                    t_rearm = time.monotonic()
                     ok, msg = watch.call_rearm()
+                    t_land = time.monotonic()  # real time: refused while the plate still lands; an operator retries
+                    while not ok and "still landing" in msg and time.monotonic() - t_land < 20.0:
+                        time.sleep(0.1)
+                        ok, msg = watch.call_rearm()
+                    t_rearm = time.monotonic()
                     if not ok:
                         res["why"] = f"rearm failed: {msg}"
                 else:  # the node came back before the trip
@@ -304,17 +330,16 @@ def main() -> int:
                                   f"{pv.get('steps_per_s')}, timeouts {pv.get('lockstep_timeouts')}", flush=True)
                         return watch.hovering()
                     traced.at = 0.0
-                    hover = wait(traced, args.hover_timeout)
+                    at_hover = traced
                 else:
-                    hover = wait(lambda: watch.hovering(), args.hover_timeout)
-                if hover is not None:
-                    held = wait(lambda: not watch.hovering(), 1.0)
-                    res["recovered"] = held is None
-                    res["hover_s"] = round(time.monotonic() - t_rearm - (1.0 if held is None else 0.0), 2)
-                    if held is not None:
-                        res["why"] = "hovered but did not stay"
+                    at_hover = watch.hovering
+                since, entered = held_for(at_hover, HOLD_S, args.hover_timeout)
+                res["recovered"] = since is not None
+                if since is not None:
+                    res["hover_s"] = round(since - t_rearm, 2)
                 else:
-                    res.setdefault("why", f"not hovering {args.hover_timeout:g} s after the re-arm")
+                    how = f"in the band but never for {HOLD_S:g} s" if entered else "never in the band"
+                    res.setdefault("why", f"{how} within {args.hover_timeout:g} s of the re-arm")
             finally:
                 if action == "stall":
                     try:
@@ -334,8 +359,8 @@ def main() -> int:
                 for name, (_, msg, values) in sorted(watch.diag.items()):
                     print(f"   diag {name}: {msg} {values}", flush=True)
                 if not watch.driver.startswith("armed") or not watch.hovering():
-                    # start the next cycle from a flying plate again
-                    watch.call_rearm()
+                    # start the next cycle from a flying plate again (once it rests, in real time)
+                    wait(lambda: watch.call_rearm()[0], 30.0, poll=0.2)
                     wait(lambda: watch.hovering(), args.hover_timeout)
     finally:
         watch.close()

@@ -393,3 +393,19 @@ def test_a_real_time_tick_that_fires_late_steps_every_block_due_and_the_stamps_s
         wall[0] += P
         st.tick()
     assert out.blocks[-1] == wall[0] and np.all(np.diff(out.blocks[8:]) == P)
+
+
+def test_in_real_time_a_re_arm_waits_until_the_plate_rests_on_its_screws():
+    """A re-arm while the plate is still falling is refused with one line saying why (a lift-off from a moving,
+    tilted plate hung in saturation); once it rests the re-arm is taken. Lockstep lands in sim time first."""
+    from maglev_plant_sim.stepper import REST_TOLERANCE
+    st, out, _ = _stepper(lockstep=False)
+    st.begin()
+    st.driver.trip(st.plate.t, "a test trip")
+    st.plate.state[0:4] = st.plate.rest_gaps() - np.array([0.3e-3, 0.3e-3, 1.9e-3, 0.0])  # on its way down
+    ok, msg = st.rearm()
+    assert not ok and msg.startswith("the plate is still landing (gaps ") and "re-arm once it rests" in msg
+    assert st.driver.state != "armed"
+    st.plate.state[0:4] = st.plate.rest_gaps() - 0.5 * REST_TOLERANCE
+    ok, msg = st.rearm()
+    assert ok and st.driver.state == "armed", msg

@@ -168,8 +168,10 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
             os.kill(pid, signal.SIGCONT)
         time.sleep(1.0)
         assert np.all(w.truth()[1] < 1e-3), "commands from the allocator's backlog are not applied while disarmed"
-        ok, msg = t.call_trigger(contract.REARM)
-        assert ok and "re-armed" in msg, msg
+        answers = []  # refused while the plate still lands (stepper.rearm), then taken
+        t.wait_for(lambda: answers.append(t.call_trigger(contract.REARM)) or answers[-1][0], 30,
+                   "the re-arm taken once the plate rests", detail=lambda: answers[-1][1])
+        assert "re-armed" in answers[-1][1] and all("still landing" in m for _, m in answers[:-1]), answers
         t.wait_for(lambda: np.any(w.truth()[1] > 0.1), 60, "current in the coils again after rearm")
         assert contract.driver_state(w.driver_state()) == "armed"
 

@@ -217,7 +217,8 @@ class PlateSimNode(Node):
     def _rearm_srv(self, request, response):
         self._events.clear()
         response.success, response.message = self.stepper.rearm()
-        self.get_logger().info(f"rearm service: {response.message}")
+        (self.get_logger().info if response.success else self.get_logger().warning)(
+            f"rearm service: {response.message}")
         return response
 
     # ---------------------------------------------- the stepper's Output

@@ -63,6 +63,8 @@ SETTLE_S = 0.5
 MAX_TIMEOUTS = 10
 #: Sim seconds the plate keeps stepping after a lockstep trip once the ramp is done (it falls and settles).
 LAND_S = 0.3
+#: Real time: a re-arm is refused until every gap is this close to the plate's rest on its screws, m.
+REST_TOLERANCE = 0.05e-3
 #: Real time: blocks stepped at most in one tick when the timer fired late (the plate catches up with wall time).
 MAX_CATCH_UP = 10
 #: Lockstep: wall seconds the first block after a re-arm waits at most for every node to have the driver's status.
@@ -353,8 +355,23 @@ class Stepper:
         self.out.report("error", self.stop_line, publish=True)
         self.out.driver_changed()
 
+    def resting(self) -> bool:
+        """The plate rests on its screws: every gap within REST_TOLERANCE of the static equilibrium."""
+        return bool(np.all(np.abs(self.plate.gaps - self.plate.rest_gaps()) <= REST_TOLERANCE))
+
     def rearm(self) -> tuple[bool, str]:
-        """Re-arm the driver (and, after a landing, step on in lockstep): (success, message)."""
+        """Re-arm the driver (and, after a landing, step on in lockstep): (success, message).
+
+        In real time a re-arm is refused while the plate is still landing (not :meth:`resting`): the lift-off
+        starts from the gaps of the first block after it, at rest. Re-armed 0.5 s after a trip, the plate
+        lifted off from 5.2/5.2/3.6 mm on its way down and hung tilted in saturation (the real-time soak,
+        2026-12-18). In lockstep the plate lands in sim time before a re-arm can step on.
+        """
+        flying = self.driver.state == ARMED and np.any(np.abs(self.driver.last) > 0.0)
+        if not self.lockstep and not flying and not self.resting():
+            gaps = ", ".join(f"{g * 1e3:.2f}" for g in self.plate.gaps)
+            return False, (f"the plate is still landing (gaps {gaps} mm; at rest on its screws at "
+                           f"{self.plate.rest_gaps().mean() * 1e3:.2f} mm): re-arm once it rests")
         if self.driver.state == ARMED and self.state != State.DISARMED:
             if np.any(np.abs(self.driver.last) > 0.0) or self.last_stamp is None:
                 return True, "driver already armed"
