@@ -153,7 +153,12 @@ class CurrentDriver:
         return np.zeros_like(self.last)
 
     def rearm(self, t: float, note: str = "") -> str:
-        """Accept commands again (from zero current; the timeout counts from t).
+        """Accept commands again, from zero current; the timeout counts from the first command after it.
+
+        As at the start, the watchdog waits for that first command: until it comes the output is zero
+        current, and there is nothing to watch. (Counting from the re-arm, a respawned allocator that
+        answered 0.9 s after it started tripped the re-armed driver again before its first command;
+        the real-time soak, 2026-12-18.)
 
         Parameters
         ----------
@@ -170,7 +175,7 @@ class CurrentDriver:
         before = self.state
         self.state, self.reason, self.note = ARMED, "", note
         self.last = np.zeros_like(self.last)
-        self.t_command = t
+        self.t_command = None
         return f"driver re-armed (was {before})"
 
     def status(self) -> str:
