@@ -179,8 +179,7 @@ def test_after_a_re_arm_the_stall_s_backlog_is_not_counted_as_falling_behind():
         if k.observe(i * 3e-3, 0.030, y) is not None:
             break
     assert k.state == KeepUp.DESCENDING and i == 450
-    never = KeepUp(late_age=0.01, window=100)
-    never.clear()
+    never = KeepUp(late_age=0.01, window=100)  # the same from the start: no clear() needed
     n = next(i for i in range(5000) if never.observe(i * 3e-3, 0.5, y) is not None)
     assert n == REARM_GRACE_WINDOWS * 100 + 100 - 1, "never caught up: the grace, then one window"
 
@@ -214,7 +213,7 @@ def test_a_graph_that_cannot_keep_up_lands_the_plate_level_and_slowly():
     def hovering():
         loop = ClosedLoop()
         loop.stages.controller.keep_up = keep_up({})  # the graph's default: late_age 10 ms, landing 1 s
-        _run(loop, 2500)  # the default lift-off to 2 mm in 2 s, then hover
+        _run(loop, 2500, age=0.002)  # the default lift-off to 2 mm in 2 s, then hover, on time (real time)
         assert np.all(np.abs(loop.stages.plate.gaps - 2e-3) < 0.05e-3)
         return loop
 

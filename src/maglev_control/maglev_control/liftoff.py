@@ -70,7 +70,8 @@ class LiftOff:
         return Trajectory.from_segments(list(y0), [[(t0, self.duration, self.hover_gap)]] * 3)  # (start, duration, gap)
 
 
-#: After a re-arm, KeepUp leaves at most this many windows of late steps uncounted while the backlog drains.
+#: At the start and after a re-arm, KeepUp leaves at most this many windows of late steps uncounted while the
+#: backlog drains.
 REARM_GRACE_WINDOWS = 5
 
 
@@ -89,12 +90,13 @@ class KeepUp:
     2. landed: after `landing_time` the plate rests on its screws and the command is the landing (no
        current), held until :meth:`clear` (a re-arm: ``~/rearm`` lifts off again).
 
-    After a re-arm (:meth:`clear`) the blocks that queued while a node or the machine stalled still drain
-    through the graph, on estimates that are late by the stall. They are not counted: the window starts
-    at the first step on estimates no older than `late_age`, or after :data:`REARM_GRACE_WINDOWS` windows
-    of steps, whichever comes first (a graph that cannot keep up at all still lands). Without this, a
-    real-time container stalled for 3.5 s and re-armed landed again on its backlog 2 s after the re-arm
-    (ages up to 1.5 s; the recovery soak, 2026-12-18).
+    At the start and after a re-arm (:meth:`clear`) blocks that queued while the graph was starting, or
+    while a node or the machine stalled, still drain through the graph on late estimates. They are not
+    counted: the window starts at the first step on estimates no older than `late_age`, or after
+    :data:`REARM_GRACE_WINDOWS` windows of steps, whichever comes first (a graph that cannot keep up at all
+    still lands). Without this, a real-time container stalled for 3.5 s and re-armed landed again on its
+    backlog 2 s after the re-arm (ages up to 1.5 s), and a process-per-node graph landed on its start-up
+    (100 of 100 steps late, up to 404 ms) before its first lift-off (the recovery soak, 2026-12-18).
 
     Estimates older than the controller's ``max_age`` still give the landing command in the step itself
     (laws.ControllerStage): data that old cannot be acted on at all, not even for a descent.
@@ -128,7 +130,8 @@ class KeepUp:
         self._oldest = 0.0
         self.state, self.reason = self.FLYING, ""
         self.t_end = 0.0
-        self._grace = 0  #: steps after a re-arm still to pass uncounted unless a fresh one comes first
+        #: steps still to pass uncounted unless a fresh one comes first (at the start and after a re-arm)
+        self._grace = REARM_GRACE_WINDOWS * self.window
 
     def observe(self, t: float, age: float, y) -> Trajectory | None:
         """One control step at `t` (s) on estimates `age` s old with the measured gaps `y` (3,), m.
