@@ -306,12 +306,15 @@ def main() -> int:
                         res["why"] = "the respawned node never published its diagnostics"
                 res["down_s"] = round(time.monotonic() - t0, 2)
                 if not watch.driver.startswith("armed") or watch.landed():
+                    before = watch.driver
                     ok, msg = watch.call_rearm()
                     t_land = time.monotonic()  # real time: refused while the plate still lands; an operator retries
                     while not ok and "still landing" in msg and time.monotonic() - t_land < 20.0:
                         time.sleep(0.1)
                         ok, msg = watch.call_rearm()
                     t_rearm = time.monotonic()
+                    # hovering() needs the new status (its block): the old one let a state from before the trip count
+                    wait(lambda: watch.driver != before, 5.0)
                     if not ok:
                         res["why"] = f"rearm failed: {msg}"
                 else:  # the node came back before the trip
