@@ -30,7 +30,7 @@ def test_driver_holds_a_late_command_then_ramps_to_zero_and_stays_disarmed():
     assert d.state == DISARMED
     assert not d.command(i, 1.3) and d.ignored == 1  # a command that comes back is not applied
     np.testing.assert_array_equal(d.output(1.3), np.zeros(4))
-    d.rearm(2.0)
+    d.rearm()
     np.testing.assert_array_equal(d.output(3.0), np.zeros(4))  # no command yet: nothing to watch, no trip
     assert d.state == ARMED and d.command(i, 3.0)
     np.testing.assert_array_equal(d.output(3.001), i)

@@ -152,7 +152,7 @@ class CurrentDriver:
             self.state = DISARMED
         return np.zeros_like(self.last)
 
-    def rearm(self, t: float, note: str = "") -> str:
+    def rearm(self, note: str = "") -> str:
         """Accept commands again, from zero current; the timeout counts from the first command after it.
 
         As at the start, the watchdog waits for that first command: until it comes the output is zero
@@ -162,8 +162,6 @@ class CurrentDriver:
 
         Parameters
         ----------
-        t : float
-            Time, s.
         note : str, optional
             Said after "armed" in the status (the stepper: after which block it re-armed).
 

@@ -350,10 +350,14 @@ class Stepper:
         self.pending = None
         self.state = State.DISARMED
         self.stop_line = (f"{why}: current driver tripped, plate landed at t={format_stamp(self.last_sim_ns)} s "
-                          f"(gaps {', '.join(f'{g * 1e3:.2f}' for g in self.plate.gaps)} mm); call {REARM} to step on")
+                          f"(gaps {self._gaps_mm()} mm); call {REARM} to step on")
         self.out.error(self.stop_line)
         self.out.report("error", self.stop_line, publish=True)
         self.out.driver_changed()
+
+    def _gaps_mm(self) -> str:
+        """The plate's four gaps for a message, mm."""
+        return ", ".join(f"{g * 1e3:.2f}" for g in self.plate.gaps)
 
     def resting(self) -> bool:
         """The plate rests on its screws: every gap within REST_TOLERANCE of the static equilibrium."""
@@ -369,11 +373,10 @@ class Stepper:
         """
         flying = self.driver.state == ARMED and np.any(np.abs(self.driver.last) > 0.0)
         if not self.lockstep and not flying and not self.resting():
-            gaps = ", ".join(f"{g * 1e3:.2f}" for g in self.plate.gaps)
-            return False, (f"the plate is still landing (gaps {gaps} mm; at rest on its screws at "
+            return False, (f"the plate is still landing (gaps {self._gaps_mm()} mm; at rest on its screws at "
                            f"{self.plate.rest_gaps().mean() * 1e3:.2f} mm): re-arm once it rests")
         if self.driver.state == ARMED and self.state != State.DISARMED:
-            if np.any(np.abs(self.driver.last) > 0.0) or self.last_stamp is None:
+            if flying or self.last_stamp is None:
                 return True, "driver already armed"
             # armed but commanding no current: the controller landed the plate by itself (liftoff.KeepUp).
             # A new status naming the last block tells the control side to lift off again from there.
@@ -382,7 +385,7 @@ class Stepper:
             return True, (f"driver already armed, no current commanded: the control side lifts off again after "
                           f"t={format_stamp(self.last_stamp)} s")
         # the status names the last block before the re-arm: the control side restarts after it (liftoff)
-        message = self.driver.rearm(self.plate.t, driver_rearmed_note(self.last_stamp or 0))
+        message = self.driver.rearm(driver_rearmed_note(self.last_stamp or 0))
         self.stop_line = ""
         self.out.driver_changed()
         if self.state == State.DISARMED:  # lockstep: step on, waiting for each command again
