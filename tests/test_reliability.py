@@ -151,6 +151,7 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
         w = Watch(t)
         t.wait_for(lambda: w.state and np.any(w.truth()[1] > 0.1), 120, "current in the coils (lift-off)")
         pid = node_pid(graph, "maglev_control.nodes.allocator_node")
+        skipped0 = int(w.values("maglev/plate_sim").get("blocks_skipped", 0))
         os.kill(pid, signal.SIGSTOP)
         t_stop = w.truth()[0]
         try:
@@ -160,8 +161,13 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
             zero_at = next(convert.stamp_ns(m) * 1e-9 for m in list(w.state)
                            if convert.stamp_ns(m) * 1e-9 > t_stop
                            and np.all(convert.msg_to_values(m, contract.PLATE_STATE_SPEC)["coil"] < 1e-3))
-            # timeout + ramp, plus the age of the last command when the allocator stopped and the coil lag
-            assert zero_at - t_stop < 1.0 + 0.2 + 0.5, f"zero current {zero_at - t_stop:.3f} s after the stop"
+            # timeout + ramp of the plate's own time, plus the age of the last command when the allocator stopped
+            # and the coil lag; stamps are wall time, and a starved plate skips wall time it did not simulate
+            # (stepper: more than MAX_CATCH_UP blocks due), which its driver's clock never saw
+            t.wait_for(lambda: "blocks_skipped" in w.values("maglev/plate_sim"), 30, "plate diagnostics")
+            skipped = (int(w.values("maglev/plate_sim")["blocks_skipped"]) - skipped0) * 32 / 32000.0
+            assert zero_at - t_stop - skipped < 1.0 + 0.2 + 0.5, \
+                f"zero current {zero_at - t_stop:.3f} s after the stop ({skipped:.3f} s of it skipped by the plate)"
             t.wait_for(lambda: "no current command" in w.message("maglev/plate_sim"), 30,
                        "plate diagnostics name the missing commands")
         finally:
