@@ -14,8 +14,8 @@ default 170), waits until the plate hovers at 2 mm, then repeats cycles of:
    (lockstep: after 10 lockstep timeouts; real time: after driver.timeout), and the plate lands; or the
    controller lands it by itself (real time: its estimates came too late, ``keep_up`` landed);
 3. resume the node (SIGCONT), or wait until the respawned node publishes its /diagnostics;
-4. call the real ``/maglev/plate_sim/rearm`` service (again, while it refuses because the plate still lands in
-   real time) and wait until the plate hovers at 2 mm again (all four
+4. call the real ``/maglev/plate_sim/rearm`` service (again, while it refuses in real time because the plate
+   still lands or the control side does not yet answer steadily) and wait until the plate hovers at 2 mm again (all four
    gaps within 0.1 mm of 2 mm, read from ``/maglev/plate/state``, for a second in a row: a lift-off that passes
    through the band and swings out again has not arrived yet).
 
@@ -308,8 +308,10 @@ def main() -> int:
                 if not watch.driver.startswith("armed") or watch.landed():
                     before = watch.driver
                     ok, msg = watch.call_rearm()
-                    t_land = time.monotonic()  # real time: refused while the plate still lands; an operator retries
-                    while not ok and "still landing" in msg and time.monotonic() - t_land < 20.0:
+                    # real time: refused while the plate still lands or the control side's answers are not yet
+                    # steady (a node just respawned or resumed); an operator retries
+                    t_land = time.monotonic()
+                    while not ok and "re-arm once" in msg and time.monotonic() - t_land < 20.0:
                         time.sleep(0.1)
                         ok, msg = watch.call_rearm()
                     t_rearm = time.monotonic()

@@ -82,7 +82,9 @@ def test_lockstep_graph_equals_the_in_process_simulator(law, composition):
 def test_live_law_switching_rejection_and_faults():
     scenario = load("lift_off")
     dom = unique_domain_id()
-    with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom) as graph, \
+    # one container (about 2x the lockstep rate): parameters and services are per node either way
+    with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom,
+                      args=["--container"]) as graph, \
             TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
         laws = t.subscribe_collect(contract.ACTIVE_LAW, String, qos.LATCHED)
@@ -180,7 +182,7 @@ def test_maglev_commands_equal_ros2_param_and_service_calls():
     def maglev(*args):
         return subprocess.run([sys.executable, "-m", "maglev_bringup.cli", *args], env=env, capture_output=True,
                               text=True, timeout=120)
-    with GraphProcess(mode="lockstep", domain_id=dom) as graph, TestNode(dom) as t:
+    with GraphProcess(mode="lockstep", domain_id=dom, args=["--container"]) as graph, TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
         for _ in range(3):  # like `ros2 node list`, it lists what discovery has found so far: a user re-runs it
             out = maglev("nodes")

@@ -84,7 +84,7 @@ def _monitor(env, *args, timeout=60):
 @pytest.mark.graph
 def test_monitor_once_on_a_running_graph():
     dom = unique_domain_id()
-    with GraphProcess(mode="lockstep", domain_id=dom) as graph, TestNode(dom) as t:
+    with GraphProcess(mode="lockstep", domain_id=dom, args=["--container"]) as graph, TestNode(dom) as t:
         graph.wait_ready(t, timeout=60)
         currents = t.subscribe_collect(contract.CURRENTS, JointState, qos.DATA)
         t.wait_for(lambda: len(currents) >= 10, 30, "the plate stepping (10 current messages)")

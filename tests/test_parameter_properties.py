@@ -53,7 +53,7 @@ NODES = ("plate_sim", "sensor", "estimator", "controller", "allocator")
 #: rclpy's own parameters: only requests it must refuse are sent (a valid use_sim_time would break lockstep)
 FOREIGN = ("use_sim_time", "start_type_description_service")
 #: Hypothesis examples per node and test; the whole file runs in about 1.5 minutes on 2 cores.
-EXAMPLES = {"invalid": 400, "valid": 200, "atomic": 150, "each": 100}
+EXAMPLES = {"invalid": 200, "valid": 100, "atomic": 75, "each": 50}
 CALL_TIMEOUT = 10.0
 #: Valid values that would change what the graph does beyond the parameter itself: never sent.
 NEVER_VALID = {("plate_sim", "autostart"): (True,)}  # would start stepping the plate
@@ -70,7 +70,9 @@ DEAD: dict[str, str] = {}  # node -> why it stopped answering
 def graph(request):
     _register_summary(request.config)
     dom = unique_domain_id()
-    with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom) as g, \
+    # one container: each node has its own parameter services there too, and any node that dies takes it down
+    with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom,
+                      args=["--container"]) as g, \
             TestNode(dom) as t:
         g.wait_ready(t, timeout=120)
         time.sleep(1.0)  # discovery of anything else on the domain

@@ -337,15 +337,23 @@ def test_the_first_block_after_a_re_arm_trips_the_driver_only_after_the_grace():
     assert st.state == State.DISARMED
 
 
+def _answer(st, out, clock, seconds, currents=np.zeros(4), every=P * 1e-9):
+    """Real time: step a block and answer it, every `every` wall s for `seconds`."""
+    for _ in range(int(round(seconds / every))):
+        clock[0] += every
+        st.step()
+        st.command(out.blocks[-1], currents)
+
+
 def test_a_re_arm_while_armed_without_current_lifts_off_again_and_with_current_changes_nothing():
-    st, out, _ = _stepper(lockstep=False)
+    from maglev_plant_sim.stepper import REARM_STEADY_S
+    st, out, clock = _stepper(lockstep=False)
     st.begin()
     n = len(out.statuses)
     st.command(out.blocks[-1], np.full(4, 1.5))
     ok, msg = st.rearm()
     assert ok and msg == "driver already armed" and len(out.statuses) == n
-    st.tick()
-    st.command(out.blocks[-1], np.zeros(4))  # the controller landed the plate by itself
+    _answer(st, out, clock, REARM_STEADY_S + 0.01)  # the controller landed the plate by itself
     ok, msg = st.rearm()
     assert ok and "lifts off again" in msg and driver_rearmed_after(out.statuses[-1]) == out.blocks[-1]
 
@@ -397,8 +405,8 @@ def test_a_real_time_tick_that_fires_late_steps_every_block_due_and_the_stamps_s
 def test_in_real_time_a_re_arm_waits_until_the_plate_rests_on_its_screws():
     """A re-arm while the plate is still falling is refused with one line saying why (a lift-off from a moving,
     tilted plate hung in saturation); once it rests the re-arm is taken. Lockstep lands in sim time first."""
-    from maglev_plant_sim.stepper import REST_TOLERANCE
-    st, out, _ = _stepper(lockstep=False)
+    from maglev_plant_sim.stepper import REARM_STEADY_S, REST_TOLERANCE
+    st, out, clock = _stepper(lockstep=False)
     st.begin()
     st.driver.trip(st.plate.t, "a test trip")
     st.plate.state[0:4] = st.plate.rest_gaps() - np.array([0.3e-3, 0.3e-3, 1.9e-3, 0.0])  # on its way down
@@ -406,5 +414,33 @@ def test_in_real_time_a_re_arm_waits_until_the_plate_rests_on_its_screws():
     assert not ok and msg.startswith("the plate is still landing (gaps ") and "re-arm once it rests" in msg
     assert st.driver.state != "armed"
     st.plate.state[0:4] = st.plate.rest_gaps() - 0.5 * REST_TOLERANCE
+    _answer(st, out, clock, REARM_STEADY_S + 0.01)
+    st.plate.state[0:4] = st.plate.rest_gaps() - 0.5 * REST_TOLERANCE
+    ok, msg = st.rearm()
+    assert ok and st.driver.state == "armed", msg
+
+
+def test_in_real_time_a_re_arm_waits_until_the_control_side_answers_steadily():
+    """A node just respawned or resumed answers, then pauses (a respawned allocator tripped the re-armed driver
+    again within its first second): the re-arm waits for REARM_STEADY_S of answers without a gap of half the
+    driver's timeout, and says so in one line."""
+    from maglev_plant_sim.stepper import REARM_STEADY_S
+    st, out, clock = _stepper(lockstep=False)
+    st.begin()
+    st.driver.trip(st.plate.t, "a test trip")
+    st.plate.state[0:4] = st.plate.rest_gaps()
+    ok, msg = st.rearm()
+    assert not ok and msg == ("the control side does not answer the plate's blocks (answers: none yet): "
+                              f"re-arm once it answers steadily for {REARM_STEADY_S:g} s")
+    _answer(st, out, clock, 0.5)
+    ok, msg = st.rearm()
+    assert not ok and msg.startswith("the control side has answered steadily for 0.50 s only"), msg
+    clock[0] += 0.2  # a pause longer than half the timeout (0.125 s): steady again from the next answer
+    ok, msg = st.rearm()
+    assert not ok and "answers: the last 0.20 s ago" in msg, msg
+    _answer(st, out, clock, REARM_STEADY_S - 0.1)
+    assert not st.rearm()[0]
+    _answer(st, out, clock, 0.12, every=0.12)  # gaps up to half the timeout are steady
+    st.plate.state[0:4] = st.plate.rest_gaps()
     ok, msg = st.rearm()
     assert ok and st.driver.state == "armed", msg

@@ -174,10 +174,10 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
             os.kill(pid, signal.SIGCONT)
         time.sleep(1.0)
         assert np.all(w.truth()[1] < 1e-3), "commands from the allocator's backlog are not applied while disarmed"
-        answers = []  # refused while the plate still lands (stepper.rearm), then taken
+        answers = []  # refused while the plate still lands or the allocator's answers are not yet steady, then taken
         t.wait_for(lambda: answers.append(t.call_trigger(contract.REARM)) or answers[-1][0], 30,
                    "the re-arm taken once the plate rests", detail=lambda: answers[-1][1])
-        assert "re-armed" in answers[-1][1] and all("still landing" in m for _, m in answers[:-1]), answers
+        assert "re-armed" in answers[-1][1] and all("re-arm once" in m for _, m in answers[:-1]), answers
         t.wait_for(lambda: np.any(w.truth()[1] > 0.1), 60, "current in the coils again after rearm")
         assert contract.driver_state(w.driver_state()) == "armed"
 
@@ -209,7 +209,9 @@ def test_realtime_stale_estimates_give_the_landing_command():
 
 def test_bad_sensor_data_is_bypassed_and_reported():
     dom = unique_domain_id()
-    with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom) as graph, \
+    # one container: the fallback is the stages' (the composition is the subject of test_graph's comparison)
+    with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom,
+                      args=["--container"]) as graph, \
             TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
         w = Watch(t)
@@ -244,8 +246,10 @@ def test_two_graphs_on_two_domains_do_not_cross_talk():
     dom_a, dom_b = unique_domain_id(), unique_domain_id()
     assert dom_a != dom_b
     over = {"plate_sim.autostart": False}
-    with GraphProcess(mode="lockstep", overrides=over, domain_id=dom_a) as ga, \
-            GraphProcess(mode="lockstep", overrides=over, domain_id=dom_b) as gb, \
+    # two containers: what isolates them is the domain id, not the composition (ten node processes would
+    # share the 2 cores for nothing)
+    with GraphProcess(mode="lockstep", overrides=over, domain_id=dom_a, args=["--container"]) as ga, \
+            GraphProcess(mode="lockstep", overrides=over, domain_id=dom_b, args=["--container"]) as gb, \
             TestNode(dom_a) as ta, TestNode(dom_b) as tb:
         ga.wait_ready(ta, timeout=120)
         gb.wait_ready(tb, timeout=120)

@@ -55,7 +55,8 @@ def test_suite_runs_graphs_in_parallel_and_equals_the_simulator(tmp_path):
 
 def test_the_experiment_node_drives_a_running_graph():
     dom = unique_domain_id()
-    with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom) as graph, \
+    with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom,
+                      args=["--container"]) as graph, \
             TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
         proc = subprocess.run([sys.executable, "-m", "maglev_bringup.cli.ros_experiment", "--ros-args", "-p",

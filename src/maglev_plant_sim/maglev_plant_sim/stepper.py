@@ -39,6 +39,8 @@ real time
     a gap. A simulated plant catching up seconds at twice real time is what no real plant does, and
     no control loop can follow it: a real-time container stalled for 2-4 s and re-armed did not fly
     again until the catch-up was over (the recovery soak, 2026-12-18).
+    ``rearm`` lifts off only from a plate at rest on its screws and once the control side has answered
+    the blocks steadily for REARM_STEADY_S; until then it is refused with one line saying which.
 """
 from __future__ import annotations
 
@@ -55,7 +57,7 @@ from .faults import format_time
 from .plate import Plate
 
 __all__ = ["State", "Output", "Stepper", "SETTLE_S", "MAX_TIMEOUTS", "LAND_S", "REARM_WAIT_S", "MAX_CATCH_UP",
-           "format_stamp"]
+           "REARM_STEADY_S", "REST_TOLERANCE", "format_stamp"]
 
 #: Wall seconds between "graph connected" and block 0 (discovery of the matching endpoints).
 SETTLE_S = 0.5
@@ -65,6 +67,11 @@ MAX_TIMEOUTS = 10
 LAND_S = 0.3
 #: Real time: a re-arm is refused until every gap is this close to the plate's rest on its screws, m.
 REST_TOLERANCE = 0.05e-3
+#: Real time: a re-arm that lifts off is refused until the control side has answered the plate's blocks for this
+#: long (wall s) without a gap longer than half the driver's timeout. A respawned allocator that answered at once
+#: paused for more than the driver's 0.25 s within its first second and tripped the re-armed driver again (the
+#: real-time soak, a process per node, 2026-12-18); a real bed arms its amplifiers on a steady heartbeat too.
+REARM_STEADY_S = 1.0
 #: Real time: blocks stepped at most in one tick when the timer fired late (the plate catches up with wall time).
 MAX_CATCH_UP = 10
 #: Lockstep: wall seconds the first block after a re-arm waits at most for every node to have the driver's status.
@@ -165,6 +172,8 @@ class Stepper:
         self.skipped = 0  #: real time: blocks the time line moved on by (more than MAX_CATCH_UP were due)
         self.answered = True  #: real time: the last block was answered before this tick
         self.last_applied: int | None = None  #: real time: stamp of the last applied command
+        self._answered_at: float | None = None  #: real time: wall s of the last answer (applied or, disarmed, not)
+        self._steady_since = 0.0  #: real time: wall s since which the answers came without a long gap
         self.start_wall_ns = 0
         self.t_run0: float | None = None  #: wall time of block 0
         self.tick_late_max = self.lag = self.lag_max = 0.0  #: real time: timer lateness, stamp lag, s
@@ -307,6 +316,10 @@ class Stepper:
             self.out.report("warn", f"repeated or late command for t={format_stamp(stamp)} s (already applied "
                             f"t={format_stamp(self.last_applied)} s); ignored")
             return
+        now = self.monotonic()
+        if self._answered_at is None or now - self._answered_at > self._steady_gap():
+            self._steady_since = now
+        self._answered_at = now
         self.cmd = cur
         self.driver.command(cur, self.plate.t)
         self.last_applied = stamp
@@ -359,6 +372,21 @@ class Stepper:
         """The plate's four gaps for a message, mm."""
         return ", ".join(f"{g * 1e3:.2f}" for g in self.plate.gaps)
 
+    def _steady_gap(self) -> float:
+        """Real time: the longest gap between answers that still counts as steady, wall s (half the timeout)."""
+        return 0.5 * self.driver.config.timeout
+
+    def _unsteady(self) -> str:
+        """Real time: why the control side's answers are not yet steady enough to re-arm ("" when they are)."""
+        now, need = self.monotonic(), f"re-arm once it answers steadily for {REARM_STEADY_S:g} s"
+        if self._answered_at is None or now - self._answered_at > self._steady_gap():
+            last = "none yet" if self._answered_at is None else f"the last {now - self._answered_at:.2f} s ago"
+            return f"the control side does not answer the plate's blocks (answers: {last}): {need}"
+        if now - self._steady_since < REARM_STEADY_S:
+            return (f"the control side has answered steadily for {now - self._steady_since:.2f} s only (a node "
+                    f"that just started or resumed): {need}")
+        return ""
+
     def resting(self) -> bool:
         """The plate rests on its screws: every gap within REST_TOLERANCE of the static equilibrium."""
         return bool(np.all(np.abs(self.plate.gaps - self.plate.rest_gaps()) <= REST_TOLERANCE))
@@ -366,15 +394,22 @@ class Stepper:
     def rearm(self) -> tuple[bool, str]:
         """Re-arm the driver (and, after a landing, step on in lockstep): (success, message).
 
-        In real time a re-arm is refused while the plate is still landing (not :meth:`resting`): the lift-off
-        starts from the gaps of the first block after it, at rest. Re-armed 0.5 s after a trip, the plate
-        lifted off from 5.2/5.2/3.6 mm on its way down and hung tilted in saturation (the real-time soak,
-        2026-12-18). In lockstep the plate lands in sim time before a re-arm can step on.
+        In real time a re-arm that lifts off is refused, with one line ending "re-arm once ...", while
+        - the plate is still landing (not :meth:`resting`): the lift-off starts from the gaps of the first block
+          after it, at rest. Re-armed 0.5 s after a trip, the plate lifted off from 5.2/5.2/3.6 mm on its way
+          down and hung tilted in saturation (the real-time soak, 2026-12-18);
+        - the control side has not answered the plate's blocks steadily for REARM_STEADY_S (a node that was
+          just respawned or resumed): its first pause would trip the re-armed driver again.
+        In lockstep the plate lands in sim time before a re-arm can step on, and every block waits for its answer.
         """
         flying = self.driver.state == ARMED and np.any(np.abs(self.driver.last) > 0.0)
-        if not self.lockstep and not flying and not self.resting():
-            return False, (f"the plate is still landing (gaps {self._gaps_mm()} mm; at rest on its screws at "
-                           f"{self.plate.rest_gaps().mean() * 1e3:.2f} mm): re-arm once it rests")
+        if not self.lockstep and not flying:
+            if not self.resting():
+                return False, (f"the plate is still landing (gaps {self._gaps_mm()} mm; at rest on its screws at "
+                               f"{self.plate.rest_gaps().mean() * 1e3:.2f} mm): re-arm once it rests")
+            unsteady = self._unsteady()
+            if unsteady:
+                return False, unsteady
         if self.driver.state == ARMED and self.state != State.DISARMED:
             if flying or self.last_stamp is None:
                 return True, "driver already armed"
