@@ -161,7 +161,8 @@ def test_report_holds_the_table_and_every_figure(runs, tmp_path):
 
 def test_missing_experiments_are_named_and_their_figures_skipped(runs, tmp_path):
     out = tmp_path / "r"
-    write_report(runs, out)  # all figures
+    out.mkdir()
+    (out / "fig11_tracking.png").write_bytes(b"an earlier report's figure")
     only = [r for r in runs if r["info"]["experiment"] == "sensor_step"]
     write_report(only, out, embed=True)
     md = (out / "report.md").read_text()
