@@ -99,8 +99,45 @@ def test_a_throttled_log_call_reaches_the_logger_at_most_once_a_period(monkeypat
     now = [100.0]
     monkeypatch.setattr(node_tools.time, "monotonic", lambda: now[0])
     got = []
-    log = node_tools.Throttled(got.append, period=1.0)
+
+    class Logger:
+        warning = got.append
+    log = node_tools.Throttled(Logger(), "warning", period=1.0)
     for k in range(25):  # 2.5 s of calls every 0.1 s
         now[0] = 100.0 + k / 10
         log(f"call {k}")
     assert got == ["call 0", "call 10", "call 20"]
+    with pytest.raises(ValueError, match="log level must be one of info, warning, error, got 'warn'"):
+        node_tools.Throttled(Logger(), "warn")
+
+
+def test_one_node_logs_at_several_severities_through_throttled_and_the_rearm_service():
+    """rclpy ties a call site to the severity of its first call and raises ValueError for another: a warning and
+    an error of one node through one shared line killed that node, and so did the re-arm service's answer, logged
+    as a warning when refused and as info when taken from one line (plate_sim died in the real-time soak once a
+    refused re-arm was followed by a taken one, 2026-12-18). A real rclpy logger and the real plate_sim node."""
+    import rclpy
+    from std_srvs.srv import Trigger
+
+    from maglev_msgs_py import node_tools
+    from maglev_plant_sim.plate_node import PlateSimNode
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=0)
+    try:
+        node = rclpy.create_node("throttled_severities", context=ctx, start_parameter_services=False)
+        for level in ("warning", "error", "info", "warning"):
+            node_tools.Throttled(node.get_logger(), level)(f"a {level}")
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+    rclpy.init(args=["--ros-args", "-p", "mode:=realtime", "-p", "autostart:=false"])
+    try:
+        plate = PlateSimNode()
+        answers = []
+        for taken in (False, True, False, True):
+            plate.stepper.rearm = lambda taken=taken: (taken, "taken" if taken else "refused: re-arm once ...")
+            answers.append(plate._rearm_srv(Trigger.Request(), Trigger.Response()).success)
+        assert answers == [False, True, False, True]
+        plate.destroy_node()
+    finally:
+        rclpy.shutdown()

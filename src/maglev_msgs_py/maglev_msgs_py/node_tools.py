@@ -81,8 +81,10 @@ def run(node_factories, args=None) -> int:
         gc.collect()
         gc.freeze()
         applied, line = scheduling.apply(rt_priority)
-        if line:
-            (nodes[0].get_logger().info if applied else nodes[0].get_logger().warning)(line)
+        if applied:  # two lines: rclpy ties a call site to one severity (see _LOG_AT)
+            nodes[0].get_logger().info(line)
+        elif line:
+            nodes[0].get_logger().warning(line)
         checked = time.monotonic()
         while not stop:
             executor.spin_once(timeout_sec=0.1)
@@ -128,8 +130,27 @@ def node_main(node_class) -> Callable:
     return main
 
 
+def _log_info(logger, text: str) -> None:
+    logger.info(text)
+
+
+def _log_warning(logger, text: str) -> None:
+    logger.warning(text)
+
+
+def _log_error(logger, text: str) -> None:
+    logger.error(text)
+
+
+#: One call site per severity. rclpy ties a call site (file, line, bytecode offset) to the severity of its first
+#: log call on a logger and raises ValueError("Logger severity cannot be changed between calls") for another:
+#: a shared ``log(text)`` line for a warning and an error of one node killed that node (plate_sim, real-time
+#: recovery soak, 2026-12-18).
+_LOG_AT = {"info": _log_info, "warning": _log_warning, "error": _log_error}
+
+
 class Throttled:
-    """A log call made at most once per `period` seconds of wall time: ``warn = Throttled(logger.warning)``.
+    """A log call made at most once per `period` seconds of wall time: ``warn = Throttled(logger, "warning")``.
 
     For what a node may log at every block (a fault state, a rejected message). rclpy's own
     ``throttle_duration_sec`` throttles only after it has found its caller (``inspect.getframeinfo``,
@@ -139,21 +160,32 @@ class Throttled:
 
     Parameters
     ----------
-    log : callable
-        ``log(text)``, e.g. ``node.get_logger().error``.
+    logger : rclpy logger
+        ``node.get_logger()`` (anything with ``info``, ``warning`` and ``error`` methods).
+    level : {"info", "warning", "error"}
+        The severity; each has its own call site (see ``_LOG_AT``), so several Throttled of one logger
+        may log at different severities.
     period : float
-        Seconds between two calls that reach `log`.
+        Seconds between two calls that reach the logger.
+
+    Raises
+    ------
+    ValueError
+        For another `level`.
     """
 
-    def __init__(self, log: Callable[[str], object], period: float = 1.0):
-        self.log, self.period = log, period
+    def __init__(self, logger, level: str = "warning", period: float = 1.0):
+        if level not in _LOG_AT:
+            raise ValueError(f"log level must be one of {', '.join(_LOG_AT)}, got {level!r}")
+        self.logger, self.level, self.period = logger, level, period
+        self._emit = _LOG_AT[level]
         self._last = -float("inf")
 
     def __call__(self, text: str) -> None:
         now = time.monotonic()
         if now - self._last >= self.period:
             self._last = now
-            self.log(text)
+            self._emit(self.logger, text)
 
 
 def wall_timer(node, period: float, callback):

@@ -111,7 +111,7 @@ PARAMS = [
 class PlateSimNode(Node):
     def __init__(self):
         super().__init__(contract.PLATE_NODE, namespace=contract.NAMESPACE)
-        self._warn = Throttled(self.get_logger().warning)  # a late or bad command may come at every block
+        self._warn = Throttled(self.get_logger(), "warning")  # a late or bad command may come at every block
         self.params = p = declare(self, PARAMS, validate=self._validate, apply=self._apply)
         self.fs, self.M = sampling(p)
         self.mode = p["mode"]
@@ -217,8 +217,12 @@ class PlateSimNode(Node):
     def _rearm_srv(self, request, response):
         self._events.clear()
         response.success, response.message = self.stepper.rearm()
-        (self.get_logger().info if response.success else self.get_logger().warning)(
-            f"rearm service: {response.message}")
+        # two call sites: rclpy ties one to one severity and raises for another (a refused re-arm logged from
+        # the line of the taken one killed plate_sim: the real-time recovery soak, 2026-12-18)
+        if response.success:
+            self.get_logger().info(f"rearm service: {response.message}")
+        else:
+            self.get_logger().warning(f"rearm service: {response.message}")
         return response
 
     # ---------------------------------------------- the stepper's Output

@@ -23,7 +23,7 @@ def sampling_params() -> list[Param]:
 def inbox(node, what: str, fast, slow, deliver) -> Inbox:
     """An Inbox (node_tools) whose rejected messages are logged (at most once a second) and kept as
     ``node.last_error`` for the diagnostics."""
-    log = Throttled(node.get_logger().error)
+    log = Throttled(node.get_logger(), "error")
 
     def report(text: str) -> None:
         node.last_error = text

@@ -89,7 +89,7 @@ class ControllerNode(Node):
         self.create_subscription(JointTrajectory, contract.REFERENCE, self._on_reference, qos.REFERENCE)
         self.create_subscription(String, contract.DRIVER, self._on_driver, qos.LATCHED)
         self.diag = Diagnostics(self, self._status)
-        self._warn_fallback = Throttled(self.get_logger().warning)  # at every step while it lasts
+        self._warn_fallback = Throttled(self.get_logger(), "warning")  # at every step while it lasts
         self._show_law(self.stage.law)
 
     def _on_driver(self, msg: String):

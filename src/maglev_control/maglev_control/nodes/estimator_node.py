@@ -82,8 +82,8 @@ class EstimatorNode(Node):
         self.create_subscription(String, contract.DRIVER, self._on_driver, qos.LATCHED)
         self.timer = wall_timer(self, 0.05, self._check_wait)
         self.diag = Diagnostics(self, self._status)
-        self._warn_stream = Throttled(self.get_logger().warning)  # at every block while they last
-        self._log_problem = Throttled(self.get_logger().error)
+        self._warn_stream = Throttled(self.get_logger(), "warning")  # at every block while they last
+        self._log_problem = Throttled(self.get_logger(), "error")
         self.get_logger().info(self._design_text())
 
     def _design_text(self) -> str:

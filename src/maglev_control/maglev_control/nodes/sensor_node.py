@@ -59,8 +59,8 @@ class SensorNode(Node):
         self.sub = self.create_subscription(JointState, contract.RAW, self.inbox, qos.data_path(self.lockstep),
                                             raw=True)
         self.diag = Diagnostics(self, self._status)
-        self._warn_stream = Throttled(self.get_logger().warning)  # at every block while they last
-        self._log_invalid = Throttled(self.get_logger().error)
+        self._warn_stream = Throttled(self.get_logger(), "warning")  # at every block while they last
+        self._log_invalid = Throttled(self.get_logger(), "error")
 
     @staticmethod
     def _validate(p: dict):
