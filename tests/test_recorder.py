@@ -110,7 +110,8 @@ def test_recording_the_lockstep_graph(tmp_path):
     overrides = {"plate_sim.autostart": False, "plate_sim.stop_at": stop_at}
     with Recorder(dom, bag_a, "-p", "use_sim_time:=true") as rec_a, \
             Recorder(dom, bag_b, "-r", "__node:=recorder_b") as rec_b, \
-            GraphProcess(mode="lockstep", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
+            GraphProcess(mode="lockstep", overrides=overrides, domain_id=dom, args=["--container"]) as graph, \
+            TestNode(dom) as t:  # one container: the recorders are what is tested, and it steps twice as fast
         from sensor_msgs.msg import JointState
         from maglev_msgs_py import qos
         seen = t.subscribe_collect(contract.CURRENTS, JointState, qos.DATA)
