@@ -328,6 +328,7 @@ class TestNode:
         self.node = rclpy.create_node(f"{name}_{os.getpid()}_{domain_id}", namespace=namespace, context=self.context)
         self.executor = MultiThreadedExecutor(num_threads=threads, context=self.context)
         self.executor.add_node(self.node)
+        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True, name=f"TestNode-{domain_id}")
         self._thread.start()
         self._keep: list[Any] = []  # subscriptions and clients
@@ -337,18 +338,23 @@ class TestNode:
     def _spin(self) -> None:
         from rclpy.executors import ExternalShutdownException
         try:
-            self.executor.spin()
+            while not self._stop.is_set():
+                self.executor.spin_once(timeout_sec=0.1)
         except ExternalShutdownException:
             pass
 
     def close(self) -> None:
+        """Stop the spinning thread first, then the executor, the node and the context. (Shut down while the thread
+        still waited in it, the executor dropped its guard condition under the thread: "AttributeError: 'NoneType'
+        object has no attribute 'handle'" in the thread, a pytest warning, once in a fresh run, 2026-12-18.)"""
         import rclpy
+        self._stop.set()
+        self._thread.join(timeout=5.0)
         try:
             self.executor.shutdown(timeout_sec=5.0)
         finally:
             self.node.destroy_node()
             rclpy.try_shutdown(context=self.context)
-            self._thread.join(timeout=5.0)
 
     def __enter__(self) -> "TestNode":
         return self
