@@ -247,6 +247,21 @@ def test_a_table_of_another_sweep_is_refused(serial_table, tmp_path, capsys):
     assert code == 2 and "holds another sweep" in err
 
 
+def test_a_ctrl_c_as_soon_as_a_row_is_on_disk_keeps_it_through_the_rewrite(tmp_path):
+    """The sweep's Ctrl-C test sent SIGINT once points.csv showed its first row; the KeyboardInterrupt came right
+    after the flush, before the row was kept in memory, and close(order) rewrote the file without it."""
+    cols = ["controller.kp"]
+    with Table(tmp_path, cols) as t:
+        def interrupted():
+            raise KeyboardInterrupt
+        t._file.flush = interrupted  # the signal, delivered at the first bytecode after the line is on disk
+        with pytest.raises(KeyboardInterrupt):
+            t.append({"controller.kp": 5000.0, "stable": True, "config_hash": "abc"})
+        del t._file.flush  # the file's own again (close flushes)
+        t.close(["abc"])
+    assert [r["config_hash"] for r in read(tmp_path / "points.csv")] == ["abc"]
+
+
 def test_table_cells():
     t = Table("/nonexistent", ["controller.kp"])
     assert t.columns == ["controller.kp", *RESULT_COLUMNS]
