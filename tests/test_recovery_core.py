@@ -2,6 +2,8 @@
 
 The graph tests of the same behaviour are in test_reliability.py; the soak is bench/bench_recovery.py.
 """
+import os
+
 import numpy as np
 
 from maglev_control.liftoff import BEFORE_REARM, REST_GAP, RESTART, DriverWatch, KeepUp, LiftOff
@@ -358,16 +360,33 @@ def test_a_re_arm_while_armed_without_current_lifts_off_again_and_with_current_c
     assert ok and "lifts off again" in msg and driver_rearmed_after(out.statuses[-1]) == out.blocks[-1]
 
 
-def test_the_calibration_spreads_a_process_per_node_over_the_free_cores_and_a_container_over_one():
-    from maglev_bringup.graph.capacity import NODE_OVERHEAD, Capacity, sustainable_period
-    cpu = NODE_OVERHEAD * (0.3e-3 + 5.5 * 0.16e-3)
-    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 2.0, False), cpu / 2)
-    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 8.0, False), cpu / 5), "five processes at most"
-    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 2.0, True), cpu), "one executor: one core"
-    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 0.5, True), 2 * cpu)
-    slow = Capacity(0.3e-3, 0.16e-3, 1.5, False)  # 1.89 ms of CPU on 1.5 free cores
-    assert slow.line(1e-3).startswith("warning: real time at M/f_s = 1.000 ms: this machine sustains about 1.26 ms")
-    assert not slow.line(2e-3).startswith("warning") and "\n" not in slow.line(1e-3)
+def test_the_calibration_puts_a_block_s_chain_on_one_core_in_both_compositions():
+    """A block's stages answer one after another, so a second idle core does not shorten the chain; less than
+    one idle core lengthens it. A process per node has the larger overhead (five executors)."""
+    from maglev_bringup.graph.capacity import (NODE_OVERHEAD, NODE_OVERHEAD_PROCESSES, Capacity,
+                                               sustainable_period)
+    work = 0.3e-3 + 5.5 * 0.16e-3
+    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 2.0, True), NODE_OVERHEAD * work), "one executor"
+    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 2.0, False), NODE_OVERHEAD_PROCESSES * work)
+    assert sustainable_period(0.3e-3, 0.16e-3, 8.0, False) == sustainable_period(0.3e-3, 0.16e-3, 1.0, False)
+    assert np.isclose(sustainable_period(0.3e-3, 0.16e-3, 0.5, True), 2 * NODE_OVERHEAD * work)
+    slow = Capacity(0.3e-3, 0.16e-3, 1.5, False)  # 2.1 x 1.18 ms of CPU in a chain
+    assert slow.line(2e-3).startswith("warning: real time at M/f_s = 2.000 ms: this machine sustains about 2.48 ms")
+    assert not slow.line(3e-3).startswith("warning") and "\n" not in slow.line(2e-3)
+
+
+def test_the_free_cores_are_measured_now_not_taken_from_the_load_average(monkeypatch):
+    """A launch right after another graph stopped: the 1-minute load average still counts it, the idle time does
+    not."""
+    import psutil
+
+    from maglev_bringup.graph import capacity
+    monkeypatch.setattr(os, "getloadavg", lambda: (2.0, 2.0, 2.0))  # the graph that stopped a moment ago
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(psutil, "cpu_percent", lambda interval, percpu: [10.0, 30.0])
+    assert np.isclose(capacity.free_cores(), 1.6)
+    monkeypatch.setattr(psutil, "cpu_percent", lambda interval, percpu: [100.0, 95.0, 0.0])  # core 2 not ours
+    assert capacity.free_cores() == 0.5, "at least half a core"
 
 
 def test_a_real_time_tick_that_fires_late_steps_every_block_due_and_the_stamps_stay_wall_time():

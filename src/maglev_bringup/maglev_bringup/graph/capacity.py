@@ -6,10 +6,16 @@ publishes, six takes: the currents go to the plate and to the estimator). :func:
 measures the CPU one message costs here: a ping-pong of the data path's block messages with a child
 process (a process per node), or within this process (a container). With the stages' and codecs' time
 per block measured by the caller (``maglev_bringup.offline.calibration``), :func:`sustainable_period`
-gives the shortest period the machine keeps up with: the CPU per block, times :data:`NODE_OVERHEAD`
-(the nodes' own work around those: their executors, callbacks, stream checks), on one core (a
-container: one executor) or spread over the cores left free (a process per node: the usable cores
-less the 1-minute load average before the graph starts).
+gives the shortest period the machine keeps up with: the CPU per block, times :func:`node_overhead`
+(the nodes' own work around those: their executors, callbacks, stream checks, DDS), on one core.
+
+One core in both compositions: a block's work is a chain. The plate waits for the allocator's currents of
+one block before its next tick, and each node waits for the one before it, so the stages and their hops run
+one after another, and a second core does not shorten the chain (it takes only the work beside it:
+diagnostics, the estimator's copy of the currents). A process per node measured here took 3.1 ms of CPU per
+block at M = 96 (1.02 cores at 333 Hz) and held the plate only on a good hour: a model that spread the work
+over the two cores said 1.15 ms. With less than one core idle (:func:`free_cores`, measured before the graph
+starts) the chain takes longer in proportion.
 """
 from __future__ import annotations
 
@@ -19,7 +25,10 @@ import sys
 import time
 from dataclasses import dataclass
 
-__all__ = ["MESSAGES_PER_BLOCK", "NODE_OVERHEAD", "Capacity", "message_cost", "sustainable_period", "free_cores"]
+import psutil
+
+__all__ = ["MESSAGES_PER_BLOCK", "NODE_OVERHEAD", "NODE_OVERHEAD_PROCESSES", "Capacity", "message_cost",
+           "node_overhead", "sustainable_period", "free_cores"]
 
 #: Data-path messages per block: raw, conditioned, estimates, command, currents (taken twice): 5 publishes, 6 takes.
 MESSAGES_PER_BLOCK = 5.5
@@ -27,6 +36,17 @@ MESSAGES_PER_BLOCK = 5.5
 #: (2.04 ms against 1.27 ms) and 1.67 in one container (1.30 against 0.78), M = 32, 2026-12-18, the shared 2-core VM
 #: (`maglev launch --mode realtime [--container]`, CPU of the node processes over 10 s of steps).
 NODE_OVERHEAD = 1.6
+#: The same with a process per node under SCHED_FIFO at M = 96: 2.1 (3.06 ms of the node processes' CPU per block
+#: against 1.44 ms of stages + messages; 2.5 in a slower half hour), 2026-12-18, the shared 2-core VM
+#: (`maglev launch --mode realtime --rt-priority 20`, block_size 96, CPU over 10 s of steps). The five executors
+#: and their DDS threads each wake per block.
+NODE_OVERHEAD_PROCESSES = 2.1
+
+
+def node_overhead(container: bool) -> float:
+    """The graph's CPU per block against its stages + messages: :data:`NODE_OVERHEAD` in a container,
+    :data:`NODE_OVERHEAD_PROCESSES` with a process per node."""
+    return NODE_OVERHEAD if container else NODE_OVERHEAD_PROCESSES
 
 _ECHO = r"""
 import sys, rclpy
@@ -69,7 +89,7 @@ class Capacity:
     @property
     def cpu_per_block_s(self) -> float:
         """CPU the graph needs per block, s."""
-        return NODE_OVERHEAD * (self.stages_s + MESSAGES_PER_BLOCK * self.message_s)
+        return node_overhead(self.container) * (self.stages_s + MESSAGES_PER_BLOCK * self.message_s)
 
     @property
     def period_s(self) -> float:
@@ -80,21 +100,37 @@ class Capacity:
         """One line for the launcher: the verdict on `period` (s) and the numbers behind it."""
         how = "in one process" if self.container else f"between processes, on {self.cores:.1f} free cores"
         head = (f"real time at M/f_s = {period * 1e3:.3f} ms: this machine sustains about "
-                f"{self.period_s * 1e3:.2f} ms per block ({NODE_OVERHEAD:g} x ({self.stages_s * 1e3:.2f} ms of "
-                f"stages + {MESSAGES_PER_BLOCK:g} messages x {self.message_s * 1e3:.3f} ms) {how}, measured now)")
+                f"{self.period_s * 1e3:.2f} ms per block ({node_overhead(self.container):g} x "
+                f"({self.stages_s * 1e3:.2f} ms of stages + {MESSAGES_PER_BLOCK:g} messages x "
+                f"{self.message_s * 1e3:.3f} ms) {how}, measured now)")
         if period >= self.period_s:
             return head
         return (f"warning: {head}; expect late blocks, and the controller to land the plate when it cannot keep "
                 "up (use lockstep, --container, or a larger block_size)")
 
 
-def free_cores() -> float:
-    """Cores this process may run on, less the 1-minute load average (at least half a core)."""
+def free_cores(window: float = 0.25) -> float:
+    """Cores free for the graph now: the idle share of the cores this process may run on, over `window` s.
+
+    Measured (``psutil.cpu_percent`` per core), not the 1-minute load average: that average still holds a graph
+    that stopped a few seconds ago, and a launch right after another one would see no free core at all.
+
+    Parameters
+    ----------
+    window : float
+        Seconds to sample the cores' busy time over.
+
+    Returns
+    -------
+    float
+        Idle cores, at least half a core.
+    """
+    busy = psutil.cpu_percent(interval=window, percpu=True)
     try:
-        cores = len(os.sched_getaffinity(0))
+        usable = os.sched_getaffinity(0)
     except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
-    return max(0.5, cores - os.getloadavg()[0])
+        usable = range(len(busy))
+    return max(0.5, sum(1.0 - busy[i] / 100.0 for i in usable if i < len(busy)))
 
 
 def sustainable_period(stages_s: float, message_s: float, cores: float, container: bool) -> float:
@@ -109,16 +145,16 @@ def sustainable_period(stages_s: float, message_s: float, cores: float, containe
     cores : float
         Cores free for the graph.
     container : bool
-        One process (one executor): the work of a block runs on one core.
+        Every node in one process (one executor), else a process per node: which overhead applies.
 
     Returns
     -------
     float
-        Seconds per block: NODE_OVERHEAD x (stages + MESSAGES_PER_BLOCK messages) on at most one core
-        (container) or spread over min(cores, 5) cores (a process per node).
+        Seconds per block: node_overhead(container) x (stages + MESSAGES_PER_BLOCK messages) on one core, or
+        on the idle share of one (the chain of a block runs one stage after another; see the module).
     """
-    cpu = NODE_OVERHEAD * (stages_s + MESSAGES_PER_BLOCK * message_s)
-    return cpu / min(1.0, cores) if container else cpu / min(float(cores), 5.0)
+    cpu = node_overhead(container) * (stages_s + MESSAGES_PER_BLOCK * message_s)
+    return cpu / min(1.0, float(cores))
 
 
 def _cpu_s(pid: int) -> float:
