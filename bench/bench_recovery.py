@@ -108,7 +108,7 @@ class Watch:
     def __init__(self, domain: int):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
@@ -128,7 +128,8 @@ class Watch:
         self.node.create_subscription(String, contract.DRIVER, self._driver, qos.LATCHED)
         self.node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS, self._diag, qos.DIAGNOSTICS)
         self.rearm = self.node.create_client(Trigger, contract.REARM)
-        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        # one thread: the plate's state comes at the block rate, and this node is load on the graph it watches
+        self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._spinner = threading.Thread(target=self._spin, daemon=True)
         self._spinner.start()
