@@ -21,6 +21,7 @@ import numpy as np
 
 from maglev_bringup import config as configuration
 from maglev_bringup.offline.simulation import ClosedLoop
+from maglev_control.liftoff import LiftOff
 
 NODES = ("plate_sim", "sensor", "estimator", "controller", "allocator")
 HOVER = 2.0e-3
@@ -33,7 +34,7 @@ def worst_error(M: int, p: float, seed: int, seconds: float, law: str) -> float:
         cfg[n]["block_size"] = M
     cfg["controller"]["law"] = law
     loop = ClosedLoop(cfg)
-    settle = float(cfg["controller"].get("liftoff_time", 2.0)) + 1.0
+    settle = LiftOff.from_params(cfg["controller"]).duration + 1.0  # the lift-off, and a second to settle
     rng = np.random.default_rng(seed)
     held = (loop.currents, loop.applied)
     worst = 0.0
