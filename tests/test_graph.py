@@ -110,17 +110,25 @@ def test_live_law_switching_rejection_and_faults():
         assert not ok
 
         # Live switch, bump-free: the current changes by no more than the new law's own error demands.
-        n_before = len(currents)
         ok, reason = t.set_param("controller", "law", "mfc_u")
         assert ok, reason
         t.wait_for(lambda: any(m.data == "mfc_u" for m in laws), 30, "active_law says mfc_u")
-        t.wait_for(lambda: len(currents) > n_before + 200, 120, "200 steps after the switch")
 
-        def laws_used():
-            return [convert.msg_to_values(m, contract.command_spec(m.name[0][:-1]))["law"] for m in list(command)]
-        t.wait_for(lambda: 3.0 in laws_used(), 120, "commands of mfc_u (law 3)")  # the collector may lag
-        i = np.array([convert.msg_to_values(m, contract.CURRENTS_SPEC)["i"] for m in list(currents)])
-        steps = np.abs(np.diff(i[n_before - 50:], axis=0)).max()
+        def law_of(m):
+            return convert.msg_to_values(m, contract.command_spec(m.name[0][:-1]))["law"]
+        # the newest commands only: decoding every one at each poll would hold the GIL from the collectors
+        t.wait_for(lambda: any(law_of(m) == 3.0 for m in list(command)[-50:]), 120, "commands of mfc_u (law 3)")
+        # The window by the stamps, from 50 blocks before the first block of mfc_u to 200 after: the collectors
+        # may lag (an index into them is not a time), and a step across a block one did not get is not a step.
+        switch_ns = min(convert.stamp_ns(m) for m in list(command) if law_of(m) == 3.0)
+        block_ns = int(np.median(np.diff([convert.stamp_ns(m) for m in list(currents)[-100:]])))
+        t.wait_for(lambda: convert.stamp_ns(currents[-1]) >= switch_ns + 200 * block_ns, 120, "200 blocks of mfc_u")
+        got = {convert.stamp_ns(m): m for m in list(currents)}
+        window = [switch_ns + k * block_ns for k in range(-50, 201)]
+        missing = [s for s in window if s not in got]
+        assert not missing, f"the collector missed {len(missing)} of the {len(window)} blocks around the switch"
+        i = np.array([convert.msg_to_values(got[s], contract.CURRENTS_SPEC)["i"] for s in window])
+        steps = np.abs(np.diff(i, axis=0)).max()
         assert steps < 0.1, f"current step of {steps:.3f} A at the switch"
 
         # A fault service changes the sensors: a 0.2 mm step on sensor 1 now. The witness is the
