@@ -364,6 +364,9 @@ def test_graph_api_and_sigkill_of_stragglers(dummy_env, dummy_params):
         assert g.clean_stop is False
         assert not g.alive() and not g.any_alive()
         assert any(label == "launch" and "killed after" in line and "beta" in line for label, _, line in lines)
+        # before SIGKILL, where it was stuck: every thread's stack (SIGUSR1, faulthandler in node_tools.run)
+        assert any(label == "launch" and "their threads (SIGUSR1)" in line for label, _, line in lines)
+        assert any(label == "beta" and "most recent call first" in line for label, _, line in lines), lines
         assert ("alpha", "stdout", "alpha: stopped") in lines
 
 

@@ -6,6 +6,7 @@ exits with status 2 (:func:`error_exit`); a bad message is counted and reported,
 """
 from __future__ import annotations
 
+import faulthandler
 import gc
 import os
 import signal
@@ -52,7 +53,8 @@ def run(node_factories, args=None) -> int:
     spin_once in a loop instead, and Python's handlers (rclpy's are switched off) end
     the loop. A node that cannot start (bad parameter file, a bad MAGLEV_RT_PRIORITY) prints one
     line and exits 2. Once the nodes are built, what they hold is moved out of the garbage
-    collector's sight (gc.freeze: no 77 ms full collections while running), and MAGLEV_RT_PRIORITY=N
+    collector's sight (gc.freeze: no 77 ms full collections while running), SIGUSR1 prints every thread's stack
+    (faulthandler: where a node that does not stop is stuck), and MAGLEV_RT_PRIORITY=N
     (1-99) runs the process's threads under SCHED_FIFO (:mod:`maglev_msgs_py.scheduling`).
     """
     factories = list(node_factories) if isinstance(node_factories, (list, tuple)) else [node_factories]
@@ -64,6 +66,9 @@ def run(node_factories, args=None) -> int:
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(True))
+    # SIGUSR1: every thread's stack on stderr, from C (works while the main thread is stuck in rclpy). The launcher
+    # sends it to a node that neither SIGINT nor SIGTERM stopped, before SIGKILL.
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     nodes = []
     executor = None
     try:

@@ -78,6 +78,8 @@ DEFAULT_STOP_TIMEOUT = 10.0
 #: the label of the one process of a graph started with container=True, and its module
 CONTAINER_LABEL = "container"
 CONTAINER_MODULE = "maglev_bringup.graph.container"
+#: Seconds a node that SIGINT and SIGTERM did not stop is given to print its threads' stacks before SIGKILL
+DUMP_WAIT_S = 0.5
 #: exit statuses of a node that count as a clean stop after SIGINT/SIGTERM
 _CLEAN_CODES = (0, -signal.SIGINT, -signal.SIGTERM, 128 + signal.SIGINT, 128 + signal.SIGTERM)
 
@@ -491,7 +493,8 @@ class Graph:
         self.send_signal(signal.SIGKILL)
 
     def stop(self, sig: int = signal.SIGINT, timeout: float | None = None) -> dict[str, int | None]:
-        """Send `sig` to every node, SIGTERM to those still running after timeout/2, SIGKILL after timeout.
+        """Send `sig` to every node, SIGTERM to those still running after timeout/2, SIGUSR1 (a maglev node then
+        prints its threads' stacks: where it is stuck) and SIGKILL after timeout.
 
         Returns {label: exit code}; sets `clean_stop` (no node needed SIGKILL and
         each exited with a normal status). Idempotent. The second signal is
@@ -523,6 +526,16 @@ class Graph:
                         c.proc.send_signal(signal.SIGTERM)
                     except ProcessLookupError:
                         pass
+        late = [c for c in self._children if c.proc is not None and c.proc.poll() is None]
+        if first and late:  # where are they stuck? a maglev node prints its threads' stacks on SIGUSR1 (node_tools.run)
+            self.say(f"still running after {timeout:.0f} s: {', '.join(c.label for c in late)}; their threads "
+                     "(SIGUSR1), then SIGKILL")
+            for c in late:
+                try:
+                    c.proc.send_signal(signal.SIGUSR1)
+                except ProcessLookupError:
+                    pass
+            time.sleep(DUMP_WAIT_S)
         killed = []
         for c in self._children:
             if c.proc is not None and c.proc.poll() is None:
