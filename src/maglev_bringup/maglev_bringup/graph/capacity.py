@@ -87,11 +87,6 @@ class Capacity:
     container: bool
 
     @property
-    def cpu_per_block_s(self) -> float:
-        """CPU the graph needs per block, s."""
-        return node_overhead(self.container) * (self.stages_s + MESSAGES_PER_BLOCK * self.message_s)
-
-    @property
     def period_s(self) -> float:
         """The shortest period this machine sustains, s (:func:`sustainable_period`)."""
         return sustainable_period(self.stages_s, self.message_s, self.cores, self.container)
