@@ -26,6 +26,7 @@ from maglev_bringup.graph import launcher
 from maglev_bringup.config import default_path
 from maglev_bringup.errors import ConfigError
 from maglev_msgs_py import scheduling
+from maglev_msgs_py.contract import TEARDOWN_SIGNAL
 
 HERE = Path(__file__).resolve().parent
 FIXTURES = HERE / "fixtures"
@@ -368,6 +369,30 @@ def test_graph_api_and_sigkill_of_stragglers(dummy_env, dummy_params):
         assert any(label == "launch" and "their threads (SIGUSR1)" in line for label, _, line in lines)
         assert any(label == "beta" and "most recent call first" in line for label, _, line in lines), lines
         assert ("alpha", "stdout", "alpha: stopped") in lines
+
+
+@pytest.mark.graph
+def test_a_teardown_that_never_returns_ends_by_the_nodes_watchdog(dummy_env, dummy_params):
+    """A node whose destroy_node never returns (rclpy's did, once in ~1000 stops) ends TEARDOWN_LIMIT_S after
+    SIGINT by its watchdog with its stacks printed, before the launcher's SIGKILL; the stop still counts as clean."""
+    dom = unique_domain_id()
+    lines = []
+    with TestNode(dom) as t:
+        with launcher.Graph(params=dummy_params, overrides={"beta.hang_in_teardown": True},
+                            env=ros_env(dom, dummy_env), output=lambda *a: lines.append(a)) as g:
+            g.wait_ready(t.node, READY_TIMEOUT)
+            t.wait_responsive(DUMMY_EXES, READY_TIMEOUT)
+            start = time.monotonic()
+            codes = g.stop()
+            took = time.monotonic() - start
+    assert codes["beta"] == -TEARDOWN_SIGNAL, (codes, lines)
+    assert codes["alpha"] in (0, -signal.SIGINT)
+    assert took < g.stop_timeout, took  # the watchdog, not the launcher's SIGKILL
+    assert g.clean_stop is True
+    assert ("beta", "stdout", "beta: hanging in destroy_node on purpose") in lines
+    assert any(label == "beta" and "destroy_node" in line for label, _, line in lines if "File" in line), lines
+    assert any(label == "launch" and "beta: rclpy's teardown did not return" in line for label, _, line in lines)
+    assert not any(label == "launch" and "killed after" in line for label, _, line in lines)
 
 
 @pytest.mark.graph

@@ -32,6 +32,7 @@ each is its own plot series; their stamp is the control instant they belong to.
 """
 from __future__ import annotations
 
+import signal
 from functools import lru_cache
 from typing import Mapping
 
@@ -76,6 +77,13 @@ DRIVER_ARMED, DRIVER_RAMPING, DRIVER_DISARMED = "armed", "ramping", "disarmed"
 # ---------------------------------------------------------------- time
 #: Nanoseconds per second: stamps are integers of ns.
 NS_PER_S = 1_000_000_000
+
+#: A node process's rclpy teardown (executor shutdown, destroy_node, context shutdown) runs after its outputs
+#: are closed, under a watchdog of this many seconds (node_tools.run): past it, SIGALRM prints every thread's
+#: stack and ends the process, which its parent sees as the exit status -TEARDOWN_SIGNAL. Below the launcher's
+#: 10 s before SIGKILL. s.
+TEARDOWN_LIMIT_S = 4.0
+TEARDOWN_SIGNAL = signal.SIGALRM
 
 # channel names of the messages
 RAW_NAMES = ("s1", "s2", "s3", "s4")

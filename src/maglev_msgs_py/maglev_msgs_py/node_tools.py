@@ -56,6 +56,10 @@ def run(node_factories, args=None) -> int:
     collector's sight (gc.freeze: no 77 ms full collections while running), SIGUSR1 prints every thread's stack
     (faulthandler: where a node that does not stop is stuck), and MAGLEV_RT_PRIORITY=N
     (1-99) runs the process's threads under SCHED_FIFO (:mod:`maglev_msgs_py.scheduling`).
+    On the way out each node's ``close()`` runs first (its outputs: bags, files), then rclpy's teardown
+    under a watchdog: past :data:`~maglev_msgs_py.contract.TEARDOWN_LIMIT_S` seconds the process prints
+    every thread's stack and ends by :data:`~maglev_msgs_py.contract.TEARDOWN_SIGNAL` (exit status
+    -SIGALRM), so a stop is bounded even when the middleware's teardown is not.
     """
     factories = list(node_factories) if isinstance(node_factories, (list, tuple)) else [node_factories]
     try:
@@ -69,6 +73,8 @@ def run(node_factories, args=None) -> int:
     # SIGUSR1: every thread's stack on stderr, from C (works while the main thread is stuck in rclpy). The launcher
     # sends it to a node that neither SIGINT nor SIGTERM stopped, before SIGKILL.
     faulthandler.register(signal.SIGUSR1, all_threads=True)
+    # The teardown's watchdog (see below): SIGALRM prints every thread's stack, then its default action ends us.
+    faulthandler.register(contract.TEARDOWN_SIGNAL, all_threads=True, chain=True)
     nodes = []
     executor = None
     try:
@@ -108,11 +114,18 @@ def run(node_factories, args=None) -> int:
                     close()
                 except Exception as exc:  # noqa: BLE001 - report, then shut down anyway
                     print(f"maglev: error while closing {node.get_name()}: {exc}", file=sys.stderr)
-        if executor is not None:
-            executor.shutdown()
-        for node in reversed(nodes):
-            node.destroy_node()
-        rclpy.try_shutdown()
+        # What the nodes wrote is closed; rclpy's teardown gets TEARDOWN_LIMIT_S. Here (rclpy 7.1.6, Fast DDS 2.14)
+        # destroy_node after the EventsExecutor's shutdown once in about a thousand stops never returned, with
+        # the GIL held (no Python handler runs then); a timer signal still ends the process, with its stacks.
+        signal.setitimer(signal.ITIMER_REAL, contract.TEARDOWN_LIMIT_S)
+        try:
+            if executor is not None:
+                executor.shutdown()
+            for node in reversed(nodes):
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
     return 0
 
 

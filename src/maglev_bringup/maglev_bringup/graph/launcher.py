@@ -61,7 +61,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import yaml
 
 from maglev_msgs_py import scheduling
-from maglev_msgs_py.contract import NAMESPACE
+from maglev_msgs_py.contract import NAMESPACE, TEARDOWN_LIMIT_S, TEARDOWN_SIGNAL
 
 from ..config import default_path, dds_profiles_path, read_yaml
 from ..errors import ConfigError
@@ -82,6 +82,9 @@ CONTAINER_MODULE = "maglev_bringup.graph.container"
 DUMP_WAIT_S = 0.5
 #: exit statuses of a node that count as a clean stop after SIGINT/SIGTERM
 _CLEAN_CODES = (0, -signal.SIGINT, -signal.SIGTERM, 128 + signal.SIGINT, 128 + signal.SIGTERM)
+#: A node whose rclpy teardown outlived its watchdog (node_tools.run; its outputs were closed before it):
+#: stopped, with its stacks printed and a line from the launcher.
+_TEARDOWN_CODES = (-TEARDOWN_SIGNAL, 128 + TEARDOWN_SIGNAL)
 
 # ---------------------------------------------------------------- description
 
@@ -497,7 +500,8 @@ class Graph:
         prints its threads' stacks: where it is stuck) and SIGKILL after timeout.
 
         Returns {label: exit code}; sets `clean_stop` (no node needed SIGKILL and
-        each exited with a normal status). Idempotent. The second signal is
+        each exited with a normal status, or by its teardown watchdog after closing its outputs: then a
+        line says so). Idempotent. The second signal is
         there because an rclpy node occasionally misses the first one while it
         waits in spin (seen here about once in 50 stops; another signal wakes it).
         """
@@ -553,10 +557,14 @@ class Graph:
         codes = self.returncodes()
         if first:
             failed = {lab for lab, _ in self.failures}
+            hung = [lab for lab, code in codes.items() if lab not in failed and code in _TEARDOWN_CODES]
+            if hung:
+                self.say(f"{', '.join(hung)}: rclpy's teardown did not return within {TEARDOWN_LIMIT_S:g} s after "
+                         "the outputs were closed; the node's watchdog ended it (its threads' stacks above)")
             self.clean_stop = not killed and all(
-                code in _CLEAN_CODES for lab, code in codes.items() if lab not in failed)
-            bad = {lab: code for lab, code in codes.items()
-                   if lab not in failed and lab not in killed and code not in _CLEAN_CODES}
+                code in _CLEAN_CODES + _TEARDOWN_CODES for lab, code in codes.items() if lab not in failed)
+            bad = {lab: code for lab, code in codes.items() if lab not in failed and lab not in killed
+                   and code not in _CLEAN_CODES + _TEARDOWN_CODES}
             if bad:
                 self.say("stopped with unexpected exit codes: " + ", ".join(f"{k} {v}" for k, v in bad.items()))
         return codes
