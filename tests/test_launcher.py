@@ -373,8 +373,9 @@ def test_graph_api_and_sigkill_of_stragglers(dummy_env, dummy_params):
 
 @pytest.mark.graph
 def test_a_teardown_that_never_returns_ends_by_the_nodes_watchdog(dummy_env, dummy_params):
-    """A node whose destroy_node never returns (rclpy's did, once in ~1000 stops) ends TEARDOWN_LIMIT_S after
-    SIGINT by its watchdog with its stacks printed, before the launcher's SIGKILL; the stop still counts as clean."""
+    """A node whose destroy_node never returns (rclpy's did in two of eight runs of the tests) ends
+    TEARDOWN_LIMIT_S after SIGINT by its watchdog with its stacks printed, before the launcher's SIGKILL; the stop
+    still counts as clean."""
     dom = unique_domain_id()
     lines = []
     with TestNode(dom) as t:

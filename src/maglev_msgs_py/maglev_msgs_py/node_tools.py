@@ -115,7 +115,7 @@ def run(node_factories, args=None) -> int:
                 except Exception as exc:  # noqa: BLE001 - report, then shut down anyway
                     print(f"maglev: error while closing {node.get_name()}: {exc}", file=sys.stderr)
         # What the nodes wrote is closed; rclpy's teardown gets TEARDOWN_LIMIT_S. Here (rclpy 7.1.6, Fast DDS 2.14)
-        # destroy_node after the EventsExecutor's shutdown once in about a thousand stops never returned, with
+        # destroy_node after the EventsExecutor's shutdown never returned in two of eight runs of the tests, with
         # the GIL held (no Python handler runs then); a timer signal still ends the process, with its stacks.
         signal.setitimer(signal.ITIMER_REAL, contract.TEARDOWN_LIMIT_S)
         try:
