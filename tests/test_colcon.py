@@ -27,6 +27,7 @@ import pytest
 from graph_harness import GraphProcess, TestNode, descendants, ros_env, unique_domain_id
 
 from maglev_bringup.graph.launcher import read_graph
+from maglev_msgs_py.contract import TEARDOWN_SIGNAL
 
 pytestmark = pytest.mark.graph
 
@@ -35,6 +36,9 @@ SRC = REPO / "src"
 COLCON = Path(sys.executable).parent / "colcon"
 PACKAGES = ("maglev_msgs_py", "maglev_control", "maglev_plant_sim", "maglev_bringup")
 PYVER = f"python{sys.version_info.major}.{sys.version_info.minor}"
+#: How a node stops on SIGINT: by itself, by the signal's default action (during its imports), or by its teardown
+#: watchdog after closing its outputs (node_tools.run; rclpy's teardown did not return in time).
+STOPPED = (0, -signal.SIGINT, -TEARDOWN_SIGNAL)
 
 
 def _snapshot_ignore(directory, names):
@@ -185,7 +189,7 @@ def test_installed_executables_form_the_graph_as_ros2_run_starts_them(workspace,
         for proc in procs:
             proc.send_signal(signal.SIGINT)
         codes = [proc.wait(timeout=30) for proc in procs]
-        assert all(code in (0, -signal.SIGINT) for code in codes), codes  # each stopped cleanly
+        assert all(code in STOPPED for code in codes), codes  # each stopped cleanly
 
 
 def test_installed_container_hosts_nodes_in_one_process(workspace, setup_env):
@@ -204,7 +208,7 @@ def test_installed_container_hosts_nodes_in_one_process(workspace, setup_env):
         assert t.get_param("allocator", "use_sim_time") is True  # --mode lockstep
         assert descendants(proc.pid) == []  # no child processes: both nodes live in this one
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) in (0, -signal.SIGINT)
+        assert proc.wait(timeout=30) in STOPPED
 
 
 def test_maglev_launch_from_the_install(workspace, setup_env):
