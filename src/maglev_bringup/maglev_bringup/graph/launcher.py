@@ -85,6 +85,7 @@ _CLEAN_CODES = (0, -signal.SIGINT, -signal.SIGTERM, 128 + signal.SIGINT, 128 + s
 #: A node whose rclpy teardown outlived its watchdog (node_tools.run; its outputs were closed before it):
 #: stopped, with its stacks printed and a line from the launcher.
 _TEARDOWN_CODES = (-TEARDOWN_SIGNAL, 128 + TEARDOWN_SIGNAL)
+_STOPPED_CODES = _CLEAN_CODES + _TEARDOWN_CODES
 
 # ---------------------------------------------------------------- description
 
@@ -502,8 +503,9 @@ class Graph:
         Returns {label: exit code}; sets `clean_stop` (no node needed SIGKILL and
         each exited with a normal status, or by its teardown watchdog after closing its outputs: then a
         line says so). Idempotent. The second signal is
-        there because an rclpy node occasionally misses the first one while it
-        waits in spin (seen here about once in 50 stops; another signal wakes it).
+        there because a node can lose the first one: a SIGINT that arrives while it still imports, before
+        node_tools.run installs its handlers, was once swallowed there (1 in 750 stops under load); by the
+        SIGTERM the handlers are in place.
         """
         timeout = self.stop_timeout if timeout is None else timeout
         with self._lock:
@@ -562,9 +564,9 @@ class Graph:
                 self.say(f"{', '.join(hung)}: rclpy's teardown did not return within {TEARDOWN_LIMIT_S:g} s after "
                          "the outputs were closed; the node's watchdog ended it (its threads' stacks above)")
             self.clean_stop = not killed and all(
-                code in _CLEAN_CODES + _TEARDOWN_CODES for lab, code in codes.items() if lab not in failed)
+                code in _STOPPED_CODES for lab, code in codes.items() if lab not in failed)
             bad = {lab: code for lab, code in codes.items() if lab not in failed and lab not in killed
-                   and code not in _CLEAN_CODES + _TEARDOWN_CODES}
+                   and code not in _STOPPED_CODES}
             if bad:
                 self.say("stopped with unexpected exit codes: " + ", ".join(f"{k} {v}" for k, v in bad.items()))
         return codes
