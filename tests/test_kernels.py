@@ -93,7 +93,9 @@ def test_estimator_kernel_reproduces_the_recorded_estimates(rec, run, M):
 
 @pytest.mark.parametrize("run,M", RUNS)
 def test_controller_kernel_reproduces_the_recorded_commands(rec, run, M):
-    stage = make_controller(params("controller", M))
+    # the recording predates liftoff.Regain: m32's plate lands on two invalid sensors and the law takes it back
+    # from there, which Regain now does by a drop and a lift-off (tests/test_recovery_core.py); the laws are replayed
+    stage = make_controller({**params("controller", M), "regain_error": 0.0})
     stage.set_reference(Trajectory.from_segments([RECORDING.HOVER] * 3, [[(0.05, 0.04, 2.2e-3)]] * 3))
     for k in range(rec[f"{run}/est_t"].shape[0]):
         stage.set_law(LAWS[int(rec[f"{run}/ctl_law"][k])])

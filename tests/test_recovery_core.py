@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-from maglev_control.liftoff import BEFORE_REARM, REST_GAP, RESTART, DriverWatch, KeepUp, LiftOff
+from maglev_control.liftoff import BEFORE_REARM, REST_GAP, RESTART, DriverWatch, KeepUp, LiftOff, Regain
 from maglev_control.pairing import InputPairing
 from maglev_control.stream import StreamCheck
 from maglev_msgs_py.contract import driver_rearmed_after, driver_rearmed_status
@@ -234,6 +234,103 @@ def test_a_graph_that_cannot_keep_up_lands_the_plate_level_and_slowly():
     assert cut_laws[0] == "land"
     cut_speed = np.max(np.abs(np.diff(cut_gaps.mean(axis=1)))) / dt
     assert cut_speed > 5 * speed, (cut_speed, speed)
+
+
+
+def test_regain_drops_the_plate_after_a_stretch_without_control_far_from_its_reference_then_lifts_off():
+    """Invalid estimates after the law acted, then valid ones with a gap 1.6 mm from its reference: no current for
+    drop_time, then a lift-off from the gaps measured then; near the reference, or before the law ever acted, or
+    with error 0, nothing happens."""
+    ref, near, far, rest = np.full(3, 2e-3), np.full(3, 2.5e-3), np.array([0.4e-3, 2e-3, 2e-3]), np.full(3, REST_GAP)
+    r = Regain(error=1e-3, drop_time=0.5, liftoff=LiftOff(2e-3, 2.0))
+    assert r.step(0.0, far, ref, acting=False) == (False, None)
+    assert r.step(0.001, far, ref, acting=True) == (False, None) and r.count == 0  # the start: not a loss
+    assert r.step(0.002, far, ref, acting=False) == (False, None) and r.state == Regain.LOST
+    assert r.step(0.003, far, ref, acting=True) == (True, None) and r.state == Regain.DROPPING and r.count == 1
+    assert "1.60 mm from its reference" in r.reason and "no current for 0.5 s" in r.reason
+    assert r.step(0.4, rest, ref, acting=True) == (True, None)  # the drop holds whatever the estimates say
+    hold, lift = r.step(0.503, rest, ref, acting=True)
+    assert not hold and r.state == Regain.WATCHING
+    assert np.allclose(lift(0.503)[0], rest) and np.allclose(lift(2.503)[0], 2e-3)  # the lift-off from there
+    r.step(0.6, near, ref, acting=False)
+    assert r.step(0.7, near, ref, acting=True) == (False, None) and r.count == 1  # 0.5 mm off: the law goes on
+    r.step(0.8, far, ref, acting=False)
+    r.clear()  # a re-arm: the control side lifts off by itself
+    assert r.state == Regain.WATCHING and r.step(0.9, far, ref, acting=True) == (False, None)
+    off = Regain(error=0.0)
+    off.step(0.0, far, ref, True), off.step(0.1, far, ref, False)
+    assert off.step(0.2, far, ref, True) == (False, None)
+
+
+def _from_the_magnets(regain_error, late, seed, seconds, M=64):
+    """The in-process loop at block size M: the default lift-off, then the plate put against the magnets (a tilt
+    that touches two of them, as in the real-time soak's failures) and a fraction `late` of the steps on the
+    command before (the real-time plate's late answers, bench/bench_late_blocks.py). Returns the seconds until
+    the plate was within 0.1 mm of 2 mm for 1 s (None: not within `seconds`) and the drops."""
+    from maglev_bringup import config as configuration
+    from maglev_bringup.offline.simulation import ClosedLoop
+    cfg = configuration.load()
+    for n in ("plate_sim", "sensor", "estimator", "controller", "allocator"):
+        cfg[n]["block_size"] = M
+    cfg["controller"]["regain_error"] = regain_error
+    loop = ClosedLoop(cfg)
+    s = loop.stages
+    for _ in range(int(3.5 * s.fs / M)):
+        loop.step()
+    s.plate.set_state(np.array([0.0, 0.3, 0.0, 0.4]) * 1e-3, None, s.plate.currents)
+    rng, held, since = np.random.default_rng(seed), (loop.currents, loop.applied), None
+    for k in range(int(seconds * s.fs / M)):
+        if rng.random() < late:
+            loop.currents, loop.applied = held
+        held = (loop.currents, loop.applied)
+        loop.step()
+        t = (k + 1) * M / s.fs
+        if np.all(np.abs(s.plate.gaps - 2e-3) < 0.1e-3):
+            since = t if since is None else since
+            if t - since >= 1.0:
+                return since, s.controller.regain.count
+        else:
+            since = None
+    return None, s.controller.regain.count
+
+
+def test_a_plate_at_the_magnets_is_taken_back_in_seconds_where_the_law_alone_bounces_between_the_stops():
+    """From the magnets with 2 % late blocks at M = 64 (seed 2): the law alone does not hover again within 10 s
+    (it bounces between the stops, the sensors out of range now and then); with Regain (the graph's default) the
+    first stretch of invalid estimates drops the plate onto its screws and it lifts off again: hovering within
+    5 s."""
+    alone, _ = _from_the_magnets(0.0, 0.02, seed=2, seconds=10.0)
+    assert alone is None
+    back, drops = _from_the_magnets(1e-3, 0.02, seed=2, seconds=10.0)
+    assert back is not None and back < 5.0 and drops >= 1, (back, drops)
+
+
+def test_the_compiled_loop_hands_a_stretch_without_control_to_the_stages_and_agrees_step_for_step():
+    """ClosedLoop.steps (the compiled loop) ends at the first step without control and Regain's drop and lift-off
+    run in the stages; the result is the step-by-step loop's to the last bit (the noise draws included)."""
+    from maglev_bringup import config as configuration
+    from maglev_bringup.offline.simulation import ClosedLoop, Log
+    cfg = configuration.load()
+    for n in ("plate_sim", "sensor", "estimator", "controller", "allocator"):
+        cfg[n]["block_size"] = 64
+    loops = [ClosedLoop(cfg), ClosedLoop(cfg)]
+    n_lift, n_after = int(3.5 * 32000 / 64), int(4.0 * 32000 / 64)
+    logs = [Log(n_lift + n_after), Log(n_lift + n_after)]
+    for loop, log in zip(loops, logs):
+        log.append(loop.step())
+    loops[0].steps(n_lift - 1, logs[0])
+    for _ in range(n_lift - 1):
+        logs[1].append(loops[1].step())
+    for loop in loops:
+        loop.stages.plate.set_state(np.array([0.0, 0.3, 0.0, 0.4]) * 1e-3, None, loop.stages.plate.currents)
+    assert loops[0].compiled()
+    loops[0].steps(n_after, logs[0])
+    for _ in range(n_after):
+        logs[1].append(loops[1].step())
+    assert loops[0].stages.controller.regain.count == loops[1].stages.controller.regain.count >= 1
+    a, b = logs[0].arrays(), logs[1].arrays()
+    for key in ("gaps", "currents", "y", "y_r"):
+        assert np.array_equal(a[key], b[key]), key
 
 
 class _Out:

@@ -29,7 +29,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from .jit import kernel
-from .liftoff import KeepUp
+from .liftoff import KeepUp, Regain
 from .trajectory import Trajectory
 
 LAWS = ("mbc", "mfc_v", "mfc_F", "mfc_u", "mfc_i")
@@ -348,6 +348,9 @@ class ControllerStage:
     keep_up : liftoff.KeepUp, optional
         The watch on late estimates and the gentle landing when the graph cannot keep up;
         default off (``KeepUp(late_age=0)``).
+    regain : liftoff.Regain, optional
+        Taking the plate back after a stretch without control that left it far from its reference
+        (no current until it rests on its screws, then a lift-off); default off (``Regain(error=0)``).
 
     Raises
     ------
@@ -357,11 +360,13 @@ class ControllerStage:
 
     def __init__(self, gains: Gains | None = None, law: str = "mbc", reference: Trajectory | None = None,
                  reference_delay: bool = False, g: float = 9.81, fallback: str = "mbc", max_age: float = MAX_AGE,
-                 keep_up: KeepUp | None = None):
+                 keep_up: KeepUp | None = None, regain: Regain | None = None):
         self.gains = gains or Gains()
         self.max_age = float(max_age)  #: estimates older than this (s) at step(est, now) are stale; 0: no check
         #: the watch on late estimates and the gentle landing (liftoff.KeepUp); off unless given
         self.keep_up = keep_up or KeepUp(late_age=0.0)
+        #: taking the plate back after a stretch without control (liftoff.Regain); off unless given
+        self.regain = regain or Regain(error=0.0)
         self._law = self._check_law(law)
         self._fallback = self._check_law(fallback)
         self.reference = reference or Trajectory.hold([2e-3, 2e-3, 2e-3])
@@ -447,11 +452,11 @@ class ControllerStage:
 
     def warm(self) -> None:
         """Load (or compile) the kernels of :meth:`step` (see SensorConditioning.warm); the stage is unchanged."""
-        keep_up, self.keep_up = self.keep_up, KeepUp(late_age=0.0)
+        keep_up, regain, self.keep_up, self.regain = self.keep_up, self.regain, KeepUp(late_age=0.0), Regain(error=0.0)
         try:
             self.step_vector(0.0, np.full(3, 5.5e-3), np.zeros(30), 0.0, True, "", now=0.0)
         finally:
-            self.keep_up = keep_up
+            self.keep_up, self.regain = keep_up, regain
 
     @property
     def gain_vector(self) -> np.ndarray:
@@ -535,13 +540,19 @@ class ControllerStage:
         landed = self.keep_up.landed(t)
         ref = np.array(self.reference_at(t, delay))
         stale = now is not None and self.max_age > 0 and now - t > self.max_age
+        hold, lift = self.regain.step(t, y, ref[0], bool(valid) and not landed and not stale)
+        if lift is not None:
+            self.reference = lift
+            ref = np.array(self.reference_at(t, delay))
         values, y_hat, f_hat = np.empty(3), np.empty(3), np.empty(3)
-        law, kind, why = control_step(LAWS.index(self._law), LAWS.index(self._fallback), bool(valid) and not landed,
-                                      stale,
+        law, kind, why = control_step(LAWS.index(self._law), LAWS.index(self._fallback),
+                                      bool(valid) and not landed and not hold, stale,
                                       np.ascontiguousarray(est, dtype=float), np.ascontiguousarray(y, dtype=float),
                                       ref, self.gain_vector, self.g, values, y_hat, f_hat)
         if landed:
             reason = self.keep_up.reason
+        elif hold:
+            reason = self.regain.reason
         elif why == INVALID_ESTIMATES:
             reason = f"estimates invalid: {why_invalid}"
         elif why == STALE_ESTIMATES:

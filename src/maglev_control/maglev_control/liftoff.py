@@ -15,6 +15,11 @@ currents ramp to zero and the plate falls onto its screws. After ``~/rearm`` the
   gaps measured in that block at its time;
 - at the same block the estimators restart as at their first block (``EstimatorStage.restart``,
   ``InputPairing.restart``): the inputs applied while disarmed were not the commanded ones.
+
+Two watches of the controller act without a re-arm: :class:`KeepUp` lands the plate gently when the graph
+cannot keep up (real time), and :class:`Regain` takes the plate back after a stretch without control
+(invalid or stale estimates) that left it far from its reference: no current until it rests on its
+screws, then the same LiftOff from there.
 """
 from __future__ import annotations
 
@@ -28,7 +33,7 @@ from maglev_msgs_py.contract import DRIVER_ARMED, driver_rearmed_after, driver_s
 from .model import REST_GAP
 from .trajectory import Trajectory
 
-__all__ = ["LiftOff", "KeepUp", "DriverWatch", "REST_GAP", "BEFORE_REARM", "RESTART"]
+__all__ = ["LiftOff", "KeepUp", "Regain", "DriverWatch", "REST_GAP", "BEFORE_REARM", "RESTART"]
 
 
 @dataclass(frozen=True)
@@ -174,6 +179,102 @@ class KeepUp:
         self._oldest = 0.0
         self.state, self.reason = self.FLYING, ""
         self._grace = REARM_GRACE_WINDOWS * self.window
+
+
+class Regain:
+    """Taking the plate back after a stretch without control: drop it onto its screws, then lift off again.
+
+    While the estimates are invalid or stale the controller commands the landing (no current,
+    laws.ControllerStage), and the plate falls, or stays at a magnet that a tilt brought it to (a sensor
+    outboard of the magnets then reads out of range, and the sensor node switches or invalidates). When
+    the estimates come back with the plate more than `error` from its reference, the active law would
+    take it from wherever it is. Near the magnets, where the force law is steepest, and with a late
+    block now and then (real time), that bounced between the stops for seconds: in-process at M = 64,
+    from a plate at the magnets with 2 % of the steps on the command before, 10-17 s to hover again or
+    not within 20 s in 4 of 6 seeds, while from the screws the lift-off takes 2 s (the real-time
+    recovery soak's cycles that did not recover, docs/reliability.md). Instead:
+
+    1. dropping: the landing command (no current) for `drop_time`, so the plate falls onto its screws
+       and comes to rest there;
+    2. then a lift-off (:class:`LiftOff`) from the gaps measured at that step, as after a re-arm.
+
+    A stretch without control counts only after the law has acted once: the first estimates of a run
+    (or after a re-arm, :meth:`clear`) start from the reference the run or the re-arm gave.
+
+    Parameters
+    ----------
+    error : float
+        Distance of a gap from its reference beyond which the plate is taken back, m; 0: off.
+    drop_time : float
+        Duration of the drop, s.
+    liftoff : LiftOff, optional
+        The lift-off after it; default ``LiftOff()``.
+
+    Attributes
+    ----------
+    state : str
+        "watching", "lost" (a stretch without control) or "dropping".
+    reason : str
+        Why the last drop began ("" before the first).
+    count : int
+        Drops begun.
+    """
+
+    WATCHING, LOST, DROPPING = "watching", "lost", "dropping"
+
+    def __init__(self, error: float = 1.0e-3, drop_time: float = 0.5, liftoff: LiftOff | None = None):
+        self.error, self.drop_time = float(error), float(drop_time)
+        self.liftoff = liftoff or LiftOff()
+        self.state, self.reason, self.count = self.WATCHING, "", 0
+        self.t_end = 0.0
+        self.acted = False  #: the law has acted since the start or the last clear()
+
+    def step(self, t: float, y, ref, acting: bool) -> tuple[bool, Trajectory | None]:
+        """One control step at `t` (s) with the measured gaps `y` and the reference `ref` (3,), m.
+
+        Parameters
+        ----------
+        acting : bool
+            Whether the law would act at this step (valid, fresh estimates; not landed by KeepUp).
+
+        Returns
+        -------
+        hold : bool
+            Give the landing command at this step (the drop).
+        reference : Trajectory or None
+            The lift-off when it starts at this step (the controller's reference from now on).
+        """
+        if self.error <= 0:
+            return False, None
+        if self.state == self.DROPPING:
+            if t < self.t_end:
+                return True, None
+            self.state = self.WATCHING
+            return False, self.liftoff.reference(np.asarray(y, dtype=float), t)
+        if not acting:
+            self.lose()
+            return False, None
+        self.acted = True
+        if self.state != self.LOST:
+            return False, None
+        self.state = self.WATCHING
+        err = float(np.max(np.abs(np.asarray(y, dtype=float) - np.asarray(ref, dtype=float))))
+        if err <= self.error:
+            return False, None
+        self.state, self.t_end, self.count = self.DROPPING, t + self.drop_time, self.count + 1
+        self.reason = (f"taking the plate back: a gap was {err * 1e3:.2f} mm from its reference when the estimates "
+                       f"came back; no current for {self.drop_time:g} s, then a lift-off from the screws")
+        return True, None
+
+    def lose(self) -> None:
+        """A step without control: what :meth:`step` does when the law does not act (the compiled closed loop
+        hands over to the stages here, maglev_bringup.offline.simulation)."""
+        if self.acted and self.state == self.WATCHING:
+            self.state = self.LOST
+
+    def clear(self) -> None:
+        """Start over (a re-arm: the control side lifts off from the measured gaps by itself)."""
+        self.state, self.acted = self.WATCHING, False
 
 
 #: What :meth:`DriverWatch.gate` says of a block.

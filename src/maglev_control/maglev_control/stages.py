@@ -12,7 +12,7 @@ from maglev_msgs_py.contract import NS_PER_S, sample_ns
 from .allocation import Allocator, AllocatorConfig
 from .estimation import EstimatorConfig, EstimatorStage
 from .laws import MAX_AGE, ControllerStage, Gains
-from .liftoff import KeepUp, LiftOff
+from .liftoff import KeepUp, LiftOff, Regain
 from .model import ControllerModel
 from .observer import observer_gain
 from .params import config_from_params, sampling
@@ -122,8 +122,9 @@ def make_controller(params: dict) -> ControllerStage:
     params : dict
         The controller node's parameters: ``law``, ``fallback``, ``max_age`` (s),
         ``reference_delay``, the gains of (7)-(21), ``hover_gap`` (m), ``liftoff_time`` (s)
-        of the lift-off (:class:`~maglev_control.liftoff.LiftOff`) and ``late_age``, ``landing_time``
-        (s) of the gentle landing (:func:`keep_up`).
+        of the lift-off (:class:`~maglev_control.liftoff.LiftOff`), ``late_age``, ``landing_time``
+        (s) of the gentle landing (:func:`keep_up`) and ``regain_error`` (m), ``regain_drop_time`` (s) of
+        the taking back after a stretch without control (:func:`regain`).
 
     Returns
     -------
@@ -132,9 +133,27 @@ def make_controller(params: dict) -> ControllerStage:
     stage = ControllerStage(config_from_params(Gains, params), law=params.get("law", "mbc"),
                             reference_delay=bool(params.get("reference_delay", False)),
                             fallback=params.get("fallback", "mbc"), max_age=float(params.get("max_age", MAX_AGE)),
-                            keep_up=keep_up(params))
+                            keep_up=keep_up(params), regain=regain(params))
     stage.set_reference(LiftOff.from_params(params).reference())
     return stage
+
+
+def regain(params: dict) -> Regain:
+    """The controller's taking back of the plate after a stretch without control (:class:`~.liftoff.Regain`).
+
+    Parameters
+    ----------
+    params : dict
+        The controller node's parameters: ``regain_error`` (m, 0: off; default 1 mm), ``regain_drop_time``
+        (s, default 0.5) and the lift-off's ``hover_gap`` (m) and ``liftoff_time`` (s).
+
+    Returns
+    -------
+    Regain
+    """
+    d = Regain()
+    return Regain(error=float(params.get("regain_error", d.error)),
+                  drop_time=float(params.get("regain_drop_time", d.drop_time)), liftoff=LiftOff.from_params(params))
 
 
 def keep_up(params: dict) -> KeepUp:

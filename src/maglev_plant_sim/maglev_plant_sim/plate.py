@@ -646,6 +646,23 @@ class Plate:
         """
         return self._rng.standard_normal((samples, 4)) if self.truth.noise_std > 0.0 else np.zeros((samples, 4))
 
+    def noise_state(self) -> dict:
+        """The noise generator's state: :meth:`set_noise_state` returns to it."""
+        return self._rng.bit_generator.state
+
+    def set_noise_state(self, state: dict, samples: int = 0) -> None:
+        """Return the noise generator to a state, then past the draws of some samples.
+
+        Parameters
+        ----------
+        state : dict
+            A :meth:`noise_state`.
+        samples : int, optional
+            Samples whose draws (:meth:`noise`) to pass.
+        """
+        self._rng.bit_generator.state = state
+        self.noise(samples)
+
     def warm(self, M: int) -> None:
         """Load (or compile) the kernels for blocks of M on a copy of this plate; the plate is unchanged.
 

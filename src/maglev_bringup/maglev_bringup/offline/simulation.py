@@ -188,11 +188,13 @@ class Log:
 
 @kernel
 def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controller, allocator, currents, applied,
-                      noise, times, log, row):
+                      noise, times, log, row, acted, watch_lost):
     """Control steps of the five stages' kernels in the graph's order (as :meth:`ClosedLoop.step`).
 
     The stage arguments are the stages' kernel arguments as :meth:`ClosedLoop.steps` assembles them.
     Estimates are never stale here (as :meth:`ClosedLoop.step`, which gives the controller no ``now``).
+    With `watch_lost` the steps end after the first one without control once the law has acted (what
+    the controller's liftoff.Regain watches): the stages take over from there, step by step.
 
     Parameters
     ----------
@@ -229,6 +231,17 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         The log buffers, in the order of :data:`LOG_FIELDS`.
     row : int
         The row of the first step's records.
+    acted : bool
+        Whether the law has acted before the first step (liftoff.Regain.acted).
+    watch_lost : bool
+        End after the first step without control once the law has acted (liftoff.Regain on).
+
+    Returns
+    -------
+    done : int
+        Steps taken (`steps`, or fewer when a stretch without control began).
+    acted : bool
+        Whether the law has acted by then.
     """
     state, substeps, faults, plate_consts, noise_std, quant = plate
     law, fallback, gains, g, reference, delay = controller
@@ -247,8 +260,8 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         t = times[k]
         finite = estimate_block(y, applied, *estimator)
         reference_at(*reference, t - delay, ref)
-        used, kind, _ = control_step(law, fallback, status != INVALID and finite, False, est, y[M - 1], ref,
-                                     gains, g, values, y_hat, f_hat)
+        acting = status != INVALID and finite
+        used, kind, _ = control_step(law, fallback, acting, False, est, y[M - 1], ref, gains, g, values, y_hat, f_hat)
         allocate(kind, values, h[M - 1], *allocator, currents, saturated, h_c, applied)
         r = row + k
         t_log[r] = t
@@ -265,6 +278,11 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
             ehat_log[r, c] = y_hat[c] - ref[0, c]
             fhat_log[r, c] = f_hat[c]
         law_log[r] = used
+        if acting:
+            acted = True
+        elif acted and watch_lost:  # a stretch without control begins: the stages' Regain takes it from here
+            return k + 1, acted
+    return steps, acted
 
 
 class ClosedLoop:
@@ -342,10 +360,20 @@ class ClosedLoop:
         room = len(log.buffers["t"]) - log.n
         if n > room:
             raise ValueError(f"the log has room for {room} more steps, not {n}")
-        if not self.compiled():
-            for _ in range(n):
+        s = self.stages
+        regain = s.controller.regain
+        while n > 0:
+            if not self.compiled() or regain.state != regain.WATCHING:  # Regain's drop and lift-off: the stages
                 log.append(self.step())
-            return
+                n -= 1
+                continue
+            done = self._compiled_steps(n, log)
+            if done < n:  # a stretch without control began at the last step taken
+                regain.lose()
+            n -= done
+
+    def _compiled_steps(self, n: int, log: Log) -> int:
+        """Up to n steps in the compiled loop (:func:`closed_loop_steps`); returns the number taken."""
         s = self.stages
         ctl = s.controller
         delay = s.estimator.delay if ctl.reference_delay else 0.0  # ControllerStage.reference_at
@@ -355,15 +383,19 @@ class ClosedLoop:
                       ctl.reference.kernel_args(), delay)
         self.currents = np.array(self.currents, dtype=float)
         self.applied = np.array(self.applied, dtype=float)
-        closed_loop_steps(n, s.plate.n, s.M, s.fs, plate, s.sensor.kernel_args(s.M), s.estimator.kernel_args(s.M),
-                          s.estimator.bank.out, controller, s.allocator.kernel_args(), self.currents, self.applied,
-                          s.plate.noise(n * s.M),
-                          np.array([sample_time((self.k + j) * s.M + s.M - 1, s.fs) for j in range(n)]),
-                          tuple(log.buffers.values()), log.n)
-        s.plate._n += n * s.M
-        s.estimator.n += n * s.M
-        log.n += n
-        self.k += n
+        noise_at = s.plate.noise_state()
+        done, ctl.regain.acted = closed_loop_steps(
+            n, s.plate.n, s.M, s.fs, plate, s.sensor.kernel_args(s.M), s.estimator.kernel_args(s.M),
+            s.estimator.bank.out, controller, s.allocator.kernel_args(), self.currents, self.applied,
+            s.plate.noise(n * s.M), np.array([sample_time((self.k + j) * s.M + s.M - 1, s.fs) for j in range(n)]),
+            tuple(log.buffers.values()), log.n, ctl.regain.acted, ctl.regain.error > 0)
+        if done < n:  # the draws of the steps not taken are the next steps' again
+            s.plate.set_noise_state(noise_at, done * s.M)
+        s.plate._n += done * s.M
+        s.estimator.n += done * s.M
+        log.n += done
+        self.k += done
+        return done
 
     def first_step_at(self, t: float, k: int) -> int:
         """The first step index >= k whose time (its newest sample's stamp) is >= t.

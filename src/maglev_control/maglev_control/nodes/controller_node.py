@@ -6,7 +6,9 @@ live-tunable; an integer literal for a double gain is accepted. The reference
 is the default lift-off (maglev_control.liftoff) until one arrives, and a new
 lift-off from the gaps measured in the first block after the current driver
 re-arms, or (lockstep) after a gap in the stream: the plate stepped on without this
-controller, so it landed. Obsolete estimates (a backlog after a stall,
+controller, so it landed. After a stretch of invalid or stale estimates that left the plate far from its
+reference (at a magnet, or fallen), the stage takes it back: no current until it rests, then the lift-off
+(liftoff.Regain; ``regain_error``, ``regain_drop_time``). Obsolete estimates (a backlog after a stall,
 maglev_control.stream) and those from before a re-arm are dropped, not answered.
 """
 from __future__ import annotations
@@ -25,16 +27,17 @@ from rclpy.node import Node
 
 from ..allocation import INPUT_KINDS
 from ..laws import LAWS, MAX_AGE, Gains
-from ..liftoff import BEFORE_REARM, REST_GAP, RESTART, DriverWatch, KeepUp, LiftOff
+from ..liftoff import BEFORE_REARM, REST_GAP, RESTART, DriverWatch, KeepUp, LiftOff, Regain
 from ..messages import command_values, estimates_from_values, law_code
 from ..params import config_from_params
-from ..stages import keep_up, make_controller, sampling
+from ..stages import keep_up, make_controller, regain, sampling
 from ..trajectory import Trajectory
 from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
 
 _G = Gains()
 _L = LiftOff()
 _K = KeepUp()
+_R = Regain()
 PARAMS = sampling_params() + [
     Param("law", "mbc", "Active control law: mbc (7), mfc_v (14), mfc_F (17), mfc_u (19), mfc_i (21).", choices=LAWS),
     Param("fallback", "mbc", "Law that takes over in the same step when the active law's output is not finite.",
@@ -59,6 +62,11 @@ PARAMS = sampling_params() + [
           "In lockstep the age is 0.", (0.0, 10.0)),
     Param("landing_time", _K.landing_time, "Duration of that gentle landing's descent from the measured gaps to "
           "the screws, s.", (0.05, 60.0)),
+    Param("regain_error", _R.error, "When the estimates come back after a stretch of invalid or stale ones with a "
+          "gap farther than this from its reference, the plate is taken back: no current for regain_drop_time (it "
+          "comes to rest on its screws), then the lift-off (hover_gap, liftoff_time) from there; m, 0: off.",
+          (0.0, 0.01)),
+    Param("regain_drop_time", _R.drop_time, "Duration of that drop before the lift-off, s.", (0.05, 10.0)),
 ]
 GAINS = ("kp", "kd", "gamma_v", "gamma_F", "gamma_u", "gamma_i0")
 
@@ -129,6 +137,10 @@ class ControllerNode(Node):
         if changed & {"late_age", "landing_time"}:  # a landing under way goes on until a re-arm
             new, keep = keep_up(p), self.stage.keep_up
             keep.late_age, keep.landing_time = new.late_age, new.landing_time
+        if changed & {"regain_error", "regain_drop_time", "hover_gap", "liftoff_time"}:  # a drop under way goes on
+            new = regain(p)
+            self.stage.regain.error, self.stage.regain.drop_time = new.error, new.drop_time
+            self.stage.regain.liftoff = new.liftoff
         if changed & {"hover_gap", "liftoff_time"}:
             self.liftoff = LiftOff.from_params(p)
             self.get_logger().info("lift-off changed: it applies at the next re-arm (the reference in use stays)")
@@ -171,8 +183,9 @@ class ControllerNode(Node):
             if gate != RESTART:
                 self.driver.restarted(stamp)
             self.stage.keep_up.clear()
+            self.stage.regain.clear()
             self._lift_off(np.array(v["y"], dtype=float), t)
-        landing = self.stage.keep_up.state
+        landing, drops = self.stage.keep_up.state, self.stage.regain.count
         self.t_last, self.y_last = t, v["y"]
         cmd = self.stage.step(estimates_from_values(t, v), self.get_clock().now().nanoseconds * 1e-9)
         codec = self.out_codecs.get(cmd.kind)
@@ -186,6 +199,9 @@ class ControllerNode(Node):
         if self.stage.keep_up.state != landing:  # the gentle landing began or ended here
             self.keep_up_reason = self.last_error = self.stage.keep_up.reason
             self.get_logger().error(self.keep_up_reason)
+        if self.stage.regain.count != drops:  # a drop began here: the plate is taken back
+            self.last_error = self.stage.regain.reason
+            self.get_logger().error(self.last_error)
         if self.stage.keep_up.state == KeepUp.DESCENDING:
             self._show_law(f"{self.stage.law} (landing: the graph cannot keep up)")
             return
@@ -199,7 +215,8 @@ class ControllerNode(Node):
         keep = self.stage.keep_up
         values = {"law": self.stage.law, "fallback_law": self.params["fallback"], "fallback_steps": self.fallbacks,
                   "rejected_messages": self.inbox.rejected, "t": round(self.t_last, 6), **self.check.values(),
-                  "keep_up": keep.state, **{k: self.params[k] for k in GAINS}}
+                  "keep_up": keep.state, "regain": self.stage.regain.state, "regains": self.stage.regain.count,
+                  **{k: self.params[k] for k in GAINS}}
         level = "warn" if self.fallbacks or self.inbox.rejected else "ok"
         message = self.last_error or f"law {self.stage.law} active"
         if keep.state != KeepUp.FLYING:  # the gentle landing: why, as long as it lasts
