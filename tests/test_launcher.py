@@ -134,9 +134,36 @@ def test_command_lines(dummy_env, dummy_params):
     assert not Path(files[1]).exists()  # the generated files go with the graph
 
 
+def _children(pid: int) -> list[int]:
+    """The pids whose parent is `pid` (/proc)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        try:
+            if entry.isdigit() and int(Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[-1].split()[1]) == pid:
+                out.append(int(entry))
+        except (OSError, ValueError, IndexError):
+            continue
+    return out
+
+
+def _threads(pid: int) -> list[str]:
+    """The names of a process's threads (/proc/PID/task/*/comm)."""
+    names = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            names.append((task / "comm").read_text().strip())
+        except OSError:
+            continue
+    return names
+
+
 def test_discovery_environment():
-    assert launcher.child_env({})["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    """LOCALHOST by default (as SYSTEM_DEFAULT with the localhost profile, below), the user's range else."""
+    env = launcher.child_env({})
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
+    assert launcher.discovery(env).startswith("ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (UDP on 127.0.0.1 only")
     user = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF", "ROS_DOMAIN_ID": "17"}
+    assert launcher.discovery(launcher.child_env(user)) == "ROS_AUTOMATIC_DISCOVERY_RANGE=OFF"
     assert launcher.child_env(user)["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "OFF"
     assert launcher.child_env(user)["ROS_DOMAIN_ID"] == "17"
     assert launcher.child_env(user, network=True)["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
@@ -144,15 +171,23 @@ def test_discovery_environment():
 
 
 def test_the_graph_gets_its_fast_dds_transport_unless_the_user_chose_one():
-    """config/fastdds.xml (a 50 ms heartbeat: a sample lost in a stall is repaired before the plate trips) and
-    UDP only (a process that stalled does not come back deaf), each unless the environment says otherwise."""
+    """A 50 ms heartbeat (a sample lost in a stall is repaired before the plate trips) and UDP only (a process
+    that stalled does not come back deaf): LOCALHOST discovery as SYSTEM_DEFAULT with config/fastdds_localhost.xml
+    (rmw_fastrtps's own LOCALHOST always adds shared memory), the other ranges with config/fastdds.xml and the
+    built-in UDPv4; each unless the environment says otherwise."""
     env = launcher.child_env({})
     path = Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"])
+    text = path.read_text()
+    assert path.name == "fastdds_localhost.xml" and "<heartbeatPeriod>" in text
+    assert "<useBuiltinTransports>false</useBuiltinTransports>" in text and "<type>UDPv4</type>" in text
+    assert "SHM" not in text.split("-->")[-1] and "127.0.0.1" in text
+    env = launcher.child_env({}, network=True)
+    path = Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"])
     assert path.name == "fastdds.xml" and "<heartbeatPeriod>" in path.read_text()
-    assert env["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
+    assert env["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
     for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
         env = launcher.child_env({key: "/my/profiles.xml"})
-        assert env[key] == "/my/profiles.xml"
+        assert env[key] == "/my/profiles.xml" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
         assert [k for k in env if k.endswith("_DEFAULT_PROFILES_FILE")] == [key]
     assert launcher.child_env({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"})["FASTDDS_BUILTIN_TRANSPORTS"] == "DEFAULT"
 
@@ -284,6 +319,9 @@ def test_launch_graph_namespace_params_domain_and_sigint(dummy_env, dummy_params
         assert f"ROS_DOMAIN_ID={dom}" in graph.wait_output("ROS_DOMAIN_ID=")
         assert "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST" in graph.wait_output("ROS_DOMAIN_ID=")
         graph.wait_output("[alpha] alpha: up in /maglev")  # child lines are prefixed with [name]
+        # UDP only: no node runs a shared-memory transport (its threads are Fast DDS's dds.shm.*)
+        nodes = _children(graph.proc.pid)
+        assert len(nodes) == len(DUMMY_EXES) and not [t for pid in nodes for t in _threads(pid) if t.startswith("dds.shm")]
         # parameters: the file, the launcher's own and --set overrides
         assert t.get_param("alpha", "value") == 7.5
         assert t.get_param("beta", "value") == 1.0

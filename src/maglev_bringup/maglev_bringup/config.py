@@ -22,9 +22,11 @@ def default_path() -> Path:
     return Path(str(resources.files("maglev_bringup") / "config" / "maglev.yaml"))
 
 
-def dds_profiles_path() -> Path:
-    """The package's Fast DDS profiles, maglev_bringup/config/fastdds.xml (a 50 ms heartbeat; see the file)."""
-    return Path(str(resources.files("maglev_bringup") / "config" / "fastdds.xml"))
+def dds_profiles_path(localhost: bool = False) -> Path:
+    """The package's Fast DDS profiles: maglev_bringup/config/fastdds.xml (a 50 ms heartbeat), or with `localhost`
+    fastdds_localhost.xml (the same, and LOCALHOST discovery over UDP on 127.0.0.1 only; see the files)."""
+    name = "fastdds_localhost.xml" if localhost else "fastdds.xml"
+    return Path(str(resources.files("maglev_bringup") / "config" / name))
 
 
 def check_keys(where: str, data: dict, allowed, required=(), error=None) -> None:
