@@ -321,7 +321,8 @@ def test_launch_graph_namespace_params_domain_and_sigint(dummy_env, dummy_params
         graph.wait_output("[alpha] alpha: up in /maglev")  # child lines are prefixed with [name]
         # UDP only: no node runs a shared-memory transport (its threads are Fast DDS's dds.shm.*)
         nodes = _children(graph.proc.pid)
-        assert len(nodes) == len(DUMMY_EXES) and not [t for pid in nodes for t in _threads(pid) if t.startswith("dds.shm")]
+        shm = [t for pid in nodes for t in _threads(pid) if t.startswith("dds.shm")]
+        assert len(nodes) == len(DUMMY_EXES) and not shm, shm
         # parameters: the file, the launcher's own and --set overrides
         assert t.get_param("alpha", "value") == 7.5
         assert t.get_param("beta", "value") == 1.0
