@@ -134,6 +134,17 @@ def test_command_lines(dummy_env, dummy_params):
     assert not Path(files[1]).exists()  # the generated files go with the graph
 
 
+#: how a node that was asked to stop exits: 0, by SIGINT, or by its teardown watchdog (node_tools.run)
+STOPPED = (0, -signal.SIGINT, -TEARDOWN_SIGNAL)
+
+
+def _stopped(exe: str, out: str) -> bool:
+    """Whether the launcher's output `out` shows node `exe` stopped: its own last line, or the launcher's word that
+    rclpy's teardown hung in the middleware and the node's watchdog ended it (a clean stop too: the outputs were
+    closed first; seen once in a full run, 2026-12-19, fc34, in a dummy node's destroy_node)."""
+    return f"[{exe}] {exe}: stopped" in out or f"[launch] {exe}: rclpy's teardown did not return" in out
+
+
 def _children(pid: int) -> list[int]:
     """The pids whose parent is `pid` (/proc)."""
     out = []
@@ -342,7 +353,7 @@ def test_launch_graph_namespace_params_domain_and_sigint(dummy_env, dummy_params
         assert time.monotonic() - t0 < STOP_BOUND
         out = graph.output()
         for exe in DUMMY_EXES:
-            assert f"[{exe}] {exe}: stopped" in out, out
+            assert _stopped(exe, out), out
         assert "stopped cleanly" in out
         assert all(_gone(p) for p in children)
         t.wait_for(lambda: not {n for n in t.node_names() if n.startswith("/maglev/")}, 30,
@@ -383,7 +394,7 @@ def test_exit_on_failure_stops_the_graph(dummy_env, dummy_params):
         graph.wait_output("beta exited on its own", timeout=READY_TIMEOUT)
         code = graph.proc.wait(STOP_BOUND)
         assert code == 1, graph.output()
-        assert "[alpha] alpha: stopped" in graph.output()
+        assert _stopped("alpha", graph.output())
 
 
 @pytest.mark.graph
@@ -399,7 +410,7 @@ def test_graph_api_and_sigkill_of_stragglers(dummy_env, dummy_params):
             assert g.alive() and not g.missing(t.node)
             t.wait_responsive(DUMMY_EXES, READY_TIMEOUT)  # constructed, so beta ignores signals by now
             codes = g.stop()
-        assert codes["alpha"] in (0, -signal.SIGINT) and codes["plate_sim"] in (0, -signal.SIGINT)
+        assert codes["alpha"] in STOPPED and codes["plate_sim"] in STOPPED
         assert codes["beta"] == -signal.SIGKILL
         assert g.clean_stop is False
         assert not g.alive() and not g.any_alive()
@@ -407,7 +418,7 @@ def test_graph_api_and_sigkill_of_stragglers(dummy_env, dummy_params):
         # before SIGKILL, where it was stuck: every thread's stack (SIGUSR1, faulthandler in node_tools.run)
         assert any(label == "launch" and "their threads (SIGUSR1)" in line for label, _, line in lines)
         assert any(label == "beta" and "most recent call first" in line for label, _, line in lines), lines
-        assert ("alpha", "stdout", "alpha: stopped") in lines
+        assert _stopped("alpha", "\n".join(f"[{label}] {line}" for label, _, line in lines))
 
 
 @pytest.mark.graph
@@ -426,7 +437,7 @@ def test_a_teardown_that_never_returns_ends_by_the_nodes_watchdog(dummy_env, dum
             codes = g.stop()
             took = time.monotonic() - start
     assert codes["beta"] == -TEARDOWN_SIGNAL, (codes, lines)
-    assert codes["alpha"] in (0, -signal.SIGINT)
+    assert codes["alpha"] in STOPPED
     assert took < g.stop_timeout, took  # the watchdog, not the launcher's SIGKILL
     assert g.clean_stop is True
     assert ("beta", "stdout", "beta: hanging in destroy_node on purpose") in lines
