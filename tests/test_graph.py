@@ -82,9 +82,11 @@ def test_lockstep_graph_equals_the_in_process_simulator(law, composition):
 def test_live_law_switching_rejection_and_faults():
     scenario = load("lift_off")
     dom = unique_domain_id()
-    # one container (about 2x the lockstep rate): parameters and services are per node either way
-    with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom,
-                      args=["--container"]) as graph, \
+    # a process per node: parameters and services are per node in either composition, and this test's three
+    # Python collectors (conditioned, currents, commands, each deserialized) keep up with it; a container steps
+    # them at ~2000 blocks/s each, and twice (fc35, fc37 of 2026-12-19) they missed 147 and 155 of the 251 blocks
+    # of the window below (KEEP_LAST queues of a Python subscriber drop past ~5k msg/s, shared notes)
+    with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False}, domain_id=dom) as graph, \
             TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
         laws = t.subscribe_collect(contract.ACTIVE_LAW, String, qos.LATCHED)

@@ -23,7 +23,7 @@ import yaml
 from graph_harness import GraphProcess, TestNode, descendants, ros_env, unique_domain_id
 
 from maglev_bringup.graph import launcher
-from maglev_bringup.config import default_path, dds_profiles_path
+from maglev_bringup.config import default_path
 from maglev_bringup.errors import ConfigError
 from maglev_msgs_py import scheduling
 from maglev_msgs_py.contract import TEARDOWN_SIGNAL
@@ -169,8 +169,12 @@ def _threads(pid: int) -> list[str]:
 
 
 def test_discovery_environment():
-    assert launcher.child_env({})["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    """LOCALHOST by default (as SYSTEM_DEFAULT with the localhost profile, below), the user's range else."""
+    env = launcher.child_env({})
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
+    assert launcher.discovery(env).startswith("ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (UDP on 127.0.0.1 only")
     user = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF", "ROS_DOMAIN_ID": "17"}
+    assert launcher.discovery(launcher.child_env(user)) == "ROS_AUTOMATIC_DISCOVERY_RANGE=OFF"
     assert launcher.child_env(user)["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "OFF"
     assert launcher.child_env(user)["ROS_DOMAIN_ID"] == "17"
     assert launcher.child_env(user, network=True)["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
@@ -178,16 +182,23 @@ def test_discovery_environment():
 
 
 def test_the_graph_gets_its_fast_dds_transport_unless_the_user_chose_one():
-    """config/fastdds.xml (a 50 ms heartbeat: a sample lost in a stall is repaired before the plate trips) and
-    the built-in transports UDPv4 (in effect where rmw leaves the transports to Fast DDS: not LOCALHOST), each
-    unless the environment says otherwise."""
+    """A 50 ms heartbeat (a sample lost in a stall is repaired before the plate trips) and UDP only (a process
+    that stalled does not come back deaf): LOCALHOST discovery as SYSTEM_DEFAULT with config/fastdds_localhost.xml
+    (rmw_fastrtps's own LOCALHOST always adds shared memory), the other ranges with config/fastdds.xml and the
+    built-in UDPv4; each unless the environment says otherwise."""
     env = launcher.child_env({})
     path = Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"])
+    text = path.read_text()
+    assert path.name == "fastdds_localhost.xml" and "<heartbeatPeriod>" in text
+    assert "<useBuiltinTransports>false</useBuiltinTransports>" in text and "<type>UDPv4</type>" in text
+    assert "SHM" not in text.split("-->")[-1] and "127.0.0.1" in text
+    env = launcher.child_env({}, network=True)
+    path = Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"])
     assert path.name == "fastdds.xml" and "<heartbeatPeriod>" in path.read_text()
-    assert env["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
+    assert env["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
     for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
         env = launcher.child_env({key: "/my/profiles.xml"})
-        assert env[key] == "/my/profiles.xml"
+        assert env[key] == "/my/profiles.xml" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
         assert [k for k in env if k.endswith("_DEFAULT_PROFILES_FILE")] == [key]
     assert launcher.child_env({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"})["FASTDDS_BUILTIN_TRANSPORTS"] == "DEFAULT"
 
@@ -319,6 +330,10 @@ def test_launch_graph_namespace_params_domain_and_sigint(dummy_env, dummy_params
         assert f"ROS_DOMAIN_ID={dom}" in graph.wait_output("ROS_DOMAIN_ID=")
         assert "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST" in graph.wait_output("ROS_DOMAIN_ID=")
         graph.wait_output("[alpha] alpha: up in /maglev")  # child lines are prefixed with [name]
+        # UDP only: no node runs a shared-memory transport (its threads are Fast DDS's dds.shm.*)
+        nodes = _children(graph.proc.pid)
+        shm = [t for pid in nodes for t in _threads(pid) if t.startswith("dds.shm")]
+        assert len(nodes) == len(DUMMY_EXES) and not shm, shm
         # parameters: the file, the launcher's own and --set overrides
         assert t.get_param("alpha", "value") == 7.5
         assert t.get_param("beta", "value") == 1.0
@@ -369,26 +384,6 @@ def test_crashing_node_is_reported_and_the_others_keep_running(dummy_env, dummy_
         assert graph.alive()
         assert t.get_param("beta", "value") == 1.0
         assert graph.stop(signal.SIGINT, timeout=STOP_BOUND) == 1, graph.output()  # a node failed
-
-
-@pytest.mark.graph
-def test_the_localhost_udp_profile_keeps_shared_memory_out_where_localhost_brings_it(dummy_env, dummy_params):
-    """With rmw's LOCALHOST every node runs Fast DDS's shared memory (its dds.shm.* threads), whatever
-    FASTDDS_BUILTIN_TRANSPORTS says; SYSTEM_DEFAULT with config/fastdds_localhost.xml runs none, and a node with
-    rmw's LOCALHOST (this test's) still sees the graph."""
-    for discovery, profiles, shm_expected in (("LOCALHOST", None, True),
-                                              ("SYSTEM_DEFAULT", dds_profiles_path(localhost=True), False)):
-        dom = unique_domain_id()
-        graph = GraphProcess(mode="lockstep", params=dummy_params, domain_id=dom, env=dummy_env)
-        graph.env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery  # the harness's LOCALHOST, or the opt-in
-        if profiles:
-            graph.env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profiles)
-        with graph, TestNode(dom) as t:
-            graph.wait_ready(t, READY_TIMEOUT)
-            nodes = _children(graph.proc.pid)
-            shm = [name for pid in nodes for name in _threads(pid) if name.startswith("dds.shm")]
-            assert len(nodes) == len(DUMMY_EXES) and bool(shm) == shm_expected, (discovery, shm)
-            assert t.get_param("alpha", "value") == 2.5
 
 
 @pytest.mark.graph

@@ -14,12 +14,12 @@ import time
 
 from maglev_msgs_py import scheduling
 
-from ..graph.launcher import DEFAULT_STOP_TIMEOUT, DISCOVERY_ENV, MODES, Graph, parse_overrides
+from ..graph.launcher import DEFAULT_STOP_TIMEOUT, DISCOVERY_ENV, MODES, Graph, discovery, parse_overrides
 
 EPILOG = f"""\
 environment:
   ROS_DOMAIN_ID                   honoured as set (printed at start); default 0
-  {DISCOVERY_ENV}   LOCALHOST unless you set it; --network sets SUBNET
+  {DISCOVERY_ENV}   LOCALHOST unless you set it (over UDP on 127.0.0.1 only); --network sets SUBNET
   {scheduling.ENV}              --rt-priority sets it for the nodes; a node reads it itself
 
 The nodes and the default mode come from the parameters file's /maglev/launcher
@@ -93,7 +93,7 @@ def run(args) -> int:
                   respawn=args.respawn, container=args.container, rt_priority=args.rt_priority)
     env = graph.env
     source = "from the environment" if os.environ.get("ROS_DOMAIN_ID") else "default"
-    graph.say(f"ROS_DOMAIN_ID={graph.domain_id} ({source}), {DISCOVERY_ENV}={env[DISCOVERY_ENV]}, "
+    graph.say(f"ROS_DOMAIN_ID={graph.domain_id} ({source}), {discovery(env)}, "
               f"mode {graph.mode}, params {graph.params_file}"
               + (f", {len(graph.nodes)} nodes in one container process" if graph.container else "")
               + (f", SCHED_FIFO priority {graph.rt_priority}" if graph.rt_priority else ""))

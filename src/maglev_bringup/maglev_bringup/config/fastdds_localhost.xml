@@ -1,20 +1,19 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS profiles for the maglev graph on this machine only, over UDP only: an opt-in, with
-    ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT FASTRTPS_DEFAULT_PROFILES_FILE=<this file> maglev launch ...
+  Fast DDS profiles for the maglev graph on this machine only: what the launcher gives the nodes for
+  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (its default) unless the user named a profiles file of their own.
 
-  rmw_fastrtps realises ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (the launcher's default) with transports of its
-  own, a shared-memory one and a UDP one, and no FASTDDS_BUILTIN_TRANSPORTS setting removes the shared memory.
-  Fast DDS 2.14's shared-memory transport declares the port of a process that stops reading (a stall, a
-  debugger, SIGSTOP) a zombie, and the process, once it runs again, listens where nobody writes: deaf until its
-  peers restart (the recovery soak, 2026-12-19: docs/reliability.md). With SYSTEM_DEFAULT rmw leaves the
-  participant to this profile, which does what LOCALHOST means over UDP only: every socket on 127.0.0.1, no
-  multicast, discovery by unicast to the participants on 127.0.0.1 (32 of them, as rmw's LOCALHOST). Processes
-  with rmw's own LOCALHOST (shared memory and UDP) still talk to these nodes, over UDP. It is not the default:
-  over UDP a test's collector of a lockstep container (about 2000 blocks/s) missed 147 of 251 blocks once.
+  rmw_fastrtps realises LOCALHOST with transports of its own, a shared-memory one and a UDP one, and no
+  FASTDDS_BUILTIN_TRANSPORTS setting removes the shared memory. Fast DDS 2.14's shared-memory transport declares
+  the port of a process that stops reading (a stall, a debugger, SIGSTOP) a zombie, and the process, once it runs
+  again, listens where nobody writes: deaf until its peers restart (measured in the recovery soak, 2026-12-19:
+  docs/reliability.md). So the launcher sets ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT for the nodes, with which
+  rmw leaves the participant to this profile, and this profile does what LOCALHOST means, over UDP only: every
+  socket on 127.0.0.1, no multicast, discovery by unicast to the participants on 127.0.0.1 (32 of them, as rmw's
+  LOCALHOST). Processes with rmw's own LOCALHOST (shared memory and UDP) still talk to these nodes over UDP.
 
-  The writer profile is config/fastdds.xml's: a heartbeat every 50 ms repairs a sample lost while a reader
-  stalled within about that, not Fast DDS's default 3 s.
+  The writer profile is config/fastdds.xml's (the profiles for the other discovery ranges): a heartbeat every
+  50 ms repairs a sample lost while a reader stalled within about that, not Fast DDS's default 3 s.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>

@@ -70,6 +70,8 @@ MODES = ("lockstep", "realtime")
 #: the node that receives `-p mode:=<mode>` (it owns /clock in lockstep mode)
 MODE_NODE = "plate_sim"
 DISCOVERY_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+#: what the nodes get for LOCALHOST discovery, with config/fastdds_localhost.xml (see transport_env)
+LOCALHOST_AS = "SYSTEM_DEFAULT"
 #: Fast DDS reads its XML profiles from the file these name (the first one set); the graph's own otherwise
 DDS_PROFILES_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 #: Fast DDS's choice of built-in transports (DEFAULT: shared memory and UDP; the graph's: UDPv4)
@@ -235,8 +237,8 @@ def _check_value(key: str, text: str) -> None:
 def child_env(env: Mapping[str, str] | None = None, domain_id: int | None = None,
               network: bool = False, rt_priority: int = 0) -> dict[str, str]:
     """The nodes' environment: ROS_DOMAIN_ID as given, discovery LOCALHOST unless set or --network, the graph's
-    Fast DDS transport (:func:`transport_env`), and MAGLEV_RT_PRIORITY when `rt_priority` is 1-99 (0 leaves
-    what `env` says)."""
+    Fast DDS transport (:func:`transport_env`: LOCALHOST becomes SYSTEM_DEFAULT with a profile that keeps it to
+    127.0.0.1 over UDP), and MAGLEV_RT_PRIORITY when `rt_priority` is 1-99 (0 leaves what `env` says)."""
     out = dict(os.environ if env is None else env)
     if rt_priority:
         out[scheduling.ENV] = str(scheduling.priority(rt_priority))
@@ -254,23 +256,36 @@ def child_env(env: Mapping[str, str] | None = None, domain_id: int | None = None
 def transport_env(env: Mapping[str, str] | None = None) -> dict[str, str]:
     """How the graph's Fast DDS transports its messages, where `env` (default os.environ) does not say otherwise.
 
-    - the profiles file config/fastdds.xml: a heartbeat every 50 ms, so a sample lost while a node stalled is
-      repaired within ~50 ms, not Fast DDS's default 3 s (unless a profiles file is named);
-    - ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` (unless set): UDP only for the ranges where rmw_fastrtps leaves the
-      transports to Fast DDS (SUBNET, SYSTEM_DEFAULT). For LOCALHOST (the launcher's default) rmw builds them
-      itself, a shared-memory one and a UDP one, and this variable changes nothing: Fast DDS 2.14's shared
-      memory then makes a process that stalled (a debugger, SIGSTOP) come back deaf now and then. UDP only on
-      this machine is config/fastdds_localhost.xml with ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT``; not
-      the default, because over UDP a test's collector missed 147 of 251 blocks of a lockstep container
-      (docs/reliability.md, "After a stall: what the transport does").
+    UDP only: Fast DDS 2.14's shared-memory transport declares the port of a process that stops reading (a
+    stall, a debugger, SIGSTOP) a zombie and regenerates it, and the process, once it runs again, listens on a
+    port nobody writes to: deaf until its peers restart. Unless the user named a profiles file:
+
+    - LOCALHOST discovery: rmw_fastrtps realises it with a shared-memory and a UDP transport of its own (no
+      environment variable removes the first), so the nodes get ``SYSTEM_DEFAULT`` (rmw leaves the participant
+      to the profile) and config/fastdds_localhost.xml, which does what LOCALHOST means over UDP on 127.0.0.1;
+    - other ranges: config/fastdds.xml and ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` (unless set).
+
+    Both files set a heartbeat every 50 ms, so a sample lost while a node stalled is repaired within ~50 ms,
+    not Fast DDS's default 3 s.
     """
     env = os.environ if env is None else env
     out = {}
     if not any(env.get(k) for k in DDS_PROFILES_ENV):
-        out[DDS_PROFILES_ENV[0]] = str(dds_profiles_path())
+        localhost = env.get(DISCOVERY_ENV) == "LOCALHOST"
+        out[DDS_PROFILES_ENV[0]] = str(dds_profiles_path(localhost))
+        if localhost:
+            out[DISCOVERY_ENV] = LOCALHOST_AS
     if not env.get(BUILTIN_TRANSPORTS_ENV):
         out[BUILTIN_TRANSPORTS_ENV] = "UDPv4"
     return out
+
+
+def discovery(env: Mapping[str, str]) -> str:
+    """The nodes' discovery range in `env` (a :func:`child_env`) as a user reads it: LOCALHOST as such."""
+    value = env.get(DISCOVERY_ENV, "")
+    if value == LOCALHOST_AS and Path(env.get(DDS_PROFILES_ENV[0], "")) == dds_profiles_path(localhost=True):
+        return f"{DISCOVERY_ENV}=LOCALHOST (UDP on 127.0.0.1 only: config/fastdds_localhost.xml)"
+    return f"{DISCOVERY_ENV}={value}"
 
 
 # ---------------------------------------------------------------- processes
