@@ -186,6 +186,81 @@ def test_after_a_re_arm_the_stall_s_backlog_is_not_counted_as_falling_behind():
     assert n == REARM_GRACE_WINDOWS * 100 + 100 - 1, "never caught up: the grace, then one window"
 
 
+def test_the_graph_s_late_age_is_one_control_period_so_a_graph_a_block_behind_lands():
+    """stages.keep_up: late after late_periods control periods (default one). A graph that answers every block
+    a block or two late (ages of 3-4 ms at M = 64, never 10 ms: a process per node on a slow hour) lands; one
+    whose steps are under a period old, or only now and then later, flies on."""
+    from maglev_control.liftoff import LATE_PERIODS
+    from maglev_control.stages import keep_up
+    assert LATE_PERIODS == 1.0
+    assert keep_up({"fs": 32000.0, "block_size": 64}).late_age == 2e-3
+    assert keep_up({"fs": 32000.0, "block_size": 96, "late_periods": 2.0}).late_age == 6e-3
+    assert keep_up({"late_periods": 0.0}).late_age == 0.0  # off
+    y = np.full(3, 2e-3)
+    behind, on_time = keep_up({"block_size": 64}), keep_up({"block_size": 64})
+    rng = np.random.default_rng(0)
+    for i in range(1000):
+        t = i * 2e-3
+        behind.observe(t, rng.uniform(2.5e-3, 4.5e-3), y)
+        on_time.observe(t, 1.5e-3 if rng.random() > 0.2 else 6e-3, y)  # 20 % late: what M = 64 survives
+    assert behind.state == KeepUp.DESCENDING and "older than 2 ms" in behind.reason
+    assert on_time.state == KeepUp.FLYING
+
+
+def test_regain_gives_up_at_the_third_drop_within_the_window_and_a_re_arm_starts_over():
+    """A loop that cannot hold the plate drops it again and again: the give_up-th drop within REGAIN_WINDOW_S
+    holds the landing command until clear() and says why; drops farther apart, or give_up 0, go on."""
+    from maglev_control.liftoff import REGAIN_WINDOW_S
+    ref, far, rest = np.full(3, 2e-3), np.array([0.4e-3, 2e-3, 2e-3]), np.full(3, REST_GAP)
+
+    def drop(r, t):
+        """A stretch without control at t, the estimates back far from the reference, the drop, the lift-off."""
+        r.step(t, far, ref, acting=True)
+        r.step(t + 0.01, far, ref, acting=False)
+        hold, _ = r.step(t + 0.02, far, ref, acting=True)
+        assert hold
+        if r.state == Regain.DROPPING:
+            hold, lift = r.step(t + 0.6, rest, ref, acting=True)
+            assert not hold and lift is not None
+
+    r = Regain(error=1e-3, drop_time=0.5, give_up=3)
+    drop(r, 0.0), drop(r, 5.0)
+    assert r.state == Regain.WATCHING and r.count == 2
+    drop(r, 10.0)
+    assert r.state == Regain.GIVEN_UP and r.count == 3
+    assert "gave up taking the plate back: 3 drops within 20 s" in r.reason and "re-arm" in r.reason
+    assert r.step(60.0, np.full(3, 2e-3), ref, acting=True) == (True, None), "held whatever the estimates say"
+    r.clear()
+    assert r.state == Regain.WATCHING and r.step(61.0, far, ref, acting=True) == (False, None)
+
+    spread = Regain(error=1e-3, give_up=3)
+    for k in range(6):
+        drop(spread, k * (REGAIN_WINDOW_S / 2 + 0.1))
+    assert spread.state == Regain.WATCHING and spread.count == 6, "never three within the window"
+    never = Regain(error=1e-3, give_up=0)
+    for k in range(6):
+        drop(never, k * 3.0)
+    assert never.state == Regain.WATCHING and never.count == 6
+
+
+def test_regain_stands_down_while_keep_up_lands_the_plate():
+    """A descent (KeepUp) with a step of invalid estimates in it, after which a gap is far from the descent's
+    reference: the controller goes on landing; Regain neither drops nor lifts off (its lift-off would replace
+    the descent: seen on a real-time graph at M = 64 that could not keep up)."""
+    from maglev_control.estimation import EST_SIZE
+    from maglev_control.stages import make_controller
+    stage = make_controller({"block_size": 64})
+    est, y, dt = np.zeros(EST_SIZE), np.full(3, 2e-3), 2e-3
+    est[:3] = est[12 + 12:12 + 12 + 3] = y
+    for k in range(200):  # the law acts (Regain watches), then every step a block late: the descent begins
+        stage.step_vector(k * dt, y, est, 0.0, True, "", k * dt + (0.0 if k < 50 else 0.004))
+    assert stage.keep_up.state == KeepUp.DESCENDING
+    stage.step_vector(200 * dt, y, est, 0.0, False, "a sensor out of range", 200 * dt + 0.004)
+    far = np.array([0.4e-3, 2e-3, 2e-3])
+    cmd = stage.step_vector(201 * dt, far, est, 0.0, True, "", 201 * dt + 0.004)
+    assert stage.regain.count == 0 and stage.regain.state == Regain.WATCHING and cmd.law == "mbc"
+
+
 def _run(loop, n, age=None):
     """n steps of the in-process loop, the controller told the estimates are `age` s old; gaps and currents."""
     s = loop.stages
@@ -214,8 +289,8 @@ def test_a_graph_that_cannot_keep_up_lands_the_plate_level_and_slowly():
 
     def hovering():
         loop = ClosedLoop()
-        loop.stages.controller.keep_up = keep_up({})  # the graph's default: late_age 10 ms, landing 1 s
-        _run(loop, 2500, age=0.002)  # the default lift-off to 2 mm in 2 s, then hover, on time (real time)
+        loop.stages.controller.keep_up = keep_up({})  # the graph's default: late after one period (1 ms), landing 1 s
+        _run(loop, 2500, age=0.0005)  # the default lift-off to 2 mm in 2 s, then hover, on time (real time)
         assert np.all(np.abs(loop.stages.plate.gaps - 2e-3) < 0.05e-3)
         return loop
 

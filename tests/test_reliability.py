@@ -140,9 +140,9 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
     # a generous timeout: on a busy machine a start-up stall of a few hundred ms would trip the driver at once
     # max_age off: a process per node cannot keep up with 1 kHz here, its estimates grow stale and the
     # controller would land the plate (tested below); this test needs currents to flow
-    # late_age off: nor may the controller land the plate because its graph cannot keep up (KeepUp)
+    # late_periods off: nor may the controller land the plate because its graph cannot keep up (KeepUp)
     overrides = {"plate_sim.driver.timeout": 1.0, "plate_sim.driver.ramp_time": 0.2, "controller.max_age": 0.0,
-                 "controller.late_age": 0.0}
+                 "controller.late_periods": 0.0}
     with GraphProcess(mode="realtime", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
         # the launcher measured what the machine sustains and said it in one line (graph.capacity)
         line = graph.wait_output("real time at M/f_s = 1.000 ms: this machine sustains about", 60)
@@ -188,9 +188,9 @@ def test_realtime_stale_estimates_give_the_landing_command():
     the estimates of that backlog are older than the controller's max_age (0.1 s) when they arrive, and each
     such step commands the landing, named on the log and /diagnostics; the driver stays armed."""
     dom = unique_domain_id()
-    # late_age off: this test is about the stale estimates themselves; a graph that cannot keep up would
+    # late_periods off: this test is about the stale estimates themselves; a graph that cannot keep up would
     # otherwise also land the plate gently (KeepUp), and the diagnostics would say that instead
-    overrides = {"plate_sim.driver.timeout": 5.0, "controller.late_age": 0.0}
+    overrides = {"plate_sim.driver.timeout": 5.0, "controller.late_periods": 0.0}
     with GraphProcess(mode="realtime", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
         w = Watch(t)

@@ -540,7 +540,9 @@ class ControllerStage:
         landed = self.keep_up.landed(t)
         ref = np.array(self.reference_at(t, delay))
         stale = now is not None and self.max_age > 0 and now - t > self.max_age
-        hold, lift = self.regain.step(t, y, ref[0], bool(valid) and not landed and not stale)
+        # Regain stands down while KeepUp lands the plate: its lift-off would replace the descent
+        hold, lift = ((False, None) if self.keep_up.state != KeepUp.FLYING else
+                      self.regain.step(t, y, ref[0], bool(valid) and not stale))
         if lift is not None:
             self.reference = lift
             ref = np.array(self.reference_at(t, delay))

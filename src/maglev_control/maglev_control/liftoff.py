@@ -33,7 +33,8 @@ from maglev_msgs_py.contract import DRIVER_ARMED, driver_rearmed_after, driver_s
 from .model import REST_GAP
 from .trajectory import Trajectory
 
-__all__ = ["LiftOff", "KeepUp", "Regain", "DriverWatch", "REST_GAP", "BEFORE_REARM", "RESTART"]
+__all__ = ["LiftOff", "KeepUp", "Regain", "DriverWatch", "REST_GAP", "BEFORE_REARM", "RESTART", "REARM_GRACE_WINDOWS",
+           "REGAIN_WINDOW_S", "LATE_PERIODS"]
 
 
 @dataclass(frozen=True)
@@ -79,12 +80,25 @@ class LiftOff:
 #: backlog drains.
 REARM_GRACE_WINDOWS = 5
 
+#: Default of the controller's ``late_periods``: a step is late when its estimates are older than one control
+#: period M/f_s (stages.keep_up). In real time its command then reaches the plate after the plate's next
+#: block at the earliest, and the plate steps that block on the command before (a deadline miss). A graph
+#: that falls behind its period by a block or two does so on most steps without ever being 10 ms late (a
+#: process per node at M = 64 on a slow hour: median age 3-4 ms, 70-95 % of the steps older than 2 ms,
+#: 73 % of the plate's deadlines missed, the plate in a tilt at the magnets; 2026-12-19).
+LATE_PERIODS = 1.0
+
+#: Regain gives up at its `give_up`-th drop within this many seconds (a drop and its lift-off take about
+#: drop_time + liftoff_time = 2.5 s, so three within 20 s never held the plate for long).
+REGAIN_WINDOW_S = 20.0
+
 
 class KeepUp:
     """Whether the graph keeps up with the control period, and the gentle landing when it does not.
 
     A control step is *late* when its estimates are older than `late_age` when it is taken (the
-    controller's clock: wall time in real time; in lockstep the plate waits, and the age is 0). A loop
+    controller's clock: wall time in real time; in lockstep the plate waits, and the age is 0); the
+    graph's is one control period (:data:`LATE_PERIODS`, stages.keep_up). A loop
     whose steps act on late data has lost its timing: its laws were designed for M / f_s, and acting on
     older data tilts the plate into saturation. When more than `late_fraction` of the last `window`
     steps were late, the controller lands the plate gently instead of cutting the currents:
@@ -201,6 +215,12 @@ class Regain:
     A stretch without control counts only after the law has acted once: the first estimates of a run
     (or after a re-arm, :meth:`clear`) start from the reference the run or the re-arm gave.
 
+    A loop that cannot hold the plate at all (a real-time graph far behind its period: its lift-offs end
+    at the magnets again) would drop and lift off for ever, saturating in a tilt between the drops (98
+    drops in 4 min, a process per node at M = 64 on a slow hour, 2026-12-19). So the `give_up`-th drop
+    within :data:`REGAIN_WINDOW_S` is the last: it holds the landing command (no current) until a re-arm
+    (:meth:`clear`), and says why.
+
     Parameters
     ----------
     error : float
@@ -209,25 +229,29 @@ class Regain:
         Duration of the drop, s.
     liftoff : LiftOff, optional
         The lift-off after it; default ``LiftOff()``.
+    give_up : int
+        Drops within REGAIN_WINDOW_S at which the plate stays on its screws; 0: never.
 
     Attributes
     ----------
     state : str
-        "watching", "lost" (a stretch without control) or "dropping".
+        "watching", "lost" (a stretch without control), "dropping" or "given up".
     reason : str
         Why the last drop began ("" before the first).
     count : int
-        Drops begun.
+        Drops begun (the one that gave up included).
     """
 
-    WATCHING, LOST, DROPPING = "watching", "lost", "dropping"
+    WATCHING, LOST, DROPPING, GIVEN_UP = "watching", "lost", "dropping", "given up"
 
-    def __init__(self, error: float = 1.0e-3, drop_time: float = 0.5, liftoff: LiftOff | None = None):
-        self.error, self.drop_time = float(error), float(drop_time)
+    def __init__(self, error: float = 1.0e-3, drop_time: float = 0.5, liftoff: LiftOff | None = None,
+                 give_up: int = 3):
+        self.error, self.drop_time, self.give_up = float(error), float(drop_time), int(give_up)
         self.liftoff = liftoff or LiftOff()
         self.state, self.reason, self.count = self.WATCHING, "", 0
         self.t_end = 0.0
         self.acted = False  #: the law has acted since the start or the last clear()
+        self._drops: deque = deque()  #: start times of the drops within REGAIN_WINDOW_S, s
 
     def step(self, t: float, y, ref, acting: bool) -> tuple[bool, Trajectory | None]:
         """One control step at `t` (s) with the measured gaps `y` and the reference `ref` (3,), m.
@@ -246,6 +270,8 @@ class Regain:
         """
         if self.error <= 0:
             return False, None
+        if self.state == self.GIVEN_UP:
+            return True, None
         if self.state == self.DROPPING:
             if t < self.t_end:
                 return True, None
@@ -262,6 +288,15 @@ class Regain:
         if err <= self.error:
             return False, None
         self.state, self.t_end, self.count = self.DROPPING, t + self.drop_time, self.count + 1
+        self._drops.append(t)
+        while self._drops and self._drops[0] <= t - REGAIN_WINDOW_S:
+            self._drops.popleft()
+        if 0 < self.give_up <= len(self._drops):
+            self.state = self.GIVEN_UP
+            self.reason = (f"gave up taking the plate back: {len(self._drops)} drops within {REGAIN_WINDOW_S:g} s "
+                           f"(a gap {err * 1e3:.2f} mm from its reference now), the loop cannot hold it; no current "
+                           "until a re-arm (~/rearm of plate_sim)")
+            return True, None
         self.reason = (f"taking the plate back: a gap was {err * 1e3:.2f} mm from its reference when the estimates "
                        f"came back; no current for {self.drop_time:g} s, then a lift-off from the screws")
         return True, None
@@ -275,6 +310,7 @@ class Regain:
     def clear(self) -> None:
         """Start over (a re-arm: the control side lifts off from the measured gaps by itself)."""
         self.state, self.acted = self.WATCHING, False
+        self._drops.clear()
 
 
 #: What :meth:`DriverWatch.gate` says of a block.

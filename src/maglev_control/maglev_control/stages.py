@@ -12,7 +12,7 @@ from maglev_msgs_py.contract import NS_PER_S, sample_ns
 from .allocation import Allocator, AllocatorConfig
 from .estimation import EstimatorConfig, EstimatorStage
 from .laws import MAX_AGE, ControllerStage, Gains
-from .liftoff import KeepUp, LiftOff, Regain
+from .liftoff import LATE_PERIODS, KeepUp, LiftOff, Regain
 from .model import ControllerModel
 from .observer import observer_gain
 from .params import config_from_params, sampling
@@ -122,9 +122,9 @@ def make_controller(params: dict) -> ControllerStage:
     params : dict
         The controller node's parameters: ``law``, ``fallback``, ``max_age`` (s),
         ``reference_delay``, the gains of (7)-(21), ``hover_gap`` (m), ``liftoff_time`` (s)
-        of the lift-off (:class:`~maglev_control.liftoff.LiftOff`), ``late_age``, ``landing_time``
-        (s) of the gentle landing (:func:`keep_up`) and ``regain_error`` (m), ``regain_drop_time`` (s) of
-        the taking back after a stretch without control (:func:`regain`).
+        of the lift-off (:class:`~maglev_control.liftoff.LiftOff`), ``late_periods``, ``landing_time``
+        (s) of the gentle landing (:func:`keep_up`) and ``regain_error`` (m), ``regain_drop_time`` (s),
+        ``regain_give_up`` of the taking back after a stretch without control (:func:`regain`).
 
     Returns
     -------
@@ -145,7 +145,8 @@ def regain(params: dict) -> Regain:
     ----------
     params : dict
         The controller node's parameters: ``regain_error`` (m, 0: off; default 1 mm), ``regain_drop_time``
-        (s, default 0.5) and the lift-off's ``hover_gap`` (m) and ``liftoff_time`` (s).
+        (s, default 0.5), ``regain_give_up`` (drops within liftoff.REGAIN_WINDOW_S, 0: never; default 3) and
+        the lift-off's ``hover_gap`` (m) and ``liftoff_time`` (s).
 
     Returns
     -------
@@ -153,7 +154,8 @@ def regain(params: dict) -> Regain:
     """
     d = Regain()
     return Regain(error=float(params.get("regain_error", d.error)),
-                  drop_time=float(params.get("regain_drop_time", d.drop_time)), liftoff=LiftOff.from_params(params))
+                  drop_time=float(params.get("regain_drop_time", d.drop_time)), liftoff=LiftOff.from_params(params),
+                  give_up=int(params.get("regain_give_up", d.give_up)))
 
 
 def keep_up(params: dict) -> KeepUp:
@@ -162,16 +164,17 @@ def keep_up(params: dict) -> KeepUp:
     Parameters
     ----------
     params : dict
-        The controller node's parameters: ``late_age`` (s, 0: off; default 0.01) and ``landing_time``
-        (s, default 1.0).
+        The controller node's parameters: ``late_periods`` (control periods M/f_s, 0: off; default
+        liftoff.LATE_PERIODS, one period: the late age is ``late_periods * block_size / fs``, s) and
+        ``landing_time`` (s, default 1.0).
 
     Returns
     -------
     KeepUp
     """
-    d = KeepUp()
-    return KeepUp(late_age=float(params.get("late_age", d.late_age)),
-                  landing_time=float(params.get("landing_time", d.landing_time)))
+    fs, M = sampling(params)
+    return KeepUp(late_age=float(params.get("late_periods", LATE_PERIODS)) * M / fs,
+                  landing_time=float(params.get("landing_time", KeepUp().landing_time)))
 
 
 def make_allocator(params: dict) -> Allocator:

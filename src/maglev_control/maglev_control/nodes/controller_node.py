@@ -8,7 +8,9 @@ lift-off from the gaps measured in the first block after the current driver
 re-arms, or (lockstep) after a gap in the stream: the plate stepped on without this
 controller, so it landed. After a stretch of invalid or stale estimates that left the plate far from its
 reference (at a magnet, or fallen), the stage takes it back: no current until it rests, then the lift-off
-(liftoff.Regain; ``regain_error``, ``regain_drop_time``). Obsolete estimates (a backlog after a stall,
+(liftoff.Regain; ``regain_error``, ``regain_drop_time``), and leaves it on its screws until a re-arm once that
+fails ``regain_give_up`` times running. A graph that falls behind its control period lands the plate gently
+(liftoff.KeepUp; ``late_periods``, ``landing_time``). Obsolete estimates (a backlog after a stall,
 maglev_control.stream) and those from before a re-arm are dropped, not answered.
 """
 from __future__ import annotations
@@ -27,7 +29,8 @@ from rclpy.node import Node
 
 from ..allocation import INPUT_KINDS
 from ..laws import LAWS, MAX_AGE, Gains
-from ..liftoff import BEFORE_REARM, REST_GAP, RESTART, DriverWatch, KeepUp, LiftOff, Regain
+from ..liftoff import (BEFORE_REARM, LATE_PERIODS, REGAIN_WINDOW_S, REST_GAP, RESTART, DriverWatch, KeepUp,
+                       LiftOff, Regain)
 from ..messages import command_values, estimates_from_values, law_code
 from ..params import config_from_params
 from ..stages import keep_up, make_controller, regain, sampling
@@ -56,10 +59,11 @@ PARAMS = sampling_params() + [
           "re-arm), m.", (0.8e-3, REST_GAP)),
     Param("liftoff_time", _L.duration, "Duration of the default lift-off from the rest gap (and after a re-arm), s.",
           (0.1, 60.0)),
-    Param("late_age", _K.late_age, f"A step whose estimates are older than this (node clock) is late; when more than "
-          f"{_K.late_fraction:.0%} of the last {_K.window} steps are late the graph cannot keep up and the plate lands "
-          "gently (a descent to the screws in landing_time, then no current, until a re-arm); s, 0: no watch. "
-          "In lockstep the age is 0.", (0.0, 10.0)),
+    Param("late_periods", LATE_PERIODS, f"A step whose estimates are older than this many control periods "
+          f"block_size/fs (node clock) is late: in real time its command reaches the plate after the plate's next "
+          f"block. When more than {_K.late_fraction:.0%} of the last {_K.window} steps are late the graph cannot keep "
+          "up and the plate lands gently (a descent to the screws in landing_time, then no current, until a "
+          "re-arm); periods, 0: no watch. In lockstep the age is 0.", (0.0, 1000.0)),
     Param("landing_time", _K.landing_time, "Duration of that gentle landing's descent from the measured gaps to "
           "the screws, s.", (0.05, 60.0)),
     Param("regain_error", _R.error, "When the estimates come back after a stretch of invalid or stale ones with a "
@@ -67,6 +71,10 @@ PARAMS = sampling_params() + [
           "comes to rest on its screws), then the lift-off (hover_gap, liftoff_time) from there; m, 0: off.",
           (0.0, 0.01)),
     Param("regain_drop_time", _R.drop_time, "Duration of that drop before the lift-off, s.", (0.05, 10.0)),
+    Param("regain_give_up", _R.give_up, f"At the regain_give_up-th drop within {REGAIN_WINDOW_S:g} s the plate is "
+          "not taken back again: it stays on its screws (no current) until a re-arm, and the log and /diagnostics "
+          "say why (a loop that cannot hold the plate would drop and lift off for ever); drops, 0: never.",
+          (0, 1000)),
 ]
 GAINS = ("kp", "kd", "gamma_v", "gamma_F", "gamma_u", "gamma_i0")
 
@@ -78,7 +86,6 @@ class ControllerNode(Node):
         self.fs, self.M = sampling(self.params)
         self.stage = make_controller(self.params)
         self.stage.warm()  # load the compiled kernels now, not at the first message
-        self.liftoff = LiftOff.from_params(self.params)
         self.driver = DriverWatch()
         self.lockstep = lockstep(self)
         self.check = StreamCheck(self.fs, self.M, backlog_horizon(self.lockstep))
@@ -99,6 +106,11 @@ class ControllerNode(Node):
         self.diag = Diagnostics(self, self._status)
         self._warn_fallback = Throttled(self.get_logger(), "warning")  # at every step while it lasts
         self._show_law(self.stage.law)
+
+    @property
+    def liftoff(self) -> LiftOff:
+        """The lift-off after a re-arm, and after a regain's drop: one object, the stage's."""
+        return self.stage.regain.liftoff
 
     def _on_driver(self, msg: String):
         if self.driver.rearmed(msg.data, newest(self)):
@@ -134,16 +146,16 @@ class ControllerNode(Node):
             self.stage.set_fallback(p["fallback"])
         if "max_age" in changed:
             self.stage.max_age = float(p["max_age"])
-        if changed & {"late_age", "landing_time"}:  # a landing under way goes on until a re-arm
+        if changed & {"late_periods", "landing_time"}:  # a landing under way goes on until a re-arm
             new, keep = keep_up(p), self.stage.keep_up
             keep.late_age, keep.landing_time = new.late_age, new.landing_time
-        if changed & {"regain_error", "regain_drop_time", "hover_gap", "liftoff_time"}:  # a drop under way goes on
-            new = regain(p)
-            self.stage.regain.error, self.stage.regain.drop_time = new.error, new.drop_time
-            self.stage.regain.liftoff = new.liftoff
+        if changed & {"regain_error", "regain_drop_time", "regain_give_up"}:  # a drop under way goes on
+            new, back = regain(p), self.stage.regain
+            back.error, back.drop_time, back.give_up = new.error, new.drop_time, new.give_up
         if changed & {"hover_gap", "liftoff_time"}:
-            self.liftoff = LiftOff.from_params(p)
-            self.get_logger().info("lift-off changed: it applies at the next re-arm (the reference in use stays)")
+            self.stage.regain.liftoff = LiftOff.from_params(p)
+            self.get_logger().info("lift-off changed: it applies at the next re-arm or regain (the reference in use "
+                                   "stays)")
 
     def _show_law(self, text: str):
         if text != self.shown_law:
@@ -221,6 +233,8 @@ class ControllerNode(Node):
         message = self.last_error or f"law {self.stage.law} active"
         if keep.state != KeepUp.FLYING:  # the gentle landing: why, as long as it lasts
             level, message = ("error" if keep.state == KeepUp.LANDED else "warn"), keep.reason
+        elif self.stage.regain.state == Regain.GIVEN_UP:  # on the screws until a re-arm: why
+            level, message = "error", self.stage.regain.reason
         return [convert.diagnostic_status("maglev/controller", level, message, values)]
 
 
