@@ -186,7 +186,7 @@ def test_realtime_stale_estimates_give_the_landing_command():
     """Real time: the estimator stalls for 0.4 s (less than driver.timeout); its queue keeps the newest 100 blocks
     (qos.DATA_REALTIME: latest wins), so the backlog it finds is bounded and it counts the blocks it never got;
     the estimates of that backlog are older than the controller's max_age (0.1 s) when they arrive, and each
-    such step commands the landing, named on the log and /diagnostics; the driver stays armed."""
+    such step commands the landing, named on the log and counted on /diagnostics; the driver stays armed."""
     dom = unique_domain_id()
     # late_periods off: this test is about the stale estimates themselves; a graph that cannot keep up would
     # otherwise also land the plate gently (KeepUp), and the diagnostics would say that instead
@@ -201,7 +201,10 @@ def test_realtime_stale_estimates_give_the_landing_command():
         os.kill(pid, signal.SIGCONT)
         line = graph.wait_output("estimates stale", timeout=30)
         assert "land took over from mbc" in line and "ms old (max_age 100 ms)" in line, line
-        t.wait_for(lambda: "estimates stale" in w.message("maglev/controller"), 30, "controller diagnostics name it")
+        # counted, not only named: the message moves on with whatever the controller did next (a regain, its
+        # give-up: fc43 caught neither of two 70 ms windows in which it said "estimates stale")
+        t.wait_for(lambda: int(w.values("maglev/controller").get("stale_steps", 0)) > 0, 30,
+                   "controller diagnostics count the stale steps")
         t.wait_for(lambda: int(w.values("maglev/estimator").get("lost_blocks", 0)) > 0, 30,
                    "the estimator counts the blocks its bounded queue let go")
         assert contract.driver_state(w.driver_state()) == "armed"

@@ -146,5 +146,6 @@ def test_stale_estimates_give_the_landing_command_in_the_same_step():
     stale = s.controller.step(est, now=0.2 + 0.15)
     assert stale.fallback and stale.law == "land" and np.all(stale.values == 0.0)
     assert "estimates stale: 150.0 ms old (max_age 100 ms)" in stale.reason
+    assert s.controller.stale_steps == 1  # counted (the controller's /diagnostics: stale_steps)
     s.controller.max_age = 0.0  # off
-    assert not s.controller.step(est, now=10.0).fallback
+    assert not s.controller.step(est, now=10.0).fallback and s.controller.stale_steps == 1

@@ -363,6 +363,7 @@ class ControllerStage:
                  keep_up: KeepUp | None = None, regain: Regain | None = None):
         self.gains = gains or Gains()
         self.max_age = float(max_age)  #: estimates older than this (s) at step(est, now) are stale; 0: no check
+        self.stale_steps = 0  #: steps taken on stale estimates (each commands the landing)
         #: the watch on late estimates and the gentle landing (liftoff.KeepUp); off unless given
         self.keep_up = keep_up or KeepUp(late_age=0.0)
         #: taking the plate back after a stretch without control (liftoff.Regain); off unless given
@@ -540,6 +541,7 @@ class ControllerStage:
         landed = self.keep_up.landed(t)
         ref = np.array(self.reference_at(t, delay))
         stale = now is not None and self.max_age > 0 and now - t > self.max_age
+        self.stale_steps += stale
         # Regain stands down while KeepUp lands the plate: its lift-off would replace the descent
         hold, lift = ((False, None) if self.keep_up.state != KeepUp.FLYING else
                       self.regain.step(t, y, ref[0], bool(valid) and not stale))

@@ -226,6 +226,7 @@ class ControllerNode(Node):
     def _status(self):
         keep = self.stage.keep_up
         values = {"law": self.stage.law, "fallback_law": self.params["fallback"], "fallback_steps": self.fallbacks,
+                  "stale_steps": self.stage.stale_steps,
                   "rejected_messages": self.inbox.rejected, "t": round(self.t_last, 6), **self.check.values(),
                   "keep_up": keep.state, "regain": self.stage.regain.state, "regains": self.stage.regain.count,
                   **{k: self.params[k] for k in GAINS}}
