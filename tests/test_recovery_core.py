@@ -183,13 +183,14 @@ def test_after_a_re_arm_the_stall_s_backlog_is_not_counted_as_falling_behind():
     assert k.state == KeepUp.DESCENDING and i == 450
     never = KeepUp(late_age=0.01, window=100)  # the same from the start: no clear() needed
     n = next(i for i in range(5000) if never.observe(i * 3e-3, 0.5, y) is not None)
-    assert n == REARM_GRACE_WINDOWS * 100 + 100 - 1, "never caught up: the grace, then one window"
+    assert n == REARM_GRACE_WINDOWS * 100 + 51 - 1, "never caught up: the grace, then 51 late steps of a window"
 
 
 def test_the_graph_s_late_age_is_one_control_period_so_a_graph_a_block_behind_lands():
-    """stages.keep_up: late after late_periods control periods (default one). A graph that answers every block
-    a block or two late (ages of 3-4 ms at M = 64, never 10 ms: a process per node on a slow hour) lands; one
-    whose steps are under a period old, or only now and then later, flies on."""
+    """stages.keep_up: late after late_periods control periods (default one), over a window of KEEP_UP_WINDOW_S.
+    A graph that answers every block a block or two late (ages of 3-4 ms at M = 64, never 10 ms: a process per
+    node on a slow hour) lands; one whose steps are under a period old, or only now and then later, or late in
+    a burst of 0.4 s (after a re-arm), flies on."""
     from maglev_control.liftoff import LATE_PERIODS
     from maglev_control.stages import keep_up
     assert LATE_PERIODS == 1.0
@@ -204,7 +205,13 @@ def test_the_graph_s_late_age_is_one_control_period_so_a_graph_a_block_behind_la
         behind.observe(t, rng.uniform(2.5e-3, 4.5e-3), y)
         on_time.observe(t, 1.5e-3 if rng.random() > 0.2 else 6e-3, y)  # 20 % late: what M = 64 survives
     assert behind.state == KeepUp.DESCENDING and "older than 2 ms" in behind.reason
+    assert "of the last 500 steps" in behind.reason  # KEEP_UP_WINDOW_S of steps at M = 64
     assert on_time.state == KeepUp.FLYING
+    # a burst after a re-arm: 0.4 s of every step a few blocks late (a respawned node), then on time: flies on
+    burst = keep_up({"block_size": 64})
+    for i in range(1500):
+        burst.observe(i * 2e-3, 8e-3 if 100 <= i < 300 else 1e-3, y)
+    assert burst.state == KeepUp.FLYING
 
 
 def test_regain_gives_up_at_the_third_drop_within_the_window_and_a_re_arm_starts_over():
@@ -252,12 +259,12 @@ def test_regain_stands_down_while_keep_up_lands_the_plate():
     stage = make_controller({"block_size": 64})
     est, y, dt = np.zeros(EST_SIZE), np.full(3, 2e-3), 2e-3
     est[:3] = est[12 + 12:12 + 12 + 3] = y
-    for k in range(200):  # the law acts (Regain watches), then every step a block late: the descent begins
+    for k in range(400):  # the law acts (Regain watches), then every step a block late: the descent begins
         stage.step_vector(k * dt, y, est, 0.0, True, "", k * dt + (0.0 if k < 50 else 0.004))
     assert stage.keep_up.state == KeepUp.DESCENDING
-    stage.step_vector(200 * dt, y, est, 0.0, False, "a sensor out of range", 200 * dt + 0.004)
+    stage.step_vector(400 * dt, y, est, 0.0, False, "a sensor out of range", 400 * dt + 0.004)
     far = np.array([0.4e-3, 2e-3, 2e-3])
-    cmd = stage.step_vector(201 * dt, far, est, 0.0, True, "", 201 * dt + 0.004)
+    cmd = stage.step_vector(401 * dt, far, est, 0.0, True, "", 401 * dt + 0.004)
     assert stage.regain.count == 0 and stage.regain.state == Regain.WATCHING and cmd.law == "mbc"
 
 
@@ -281,7 +288,7 @@ def _run(loop, n, age=None):
 
 
 def test_a_graph_that_cannot_keep_up_lands_the_plate_level_and_slowly():
-    """The controller is told its estimates are 20 ms old (late, not stale): after 51 steps it descends to the
+    """The controller is told its estimates are 20 ms old (late, not stale): after 501 steps it descends to the
     screws in landing_time with the active law, level, and arrives slowly; then no current. Cutting the currents
     at once (estimates stale) drops it from 2 mm: several times faster onto the screws."""
     from maglev_bringup.offline.simulation import ClosedLoop
@@ -296,7 +303,7 @@ def test_a_graph_that_cannot_keep_up_lands_the_plate_level_and_slowly():
 
     loop = hovering()
     dt = loop.stages.M / loop.stages.fs
-    gaps, cur, laws = _run(loop, 1200, age=0.02)
+    gaps, cur, laws = _run(loop, 1800, age=0.02)  # descends after 501 steps (half of 1 s), for 1 s
     assert loop.stages.controller.keep_up.state == KeepUp.LANDED
     assert laws[60] == "mbc" and laws[-1] == "land"
     assert np.all(np.abs(gaps[-1] - REST_GAP) < 0.05e-3) and np.all(cur[-1] < 1e-6)

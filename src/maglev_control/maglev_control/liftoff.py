@@ -34,7 +34,8 @@ from .model import REST_GAP
 from .trajectory import Trajectory
 
 __all__ = ["LiftOff", "KeepUp", "Regain", "DriverWatch", "REST_GAP", "BEFORE_REARM", "RESTART", "REARM_GRACE_WINDOWS",
-           "REGAIN_WINDOW_S", "LATE_PERIODS"]
+           "REGAIN_WINDOW_S", "LATE_PERIODS",
+           "KEEP_UP_WINDOW_S", "KEEP_UP_GRACE_S"]
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,17 @@ REARM_GRACE_WINDOWS = 5
 #: 73 % of the plate's deadlines missed, the plate in a tilt at the magnets; 2026-12-19).
 LATE_PERIODS = 1.0
 
+#: The graph's KeepUp window, s (stages.keep_up: this many seconds of control steps, at least 100). With one
+#: period as the late age, a window of 100 steps (0.2 s at M = 64) landed the plate on the bursts of late
+#: blocks that follow a re-arm after a respawned or resumed node (0.33 s after the re-arm, "51 of the last 100
+#: steps ... older than 2 ms (up to 8 ms)", three cycles of the real-time soak, 2026-12-19 22:23), where the
+#: plate flies on; a graph a block behind on most steps still lands after about 0.6 s.
+KEEP_UP_WINDOW_S = 1.0
+
+#: The graph's KeepUp grace at the start and after a re-arm, s of steps (stages.keep_up; five windows of 100
+#: steps at M = 64 before the window grew to KEEP_UP_WINDOW_S).
+KEEP_UP_GRACE_S = 1.0
+
 #: Regain gives up at its `give_up`-th drop within this many seconds (a drop and its lift-off take about
 #: drop_time + liftoff_time = 2.5 s, so three within 20 s never held the plate for long).
 REGAIN_WINDOW_S = 20.0
@@ -112,7 +124,7 @@ class KeepUp:
     At the start and after a re-arm (:meth:`clear`) blocks that queued while the graph was starting, or
     while a node or the machine stalled, still drain through the graph on late estimates. They are not
     counted: the window starts at the first step on estimates no older than `late_age`, or after
-    :data:`REARM_GRACE_WINDOWS` windows of steps, whichever comes first (a graph that cannot keep up at all
+    :attr:`grace` steps, whichever comes first (a graph that cannot keep up at all
     still lands). Without this, a real-time container stalled for 3.5 s and re-armed landed again on its
     backlog 2 s after the re-arm (ages up to 1.5 s), and a process-per-node graph landed on its start-up
     (100 of 100 steps late, up to 404 ms) before its first lift-off (the recovery soak, 2026-12-18).
@@ -127,9 +139,12 @@ class KeepUp:
     landing_time : float
         Duration of the descent, s.
     window : int
-        Steps the late fraction is taken over (also the fewest steps before it can decide).
+        Steps the late fraction is taken over.
     late_fraction : float
         Fraction of late steps in the window that starts the landing.
+    grace : int, optional
+        Late steps at most left uncounted at the start and after a re-arm; default
+        :data:`REARM_GRACE_WINDOWS` windows (the graph's: :data:`KEEP_UP_GRACE_S` of steps).
 
     Attributes
     ----------
@@ -142,15 +157,17 @@ class KeepUp:
     FLYING, DESCENDING, LANDED = "flying", "descending", "landed"
 
     def __init__(self, late_age: float = 0.01, landing_time: float = 1.0, window: int = 100,
-                 late_fraction: float = 0.5):
+                 late_fraction: float = 0.5, grace: int | None = None):
         self.late_age, self.landing_time = float(late_age), float(landing_time)
         self.window, self.late_fraction = int(window), float(late_fraction)
+        self.grace = REARM_GRACE_WINDOWS * self.window if grace is None else int(grace)
         self._late: deque = deque(maxlen=self.window)
+        self._n_late = 0  #: late steps in the window
         self._oldest = 0.0
         self.state, self.reason = self.FLYING, ""
         self.t_end = 0.0
         #: steps still to pass uncounted unless a fresh one comes first (at the start and after a re-arm)
-        self._grace = REARM_GRACE_WINDOWS * self.window
+        self._grace = self.grace
 
     def observe(self, t: float, age: float, y) -> Trajectory | None:
         """One control step at `t` (s) on estimates `age` s old with the measured gaps `y` (3,), m.
@@ -167,10 +184,13 @@ class KeepUp:
             self._grace = 0 if not late else self._grace - 1
             if late:
                 return None
+        if len(self._late) == self.window:  # the oldest step leaves the window
+            self._n_late -= self._late[0]
         self._late.append(late)
+        self._n_late += late
         self._oldest = max(self._oldest, age) if late else self._oldest
-        n_late = sum(self._late)
-        if len(self._late) < self.window or n_late <= self.late_fraction * self.window:
+        n_late = self._n_late
+        if n_late <= self.late_fraction * self.window:  # (a window not yet full can already hold enough)
             return None
         self.state, self.t_end = self.DESCENDING, t + self.landing_time
         self.reason = (f"the graph cannot keep up: {n_late} of the last {self.window} steps acted on estimates older "
@@ -188,11 +208,12 @@ class KeepUp:
 
     def clear(self) -> None:
         """Fly again (a re-arm): forget the late steps and the landing; count again from the first step on
-        fresh estimates (at most :data:`REARM_GRACE_WINDOWS` windows later)."""
+        fresh estimates (at most :attr:`grace` steps later)."""
         self._late.clear()
+        self._n_late = 0
         self._oldest = 0.0
         self.state, self.reason = self.FLYING, ""
-        self._grace = REARM_GRACE_WINDOWS * self.window
+        self._grace = self.grace
 
 
 class Regain:

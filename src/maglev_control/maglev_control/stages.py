@@ -12,7 +12,7 @@ from maglev_msgs_py.contract import NS_PER_S, sample_ns
 from .allocation import Allocator, AllocatorConfig
 from .estimation import EstimatorConfig, EstimatorStage
 from .laws import MAX_AGE, ControllerStage, Gains
-from .liftoff import LATE_PERIODS, KeepUp, LiftOff, Regain
+from .liftoff import KEEP_UP_GRACE_S, KEEP_UP_WINDOW_S, LATE_PERIODS, KeepUp, LiftOff, Regain
 from .model import ControllerModel
 from .observer import observer_gain
 from .params import config_from_params, sampling
@@ -166,7 +166,8 @@ def keep_up(params: dict) -> KeepUp:
     params : dict
         The controller node's parameters: ``late_periods`` (control periods M/f_s, 0: off; default
         liftoff.LATE_PERIODS, one period: the late age is ``late_periods * block_size / fs``, s) and
-        ``landing_time`` (s, default 1.0).
+        ``landing_time`` (s, default 1.0); the window is liftoff.KEEP_UP_WINDOW_S of steps (at least 100), the grace
+        liftoff.KEEP_UP_GRACE_S of steps.
 
     Returns
     -------
@@ -174,7 +175,8 @@ def keep_up(params: dict) -> KeepUp:
     """
     fs, M = sampling(params)
     return KeepUp(late_age=float(params.get("late_periods", LATE_PERIODS)) * M / fs,
-                  landing_time=float(params.get("landing_time", KeepUp().landing_time)))
+                  landing_time=float(params.get("landing_time", KeepUp().landing_time)),
+                  window=max(100, round(KEEP_UP_WINDOW_S * fs / M)), grace=round(KEEP_UP_GRACE_S * fs / M))
 
 
 def make_allocator(params: dict) -> Allocator:

@@ -29,8 +29,8 @@ from rclpy.node import Node
 
 from ..allocation import INPUT_KINDS
 from ..laws import LAWS, MAX_AGE, Gains
-from ..liftoff import (BEFORE_REARM, LATE_PERIODS, REGAIN_WINDOW_S, REST_GAP, RESTART, DriverWatch, KeepUp,
-                       LiftOff, Regain)
+from ..liftoff import (BEFORE_REARM, KEEP_UP_WINDOW_S, LATE_PERIODS, REGAIN_WINDOW_S, REST_GAP, RESTART,
+                       DriverWatch, KeepUp, LiftOff, Regain)
 from ..messages import command_values, estimates_from_values, law_code
 from ..params import config_from_params
 from ..stages import keep_up, make_controller, regain, sampling
@@ -61,9 +61,10 @@ PARAMS = sampling_params() + [
           (0.1, 60.0)),
     Param("late_periods", LATE_PERIODS, f"A step whose estimates are older than this many control periods "
           f"block_size/fs (node clock) is late: in real time its command reaches the plate after the plate's next "
-          f"block. When more than {_K.late_fraction:.0%} of the last {_K.window} steps are late the graph cannot keep "
-          "up and the plate lands gently (a descent to the screws in landing_time, then no current, until a "
-          "re-arm); periods, 0: no watch. In lockstep the age is 0.", (0.0, 1000.0)),
+          f"block. When more than {_K.late_fraction:.0%} of the steps of the last {KEEP_UP_WINDOW_S:g} s (at least "
+          f"{_K.window}) are late the graph cannot keep up and the plate lands gently (a descent to the screws in "
+          "landing_time, then no current, until a re-arm); periods, 0: no watch. In lockstep the age is 0.",
+          (0.0, 1000.0)),
     Param("landing_time", _K.landing_time, "Duration of that gentle landing's descent from the measured gaps to "
           "the screws, s.", (0.05, 60.0)),
     Param("regain_error", _R.error, "When the estimates come back after a stretch of invalid or stale ones with a "
