@@ -34,8 +34,7 @@ from .model import REST_GAP
 from .trajectory import Trajectory
 
 __all__ = ["LiftOff", "KeepUp", "Regain", "DriverWatch", "REST_GAP", "BEFORE_REARM", "RESTART", "REARM_GRACE_WINDOWS",
-           "REGAIN_WINDOW_S", "LATE_PERIODS",
-           "KEEP_UP_WINDOW_S", "KEEP_UP_GRACE_S"]
+           "REGAIN_WINDOW_S", "LATE_PERIODS", "KEEP_UP_WINDOW_S", "KEEP_UP_GRACE_S"]
 
 
 @dataclass(frozen=True)
@@ -90,10 +89,10 @@ REARM_GRACE_WINDOWS = 5
 LATE_PERIODS = 1.0
 
 #: The graph's KeepUp window, s (stages.keep_up: this many seconds of control steps, at least 100). With one
-#: period as the late age, a window of 100 steps (0.2 s at M = 64) landed the plate on the bursts of late
-#: blocks that follow a re-arm after a respawned or resumed node (0.33 s after the re-arm, "51 of the last 100
-#: steps ... older than 2 ms (up to 8 ms)", three cycles of the real-time soak, 2026-12-19 22:23), where the
-#: plate flies on; a graph a block behind on most steps still lands after about 0.6 s.
+#: period as the late age, a window of 100 steps (0.2 s at M = 64) is noisy: a burst of late blocks (the
+#: real-time soak has them after a resumed or respawned node) would land a plate that survives it (20 % of
+#: one-block-late steps at M = 64, bench/bench_late_blocks.py); a graph a block behind on most steps still
+#: lands within about 0.6 s.
 KEEP_UP_WINDOW_S = 1.0
 
 #: The graph's KeepUp grace at the start and after a re-arm, s of steps (stages.keep_up; five windows of 100
