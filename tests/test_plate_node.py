@@ -529,8 +529,14 @@ def test_start_service_timeout_republish_and_stop():
         level, message, values = graph.wait_diag(lambda lv, m, v: "tripped" in m, "a trip report")
         assert level == 2 and values["driver"] == "disarmed"
         assert sum(1 for s, _ in graph.blocks if s == waiting) == 10  # the block + 9 republished copies
-        wait_for(lambda: graph.blocks[-1][0] >= waiting + 400 * PERIOD_NS, TIMEOUT, "the landing blocks")
-        landed = graph.blocks[-1][0]  # ramp_time + 0.3 s of sim time after the trip
+        # the plate steps the landing (ramp_time + 0.3 s of sim time after the trip) before it prints that line,
+        # whose stamp is its last block; wait until that block has arrived (taking the newest block received
+        # once 400 had come missed the last five in fc46)
+        landed_s = float(re.search(r"plate landed at t=([0-9.]+) s", line).group(1))
+        wait_for(lambda: abs(graph.blocks[-1][0] * 1e-9 - landed_s) < 0.5 * PERIOD_NS * 1e-9, TIMEOUT,
+                 "the landing blocks, up to the one the line names")
+        landed = graph.blocks[-1][0]
+        assert landed >= waiting + 400 * PERIOD_NS
         graph.resume()
         time.sleep(0.5)
         assert graph.blocks[-1][0] == landed and proc.proc.poll() is None  # answers are ignored: disarmed
