@@ -234,10 +234,10 @@ class GraphProcess:
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
-    def wait_output(self, text: str, timeout: float = 30.0) -> str:
-        """Wait for an output line containing `text`; returns it."""
+    def wait_output(self, text: str, timeout: float = 30.0, since: int = 0) -> str:
+        """Wait for an output line containing `text` (among the lines from number `since` on); returns it."""
         def found():
-            return next((ln for ln in self.lines() if text in ln), None)
+            return next((ln for ln in self.lines()[since:] if text in ln), None)
         return wait_for(found, timeout, f"output line containing {text!r}", detail=self._tail)
 
     def _tail(self, n: int = 40) -> str:

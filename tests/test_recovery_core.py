@@ -250,6 +250,32 @@ def test_regain_gives_up_at_the_third_drop_within_the_window_and_a_re_arm_starts
     assert never.state == Regain.WATCHING and never.count == 6
 
 
+def test_a_step_names_every_cause_of_its_landing_a_new_fault_while_given_up_included():
+    """Regain has given up (the landing command until a re-arm); then the estimates turn stale, and invalid too: each
+    step's command names every cause, in CAUSES order (the controller node logs a new set of causes at once, so a
+    short stale stretch is named even within the give-up; CI, 2026-12-19, named only the give-up)."""
+    from maglev_control.estimation import EST_SIZE
+    from maglev_control.laws import CAUSE_INVALID, CAUSE_REGAIN, CAUSE_STALE
+    from maglev_control.stages import make_controller
+    stage = make_controller({"block_size": 32, "late_periods": 0.0})
+    est, y, dt = np.zeros(EST_SIZE), np.full(3, 2e-3), 1e-3
+    est[:3] = est[12 + 12:12 + 12 + 3] = y
+    stage.regain.state, stage.regain.reason = Regain.GIVEN_UP, "gave up taking the plate back: 3 drops within 20 s"
+    held = stage.step_vector(0.0, y, est, 0.0, True, "", 0.0)
+    assert held.law == "land" and held.causes == (CAUSE_REGAIN,) and held.reason == stage.regain.reason
+    stale = stage.step_vector(dt, y, est, 0.0, True, "", dt + 0.25)
+    assert stale.law == "land" and stale.causes == (CAUSE_REGAIN, CAUSE_STALE), stale.causes
+    assert stale.reason == ("gave up taking the plate back: 3 drops within 20 s; "
+                            "estimates stale: 250.0 ms old (max_age 100 ms)"), stale.reason
+    assert stage.stale_steps == 1
+    both = stage.step_vector(2 * dt, y, est, 0.0, False, "sensor(s) 3 invalid", 2 * dt + 0.25)
+    assert both.causes == (CAUSE_REGAIN, CAUSE_INVALID, CAUSE_STALE)
+    assert "; estimates invalid: sensor(s) 3 invalid; estimates stale: 250.0 ms old" in both.reason
+    stage.regain.clear()
+    fresh = stage.step_vector(3 * dt, y, est, 0.0, True, "", 3 * dt)
+    assert not fresh.fallback and fresh.causes == () and fresh.reason == ""
+
+
 def test_regain_stands_down_while_keep_up_lands_the_plate():
     """A descent (KeepUp) with a step of invalid estimates in it, after which a gap is far from the descent's
     reference: the controller goes on landing; Regain neither drops nor lifts off (its lift-off would replace

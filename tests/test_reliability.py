@@ -185,22 +185,26 @@ def test_realtime_driver_ramps_the_currents_to_zero_when_commands_stop():
 def test_realtime_stale_estimates_give_the_landing_command():
     """Real time: the estimator stalls for 0.4 s (less than driver.timeout); its queue keeps the newest 100 blocks
     (qos.DATA_REALTIME: latest wins), so the backlog it finds is bounded and it counts the blocks it never got;
-    the estimates of that backlog are older than the controller's max_age (0.1 s) when they arrive, and each
-    such step commands the landing, named on the log and counted on /diagnostics; the driver stays armed."""
+    the estimates of that backlog, up to 0.1 s old when the estimator resumes, are older than the controller's
+    max_age (50 ms here: half of them for certain; at the default 0.1 s the first was 100.1 ms old once) when
+    they arrive, and each such step commands the landing, named on the log (with whatever else holds the plate
+    down then: on a machine that cannot hold it at 1 kHz, Regain's give-up) and counted on /diagnostics; the
+    driver stays armed."""
     dom = unique_domain_id()
     # late_periods off: this test is about the stale estimates themselves; a graph that cannot keep up would
     # otherwise also land the plate gently (KeepUp), and the diagnostics would say that instead
-    overrides = {"plate_sim.driver.timeout": 5.0, "controller.late_periods": 0.0}
+    overrides = {"plate_sim.driver.timeout": 5.0, "controller.late_periods": 0.0, "controller.max_age": 0.05}
     with GraphProcess(mode="realtime", overrides=overrides, domain_id=dom) as graph, TestNode(dom) as t:
         graph.wait_ready(t, timeout=90)
         w = Watch(t)
         t.wait_for(lambda: w.state and w.status("maglev/controller") is not None, 60, "controller diagnostics")
         pid = node_pid(graph, "maglev_control.nodes.estimator_node")
+        before = len(graph.lines())
         os.kill(pid, signal.SIGSTOP)
         time.sleep(0.4)
         os.kill(pid, signal.SIGCONT)
-        line = graph.wait_output("estimates stale", timeout=30)
-        assert "land took over from mbc" in line and "ms old (max_age 100 ms)" in line, line
+        line = graph.wait_output("estimates stale", timeout=30, since=before)
+        assert "land took over from mbc" in line and "ms old (max_age 50 ms)" in line, line
         # counted, not only named: the message moves on with whatever the controller did next (a regain, its
         # give-up: fc43 caught neither of two 70 ms windows in which it said "estimates stale")
         t.wait_for(lambda: int(w.values("maglev/controller").get("stale_steps", 0)) > 0, 30,

@@ -111,6 +111,24 @@ def test_a_throttled_log_call_reaches_the_logger_at_most_once_a_period(monkeypat
         node_tools.Throttled(Logger(), "warn")
 
 
+def test_a_throttled_log_call_about_something_new_reaches_the_logger_at_once(monkeypatch):
+    """node_tools.Throttled with a key: each key at most once a period, a new key at once (a stale stretch of 0.4 s
+    within a give-up's warnings was never logged, CI 2026-12-19); faults that alternate log once a period each."""
+    from maglev_msgs_py import node_tools
+    now = [100.0]
+    monkeypatch.setattr(node_tools.time, "monotonic", lambda: now[0])
+    got = []
+
+    class Logger:
+        warning = got.append
+    log = node_tools.Throttled(Logger(), "warning", period=1.0)
+    keys = ["a"] * 5 + ["ab"] * 3 + ["a", "ab"] * 6  # 0.1 s apart: 1.9 s of calls
+    for k, key in enumerate(keys):
+        now[0] = 100.0 + k / 10
+        log(f"{key} {k}", key=key)
+    assert got == ["a 0", "ab 5", "a 10", "ab 15"], got
+
+
 def test_one_node_logs_at_several_severities_through_throttled_and_the_rearm_service():
     """rclpy ties a call site to the severity of its first call and raises ValueError for another: a warning and
     an error of one node through one shared line killed that node, and so did the re-arm service's answer, logged

@@ -43,6 +43,10 @@ _KINDS = "vFui"  # allocation.INPUT_KINDS, in its order
 _LAW_KIND = np.array([_KINDS.index(LAW_INPUT[law]) for law in LAWS], dtype=np.int64)
 #: Why the requested law did not give the step's input (codes of :func:`control_step`).
 NO_REASON, INVALID_ESTIMATES, STALE_ESTIMATES, NON_FINITE = 0, 1, 2, 3
+#: The causes a step's LawCommand names (LawCommand.causes): KeepUp's landing, Regain's drop or give-up,
+#: invalid estimates, stale estimates, a non-finite input of the law.
+CAUSES = CAUSE_KEEP_UP, CAUSE_REGAIN, CAUSE_INVALID, CAUSE_STALE, CAUSE_NON_FINITE = (
+    "keep up", "regain", "invalid", "stale", "non-finite")
 
 Y_REF_I = 1e-3  #: y_ref of gamma_i(y) = gamma_i0 y_ref / y, m
 Y_MIN_I = 0.8e-3  #: smallest y used in gamma_i(y) (the safety limit of Sec. 3.2.4), m
@@ -307,7 +311,9 @@ class LawCommand:
     fallback : bool
         True when the requested law was replaced this step (by the fallback law or the landing).
     reason : str
-        Why it was replaced ("" otherwise).
+        Why it was replaced ("" otherwise): each cause's text, joined by "; ".
+    causes : tuple of str
+        The causes named in `reason`, in its order (of CAUSES).
     """
 
     law: str  #: the law that produced `values` (the fallback when it took over)
@@ -319,6 +325,7 @@ class LawCommand:
     f_hat: np.ndarray  #: the law's estimate of f (g + eta_hat for the MBC), m/s^2
     fallback: bool = False  #: True when the requested law was replaced this step
     reason: str = ""  #: why the fallback took over
+    causes: tuple = ()  #: the causes named in `reason` (of CAUSES), in its order
 
 
 class ControllerStage:
@@ -553,15 +560,19 @@ class ControllerStage:
                                       bool(valid) and not landed and not hold, stale,
                                       np.ascontiguousarray(est, dtype=float), np.ascontiguousarray(y, dtype=float),
                                       ref, self.gain_vector, self.g, values, y_hat, f_hat)
+        # every cause of this step's landing or fallback, the state's (KeepUp, Regain) before the input's: a new
+        # fault is named even while the plate is already held on its screws for another reason
+        causes = {}
         if landed:
-            reason = self.keep_up.reason
+            causes[CAUSE_KEEP_UP] = self.keep_up.reason
         elif hold:
-            reason = self.regain.reason
-        elif why == INVALID_ESTIMATES:
-            reason = f"estimates invalid: {why_invalid}"
-        elif why == STALE_ESTIMATES:
-            reason = f"estimates stale: {(now - t) * 1e3:.1f} ms old (max_age {self.max_age * 1e3:g} ms)"
-        else:
-            reason = f"law {self._law} gave a non-finite input" if why == NON_FINITE else ""
+            causes[CAUSE_REGAIN] = self.regain.reason
+        if not valid:
+            causes[CAUSE_INVALID] = f"estimates invalid: {why_invalid}"
+        if stale:
+            causes[CAUSE_STALE] = f"estimates stale: {(now - t) * 1e3:.1f} ms old (max_age {self.max_age * 1e3:g} ms)"
+        if why == NON_FINITE:
+            causes[CAUSE_NON_FINITE] = f"law {self._law} gave a non-finite input"
+        reason = "; ".join(causes.values())
         return LawCommand(LAW_CODES[law], _KINDS[kind], values, ref[0], y_hat - ref[0], y_hat, f_hat,
-                          law != LAWS.index(self._law), reason)
+                          law != LAWS.index(self._law), reason, tuple(causes))

@@ -168,7 +168,8 @@ _LOG_AT = {"info": _log_info, "warning": _log_warning, "error": _log_error}
 
 
 class Throttled:
-    """A log call made at most once per `period` seconds of wall time: ``warn = Throttled(logger, "warning")``.
+    """A log call made at most once per `period` seconds of wall time and `key`: ``warn = Throttled(logger,
+    "warning")``, ``warn(text, key=causes)``.
 
     For what a node may log at every block (a fault state, a rejected message). rclpy's own
     ``throttle_duration_sec`` throttles only after it has found its caller (``inspect.getframeinfo``,
@@ -184,7 +185,7 @@ class Throttled:
         The severity; each has its own call site (see ``_LOG_AT``), so several Throttled of one logger
         may log at different severities.
     period : float
-        Seconds between two calls that reach the logger.
+        Seconds between two calls of one key that reach the logger.
 
     Raises
     ------
@@ -197,12 +198,16 @@ class Throttled:
             raise ValueError(f"log level must be one of {', '.join(_LOG_AT)}, got {level!r}")
         self.logger, self.level, self.period = logger, level, period
         self._emit = _LOG_AT[level]
-        self._last = -float("inf")
+        self._last: dict = {}  #: key -> monotonic time of its last call that reached the logger
 
-    def __call__(self, text: str) -> None:
+    def __call__(self, text: str, key=None) -> None:
+        """Log `text` unless a call of the same `key` (hashable: what the text is about, the causes of a
+        fallback say) reached the logger less than `period` ago. So a new fault is named when it begins, not
+        a period later or never (a stretch shorter than the period, within another fault's); and faults that
+        alternate log at most once a period each."""
         now = time.monotonic()
-        if now - self._last >= self.period:
-            self._last = now
+        if now - self._last.get(key, -float("inf")) >= self.period:
+            self._last[key] = now
             self._emit(self.logger, text)
 
 

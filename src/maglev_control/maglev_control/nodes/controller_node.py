@@ -221,7 +221,7 @@ class ControllerNode(Node):
         if cmd.fallback:
             self.fallbacks += 1
             self.last_error = cmd.reason
-            self._warn_fallback(f"{cmd.law} took over from {self.stage.law}: {cmd.reason}")
+            self._warn_fallback(f"{cmd.law} took over from {self.stage.law}: {cmd.reason}", key=cmd.causes)
         self._show_law(self.stage.law if not cmd.fallback else f"{cmd.law} (fallback from {self.stage.law})")
 
     def _status(self):
