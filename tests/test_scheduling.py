@@ -113,7 +113,8 @@ def test_a_throttled_log_call_reaches_the_logger_at_most_once_a_period(monkeypat
 
 def test_a_throttled_log_call_about_something_new_reaches_the_logger_at_once(monkeypatch):
     """node_tools.Throttled with a key: each key at most once a period, a new key at once (a stale stretch of 0.4 s
-    within a give-up's warnings was never logged, CI 2026-12-19); faults that alternate log once a period each."""
+    within a give-up's warnings was never logged, CI 2026-12-19); faults that alternate log once a period each;
+    without a key, the text without its digits is the key."""
     from maglev_msgs_py import node_tools
     now = [100.0]
     monkeypatch.setattr(node_tools.time, "monotonic", lambda: now[0])
@@ -127,6 +128,13 @@ def test_a_throttled_log_call_about_something_new_reaches_the_logger_at_once(mon
         now[0] = 100.0 + k / 10
         log(f"{key} {k}", key=key)
     assert got == ["a 0", "ab 5", "a 10", "ab 15"], got
+    got.clear()
+    log = node_tools.Throttled(Logger(), "warning", period=1.0)
+    for k, text in enumerate(["late command for t=1.083 s", "late command for t=1.084 s", "no command for t=1.085 s",
+                              "late command for t=1.086 s", "no command for t=1.087 s"]):
+        now[0] = 200.0 + k / 10
+        log(text)  # the default key: the text without its digits
+    assert got == ["late command for t=1.083 s", "no command for t=1.085 s"], got
 
 
 def test_one_node_logs_at_several_severities_through_throttled_and_the_rearm_service():

@@ -167,15 +167,25 @@ def _log_error(logger, text: str) -> None:
 _LOG_AT = {"info": _log_info, "warning": _log_warning, "error": _log_error}
 
 
+#: Throttled's default key: a message without its digits (the same fault at another time or value).
+_DIGITS = str.maketrans("", "", "0123456789")
+_MAX_KEYS = 64  #: keys a Throttled remembers; beyond, it starts over (a text with a varying word in it)
+
+
 class Throttled:
-    """A log call made at most once per `period` seconds of wall time and `key`: ``warn = Throttled(logger,
-    "warning")``, ``warn(text, key=causes)``.
+    """A log call made at most once per `period` seconds of wall time and key: ``warn = Throttled(logger,
+    "warning")``, ``warn(text)``, ``warn(text, key=causes)``.
 
     For what a node may log at every block (a fault state, a rejected message). rclpy's own
     ``throttle_duration_sec`` throttles only after it has found its caller (``inspect.getframeinfo``,
     ``os.path.realpath``): about 1.5 ms a call here, 41 % of a real-time container's time when the
     controller warned at every step (py-spy, M = 64, 2026-12-18), which kept the graph behind real time
-    and so in the state it warned about. A throttled call here costs one clock read.
+    and so in the state it warned about. A throttled call here costs one clock read and a dict look-up.
+
+    The key says what the text is about. A call of another key than those logged within the period is
+    logged at once: a new fault is named when it begins, not a period later, or never when it lasted
+    less than a period within another's stretch (a stale stretch of 0.4 s within the controller's
+    give-up warnings, CI, 2026-12-19); and faults that alternate log at most once a period each.
 
     Parameters
     ----------
@@ -201,12 +211,22 @@ class Throttled:
         self._last: dict = {}  #: key -> monotonic time of its last call that reached the logger
 
     def __call__(self, text: str, key=None) -> None:
-        """Log `text` unless a call of the same `key` (hashable: what the text is about, the causes of a
-        fallback say) reached the logger less than `period` ago. So a new fault is named when it begins, not
-        a period later or never (a stretch shorter than the period, within another fault's); and faults that
-        alternate log at most once a period each."""
+        """Log `text` unless a call of the same key reached the logger less than `period` ago.
+
+        Parameters
+        ----------
+        text : str
+            The line.
+        key : hashable, optional
+            What it is about (the controller passes its command's causes); default: `text` without its
+            digits, so the same message with other numbers (times, ages, counts) is one key.
+        """
         now = time.monotonic()
+        if key is None:
+            key = text.translate(_DIGITS)
         if now - self._last.get(key, -float("inf")) >= self.period:
+            if len(self._last) >= _MAX_KEYS:
+                self._last.clear()
             self._last[key] = now
             self._emit(self.logger, text)
 
