@@ -137,6 +137,36 @@ def test_a_throttled_log_call_about_something_new_reaches_the_logger_at_once(mon
     assert got == ["late command for t=1.083 s", "no command for t=1.085 s"], got
 
 
+def test_parameters_a_node_does_not_have_are_named_in_one_warning():
+    """rclpy ignores an override (parameters file, -p, maglev launch --set) that the node does not declare, without
+    a word: a renamed parameter (late_age, now late_periods) would look taken. parameters.declare names them in one
+    warning with the close declared names. A real rclpy node with overrides."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from maglev_msgs_py.parameters import Param, declare, unknown_overrides
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=0)
+    try:
+        node = rclpy.create_node("unknown_overrides", context=ctx, start_parameter_services=False,
+                                 parameter_overrides=[Parameter("late_age", value=0.01),
+                                                      Parameter("max_age", value=0.2)])
+        warned = []
+
+        class Logger:
+            warning = warned.append
+        node.get_logger = Logger
+        params = [Param("max_age", 0.1, "s"), Param("late_periods", 1.0, "periods")]
+        current = declare(node, params)
+        assert current == {"max_age": 0.2, "late_periods": 1.0}
+        assert warned == ["parameters this node does not have, ignored: late_age (did you mean max_age or "
+                          "late_periods?)"], warned
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+    assert unknown_overrides(["zz"], ["kp"]) == "parameters this node does not have, ignored: zz"
+
+
 def test_one_node_logs_at_several_severities_through_throttled_and_the_rearm_service():
     """rclpy ties a call site to the severity of its first call and raises ValueError for another: a warning and
     an error of one node through one shared line killed that node, and so did the re-arm service's answer, logged

@@ -28,6 +28,7 @@ callbacks in rclpy's order:
 """
 from __future__ import annotations
 
+import difflib
 import math
 import traceback
 from dataclasses import dataclass
@@ -181,6 +182,9 @@ def declare(node, params: Sequence[Param], overrides: Mapping[str, Any] | None =
         if p.type == ParameterType.PARAMETER_DOUBLE_ARRAY:
             default = [float(x) for x in default]
         node.declare_parameter(p.name, default, p.descriptor())
+    unknown = sorted(name for name in overrides_in if not node.has_parameter(name))
+    if unknown:  # rclpy ignores them without a word: an old name (late_age) would look taken
+        node.get_logger().warning(unknown_overrides(unknown, [p.name for p in params]))
     current = values(node, params)
     for p in params:  # the file's values pass the same checks as live changes
         reason = p.check(current[p.name])
@@ -192,6 +196,22 @@ def declare(node, params: Sequence[Param], overrides: Mapping[str, Any] | None =
             raise ValueError(f"parameter file: {reason}")
     node.add_on_set_parameters_callback(on_set)
     return current
+
+
+def unknown_overrides(unknown: Sequence[str], known: Sequence[str]) -> str:
+    """The one line for parameters a file or ``-p`` gave a node that does not declare them (ignored), with the
+    declared names they are close to (``difflib``).
+
+    Examples
+    --------
+    >>> unknown_overrides(["late_age"], ["late_periods", "max_age", "kp"])
+    'parameters this node does not have, ignored: late_age (did you mean max_age or late_periods?)'
+    """
+    parts = []
+    for name in unknown:
+        close = difflib.get_close_matches(name, known, n=2, cutoff=0.6)
+        parts.append(f"{name} (did you mean {' or '.join(close)}?)" if close else name)
+    return f"parameters this node does not have, ignored: {', '.join(parts)}"
 
 
 #: Exceptions a stage raises for values it cannot take: their message is the reason.
