@@ -92,44 +92,45 @@ def test_a_bad_value_stops_a_node_with_one_line(monkeypatch, capsys):
     assert err.count("\n") == 1 and err.startswith(f"maglev: error: {scheduling.ENV}=100: "), err
 
 
-def test_a_throttled_log_call_reaches_the_logger_at_most_once_a_period(monkeypatch):
-    """node_tools.Throttled: what a node logs at every block reaches rclpy's logger once a period (rclpy's own
-    throttle inspects the caller's frame first, 1.5 ms a call: it kept a real-time graph behind)."""
+@pytest.fixture
+def throttled(monkeypatch):
+    """(now, got, make): a settable clock (now[0], s) for node_tools.Throttled, the lines that reached its logger,
+    and make() -> a new Throttled warning once a second to that logger."""
     from maglev_msgs_py import node_tools
-    now = [100.0]
+    now, got = [100.0], []
     monkeypatch.setattr(node_tools.time, "monotonic", lambda: now[0])
-    got = []
 
     class Logger:
         warning = got.append
-    log = node_tools.Throttled(Logger(), "warning", period=1.0)
+    return now, got, lambda level="warning": node_tools.Throttled(Logger(), level, period=1.0)
+
+
+def test_a_throttled_log_call_reaches_the_logger_at_most_once_a_period(throttled):
+    """node_tools.Throttled: what a node logs at every block reaches rclpy's logger once a period (rclpy's own
+    throttle inspects the caller's frame first, 1.5 ms a call: it kept a real-time graph behind)."""
+    now, got, make = throttled
+    log = make()
     for k in range(25):  # 2.5 s of calls every 0.1 s
         now[0] = 100.0 + k / 10
         log(f"call {k}")
     assert got == ["call 0", "call 10", "call 20"]
     with pytest.raises(ValueError, match="log level must be one of info, warning, error, got 'warn'"):
-        node_tools.Throttled(Logger(), "warn")
+        make("warn")
 
 
-def test_a_throttled_log_call_about_something_new_reaches_the_logger_at_once(monkeypatch):
+def test_a_throttled_log_call_about_something_new_reaches_the_logger_at_once(throttled):
     """node_tools.Throttled with a key: each key at most once a period, a new key at once (a stale stretch of 0.4 s
     within a give-up's warnings was never logged, CI 2026-12-19); faults that alternate log once a period each;
     without a key, the text without its digits is the key."""
-    from maglev_msgs_py import node_tools
-    now = [100.0]
-    monkeypatch.setattr(node_tools.time, "monotonic", lambda: now[0])
-    got = []
-
-    class Logger:
-        warning = got.append
-    log = node_tools.Throttled(Logger(), "warning", period=1.0)
+    now, got, make = throttled
+    log = make()
     keys = ["a"] * 5 + ["ab"] * 3 + ["a", "ab"] * 6  # 0.1 s apart: 1.9 s of calls
     for k, key in enumerate(keys):
         now[0] = 100.0 + k / 10
         log(f"{key} {k}", key=key)
     assert got == ["a 0", "ab 5", "a 10", "ab 15"], got
     got.clear()
-    log = node_tools.Throttled(Logger(), "warning", period=1.0)
+    log = make()
     for k, text in enumerate(["late command for t=1.083 s", "late command for t=1.084 s", "no command for t=1.085 s",
                               "late command for t=1.086 s", "no command for t=1.087 s"]):
         now[0] = 200.0 + k / 10
