@@ -167,8 +167,9 @@ def _log_error(logger, text: str) -> None:
 _LOG_AT = {"info": _log_info, "warning": _log_warning, "error": _log_error}
 
 
-#: Throttled's default key: a message without its digits (the same fault at another time or value).
-_DIGITS = str.maketrans("", "", "0123456789")
+#: The digits Throttled's default key leaves out: a message without them is the same fault at another time or
+#: value (bytes.translate: 0.09 us for a line of 60 characters, str.translate 1.1 us).
+_DIGITS = b"0123456789"
 _MAX_KEYS = 64  #: keys a Throttled remembers; beyond, it starts over (a text with a varying word in it)
 
 
@@ -180,7 +181,8 @@ class Throttled:
     ``throttle_duration_sec`` throttles only after it has found its caller (``inspect.getframeinfo``,
     ``os.path.realpath``): about 1.5 ms a call here, 41 % of a real-time container's time when the
     controller warned at every step (py-spy, M = 64, 2026-12-18), which kept the graph behind real time
-    and so in the state it warned about. A throttled call here costs one clock read and a dict look-up.
+    and so in the state it warned about. A throttled call here costs a clock read, a dict look-up and,
+    without a key, a translation of the text (0.4 us together for a line of 60 characters; python -m timeit).
 
     The key says what the text is about. A call of another key than those logged within the period is
     logged at once: a new fault is named when it begins, not a period later, or never when it lasted
@@ -223,7 +225,7 @@ class Throttled:
         """
         now = time.monotonic()
         if key is None:
-            key = text.translate(_DIGITS)
+            key = text.encode().translate(None, _DIGITS)
         if now - self._last.get(key, -float("inf")) >= self.period:
             if len(self._last) >= _MAX_KEYS:
                 self._last.clear()
