@@ -63,9 +63,16 @@ def test_lockstep_graph_equals_the_in_process_simulator(law, composition):
         assert started.count("(pid") == (1 if composition == "container" else 5), started
         cond, currents, _ = start_experiment(t, scenario, law, stop_at)
         n_expected = int(stop_at * 32000 / 32)
-        t.wait_for(lambda: len(currents) >= n_expected, 240, f"{n_expected} control steps through the graph",
-                   detail=lambda: f"{len(currents)} currents, {len(cond)} conditioned blocks received; first stamps "
-                                  f"{[convert.stamp_ns(m) for m in list(currents)[:3]]}")
+
+        def blocks_of(collected) -> int:
+            return len({convert.stamp_ns(m) for m in list(collected)})
+        # both collections: each is its own reader, and the conditioned one may still wait for a sample DDS sends
+        # again when the currents are complete (fc57, 2026-12-20: 970 of 1000 conditioned blocks when the
+        # 1000th current had come, a container at ~2000 blocks/s)
+        t.wait_for(lambda: blocks_of(currents) >= n_expected and blocks_of(cond) >= n_expected, 240,
+                   f"{n_expected} control steps through the graph",
+                   detail=lambda: f"{blocks_of(currents)} currents, {blocks_of(cond)} conditioned blocks received; "
+                                  f"first stamps {[convert.stamp_ns(m) for m in list(currents)[:3]]}")
         y_graph = blocks(list(cond), contract.CONDITIONED_NAMES)
         i_graph = values(list(currents), contract.CURRENTS_SPEC)
     log = simulate(scenario, law=law).arrays()
