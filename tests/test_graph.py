@@ -66,9 +66,9 @@ def test_lockstep_graph_equals_the_in_process_simulator(law, composition):
 
         def blocks_of(collected) -> int:
             return len({convert.stamp_ns(m) for m in list(collected)})
-        # both collections: each is its own reader, and the conditioned one may still wait for a sample DDS sends
-        # again when the currents are complete (fc57, 2026-12-20: 970 of 1000 conditioned blocks when the
-        # 1000th current had come, a container at ~2000 blocks/s)
+        # both collections: each is its own reader, and one can be behind the other (a sample DDS sends again, or
+        # this process's executor serving the other subscription first; fc57, 2026-12-20: 970 of 1000
+        # conditioned blocks when the 1000th current had come, a container at ~2000 blocks/s)
         t.wait_for(lambda: blocks_of(currents) >= n_expected and blocks_of(cond) >= n_expected, 240,
                    f"{n_expected} control steps through the graph",
                    detail=lambda: f"{blocks_of(currents)} currents, {blocks_of(cond)} conditioned blocks received; "
