@@ -22,7 +22,7 @@ from maglev_bringup import config as configuration
 from maglev_bringup.results.metrics import evaluate_log
 from maglev_bringup.scenarios import load
 from maglev_bringup.offline.simulation import simulate
-from maglev_control.model import MagnetModel, PlateModel
+from maglev_common.model import MagnetModel, PlateModel
 from maglev_plant_sim.plate import Plate
 from maglev_plant_sim.truth import TruthParameters
 

@@ -24,7 +24,7 @@ if [ ! -f "$stamp" ] || ! cmp -s requirements.txt "$stamp"; then
   .venv/bin/python -c "import rclpy, numpy, scipy, rosbags"
   cp requirements.txt "$stamp"
 fi
-pip_install -q --no-deps -e src/maglev_msgs_py -e src/maglev_control -e src/maglev_plant_sim -e src/maglev_bringup
+pip_install -q --no-deps -e src/maglev_msgs_py -e src/maglev_common -e src/maglev_control -e src/maglev_plant_sim -e src/maglev_bringup
 # compile the numba kernels once (cached by a hash of their sources), so that no node compiles at start-up
 if ! .venv/bin/python -c "from maglev_bringup.offline.simulation import compile_kernels; compile_kernels()" >>"$log" 2>&1; then
   echo "maglev: compiling the kernels failed; the last lines of $log:" >&2

@@ -108,3 +108,13 @@ def test_a_message_of_another_layout_is_refused(change):
 def test_clock_bytes_are_a_rosgraph_clock():
     msg = deserialize_message(cdr.clock_bytes(5_000_000_123), Clock)
     assert (msg.clock.sec, msg.clock.nanosec) == (5, 123)
+
+
+def test_a_block_of_another_block_size_is_refused_with_both_sizes():
+    """The graph-wide M (contract.GRAPH_WIDE) is every node's: a block of another M is refused, with the reason."""
+    msg = JointState()
+    msg.name = list(contract.RAW_NAMES)
+    msg.position = [0.002] * (16 * len(contract.RAW_NAMES))
+    with pytest.raises(ValueError, match="block of 16 samples, expected 32: the nodes disagree on the graph-wide"):
+        convert.msg_to_block(msg, contract.RAW_NAMES, 32)
+    assert convert.msg_to_block(msg, contract.RAW_NAMES, 16)[1].shape == (16, len(contract.RAW_NAMES))

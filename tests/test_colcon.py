@@ -34,7 +34,7 @@ pytestmark = pytest.mark.graph
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / "src"
 COLCON = Path(sys.executable).parent / "colcon"
-PACKAGES = ("maglev_msgs_py", "maglev_control", "maglev_plant_sim", "maglev_bringup")
+PACKAGES = ("maglev_msgs_py", "maglev_common", "maglev_control", "maglev_plant_sim", "maglev_bringup")
 PYVER = f"python{sys.version_info.major}.{sys.version_info.minor}"
 #: How a node stops on SIGINT: by itself, by the signal's default action (during its imports), or by its teardown
 #: watchdog after closing its outputs (node_tools.run; rclpy's teardown did not return in time).

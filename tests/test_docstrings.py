@@ -2,7 +2,7 @@
 stage factories' and the stage modules' are numpydoc (a Parameters section where there are parameters),
 as python-control's.
 
-Numba kernels (``@kernel`` from maglev_control.jit: dispatchers) count as functions of the module whose
+Numba kernels (``@kernel`` from maglev_common.jit: dispatchers) count as functions of the module whose
 ``py_func`` they wrap, and are inspected through ``py_func``. Properties need a docstring only.
 
 To cover another module, add its name to DOCUMENTED (or NUMPYDOC for the stricter style; NUMPYDOC_METHODS
@@ -26,8 +26,9 @@ STAGE_MODULES = [
     "maglev_control.filters",
     "maglev_control.observer",
     "maglev_control.trajectory",
-    "maglev_control.model",
-    "maglev_control.jit",
+    "maglev_common.model",
+    "maglev_common.jit",
+    "maglev_common.state",
     "maglev_control.algdiff",
     "maglev_control.recursive_fir",
     "maglev_plant_sim.plate",
@@ -41,7 +42,7 @@ DOCUMENTED = [
     "maglev_msgs_py.contract",
     "maglev_msgs_py.node_tools",
     "maglev_control.stages",
-    "maglev_control.params",
+    "maglev_common.params",
     "maglev_control.liftoff",
     "maglev_control.pairing",
     "maglev_control.stream",
@@ -61,7 +62,7 @@ DOCUMENTED = [
 ] + STAGE_MODULES
 #: Modules whose public functions (kernels included) with parameters document them in a numpydoc
 #: Parameters section, under a one-line summary.
-NUMPYDOC = ["maglev_msgs_py.contract", "maglev_control.stages", "maglev_control.params"] + STAGE_MODULES
+NUMPYDOC = ["maglev_msgs_py.contract", "maglev_control.stages", "maglev_common.params"] + STAGE_MODULES
 #: NUMPYDOC modules where the rule also applies to the public methods of the classes and to the classes
 #: themselves (their docstring documents the constructor's parameters); properties there have a one-line
 #: docstring.

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from maglev_control.allocation import INPUT_KINDS, Allocator, AllocatorConfig
-from maglev_control.model import MagnetModel, PlateModel
+from maglev_common.model import MagnetModel, PlateModel
 from maglev_control.sensor import plane_maps
 
 plate = PlateModel()

@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from maglev_control.model import MagnetModel, PlateModel
+from maglev_common.model import MagnetModel, PlateModel
 from maglev_plant_sim.faults import Fault, FaultSchedule
 from maglev_plant_sim.plate import Plate
 from maglev_plant_sim.truth import SADDLE, TruthParameters

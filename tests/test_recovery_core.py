@@ -478,11 +478,11 @@ class _Out:
 def _stepper(lockstep=True):
     from maglev_plant_sim.driver import CurrentDriver
     from maglev_plant_sim.factory import make_plate
-    from maglev_plant_sim.stepper import Stepper
+    from maglev_plant_sim.stepper import make_stepper
     clock = [0.0]
     out = _Out()
     out.driver = CurrentDriver()
-    st = Stepper(make_plate({"block_size": M}), out.driver, FS, M, lockstep, out, monotonic=lambda: clock[0])
+    st = make_stepper(make_plate({"block_size": M}), out.driver, FS, M, lockstep, out, monotonic=lambda: clock[0])
     return st, out, clock
 
 
@@ -599,12 +599,12 @@ def test_a_real_time_tick_that_fires_late_steps_every_block_due_and_the_stamps_s
     line on instead of catching up for seconds."""
     from maglev_plant_sim.driver import CurrentDriver
     from maglev_plant_sim.factory import make_plate
-    from maglev_plant_sim.stepper import MAX_CATCH_UP, Stepper
+    from maglev_plant_sim.stepper import MAX_CATCH_UP, make_stepper
     wall = [10 ** 12]
     out = _Out()
     out.driver = CurrentDriver()
-    st = Stepper(make_plate({"block_size": M}), out.driver, FS, M, False, out, monotonic=lambda: wall[0] * 1e-9,
-                 wall_ns=lambda: wall[0])
+    st = make_stepper(make_plate({"block_size": M}), out.driver, FS, M, False, out,
+                      monotonic=lambda: wall[0] * 1e-9, wall_ns=lambda: wall[0])
     st.begin()
     assert out.blocks == [wall[0]]
     for _ in range(3):  # on time

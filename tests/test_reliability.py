@@ -270,3 +270,12 @@ def test_two_graphs_on_two_domains_do_not_cross_talk():
         ok, _ = tb.set_param("controller", "law", "mfc_u")
         assert ok
         assert ta.get_param("controller", "law") == "mbc"
+
+
+def test_a_node_with_another_block_size_refuses_the_blocks_in_one_line():
+    """The graph-wide M is set once (the parameters file's /**); a node given another one refuses every block of
+    the graph's M with one line that names both sizes, and the graph does not step on its data."""
+    dom = unique_domain_id()
+    with GraphProcess(mode="lockstep", overrides={"sensor.block_size": 16}, domain_id=dom) as graph:
+        line = graph.wait_output("rejected raw message: block of 32 samples, expected 16", 60)
+    assert "graph-wide block_size" in line, line

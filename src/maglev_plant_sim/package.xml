@@ -9,7 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>maglev_msgs_py</exec_depend>
-  <exec_depend>maglev_control</exec_depend>
+  <exec_depend>maglev_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 

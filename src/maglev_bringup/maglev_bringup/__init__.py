@@ -1,7 +1,7 @@
 """maglev_bringup: everything a user runs around the core: parameters, experiments, the graph, results, `maglev`.
 
 Layers, from the bottom; a module imports only from its own layer and the layers below it
-(and from maglev_msgs_py, maglev_control and maglev_plant_sim):
+(and from maglev_msgs_py, maglev_common, maglev_control and maglev_plant_sim):
 
 =================  ==========================================================================
 ``errors``         every error of the package, each a message of one line

@@ -3,11 +3,12 @@
 The stages, by concept: ``algdiff`` and ``recursive_fir`` (algebraic differentiators, Appendix A),
 ``lti`` and ``filters`` (discretisation, notch, low-passes), ``observer`` (the MBC chain (10), Fig. 10a),
 ``estimation`` (every law's estimates at once, Sec. 3.3), ``laws`` ((7), (14), (17), (19), (21) and the
-controller selection), ``allocation`` ((11), (12), (18)), ``sensor`` (conditioning, (3), (4)), ``model``
-(Table 2), ``trajectory`` (degree-5 references); ``stages`` builds them from a parameters dictionary;
+controller selection), ``allocation`` ((11), (12), (18)), ``sensor`` (conditioning, (3), (4)),
+``trajectory`` (degree-5 references); ``stages`` builds them from a parameters dictionary;
 ``liftoff``, ``pairing`` and ``messages`` are the policy and protocol the nodes and the in-process
 loop share. ``design_cli`` is `maglev design`.
 
-May import: numpy, scipy, maglev_msgs_py.contract (names and layouts). Only ``nodes/`` imports rclpy
+May import: numpy, scipy, maglev_common (the kernels' compiler, the model of Table 2, the parameters helpers),
+maglev_msgs_py.contract (names and layouts). Only ``nodes/`` imports rclpy
 (and maglev_msgs_py's ROS helpers); nothing here imports maglev_plant_sim or maglev_bringup.
 """

@@ -16,11 +16,12 @@ take over without a bump.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
-from .jit import kernel
-from .model import ControllerModel, magnet_current, magnet_force
+from maglev_common.jit import kernel
+from maglev_common.model import ControllerModel, magnet_current, magnet_force
 
 #: The four input choices of Sec. 3, in a fixed order used by every array below.
 INPUT_KINDS = ("v", "F", "u", "i")
@@ -157,6 +158,10 @@ class Allocation:
     applied: np.ndarray = field(default=None)  #: (4, 3) applied inputs, rows in INPUT_KINDS order
 
 
+class AllocatorState(NamedTuple):
+    """The allocation stage's state (:meth:`Allocator.checkpoint`): none, (11), (12), (18) are static maps."""
+
+
 class Allocator:
     """The allocation stage: law input + gaps -> currents (+ the applied inputs); kernel :func:`allocate`.
 
@@ -174,6 +179,23 @@ class Allocator:
         self.V = np.ascontiguousarray(self.model.plate.V)
         self.Minp = np.ascontiguousarray(self.model.plate.input_matrix)  # P^-1 B of (5)
         self.d0, self.d1 = (np.array(x, dtype=float) for x in (self.model.magnets.d0, self.model.magnets.d1))
+
+    def checkpoint(self) -> AllocatorState:
+        """The stage's state as one record: empty, the allocation keeps nothing from step to step.
+
+        Returns
+        -------
+        AllocatorState
+        """
+        return AllocatorState()
+
+    def restore(self, record: AllocatorState) -> None:
+        """Return to a :meth:`checkpoint` (nothing to do).
+
+        Parameters
+        ----------
+        record : AllocatorState
+        """
 
     def kernel_args(self) -> tuple:
         """The constants :func:`allocate` takes after (kind, values, h) (for the compiled loop).

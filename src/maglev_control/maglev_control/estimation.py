@@ -26,13 +26,16 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+
+from maglev_common.jit import kernel
+from maglev_common.state import Memory
 
 from . import recursive_fir
 from .algdiff import AlgebraicDifferentiator, DiscreteDifferentiator
 from .allocation import INPUT_KINDS
-from .jit import kernel
 from .laws import current_scale, disturbance_estimate
 from .lti import filter_block
 from .observer import DisturbanceObserver
@@ -505,6 +508,40 @@ class DifferentiatorBank:
         if self._fir is not None:
             self._fir.reset()
 
+    def saved(self) -> tuple:
+        """The bank's state (copies), as :meth:`restore` takes it.
+
+        Returns
+        -------
+        tuple
+            ``(hist[:pos[0]], pos, block, recursion)``: the rows written, (rows written, samples pushed),
+            the block size the path was chosen for (None before the first push), the recursive path's
+            state (None on the direct path).
+        """
+        recursion = copy.deepcopy(self._fir) if self._recursive else None
+        return self.hist[:self.pos[0]].copy(), self.pos.copy(), self.block, recursion
+
+    def restore(self, hist, pos, block=None, recursion=None) -> None:
+        """Return to a :meth:`saved` state of a bank with the same design.
+
+        Parameters
+        ----------
+        hist : ndarray, shape (rows, 15)
+            The rows written, oldest first.
+        pos : ndarray of int64, shape (2,)
+            (rows written, samples pushed since the reset).
+        block : int, optional
+            The block size the path was chosen for (None: chosen at the next push).
+        recursion : object, optional
+            The recursive path's state when it is in use (a copy is taken).
+        """
+        if block is not None and self.block != block:
+            self._choose(block)
+        self.hist[:len(hist)] = hist
+        self.pos[:] = pos
+        if recursion is not None:
+            self._fir = copy.deepcopy(recursion)
+
     def push(self, y, s) -> None:
         """Append samples to the history (:func:`push_samples`); the first push chooses the path.
 
@@ -540,6 +577,21 @@ class DifferentiatorBank:
             return out[0, :3], out[1, :3], out[2, :3], out[3, 3:].reshape(N_KINDS, 3)
         direct_sums(self.C, self.hist, self.pos[0], self.out)
         return self.out[0:3], self.out[3:6], self.out[6:9], self.out[9:21].reshape(N_KINDS, 3)
+
+
+class EstimatorState(NamedTuple):
+    """The estimation stage's state (:meth:`EstimatorStage.checkpoint`)."""
+
+    started: bool  #: whether the first block has set the initial state
+    n: int  #: samples processed
+    window: np.ndarray  #: the history rows the estimates read: the newest L + 1 (y_1..3, then s per kind, channel)
+    past: Memory  #: the rows written before the window (kept for a redesign to a longer window)
+    pos: np.ndarray  #: (rows written, samples pushed since the reset)
+    block: object  #: the block size the bank chose its path for (None before the first block)
+    recursion: object  #: the recursive path's state (a copy), None on the direct path
+    observer: np.ndarray  #: the observer chain's state (3 channels x its states), Fig. 10a
+    y_last: np.ndarray  #: the last conditioned sample, m
+    v_last: np.ndarray  #: the last applied v, m/s^2
 
 
 class EstimatorStage:
@@ -655,6 +707,41 @@ class EstimatorStage:
             Samples per block (see SensorConditioning.warm).
         """
         copy.deepcopy(self).process_block(np.full((M, 3), 5.5e-3), np.zeros((N_KINDS, 3)), 0.0)
+
+    def checkpoint(self) -> EstimatorState:
+        """The stage's state as one record (copies): :meth:`restore` returns to it.
+
+        Returns
+        -------
+        EstimatorState
+        """
+        hist, pos, block, recursion = self.bank.saved()
+        split = max(0, len(hist) - (self.bank.L + 1))
+        return EstimatorState(self.started, self.n, hist[split:], Memory(hist[:split]), pos, block, recursion,
+                              self.observer.filter.state.copy(), self._y_last.copy(), self._v_last.copy())
+
+    def restore(self, record: EstimatorState) -> None:
+        """Return to a :meth:`checkpoint` of a stage with the same design.
+
+        Parameters
+        ----------
+        record : EstimatorState
+        """
+        self.bank.restore(np.concatenate([record.past.array, record.window]), record.pos, record.block,
+                          record.recursion)
+        self.observer.filter.state[:] = record.observer
+        self.started, self.n = bool(record.started), int(record.n)
+        self._y_last, self._v_last = record.y_last.copy(), record.v_last.copy()
+
+    def advance(self, samples: int) -> None:
+        """Count samples that a compiled loop estimated with :func:`estimate_block` on :meth:`kernel_args`.
+
+        Parameters
+        ----------
+        samples : int
+            Samples processed, >= 0.
+        """
+        self.n += int(samples)
 
     def restart(self) -> None:
         """Start again as at the first block: the next block sets the initial state.

@@ -23,12 +23,14 @@ gamma_i(y) = gamma_i0 * y_ref / y with y_ref = 1 mm (Sec. 3.2.4).
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, fields, replace
+from typing import NamedTuple
 
 import numpy as np
 
-from .jit import kernel
+from maglev_common.jit import kernel
 from .liftoff import KeepUp, Regain
 from .trajectory import Trajectory
 
@@ -328,6 +330,18 @@ class LawCommand:
     causes: tuple = ()  #: the causes named in `reason` (of CAUSES), in its order
 
 
+class ControllerState(NamedTuple):
+    """The controller stage's state (:meth:`ControllerStage.checkpoint`); the laws themselves keep none."""
+
+    law: str  #: the active law
+    fallback: str  #: the fallback law
+    gains: Gains  #: the gains
+    reference: Trajectory  #: the reference y_r(t)
+    keep_up: KeepUp  #: the watch on late estimates (a copy)
+    regain: Regain  #: the taking back after a stretch without control (a copy)
+    stale_steps: int  #: steps taken on stale estimates
+
+
 class ControllerStage:
     """Controller selection: runs the active law on the estimates of every law.
 
@@ -465,6 +479,44 @@ class ControllerStage:
             self.step_vector(0.0, np.full(3, 5.5e-3), np.zeros(30), 0.0, True, "", now=0.0)
         finally:
             self.keep_up, self.regain = keep_up, regain
+
+    def checkpoint(self) -> ControllerState:
+        """The stage's state as one record (copies): :meth:`restore` returns to it.
+
+        Returns
+        -------
+        ControllerState
+        """
+        return ControllerState(self._law, self._fallback, self.gains, self.reference, copy.deepcopy(self.keep_up),
+                               copy.deepcopy(self.regain), self.stale_steps)
+
+    def restore(self, record: ControllerState) -> None:
+        """Return to a :meth:`checkpoint`.
+
+        Parameters
+        ----------
+        record : ControllerState
+        """
+        self._law, self._fallback = self._check_law(record.law), self._check_law(record.fallback)
+        self.gains, self.reference, self.stale_steps = record.gains, record.reference, int(record.stale_steps)
+        self.keep_up, self.regain = copy.deepcopy(record.keep_up), copy.deepcopy(record.regain)
+
+    def loop_args(self, delay: float) -> tuple:
+        """What a compiled loop passes for this stage (``offline.simulation.closed_loop_steps``).
+
+        Parameters
+        ----------
+        delay : float
+            The differentiator's delay, s (used only with reference_delay, as :meth:`reference_at`).
+
+        Returns
+        -------
+        tuple
+            ``(law code, fallback code, gain vector, g, the reference's kernel_args(), reference delay)``,
+            the delay in s (0 without reference_delay).
+        """
+        return (LAWS.index(self._law), LAWS.index(self._fallback), self.gain_vector, self.g,
+                self.reference.kernel_args(), delay if self.reference_delay else 0.0)
 
     @property
     def gain_vector(self) -> np.ndarray:

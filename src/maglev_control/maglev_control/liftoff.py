@@ -1,6 +1,6 @@
 """The lift-off: the controller's default reference, and what the control side does when the current driver re-arms.
 
-The plate rests on its screws at :data:`~maglev_control.model.REST_GAP` with no current. Until a
+The plate rests on its screws at :data:`~maglev_common.model.REST_GAP` with no current. Until a
 reference arrives, the controller lifts it to ``hover_gap`` in ``liftoff_time``: a rest-to-rest
 quintic per channel from t = 0 (:class:`LiftOff`, built by ``stages.make_controller`` for the
 graph and for the in-process simulator alike).
@@ -30,7 +30,7 @@ import numpy as np
 
 from maglev_msgs_py.contract import DRIVER_ARMED, driver_rearmed_after, driver_state
 
-from .model import REST_GAP
+from maglev_common.model import REST_GAP
 from .trajectory import Trajectory
 
 __all__ = ["LiftOff", "KeepUp", "Regain", "DriverWatch", "REST_GAP", "BEFORE_REARM", "RESTART", "REARM_GRACE_WINDOWS",
@@ -84,8 +84,8 @@ REARM_GRACE_WINDOWS = 5
 #: period M/f_s (stages.keep_up). In real time its command then reaches the plate after the plate's next
 #: block at the earliest, and the plate steps that block on the command before (a deadline miss). A graph
 #: that falls behind its period by a block or two does so on most steps without ever being 10 ms late (a
-#: process per node at M = 64 on a slow hour: median age 3-4 ms, 70-95 % of the steps older than 2 ms,
-#: 73 % of the plate's deadlines missed, the plate in a tilt at the magnets; 2026-12-19).
+#: process per node at M = 64 on a slow machine: median age 3-4 ms, most steps older than 2 ms, most of the
+#: plate's deadlines missed, the plate in a tilt at the magnets).
 LATE_PERIODS = 1.0
 
 #: The graph's KeepUp window, s (stages.keep_up: this many seconds of control steps, at least 100). With one
@@ -124,9 +124,9 @@ class KeepUp:
     while a node or the machine stalled, still drain through the graph on late estimates. They are not
     counted: the window starts at the first step on estimates no older than `late_age`, or after
     :attr:`grace` steps, whichever comes first (a graph that cannot keep up at all
-    still lands). Without this, a real-time container stalled for 3.5 s and re-armed landed again on its
-    backlog 2 s after the re-arm (ages up to 1.5 s), and a process-per-node graph landed on its start-up
-    (100 of 100 steps late, up to 404 ms) before its first lift-off (the recovery soak, 2026-12-18).
+    still lands). Without this, a graph stalled for seconds and re-armed lands again on its backlog, and a
+    process-per-node graph lands on its start-up backlog (every step late, by up to 0.4 s) before its
+    first lift-off.
 
     Estimates older than the controller's ``max_age`` still give the landing command in the step itself
     (laws.ControllerStage): data that old cannot be acted on at all, not even for a descent.
@@ -236,8 +236,8 @@ class Regain:
     (or after a re-arm, :meth:`clear`) start from the reference the run or the re-arm gave.
 
     A loop that cannot hold the plate at all (a real-time graph far behind its period: its lift-offs end
-    at the magnets again) would drop and lift off for ever, saturating in a tilt between the drops (98
-    drops in 4 min, a process per node at M = 64 on a slow hour, 2026-12-19). So the `give_up`-th drop
+    at the magnets again) would drop and lift off for ever, saturating in a tilt between the drops (a
+    process per node at M = 64 on a slow machine: a drop every few seconds). So the `give_up`-th drop
     within :data:`REGAIN_WINDOW_S` is the last: it holds the landing command (no current) until a re-arm
     (:meth:`clear`), and says why.
 

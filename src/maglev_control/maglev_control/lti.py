@@ -11,7 +11,7 @@ Pure numpy/scipy (no rclpy). Conventions:
 ("Tustin's method with frequency prewarp of their respective cutoff frequency").
 :class:`LinearFilter` runs a discrete system on several identical, independent channels; a
 block of samples is one call of the compiled recursion :func:`filter_block` (a kernel, see
-:mod:`maglev_control.jit`).
+:mod:`maglev_common.jit`).
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from numbers import Integral, Real
 
 import numpy as np
 
-from .jit import kernel
+from maglev_common.jit import kernel
 
 __all__ = [
     "tustin",

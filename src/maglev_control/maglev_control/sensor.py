@@ -17,13 +17,15 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
+from maglev_common.jit import kernel
+from maglev_common.model import PlateModel
+
 from .filters import notch
-from .jit import kernel
 from .lti import filter_block
-from .model import PlateModel
 
 #: Status codes of :func:`condition_block`.
 OK, SWITCHED, INVALID = 0, 1, 2
@@ -248,6 +250,19 @@ def plane(readings, P, excluded, out):
             out[k, i] = acc
 
 
+class SensorState(NamedTuple):
+    """The sensor stage's state (:meth:`SensorConditioning.checkpoint`)."""
+
+    started: bool  #: whether the first block has set the initial state
+    last: np.ndarray  #: the last valid reading per sensor, m
+    last_raw: np.ndarray  #: the last raw reading per sensor, m
+    bad_run: np.ndarray  #: invalid samples in a row per sensor
+    same_run: np.ndarray  #: identical samples in a row per sensor
+    selection: np.ndarray  #: the excluded sensor (index)
+    notch: np.ndarray  #: the notch's state (4 channels x its states; empty without the notch)
+    note: str  #: the last change of the sensor selection
+
+
 class SensorConditioning:
     """The sensor stage: raw readings (M, 4) -> :class:`Conditioned` blocks (kernel :func:`condition_block`).
 
@@ -329,6 +344,31 @@ class SensorConditioning:
         self.same_run[:] = 0
         if self.notch is not None:
             self.notch.reset(raw0.reshape(4, 1))
+
+    def checkpoint(self) -> SensorState:
+        """The stage's state as one record (copies): :meth:`restore` returns to it.
+
+        Returns
+        -------
+        SensorState
+        """
+        return SensorState(self.started, self.last.copy(), self.last_raw.copy(), self.bad_run.copy(),
+                           self.same_run.copy(), self.selection.copy(),
+                           np.zeros((4, 0)) if self.notch is None else self.notch.state.copy(), self.note)
+
+    def restore(self, record: SensorState) -> None:
+        """Return to a :meth:`checkpoint` of a stage with the same configuration.
+
+        Parameters
+        ----------
+        record : SensorState
+        """
+        self.started = bool(record.started)
+        for name in ("last", "last_raw", "bad_run", "same_run", "selection"):
+            getattr(self, name)[:] = getattr(record, name)
+        if self.notch is not None:
+            self.notch.state[:] = record.notch
+        self.note = record.note
 
     def restart(self) -> None:
         """Start again as at the first block (after a gap in the stream); the sensor selection stays.

@@ -9,13 +9,14 @@ import math
 
 from maglev_msgs_py.contract import NS_PER_S, sample_ns
 
+from maglev_common.model import ControllerModel
+from maglev_common.params import config_from_params, sampling
+
 from .allocation import Allocator, AllocatorConfig
 from .estimation import EstimatorConfig, EstimatorStage
 from .laws import MAX_AGE, ControllerStage, Gains
 from .liftoff import KEEP_UP_GRACE_S, KEEP_UP_WINDOW_S, LATE_PERIODS, KeepUp, LiftOff, Regain
-from .model import ControllerModel
 from .observer import observer_gain
-from .params import config_from_params, sampling
 from .sensor import SensorConditioning, SensorConfig
 
 __all__ = ["NS_PER_S", "sample_ns", "sample_time", "sampling", "estimator_params", "check_estimator",

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .jit import kernel
+from maglev_common.jit import kernel
 
 
 def _quintic_coefficients(dt, p0, v0, a0, p1, v1, a1):

@@ -74,6 +74,19 @@ DRIVER = f"{NAMESPACE}/plate/driver"
 #: The states of the current driver, as the first word of a DRIVER message.
 DRIVER_ARMED, DRIVER_RAMPING, DRIVER_DISARMED = "armed", "ramping", "disarmed"
 
+# ---------------------------------------------------------------- graph-wide values
+#: The values every node of a graph must share, by parameter name: the sample rate f_s (Hz) and the block
+#: size M (samples per message; the control period is M / f_s). The parameters file sets them once, in its
+#: ``/**`` section (maglev_bringup/config/maglev.yaml); these are the defaults of a node started without it,
+#: and their ranges. Fixed for the life of a graph: every node declares them read-only
+#: (parameters.graph_wide_params), and a block of another M is refused with the reason.
+GRAPH_WIDE = {
+    "fs": (32000.0, (1000.0, 200000.0), "Sample rate f_s of the gap sensors, Hz."),
+    "block_size": (32, (1, 4096), "M: samples per message; the control period is M / f_s."),
+}
+#: Defaults of the graph-wide values: f_s in Hz, M in samples.
+DEFAULT_FS, DEFAULT_BLOCK_SIZE = GRAPH_WIDE["fs"][0], GRAPH_WIDE["block_size"][0]
+
 # ---------------------------------------------------------------- time
 #: Nanoseconds per second: stamps are integers of ns.
 NS_PER_S = 1_000_000_000

@@ -56,7 +56,8 @@ def msg_to_block(msg: JointState, names: Sequence[str], samples: int | None = No
         raise ValueError(f"{data.size} values are not a whole block of {len(names)} channels")
     block = data.reshape(-1, len(names))
     if samples is not None and block.shape[0] != samples:
-        raise ValueError(f"block of {block.shape[0]} samples, expected {samples}")
+        raise ValueError(f"block of {block.shape[0]} samples, expected {samples}: the nodes disagree on the graph-wide "
+                         f"block_size M (set it once, in the parameters file's /** section)")
     return stamp_ns(msg), block
 
 

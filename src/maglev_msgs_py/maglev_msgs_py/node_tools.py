@@ -162,8 +162,7 @@ def _log_error(logger, text: str) -> None:
 
 #: One call site per severity. rclpy ties a call site (file, line, bytecode offset) to the severity of its first
 #: log call on a logger and raises ValueError("Logger severity cannot be changed between calls") for another:
-#: a shared ``log(text)`` line for a warning and an error of one node killed that node (plate_sim, real-time
-#: recovery soak, 2026-12-18).
+#: a shared ``log(text)`` line for a warning and an error of one node kills that node.
 _LOG_AT = {"info": _log_info, "warning": _log_warning, "error": _log_error}
 
 
@@ -180,14 +179,14 @@ class Throttled:
     For what a node may log at every block (a fault state, a rejected message). rclpy's own
     ``throttle_duration_sec`` throttles only after it has found its caller (``inspect.getframeinfo``,
     ``os.path.realpath``): about 1.5 ms a call here, 41 % of a real-time container's time when the
-    controller warned at every step (py-spy, M = 64, 2026-12-18), which kept the graph behind real time
+    controller warned at every step (py-spy, M = 64), which kept the graph behind real time
     and so in the state it warned about. A throttled call here costs a clock read, a dict look-up and,
     without a key, a translation of the text (0.4 us together for a line of 60 characters; python -m timeit).
 
     The key says what the text is about. A call of another key than those logged within the period is
     logged at once: a new fault is named when it begins, not a period later, or never when it lasted
     less than a period within another's stretch (a stale stretch of 0.4 s within the controller's
-    give-up warnings, CI, 2026-12-19); and faults that alternate log at most once a period each.
+    give-up warnings); and faults that alternate log at most once a period each.
 
     Parameters
     ----------

@@ -38,6 +38,8 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.parameter import Parameter
 
+from .contract import GRAPH_WIDE
+
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
           float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
 
@@ -91,6 +93,20 @@ class Param:
             if not lo <= value <= hi:
                 return f"{self.name} = {value} is outside [{lo}, {hi}]"
         return None
+
+
+def graph_wide_params() -> list[Param]:
+    """The graph-wide values every node declares (contract.GRAPH_WIDE: fs, block_size), read-only.
+
+    Their values come from the parameters file's ``/**`` section, the one place a graph sets them; a change
+    while the graph runs would break the stream, so none is taken.
+
+    Returns
+    -------
+    list of Param
+    """
+    return [Param(name, default, f"{text} Graph-wide: set once in the parameters file's /** section; fixed.",
+                  limits, read_only=True) for name, (default, limits, text) in GRAPH_WIDE.items()]
 
 
 def _to_python(p: Parameter) -> Any:

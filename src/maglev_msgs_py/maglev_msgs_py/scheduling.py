@@ -11,8 +11,8 @@ kernels and building the filters run under the normal scheduler.
 
 BLAS is limited to one thread first (threadpoolctl): its worker threads wait for work by spinning, and two
 processes whose BLAS threads spin at a real-time priority on two cores starved each other (under
-``chrt -f 20``, the sensor's notch design, a small scipy ``solve``, had not returned after 8 minutes,
-2026-12-18). Every matrix of a stage is small enough for one thread.
+``chrt -f 20``, the sensor's notch design, a small scipy ``solve``, had not returned after 8 minutes).
+Every matrix of a stage is small enough for one thread.
 
 Linux's real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 0.95 s of each second by default)
 keeps a runaway real-time thread from locking the machine. Setting SCHED_FIFO needs CAP_SYS_NICE (root) or an

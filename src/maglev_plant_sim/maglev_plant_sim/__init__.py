@@ -6,6 +6,7 @@ they are scheduled), ``driver`` (the current driver's watchdog), ``stepper`` (ho
 graph: start, lockstep and real-time protocols, landing), ``factory`` (the plate from a parameters
 dictionary), ``plate_node`` (the node: wiring around the plate and its stepper).
 
-May import: numpy, maglev_control (the model it perturbs, the sampling helpers), maglev_msgs_py.contract;
+May import: numpy, maglev_common (the kernels' compiler, the model it perturbs, the sampling helpers),
+maglev_msgs_py (the contract; ``plate_node`` also its node runtime); nothing of maglev_control or maglev_bringup;
 only ``plate_node`` imports rclpy.
 """

@@ -157,8 +157,7 @@ class CurrentDriver:
 
         As at the start, the watchdog waits for that first command: until it comes the output is zero
         current, and there is nothing to watch. (Counting from the re-arm, a respawned allocator that
-        answered 0.9 s after it started tripped the re-armed driver again before its first command;
-        the real-time soak, 2026-12-18.)
+        answers a second after it started trips the re-armed driver again before its first command.)
 
         Parameters
         ----------

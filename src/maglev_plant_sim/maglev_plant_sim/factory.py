@@ -1,7 +1,7 @@
 """Building the plate stage from a flat parameter dictionary (truth.* keys for TruthParameters)."""
 from __future__ import annotations
 
-from maglev_control.params import sampling
+from maglev_common.params import sampling
 
 from .plate import Plate
 from .truth import TruthParameters

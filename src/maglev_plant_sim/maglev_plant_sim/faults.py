@@ -44,7 +44,7 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
-from maglev_control.jit import kernel
+from maglev_common.jit import kernel
 from maglev_msgs_py.contract import FAULT_KINDS
 
 #: Allowed fault kinds (the contract's list: one place).

@@ -49,11 +49,12 @@ from __future__ import annotations
 
 import copy
 import math
+from typing import NamedTuple
 
 import numpy as np
 
-from maglev_control.jit import kernel
-from maglev_control.model import CORNER_SIGNS, magnet_current, magnet_force
+from maglev_common.jit import kernel
+from maglev_common.model import CORNER_SIGNS, magnet_current, magnet_force
 
 from .faults import FaultSchedule, current_map, faulty_current, sensor_faults
 from .truth import SADDLE, TruthParameters
@@ -204,6 +205,32 @@ def rk4_substep(state, command, a, b, faulted, lo, hi, dt, Eh, Ef, G, w, phi, D0
     for j in range(4):
         h[j] += dt6 * (v[j] + 2.0 * (v2[j] + v3[j]) + v4[j])
         v[j] += dt6 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
+
+
+@kernel
+def limit_command(i_cmd, lo, hi, out):
+    """The current driver's limits on the coil command: out = min(max(i_cmd, lo), hi).
+
+    Parameters
+    ----------
+    i_cmd : ndarray, shape (4,)
+        Commanded currents, A.
+    lo, hi : float
+        The driver's limits i_min, i_max, A.
+    out : ndarray, shape (4,)
+        Filled with the limited command, A.
+    """
+    for j in range(4):
+        out[j] = min(max(i_cmd[j], lo), hi)
+
+
+class PlateState(NamedTuple):
+    """The plate stage's state (:meth:`Plate.checkpoint`)."""
+
+    n: int  #: samples done
+    x: np.ndarray  #: (h_1..4 m, h'_1..4 m/s, i_1..4 A), what :func:`plate_block` integrates
+    noise: dict  #: the sensor noise generator's state
+    faults: FaultSchedule  #: the fault schedule (a copy; its table's HELD columns are state too)
 
 
 @kernel
@@ -663,13 +690,57 @@ class Plate:
         self._rng.bit_generator.state = state
         self.noise(samples)
 
+    def checkpoint(self) -> PlateState:
+        """The plate's state as one record (copies): :meth:`restore` returns to it.
+
+        Returns
+        -------
+        PlateState
+        """
+        return PlateState(self._n, self.state.copy(), copy.deepcopy(self.noise_state()), copy.deepcopy(self.faults))
+
+    def restore(self, record: PlateState) -> None:
+        """Return to a :meth:`checkpoint`: the next blocks give the same readings as after it.
+
+        Parameters
+        ----------
+        record : PlateState
+            A checkpoint of a plate with the same truth parameters.
+        """
+        self._n = int(record.n)
+        self.state[:] = record.x
+        self.set_noise_state(copy.deepcopy(record.noise))
+        self.faults = copy.deepcopy(record.faults)
+
+    def loop_args(self) -> tuple:
+        """What a compiled loop passes for this plate (``offline.simulation.closed_loop_steps``).
+
+        Returns
+        -------
+        tuple
+            ``(state, substeps, faults table, kernel_args(), noise_std, quant)``: the state array the
+            kernels update in place, then the constants of :func:`plate_block`.
+        """
+        tp = self.truth
+        return self.state, self.substeps, self.faults.table, self.kernel_args(), tp.noise_std, tp.quant
+
+    def advance(self, samples: int) -> None:
+        """Count samples that a compiled loop stepped with :func:`plate_block` on :meth:`loop_args`.
+
+        Parameters
+        ----------
+        samples : int
+            Samples stepped, >= 0 (their noise draws taken with :meth:`noise`).
+        """
+        self._n += int(samples)
+
     def warm(self, M: int) -> None:
         """Load (or compile) the kernels for blocks of M on a copy of this plate; the plate is unchanged.
 
         Parameters
         ----------
         M : int
-            Samples per block (see maglev_control.sensor.SensorConditioning.warm).
+            Samples per block (as the sensor stage's ``warm``).
         """
         copy.deepcopy(self).step_block(np.zeros(4), M)
 
@@ -696,7 +767,9 @@ class Plate:
             raise ValueError(f"i_cmd must have 4 entries, got shape {np.shape(i_cmd)}")
         if not np.all(np.isfinite(ic)):
             raise ValueError(f"i_cmd must be finite, got {ic.tolist()}")
-        return np.clip(ic, self.truth.i_min, self.truth.i_max)
+        out = np.empty(4)
+        limit_command(ic, self.truth.i_min, self.truth.i_max, out)
+        return out
 
     def step_block(self, i_cmd, M: int) -> np.ndarray:
         """Hold the commanded currents for M samples (kernel :func:`plate_block`).

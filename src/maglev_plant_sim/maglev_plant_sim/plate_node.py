@@ -18,7 +18,7 @@ carries what ClosedLoop logs after a step (``plate.currents``, ``plate.gaps``):
 the state at the end of the block, i.e. at the next sample instant.
 
 When it steps (the start, the lockstep and real-time protocols, the landing
-after a lost peer and ``~/rearm``) is :class:`maglev_plant_sim.stepper.Stepper`;
+after a lost peer and ``~/rearm``) is a :class:`maglev_plant_sim.stepper.Stepper` (lockstep or real time);
 /clock follows a block in lockstep (every ``clock_every``-th). The start waits,
 on wall timers, until every data-path topic has a publisher and a subscriber.
 
@@ -41,15 +41,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from maglev_control.params import sampling
+from maglev_common.params import sampling
 from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Diagnostics, Inbox, Throttled, node_main, wall_timer
-from maglev_msgs_py.parameters import Param, declare
+from maglev_msgs_py.parameters import Param, declare, graph_wide_params
 
 from .driver import ARMED, CurrentDriver, DriverConfig
 from .factory import make_plate, truth_parameters
 from .faults import KIND_SPEC, NO_VALUE, format_time, from_settings
-from .stepper import MAX_TIMEOUTS, State, Stepper, format_stamp
+from .stepper import MAX_TIMEOUTS, State, format_stamp, make_stepper
 from .truth import TruthParameters
 
 MODES = ("lockstep", "realtime")
@@ -80,11 +80,7 @@ def _fault_params() -> list[Param]:
     return out
 
 
-PARAMS = [
-    Param("fs", 32000.0, "Sample rate f_s of the gap sensors, Hz. Fixed for the life of the graph.",
-          (1000.0, 200000.0), read_only=True),
-    Param("block_size", 32, "M: samples per message; the control period is M / f_s. Fixed.", (1, 4096),
-          read_only=True),
+PARAMS = graph_wide_params() + [
     Param("seed", 0, "Seed of the sensor noise generator. Fixed (the run must be reproducible).",
           (0, 2 ** 62), read_only=True),
     Param("substeps", 1, "RK4 integration sub-steps per sample period. Fixed.", (1, 1000), read_only=True),
@@ -118,7 +114,7 @@ class PlateSimNode(Node):
         self.plate = make_plate(p)
         self.plate.warm(self.M)  # load the compiled kernels now, not at the first block
         self.driver = CurrentDriver(DriverConfig(p["driver.timeout"], p["driver.ramp_time"]))
-        self.stepper = st = Stepper(self.plate, self.driver, self.fs, self.M, self.mode == "lockstep", self)
+        self.stepper = st = make_stepper(self.plate, self.driver, self.fs, self.M, self.mode == "lockstep", self)
         st.stop_at, st.lockstep_timeout = p["stop_at"], p["lockstep_timeout"]
         self._driver_shown = None
         self._win = (time.monotonic(), 0)  # window of the rate estimate
@@ -218,7 +214,7 @@ class PlateSimNode(Node):
         self._events.clear()
         response.success, response.message = self.stepper.rearm()
         # two call sites: rclpy ties one to one severity and raises for another (a refused re-arm logged from
-        # the line of the taken one killed plate_sim: the real-time recovery soak, 2026-12-18)
+        # the line of the taken one would kill plate_sim)
         if response.success:
             self.get_logger().info(f"rearm service: {response.message}")
         else:

@@ -2,9 +2,11 @@
 
 The plate (:class:`~maglev_plant_sim.plate.Plate`) computes block k, ``plate.step_block(currents, M)``,
 with the currents that answered block k-1 (zeros before the first answer), as
-``maglev_bringup.offline.simulation.ClosedLoop`` calls it. A :class:`Stepper` decides when to step and
-with which currents; it uses no ROS (the plate_sim node gives it the messages and the clock, and
-publishes what it steps through :class:`Output`).
+``maglev_bringup.offline.simulation.ClosedLoop`` calls it. A stepper decides when to step and with
+which currents; it uses no ROS (the plate_sim node gives it the messages and the clock, and publishes
+what it steps through :class:`Output`). :class:`Stepper` holds what both protocols share (the start,
+stop_at, one block's step, the re-arm's driver side); :class:`LockstepStepper` and
+:class:`RealtimeStepper` are the two protocols below, and :func:`make_stepper` picks one.
 
 States (:class:`State`)::
 
@@ -25,7 +27,7 @@ lockstep
     republished as any other, but its timeouts trip the driver only after REARM_GRACE_S (a node
     respawned just before the re-arm may still be discovering its peers). A ``rearm`` while the
     driver is armed but commands no current (the controller landed the plate by itself because the
-    graph could not keep up: maglev_control.liftoff.KeepUp) publishes such a status too, so the
+    graph could not keep up: the controller's KeepUp) publishes such a status too, so the
     control side lifts off again.
 real time
     ``tick`` (a wall timer of period M/f_s) steps one block with the latest currents (the last are
@@ -37,8 +39,8 @@ real time
     the plate itself was stopped (its process stalled): it steps MAX_CATCH_UP and moves its time line
     on by the rest (``skipped``), so the stamps are wall time again at once and the control side sees
     a gap. A simulated plant catching up seconds at twice real time is what no real plant does, and
-    no control loop can follow it: a real-time container stalled for 2-4 s and re-armed did not fly
-    again until the catch-up was over (the recovery soak, 2026-12-18).
+    no control loop can follow it (a real-time container stalled for seconds does not fly again
+    until such a catch-up is over).
     ``rearm`` lifts off only from a plate at rest on its screws and once the control side has answered
     the blocks steadily for REARM_STEADY_S; until then it is refused with one line saying which.
 """
@@ -56,7 +58,8 @@ from .driver import ARMED, CurrentDriver
 from .faults import format_time
 from .plate import Plate
 
-__all__ = ["State", "Output", "Stepper", "SETTLE_S", "MAX_TIMEOUTS", "LAND_S", "REARM_WAIT_S", "MAX_CATCH_UP",
+__all__ = ["State", "Output", "Stepper", "LockstepStepper", "RealtimeStepper", "make_stepper", "SETTLE_S",
+           "MAX_TIMEOUTS", "LAND_S", "REARM_WAIT_S", "MAX_CATCH_UP",
            "REARM_STEADY_S", "REST_TOLERANCE", "format_stamp"]
 
 #: Wall seconds between "graph connected" and block 0 (discovery of the matching endpoints).
@@ -68,18 +71,17 @@ LAND_S = 0.3
 #: Real time: a re-arm is refused until every gap is this close to the plate's rest on its screws, m.
 REST_TOLERANCE = 0.05e-3
 #: Real time: a re-arm that lifts off is refused until the control side has answered the plate's blocks for this
-#: long (wall s) without a gap longer than half the driver's timeout. A respawned allocator that answered at once
-#: paused for more than the driver's 0.25 s within its first second and tripped the re-armed driver again (the
-#: real-time soak, a process per node, 2026-12-18); a real bed arms its amplifiers on a steady heartbeat too.
+#: long (wall s) without a gap longer than half the driver's timeout: a node that was just respawned or resumed
+#: can pause for longer than the driver's timeout within its first second and trip the re-armed driver again; a
+#: real bed arms its amplifiers on a steady heartbeat too.
 REARM_STEADY_S = 1.0
 #: Real time: blocks stepped at most in one tick when the timer fired late (the plate catches up with wall time).
 MAX_CATCH_UP = 10
 #: Lockstep: wall seconds the first block after a re-arm waits at most for every node to have the driver's status.
 REARM_WAIT_S = 1.0
 #: Lockstep: wall seconds the first block after a re-arm may go unanswered before its timeouts can trip the driver
-#: again. A node respawned just before the re-arm may still be discovering its peers (the recovery soak saw a
-#: respawned controller answer its first block ~5 s after it started, on the loaded 2-core VM), and a plate that
-#: trips again before that lands for good.
+#: again. A node respawned just before the re-arm may still be discovering its peers (seconds on a loaded 2-core
+#: machine), and a plate that trips again before that lands for good.
 REARM_GRACE_S = 10.0
 
 
@@ -132,7 +134,7 @@ def format_stamp(ns: int) -> str:
 
 
 class Stepper:
-    """The stepping protocol of one plate (see the module docstring).
+    """What both stepping protocols share (see the module docstring); :func:`make_stepper` builds one.
 
     Parameters
     ----------
@@ -144,43 +146,29 @@ class Stepper:
         Sample rate f_s, Hz.
     M : int
         Samples per block.
-    lockstep : bool
-        The lockstep protocol (else real time).
     out : Output
         The node's side: publishing, reports, timers.
     monotonic, wall_ns : callable
         Clocks: wall seconds (timeouts, rates) and wall time in ns (real-time stamps).
     """
 
-    def __init__(self, plate: Plate, driver: CurrentDriver, fs: float, M: int, lockstep: bool, out: Output,
+    lockstep: bool = False  #: which protocol (the subclass's)
+
+    def __init__(self, plate: Plate, driver: CurrentDriver, fs: float, M: int, out: Output,
                  monotonic: Callable[[], float] = time.monotonic, wall_ns: Callable[[], int] = time.time_ns):
-        self.plate, self.driver, self.fs, self.M, self.lockstep, self.out = plate, driver, fs, M, lockstep, out
+        self.plate, self.driver, self.fs, self.M, self.out = plate, driver, fs, M, out
         self.monotonic, self.wall_ns = monotonic, wall_ns
         self.state = State.IDLE
         self.stop_at = 0.0  #: stop once the newest sample reaches this sim time, s; 0: never
-        self.lockstep_timeout = 2.0  #: wall s to wait for the answer to a block (lockstep)
         self.cmd = np.zeros(4)  #: currents for the next step_block (ClosedLoop starts with zeros), A
         self.steps = 0  #: blocks stepped
         self.last_stamp: int | None = None  #: stamp of the newest published block, ns
         self.last_sim_ns: int | None = None  #: its sim time, ns (= last_stamp in lockstep)
-        self.pending: int | None = None  #: lockstep: the stamp awaiting its answer
-        self.sent_at = 0.0  #: lockstep: wall time block `pending` was (re)published
-        self.timeouts = self.timeouts_in_row = 0
         self.late = self.future = 0  #: commands ignored: repeated or late; from the future
-        self.misses = 0  #: real time: deadline misses
-        self.caught_up = 0  #: real time: blocks stepped on top of a tick's own (its timer fired late)
-        self.skipped = 0  #: real time: blocks the time line moved on by (more than MAX_CATCH_UP were due)
-        self.answered = True  #: real time: the last block was answered before this tick
-        self.last_applied: int | None = None  #: real time: stamp of the last applied command
-        self._answered_at: float | None = None  #: real time: wall s of the last answer (applied or, disarmed, not)
-        self._steady_since = 0.0  #: real time: wall s since which the answers came without a long gap
-        self.start_wall_ns = 0
+        self.timeouts = 0  #: blocks whose answer did not come in time (lockstep's timeouts; 0 in real time)
+        self.misses = 0  #: deadline misses (real time's; 0 in lockstep)
         self.t_run0: float | None = None  #: wall time of block 0
-        self.tick_late_max = self.lag = self.lag_max = 0.0  #: real time: timer lateness, stamp lag, s
-        self._tick_prev: float | None = None
         self._settle_until = 0.0
-        self._rearm_until = 0.0
-        self._grace_until = 0.0  #: lockstep: the first block after a re-arm does not trip the driver before this
         self.missing = ""  #: what the graph still lacks while connecting
         self.stop_line = ""  #: why the plate stopped (disarmed)
 
@@ -221,17 +209,11 @@ class Stepper:
             self.t_run0 = self.monotonic()
             self.out.info(f"stepping ({'lockstep' if self.lockstep else 'realtime'}) from t=0, M={self.M}, "
                           f"fs={self.fs:g} Hz")
-        if self.lockstep:
-            if self.pending is None:
-                self.step()
-        else:
-            # stamps are wall time of the newest sample; the block published now ends now
-            n_next = self.plate.n + self.M - 1
-            self.start_wall_ns = self.wall_ns() - sample_ns(n_next, self.fs)
-            self._tick_prev = None
-            self.answered = True
-            self.out.ticks(True)
-            self.tick()
+        self._run()
+
+    def _run(self) -> None:
+        """The protocol's first step after :meth:`begin`."""
+        raise NotImplementedError
 
     def set_stop_at(self, stop_at: float) -> None:
         """A new stop_at (s): stepping resumes if it had finished before it."""
@@ -246,18 +228,19 @@ class Stepper:
         return (self.stop_at > 0.0 and self.last_sim_ns is not None
                 and self.last_sim_ns >= int(round(self.stop_at * NS_PER_S)) - 1)
 
+    def _stamp(self, sim_ns: int) -> int:
+        """The stamp of a block whose newest sample is at sim time `sim_ns`, ns."""
+        return sim_ns
+
     def step(self) -> None:
         """Step one block with the driver's output and publish it."""
         plate = self.plate
         sim_ns = sample_ns(plate.n + self.M - 1, self.fs)  # the newest sample of the block to compute
-        stamp = sim_ns if self.lockstep else self.start_wall_ns + sim_ns
+        stamp = self._stamp(sim_ns)
         raw = plate.step_block(self.driver.output(plate.t), self.M)
         self.steps += 1
         self.last_stamp, self.last_sim_ns = stamp, sim_ns
         self.out.publish(stamp, raw)
-        if self.lockstep:
-            self.pending = stamp
-            self.sent_at = self.monotonic()
 
     def _finish(self) -> None:
         self.state = State.FINISHED
@@ -266,15 +249,97 @@ class Stepper:
                       f"after {self.steps} steps; stepping stopped")
         self.out.status_changed()
 
-    # --------------------------------------------------------------- commands
     def command(self, stamp: int, currents: np.ndarray) -> None:
         """The currents (4,) in A of the command stamped `stamp` (ns)."""
-        if self.lockstep:
-            self._lockstep_command(stamp, currents)
-        else:
-            self._realtime_command(stamp, currents)
+        raise NotImplementedError
 
-    def _lockstep_command(self, stamp: int, cur: np.ndarray) -> None:
+    def watchdog(self) -> None:
+        """Called often by the node (a wall timer): what the protocol watches between messages."""
+
+    def tick(self) -> None:
+        """One tick of the node's M/f_s wall timer (:meth:`Output.ticks`)."""
+
+    # ---------------------------------------------------------------- re-arm
+    def _gaps_mm(self) -> str:
+        """The plate's four gaps for a message, mm."""
+        return ", ".join(f"{g * 1e3:.2f}" for g in self.plate.gaps)
+
+    def resting(self) -> bool:
+        """The plate rests on its screws: every gap within REST_TOLERANCE of the static equilibrium."""
+        return bool(np.all(np.abs(self.plate.gaps - self.plate.rest_gaps()) <= REST_TOLERANCE))
+
+    def _flying(self) -> bool:
+        """The driver is armed and commands some current."""
+        return bool(self.driver.state == ARMED and np.any(np.abs(self.driver.last) > 0.0))
+
+    def rearm(self) -> tuple[bool, str]:
+        """Re-arm the driver: (success, message). The protocols add their own conditions and what follows."""
+        if self.driver.state == ARMED and self.state != State.DISARMED:
+            if self._flying() or self.last_stamp is None:
+                return True, "driver already armed"
+            # armed but commanding no current: the controller landed the plate by itself (liftoff.KeepUp).
+            # A new status naming the last block tells the control side to lift off again from there.
+            self.driver.note = driver_rearmed_note(self.last_stamp)
+            self.out.driver_changed()
+            return True, (f"driver already armed, no current commanded: the control side lifts off again after "
+                          f"t={format_stamp(self.last_stamp)} s")
+        # the status names the last block before the re-arm: the control side restarts after it (liftoff)
+        message = self.driver.rearm(driver_rearmed_note(self.last_stamp or 0))
+        self.stop_line = ""
+        self.out.driver_changed()
+        return True, message
+
+    def message(self) -> str:
+        """What the stepping is doing, in one line (the diagnostics' message when all is well)."""
+        t = format_stamp(self.last_sim_ns or 0)
+        if self.state == State.IDLE:
+            return "waiting for the start service (autostart is false)"
+        if self.state == State.CONNECTING:
+            return f"waiting for the graph: {self.missing or 'checking'}"
+        if self.state == State.SETTLING:
+            return "graph connected; starting"
+        if self.state == State.FINISHED:
+            return f"finished: stop_at reached at t={t} s"
+        if self.state == State.REARMING:
+            return "re-armed: waiting until every node has the driver's status"
+        return self._running_message(t)
+
+    def _running_message(self, t: str) -> str:
+        raise NotImplementedError
+
+
+class LockstepStepper(Stepper):
+    """The lockstep protocol: the plate is the only clock and waits for every block's answer (module docstring).
+
+    Parameters
+    ----------
+    plate, driver, fs, M, out, monotonic, wall_ns
+        As :class:`Stepper`.
+    """
+
+    lockstep = True
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.lockstep_timeout = 2.0  #: wall s to wait for the answer to a block
+        self.pending: int | None = None  #: the stamp awaiting its answer
+        self.sent_at = 0.0  #: wall time block `pending` was (re)published
+        self.timeouts_in_row = 0
+        self._rearm_until = 0.0
+        self._grace_until = 0.0  #: the first block after a re-arm does not trip the driver before this
+
+    def _run(self) -> None:
+        if self.pending is None:
+            self.step()
+
+    def step(self) -> None:
+        """Step one block with the driver's output, publish it and wait for its answer."""
+        super().step()
+        self.pending = self.last_stamp
+        self.sent_at = self.monotonic()
+
+    def command(self, stamp: int, cur: np.ndarray) -> None:
+        """The currents (4,) in A answering block `stamp` (ns): the next block is stepped with them."""
         if self.state == State.DISARMED:  # answers to the landing blocks, or a peer that came back: not applied
             self.driver.ignored += 1
             return
@@ -305,31 +370,9 @@ class Stepper:
             return
         self.step()
 
-    def _realtime_command(self, stamp: int, cur: np.ndarray) -> None:
-        if self.last_stamp is None or stamp > self.last_stamp:
-            self.future += 1
-            self.out.report("warn", f"command from the future: t={format_stamp(stamp)} s (newest block "
-                            f"t={format_stamp(self.last_stamp or 0)} s); ignored")
-            return
-        if self.last_applied is not None and stamp <= self.last_applied:
-            self.late += 1
-            self.out.report("warn", f"repeated or late command for t={format_stamp(stamp)} s (already applied "
-                            f"t={format_stamp(self.last_applied)} s); ignored")
-            return
-        now = self.monotonic()
-        if self._answered_at is None or now - self._answered_at > self._steady_gap():
-            self._steady_since = now
-        self._answered_at = now
-        self.cmd = cur
-        self.driver.command(cur, self.plate.t)
-        self.last_applied = stamp
-        if stamp == self.last_stamp:
-            self.answered = True
-
-    # -------------------------------------------------------------- lockstep
     def watchdog(self) -> None:
-        """Lockstep, called often: republish a block whose answer is late; land after MAX_TIMEOUTS; step on
-        after a re-arm once every node has heard of it."""
+        """Republish a block whose answer is late; land after MAX_TIMEOUTS; step on after a re-arm once
+        every node has heard of it."""
         if self.state == State.REARMING:
             self._resume()
             return
@@ -353,8 +396,8 @@ class Stepper:
         self.sent_at = self.monotonic()
 
     def land(self, why: str) -> None:
-        """Lockstep, dead peer: trip the driver and step on without waiting (sim time) while the currents
-        ramp to zero and the plate falls onto its screws; then wait for :meth:`rearm`."""
+        """Dead peer: trip the driver and step on without waiting (sim time) while the currents ramp to
+        zero and the plate falls onto its screws; then wait for :meth:`rearm`."""
         self.driver.trip(self.plate.t, why)
         self.pending = None
         t_end = self.plate.t + self.driver.config.ramp_time + LAND_S
@@ -368,73 +411,26 @@ class Stepper:
         self.out.report("error", self.stop_line, publish=True)
         self.out.driver_changed()
 
-    def _gaps_mm(self) -> str:
-        """The plate's four gaps for a message, mm."""
-        return ", ".join(f"{g * 1e3:.2f}" for g in self.plate.gaps)
-
-    def _steady_gap(self) -> float:
-        """Real time: the longest gap between answers that still counts as steady, wall s (half the timeout)."""
-        return 0.5 * self.driver.config.timeout
-
-    def _unsteady(self) -> str:
-        """Real time: why the control side's answers are not yet steady enough to re-arm ("" when they are)."""
-        now, need = self.monotonic(), f"re-arm once it answers steadily for {REARM_STEADY_S:g} s"
-        if self._answered_at is None or now - self._answered_at > self._steady_gap():
-            last = "none yet" if self._answered_at is None else f"the last {now - self._answered_at:.2f} s ago"
-            return f"the control side does not answer the plate's blocks (answers: {last}): {need}"
-        if now - self._steady_since < REARM_STEADY_S:
-            return (f"the control side has answered steadily for {now - self._steady_since:.2f} s only (a node "
-                    f"that just started or resumed): {need}")
-        return ""
-
-    def resting(self) -> bool:
-        """The plate rests on its screws: every gap within REST_TOLERANCE of the static equilibrium."""
-        return bool(np.all(np.abs(self.plate.gaps - self.plate.rest_gaps()) <= REST_TOLERANCE))
-
     def rearm(self) -> tuple[bool, str]:
-        """Re-arm the driver (and, after a landing, step on in lockstep): (success, message).
+        """Re-arm the driver and, after a landing, step on: (success, message).
 
-        In real time a re-arm that lifts off is refused, with one line ending "re-arm once ...", while
-        - the plate is still landing (not :meth:`resting`): the lift-off starts from the gaps of the first block
-          after it, at rest. Re-armed 0.5 s after a trip, the plate lifted off from 5.2/5.2/3.6 mm on its way
-          down and hung tilted in saturation (the real-time soak, 2026-12-18);
-        - the control side has not answered the plate's blocks steadily for REARM_STEADY_S (a node that was
-          just respawned or resumed): its first pause would trip the re-armed driver again.
-        In lockstep the plate lands in sim time before a re-arm can step on, and every block waits for its answer.
+        The plate has landed in sim time before a re-arm can step on, and every block waits for its answer,
+        so a re-arm is always taken; the next block follows once every node has heard of it.
         """
-        flying = self.driver.state == ARMED and np.any(np.abs(self.driver.last) > 0.0)
-        if not self.lockstep and not flying:
-            if not self.resting():
-                return False, (f"the plate is still landing (gaps {self._gaps_mm()} mm; at rest on its screws at "
-                               f"{self.plate.rest_gaps().mean() * 1e3:.2f} mm): re-arm once it rests")
-            unsteady = self._unsteady()
-            if unsteady:
-                return False, unsteady
-        if self.driver.state == ARMED and self.state != State.DISARMED:
-            if flying or self.last_stamp is None:
-                return True, "driver already armed"
-            # armed but commanding no current: the controller landed the plate by itself (liftoff.KeepUp).
-            # A new status naming the last block tells the control side to lift off again from there.
-            self.driver.note = driver_rearmed_note(self.last_stamp)
-            self.out.driver_changed()
-            return True, (f"driver already armed, no current commanded: the control side lifts off again after "
-                          f"t={format_stamp(self.last_stamp)} s")
-        # the status names the last block before the re-arm: the control side restarts after it (liftoff)
-        message = self.driver.rearm(driver_rearmed_note(self.last_stamp or 0))
-        self.stop_line = ""
-        self.out.driver_changed()
-        if self.state == State.DISARMED:  # lockstep: step on, waiting for each command again
+        disarmed = self.state == State.DISARMED
+        ok, message = super().rearm()
+        if disarmed:  # step on, waiting for each command again
             self.timeouts_in_row = 0
             self.state = State.REARMING
             self._rearm_until = self.monotonic() + REARM_WAIT_S
             message += (f"; stepping in lockstep from t={format_stamp(self.last_sim_ns + sample_ns(self.M, self.fs))}"
                         " s once every node has heard of it")
             self._resume()
-        return True, message
+        return ok, message
 
     def _resume(self) -> None:
-        """Lockstep, re-armed: step the next block once every node has the driver's status (or after
-        REARM_WAIT_S, saying which did not answer in time)."""
+        """Re-armed: step the next block once every node has the driver's status (or after REARM_WAIT_S,
+        saying which did not answer in time)."""
         heard = self.out.driver_heard()
         if not heard and self.monotonic() < self._rearm_until:
             return
@@ -445,9 +441,103 @@ class Stepper:
         self._grace_until = self.monotonic() + REARM_GRACE_S
         self.step()
 
-    # -------------------------------------------------------------- real time
+    def _running_message(self, t: str) -> str:
+        return f"stepping in lockstep, t={t} s"
+
+
+class RealtimeStepper(Stepper):
+    """The real-time protocol: a wall timer steps the blocks, the plant never waits (module docstring).
+
+    Parameters
+    ----------
+    plate, driver, fs, M, out, monotonic, wall_ns
+        As :class:`Stepper`.
+    """
+
+    lockstep = False
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.caught_up = 0  #: blocks stepped on top of a tick's own (its timer fired late)
+        self.skipped = 0  #: blocks the time line moved on by (more than MAX_CATCH_UP were due)
+        self.answered = True  #: the last block was answered before this tick
+        self.last_applied: int | None = None  #: stamp of the last applied command
+        self._answered_at: float | None = None  #: wall s of the last answer (applied or, disarmed, not)
+        self._steady_since = 0.0  #: wall s since which the answers came without a long gap
+        self.start_wall_ns = 0
+        self.tick_late_max = self.lag = self.lag_max = 0.0  #: timer lateness, stamp lag, s
+        self._tick_prev: float | None = None
+
+    def _run(self) -> None:
+        # stamps are wall time of the newest sample; the block published now ends now
+        n_next = self.plate.n + self.M - 1
+        self.start_wall_ns = self.wall_ns() - sample_ns(n_next, self.fs)
+        self._tick_prev = None
+        self.answered = True
+        self.out.ticks(True)
+        self.tick()
+
+    def _stamp(self, sim_ns: int) -> int:
+        return self.start_wall_ns + sim_ns
+
+    def command(self, stamp: int, cur: np.ndarray) -> None:
+        """The currents (4,) in A of the command stamped `stamp` (ns): held from the next block on."""
+        if self.last_stamp is None or stamp > self.last_stamp:
+            self.future += 1
+            self.out.report("warn", f"command from the future: t={format_stamp(stamp)} s (newest block "
+                            f"t={format_stamp(self.last_stamp or 0)} s); ignored")
+            return
+        if self.last_applied is not None and stamp <= self.last_applied:
+            self.late += 1
+            self.out.report("warn", f"repeated or late command for t={format_stamp(stamp)} s (already applied "
+                            f"t={format_stamp(self.last_applied)} s); ignored")
+            return
+        now = self.monotonic()
+        if self._answered_at is None or now - self._answered_at > self._steady_gap():
+            self._steady_since = now
+        self._answered_at = now
+        self.cmd = cur
+        self.driver.command(cur, self.plate.t)
+        self.last_applied = stamp
+        if stamp == self.last_stamp:
+            self.answered = True
+
+    def _steady_gap(self) -> float:
+        """The longest gap between answers that still counts as steady, wall s (half the timeout)."""
+        return 0.5 * self.driver.config.timeout
+
+    def _unsteady(self) -> str:
+        """Why the control side's answers are not yet steady enough to re-arm ("" when they are)."""
+        now, need = self.monotonic(), f"re-arm once it answers steadily for {REARM_STEADY_S:g} s"
+        if self._answered_at is None or now - self._answered_at > self._steady_gap():
+            last = "none yet" if self._answered_at is None else f"the last {now - self._answered_at:.2f} s ago"
+            return f"the control side does not answer the plate's blocks (answers: {last}): {need}"
+        if now - self._steady_since < REARM_STEADY_S:
+            return (f"the control side has answered steadily for {now - self._steady_since:.2f} s only (a node "
+                    f"that just started or resumed): {need}")
+        return ""
+
+    def rearm(self) -> tuple[bool, str]:
+        """Re-arm the driver: (success, message).
+
+        A re-arm that lifts off is refused, with one line ending "re-arm once ...", while
+        - the plate is still landing (not :meth:`resting`): the lift-off starts from the gaps of the first block
+          after it, at rest (a plate re-armed on its way down lifts off tilted, from uneven gaps, into
+          saturation);
+        - the control side has not answered the plate's blocks steadily for REARM_STEADY_S (a node that was
+          just respawned or resumed): its first pause would trip the re-armed driver again.
+        """
+        if not self._flying():
+            if not self.resting():
+                return False, (f"the plate is still landing (gaps {self._gaps_mm()} mm; at rest on its screws at "
+                               f"{self.plate.rest_gaps().mean() * 1e3:.2f} mm): re-arm once it rests")
+            unsteady = self._unsteady()
+            if unsteady:
+                return False, unsteady
+        return super().rearm()
+
     def tick(self) -> None:
-        """Real time: one tick of the M/f_s timer."""
+        """One tick of the M/f_s timer: step every block due by now (at most MAX_CATCH_UP)."""
         if self.state != State.RUNNING:
             return
         now = self.monotonic()
@@ -480,19 +570,25 @@ class Stepper:
         self.lag = (self.wall_ns() - self.last_stamp) * 1e-9
         self.lag_max = max(self.lag_max, self.lag)
 
-    def message(self) -> str:
-        """What the stepping is doing, in one line (the diagnostics' message when all is well)."""
-        t = format_stamp(self.last_sim_ns or 0)
-        if self.state == State.IDLE:
-            return "waiting for the start service (autostart is false)"
-        if self.state == State.CONNECTING:
-            return f"waiting for the graph: {self.missing or 'checking'}"
-        if self.state == State.SETTLING:
-            return "graph connected; starting"
-        if self.state == State.FINISHED:
-            return f"finished: stop_at reached at t={t} s"
-        if self.state == State.REARMING:
-            return "re-armed: waiting until every node has the driver's status"
-        if not self.lockstep:
-            return f"stepping in real time, t={t} s, {self.misses} deadline misses"
-        return f"stepping in lockstep, t={t} s"
+    def _running_message(self, t: str) -> str:
+        return f"stepping in real time, t={t} s, {self.misses} deadline misses"
+
+
+def make_stepper(plate: Plate, driver: CurrentDriver, fs: float, M: int, lockstep: bool, out: Output,
+                 monotonic: Callable[[], float] = time.monotonic,
+                 wall_ns: Callable[[], int] = time.time_ns) -> Stepper:
+    """The stepper of a protocol: :class:`LockstepStepper` or :class:`RealtimeStepper`.
+
+    Parameters
+    ----------
+    plate, driver, fs, M, out, monotonic, wall_ns
+        As :class:`Stepper`.
+    lockstep : bool
+        The lockstep protocol (else real time).
+
+    Returns
+    -------
+    Stepper
+    """
+    cls = LockstepStepper if lockstep else RealtimeStepper
+    return cls(plate, driver, fs, M, out, monotonic=monotonic, wall_ns=wall_ns)

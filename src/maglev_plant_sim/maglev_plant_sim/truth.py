@@ -1,6 +1,6 @@
 """Truth parameters of the simulated plate (the "real" test bed).
 
-The controllers only know :mod:`maglev_control.model` (Table 2 and the
+The controllers only know :mod:`maglev_common.model` (Table 2 and the
 identified force law (2)). The truth starts from the same nominal numbers and
 perturbs them by a configurable model error, adds what the model leaves out
 (Remark 1: force-law errors, magnetic saturation, plate vibrations, a current
@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from maglev_control.model import REST_GAP, MagnetModel, PlateModel
+from maglev_common.model import REST_GAP, MagnetModel, PlateModel
 
 _PM = PlateModel()
 _MM = MagnetModel()

@@ -12,6 +12,7 @@ import os
 import signal
 import time
 
+from maglev_common.params import sampling
 from maglev_msgs_py import scheduling
 
 from ..graph.launcher import DEFAULT_STOP_TIMEOUT, DISCOVERY_ENV, MODES, Graph, discovery, parse_overrides
@@ -79,8 +80,7 @@ def calibrate(graph: Graph) -> str:
     cfg = load(graph.params_file)
     for label, values in graph.parameters.items():  # the --set overrides (block_size, fs, ...)
         cfg.setdefault(label, {}).update({k: yaml.safe_load(v) for k, v in values.items()})
-    plate = cfg["plate_sim"]
-    M, fs = int(plate.get("block_size", 32)), float(plate.get("fs", 32000.0))
+    fs, M = sampling(cfg["plate_sim"])
     cores = free_cores()
     cap = Capacity(block_time(cfg), message_cost(M, not graph.container, env=graph.env), cores, graph.container)
     return cap.line(M / fs)

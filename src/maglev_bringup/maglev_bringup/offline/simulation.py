@@ -13,7 +13,7 @@ The ROS nodes wrap exactly these stage objects, built from the same
 parameters file by the same functions (:func:`build_stages`), so a lockstep
 graph and this loop compute the same numbers.
 
-Each stage's per-sample arithmetic is a compiled kernel (:mod:`maglev_control.jit`).
+Each stage's per-sample arithmetic is a compiled kernel (:mod:`maglev_common.jit`).
 :meth:`ClosedLoop.step` calls the stages one by one, as the nodes do;
 :meth:`ClosedLoop.run` calls the same kernels in the same order inside one
 compiled loop (:func:`closed_loop_steps`), which is what makes the paper's
@@ -23,19 +23,20 @@ rate (M = 1, control at 32 kHz) affordable. Both give the same bits
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
 from maglev_control.allocation import Allocator, allocate
 from maglev_control.estimation import EstimatorStage, estimate_block
-from maglev_control.jit import kernel
-from maglev_control.laws import LAW_CODES, LAWS, ControllerStage, control_step
+from maglev_common.jit import kernel
+from maglev_control.laws import LAW_CODES, ControllerStage, control_step
 from maglev_control.sensor import INVALID, SensorConditioning, condition_block
 from maglev_control.stages import make_allocator, make_controller, make_estimator, make_sensor, sample_time, sampling
 from maglev_control.trajectory import reference_at
 from maglev_plant_sim.factory import make_plate
 from maglev_plant_sim.faults import Fault, current_map, faulty_current
-from maglev_plant_sim.plate import Plate, plate_block
+from maglev_plant_sim.plate import Plate, limit_command, plate_block
 
 from .. import config as configuration
 from ..scenarios import Scenario
@@ -207,7 +208,7 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
     fs : float
         Sample rate, Hz.
     plate : tuple
-        ``(state, substeps, fault table, Plate.kernel_args(), noise_std, quant)``.
+        ``Plate.loop_args()``: ``(state, substeps, fault table, Plate.kernel_args(), noise_std, quant)``.
     sensor : tuple
         ``SensorConditioning.kernel_args(M)``.
     estimator : tuple
@@ -215,8 +216,8 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
     est : ndarray, shape (30,)
         The estimates vector the estimator's kernel fills (the estimator's ``bank.out``).
     controller : tuple
-        ``(law code, fallback code, gain vector, g, Trajectory.kernel_args(), reference delay)``
-        (the delay in s, 0 without reference_delay).
+        ``ControllerStage.loop_args(delay)``: ``(law code, fallback code, gain vector, g,
+        Trajectory.kernel_args(), reference delay)`` (the delay in s, 0 without reference_delay).
     allocator : tuple
         ``Allocator.kernel_args()``.
     currents : ndarray, shape (4,)
@@ -252,8 +253,7 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
     saturated, h_c, a, b, command = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
     for k in range(steps):
         n = n0 + k * M
-        for j in range(4):  # Plate.command: the driver's limits
-            command[j] = min(max(currents[j], plate_consts[0]), plate_consts[1])
+        limit_command(currents, plate_consts[0], plate_consts[1], command)  # Plate.command: the driver's limits
         plate_block(state, n, fs, substeps, command, faults, *plate_consts, noise[k * M:(k + 1) * M], noise_std,
                     quant, raw)
         status = condition_block(raw, *sensor, y, h, invalid, frozen, failed)
@@ -283,6 +283,19 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         elif acted and watch_lost:  # a stretch without control begins: the stages' Regain takes it from here
             return k + 1, acted
     return steps, acted
+
+
+class LoopState(NamedTuple):
+    """The closed loop's state (:meth:`ClosedLoop.checkpoint`): each stage's record, and what the loop carries."""
+
+    k: int  #: control steps done
+    currents: np.ndarray  #: the commanded currents of the last step, A
+    applied: np.ndarray  #: the inputs they realise (allocation.INPUT_KINDS rows)
+    plate: tuple  #: Plate.checkpoint()
+    sensor: tuple  #: SensorConditioning.checkpoint()
+    estimator: tuple  #: EstimatorStage.checkpoint()
+    controller: tuple  #: ControllerStage.checkpoint()
+    allocator: tuple  #: Allocator.checkpoint()
 
 
 class ClosedLoop:
@@ -332,6 +345,33 @@ class ClosedLoop:
                     currents=alloc.currents, coil=s.plate.currents, saturated=alloc.saturated,
                     gaps=s.plate.gaps, law=cmd.law)
 
+    def checkpoint(self) -> LoopState:
+        """The loop's state as one record of the stages' records (copies): :meth:`restore` returns to it.
+
+        A loop built from the same parameters and restored from it continues as this loop does, to the bit.
+
+        Returns
+        -------
+        LoopState
+        """
+        s = self.stages
+        return LoopState(self.k, np.array(self.currents, dtype=float), np.array(self.applied, dtype=float),
+                         s.plate.checkpoint(), s.sensor.checkpoint(), s.estimator.checkpoint(),
+                         s.controller.checkpoint(), s.allocator.checkpoint())
+
+    def restore(self, record: LoopState) -> None:
+        """Return to a :meth:`checkpoint` of a loop built from the same parameters.
+
+        Parameters
+        ----------
+        record : LoopState
+        """
+        s = self.stages
+        for name in ("plate", "sensor", "estimator", "controller", "allocator"):
+            getattr(s, name).restore(getattr(record, name))
+        self.k = int(record.k)
+        self.currents, self.applied = record.currents.copy(), record.applied.copy()
+
     def compiled(self) -> bool:
         """Whether :meth:`steps` can run the compiled loop: every stage started, the direct differentiator.
 
@@ -376,23 +416,19 @@ class ClosedLoop:
         """Up to n steps in the compiled loop (:func:`closed_loop_steps`); returns the number taken."""
         s = self.stages
         ctl = s.controller
-        delay = s.estimator.delay if ctl.reference_delay else 0.0  # ControllerStage.reference_at
-        plate = (s.plate.state, s.plate.substeps, s.plate.faults.table, s.plate.kernel_args(), s.plate.truth.noise_std,
-                 s.plate.truth.quant)
-        controller = (LAWS.index(ctl.law), LAWS.index(ctl.fallback), ctl.gain_vector, ctl.g,
-                      ctl.reference.kernel_args(), delay)
         self.currents = np.array(self.currents, dtype=float)
         self.applied = np.array(self.applied, dtype=float)
         noise_at = s.plate.noise_state()
         done, ctl.regain.acted = closed_loop_steps(
-            n, s.plate.n, s.M, s.fs, plate, s.sensor.kernel_args(s.M), s.estimator.kernel_args(s.M),
-            s.estimator.bank.out, controller, s.allocator.kernel_args(), self.currents, self.applied,
-            s.plate.noise(n * s.M), np.array([sample_time((self.k + j) * s.M + s.M - 1, s.fs) for j in range(n)]),
+            n, s.plate.n, s.M, s.fs, s.plate.loop_args(), s.sensor.kernel_args(s.M), s.estimator.kernel_args(s.M),
+            s.estimator.bank.out, ctl.loop_args(s.estimator.delay), s.allocator.kernel_args(), self.currents,
+            self.applied, s.plate.noise(n * s.M),
+            np.array([sample_time((self.k + j) * s.M + s.M - 1, s.fs) for j in range(n)]),
             tuple(log.buffers.values()), log.n, ctl.regain.acted, ctl.regain.error > 0)
         if done < n:  # the draws of the steps not taken are the next steps' again
             s.plate.set_noise_state(noise_at, done * s.M)
-        s.plate._n += done * s.M
-        s.estimator.n += done * s.M
+        s.plate.advance(done * s.M)
+        s.estimator.advance(done * s.M)
         log.n += done
         self.k += done
         return done

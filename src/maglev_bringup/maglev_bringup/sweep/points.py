@@ -25,13 +25,14 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from maglev_common.params import config_from_params
 from maglev_control.allocation import AllocatorConfig
 from maglev_control.estimation import EstimatorConfig
 from maglev_control.laws import LAWS, Gains
-from maglev_control.params import config_from_params
 from maglev_control.sensor import SensorConfig
 from maglev_control.stages import make_allocator, make_controller, make_sensor, sampling
 from maglev_plant_sim.factory import make_plate
+from maglev_msgs_py.contract import GRAPH_WIDE
 from maglev_plant_sim.truth import TruthParameters
 
 from .. import config as configuration, scenarios  # with the two below, the sweep's only maglev_bringup imports
@@ -44,7 +45,7 @@ from .table import RESULT_COLUMNS  # noqa: F401  (the row's columns after the sw
 #: Nodes whose parameters a point can change (the in-process loop's five stages).
 STAGE_NODES = ("plate_sim", "sensor", "estimator", "controller", "allocator")
 #: Parameters of the ``/**`` section: common to every node, so setting one sets it everywhere.
-COMMON = ("fs", "block_size")
+COMMON = tuple(GRAPH_WIDE)  # the graph-wide values: one per graph, so a point sets them for every node
 #: Controller parameters that are not gains (laws.ControllerStage's arguments).
 CONTROLLER_EXTRA = {"law": "mbc", "fallback": "mbc", "max_age": 0.1, "reference_delay": False}
 #: Bump this when the procedure of a point changes (it enters every config hash, so old rows are run again).
@@ -69,7 +70,7 @@ def known_parameters(cfg: dict) -> dict:
              "sensor": _defaults(SensorConfig), "estimator": _defaults(EstimatorConfig),
              "controller": {**_defaults(Gains), **CONTROLLER_EXTRA}, "allocator": _defaults(AllocatorConfig)}
     for node in STAGE_NODES:
-        known[node].update({k: cfg.get(node, {}).get(k, 32000.0 if k == "fs" else 32) for k in COMMON})
+        known[node].update({k: cfg.get(node, {}).get(k, GRAPH_WIDE[k][0]) for k in COMMON})
         known[node].update(cfg.get(node, {}))
     return known
 

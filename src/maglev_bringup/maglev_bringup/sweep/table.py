@@ -109,8 +109,8 @@ class Table:
         """Write one finished point now (flushed); returns its cells.
 
         The row is kept in memory before it is written: :meth:`close` rewrites the file from memory, and a Ctrl-C
-        between the write and the bookkeeping (as soon as the line was on disk) lost the row from the table
-        (a fresh test run, 2026-12-18: the interrupted sweep's table held 0 rows where it had shown 1)."""
+        between the write and the bookkeeping (as soon as the line was on disk) would lose the row from the
+        table."""
         cells = format_row(row, self.columns)
         self.rows[cells["config_hash"]] = cells
         self._writer.writerow(cells)

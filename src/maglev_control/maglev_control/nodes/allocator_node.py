@@ -14,9 +14,10 @@ from maglev_msgs_py.node_tools import Diagnostics, node_main
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
+from maglev_common.params import config_from_params
+
 from ..allocation import INPUT_KINDS, AllocatorConfig
 from ..messages import currents_values
-from ..params import config_from_params
 from ..stages import make_allocator, sampling
 from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
 

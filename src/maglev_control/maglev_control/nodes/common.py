@@ -6,7 +6,7 @@ what a node gives it: its clock (:func:`newest`) and the rule's horizon (:func:`
 from __future__ import annotations
 
 from maglev_msgs_py.node_tools import Inbox, Throttled
-from maglev_msgs_py.parameters import Param
+from maglev_msgs_py.parameters import Param, graph_wide_params
 
 from ..stream import StreamCheck
 
@@ -14,10 +14,8 @@ __all__ = ["StreamCheck", "sampling_params", "inbox", "lockstep", "backlog_horiz
 
 
 def sampling_params() -> list[Param]:
-    """fs and block_size: fixed for the life of the graph (a change would break the stream)."""
-    return [Param("fs", 32000.0, "Sample rate f_s of the gap sensors, Hz.", (1000.0, 200000.0), read_only=True),
-            Param("block_size", 32, "M: samples per message; the control period is M / f_s.", (1, 4096),
-                  read_only=True)]
+    """fs and block_size: the graph-wide values (parameters.graph_wide_params), fixed for the life of the graph."""
+    return graph_wide_params()
 
 
 def inbox(node, what: str, fast, slow, deliver) -> Inbox:

@@ -27,12 +27,13 @@ from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
+from maglev_common.params import config_from_params
+
 from ..allocation import INPUT_KINDS
 from ..laws import LAWS, MAX_AGE, Gains
 from ..liftoff import (BEFORE_REARM, KEEP_UP_WINDOW_S, LATE_PERIODS, REGAIN_WINDOW_S, REST_GAP, RESTART,
                        DriverWatch, KeepUp, LiftOff, Regain)
 from ..messages import command_values, estimates_from_values, law_code
-from ..params import config_from_params
 from ..stages import keep_up, make_controller, regain, sampling
 from ..trajectory import Trajectory
 from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params

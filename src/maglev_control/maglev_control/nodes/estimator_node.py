@@ -23,11 +23,12 @@ from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main, wall_ti
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
+from maglev_common.params import config_from_params
+
 from ..estimation import EstimatorConfig
 from ..liftoff import BEFORE_REARM, RESTART, DriverWatch
 from ..messages import applied_inputs, estimates_values
 from ..pairing import InputPairing
-from ..params import config_from_params
 from ..stages import check_estimator, estimator_params, make_estimator, sampling
 from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
 

@@ -15,8 +15,8 @@ from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
-from ..model import PlateModel
-from ..params import config_from_params
+from maglev_common.model import PlateModel
+from maglev_common.params import config_from_params
 from ..sensor import SensorConfig, plane_maps
 from ..stages import make_sensor, sampling
 from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params

@@ -9,6 +9,8 @@ import math
 from dataclasses import MISSING, fields
 from typing import Any, Mapping
 
+from maglev_msgs_py.contract import DEFAULT_BLOCK_SIZE, DEFAULT_FS
+
 
 def _coerce(name: str, default: Any, value: Any) -> Any:
     """Convert value to the type of the field's default (int literals for floats are fine)."""
@@ -91,7 +93,8 @@ def sampling(params: dict) -> tuple[float, int]:
     Parameters
     ----------
     params : dict
-        A node's parameters; ``fs`` (Hz, default 32000) and ``block_size`` (default 32).
+        A node's parameters; ``fs`` (Hz) and ``block_size``, the graph-wide values (defaults
+        contract.DEFAULT_FS, contract.DEFAULT_BLOCK_SIZE where absent).
 
     Returns
     -------
@@ -105,8 +108,8 @@ def sampling(params: dict) -> tuple[float, int]:
     ValueError
         If fs is not positive or M is below 1.
     """
-    fs = float(params.get("fs", 32000.0))
-    M = int(params.get("block_size", 32))
+    fs = float(params.get("fs", DEFAULT_FS))
+    M = int(params.get("block_size", DEFAULT_BLOCK_SIZE))
     if not fs > 0 or M < 1:
         raise ValueError(f"need fs > 0 and block_size >= 1, got fs={fs}, block_size={M}")
     return fs, M
