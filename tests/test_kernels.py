@@ -152,3 +152,17 @@ def test_the_compiled_loop_gives_the_bits_of_the_stages_step_by_step(M, experime
     stepped = log.arrays()
     for key in fused:
         assert np.array_equal(fused[key], stepped[key], equal_nan=key != "law"), key
+
+
+def test_a_kernels_cache_is_keyed_by_its_module_its_imports_and_the_kernels_it_calls():
+    """maglev_common.jit names no package: a kernel's cache directory hashes its module's source, the modules that
+    module imports (numba freezes their constants), and the same for every kernel it can call."""
+    from maglev_common import jit
+    from maglev_bringup.offline import simulation
+    from maglev_control import laws
+    files = jit._dependency_files(simulation.closed_loop_steps.py_func)
+    names = {f.rsplit("/", 1)[-1] for f in files}
+    assert {"simulation.py", "plate.py", "faults.py", "sensor.py", "estimation.py", "laws.py", "allocation.py",
+            "trajectory.py", "model.py", "lti.py"} <= names, names
+    assert "trajectory.py" in {f.rsplit("/", 1)[-1] for f in jit._dependency_files(laws.law_input.py_func)}
+    assert jit.cache_dir(laws.law_input.py_func) != jit.cache_dir(simulation.closed_loop_steps.py_func)

@@ -16,18 +16,22 @@ few microseconds instead of hundreds.
 Caching. Compiled code is kept on disk (numba's ``cache=True``), so a node does not compile at
 start-up: it only loads. numba checks the source file of the function it caches but not the files
 of the kernels that function calls (numba issue #1833), so a loop compiled against an old plate
-kernel would survive a change of ``plate.py``. Each kernel's cache therefore lives in a directory
-named by a hash of its own module's source and of the modules of every kernel it can call: the
-kernels among its module's globals when it is decorated, and theirs in turn (imports stand at the top
-of a module, so these are all the kernels it calls from other modules). A change of any of them gives
-a new directory and a fresh compilation; this module names no package that defines kernels.
+kernel would survive a change of ``plate.py``, and a kernel compiled against an old constant of another
+module (numba freezes a global's value) would keep it. Each kernel's cache therefore lives in a directory
+named by a hash of its own module's source, of the modules that module imports at its top (their
+constants), and of the same for every kernel it can call: the kernels among its module's globals when
+it is decorated, and theirs in turn (imports stand at the top of a module, so these are all the kernels
+it calls from other modules). A change of any of them gives a new directory and a fresh compilation;
+this module names no package that defines kernels.
 ``NUMBA_CACHE_DIR`` (or ``MAGLEV_KERNEL_CACHE``) overrides the location. Kernels read module globals
 only from kernel modules: numba freezes a global's value into the compiled code.
 """
 from __future__ import annotations
 
+import ast
 import hashlib
 import os
+import sys
 from pathlib import Path
 
 import numba
@@ -44,8 +48,39 @@ def _file_digest(path: str) -> bytes:
     return _digests[path]
 
 
+_imports: dict[str, tuple[str, ...]] = {}  # module name -> files of the modules it imports at its top
+
+
+def _imported_files(module: str) -> tuple[str, ...]:
+    """The source files of the modules `module` imports at its top level (already imported: they ran first)."""
+    if module not in _imports:
+        mod = sys.modules.get(module)
+        path = getattr(mod, "__file__", None)
+        found = set()
+        if path and path.endswith(".py") and Path(path).is_file():
+            package = mod.__package__ or ""
+            for node in ast.parse(Path(path).read_bytes()).body:
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom):
+                    base = node.module or ""
+                    if node.level:
+                        parts = package.split(".")
+                        base = ".".join(parts[:len(parts) - node.level + 1] + ([base] if base else []))
+                    names = [base] + [f"{base}.{a.name}" for a in node.names]
+                else:
+                    continue
+                for name in names:
+                    file = getattr(sys.modules.get(name), "__file__", None)
+                    if file and file.endswith(".py"):
+                        found.add(file)
+        _imports[module] = tuple(sorted(found))
+    return _imports[module]
+
+
 def _dependency_files(func) -> list[str]:
-    """The source files of `func` and of every kernel reachable through the module globals, sorted."""
+    """The source files of `func`'s module, of the modules it imports, and the same for every kernel reachable
+    through the module globals, sorted."""
     files, seen, todo = set(), set(), [func]
     while todo:
         f = todo.pop()
@@ -55,6 +90,7 @@ def _dependency_files(func) -> list[str]:
         code = getattr(f, "__code__", None)
         if code is not None and Path(code.co_filename).is_file():
             files.add(code.co_filename)
+        files.update(_imported_files(getattr(f, "__module__", "") or ""))
         todo += [g.py_func for g in getattr(f, "__globals__", {}).values() if isinstance(g, Dispatcher)]
     return sorted(files)
 
@@ -72,8 +108,9 @@ def cache_dir(func=None) -> str:
     str
         ``MAGLEV_KERNEL_CACHE`` or ``NUMBA_CACHE_DIR`` when set, else
         ``$XDG_CACHE_HOME/maglev/kernels/<hash>`` (``~/.cache`` without XDG_CACHE_HOME), the hash
-        being that of numba's version and of the source files of `func` and of every kernel it can call
-        (the module docstring); without `func` the directory above those.
+        being that of numba's version and of the source files of `func`'s module, the modules it imports
+        and those of every kernel it can call (the module docstring); without `func` the directory above
+        those.
     """
     explicit = os.environ.get("MAGLEV_KERNEL_CACHE") or os.environ.get("NUMBA_CACHE_DIR")
     if explicit:
