@@ -21,6 +21,7 @@ STAGE_MODULES = [
     "maglev_control.sensor",
     "maglev_control.estimation",
     "maglev_control.laws",
+    "maglev_control.layout",
     "maglev_control.allocation",
     "maglev_control.lti",
     "maglev_control.filters",

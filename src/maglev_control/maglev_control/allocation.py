@@ -20,10 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .jit import kernel
+from .layout import INPUT_KINDS  # the four input choices of Sec. 3, in the order of every array below
 from .model import ControllerModel, magnet_current, magnet_force
-
-#: The four input choices of Sec. 3, in a fixed order used by every array below.
-INPUT_KINDS = ("v", "F", "u", "i")
 
 
 @kernel

@@ -31,18 +31,12 @@ import numpy as np
 
 from . import recursive_fir
 from .algdiff import AlgebraicDifferentiator, DiscreteDifferentiator
-from .allocation import INPUT_KINDS
 from .jit import kernel
 from .laws import current_scale, disturbance_estimate
+# the estimates vector the kernels fill (the fields of :class:`Estimates`, in this order), by name
+from .layout import EST_FIELDS, EST_SIZE, INPUT_KINDS, MBC_Y, MFC_Y, N_KINDS  # noqa: F401 (EST_FIELDS: the layout)
 from .lti import filter_block
 from .observer import DisturbanceObserver
-
-N_KINDS = len(INPUT_KINDS)
-_I = INPUT_KINDS.index("i")
-#: Layout of the estimates vector the kernels fill (the fields of :class:`Estimates`, in this order).
-EST_FIELDS = (("mfc_y", 3), ("mfc_yd", 3), ("mfc_ydd", 3), ("g_s", 12), ("mbc_y", 3), ("mbc_yd", 3),
-              ("mbc_eta", 3))
-EST_SIZE = sum(n for _, n in EST_FIELDS)
 
 
 @kernel
@@ -197,8 +191,11 @@ def estimate_block(y, applied, g, hist, pos, C, oA, oB, oC, oD, ox, out, s, u, x
     finite = True
     for c in range(3):
         for n in range(3):
-            out[21 + 3 * n + c] = x[M - 1, c, n]
-    for i in (0, 1, 2, 21, 22, 23, 24, 25, 26, 27, 28, 29):  # y_hat and the MBC chain's outputs
+            out[MBC_Y + 3 * n + c] = x[M - 1, c, n]
+    for i in range(MFC_Y, MFC_Y + 3):  # y_hat
+        if not np.isfinite(out[i]):
+            finite = False
+    for i in range(MBC_Y, EST_SIZE):  # the MBC chain's outputs
         if not np.isfinite(out[i]):
             finite = False
     return finite

@@ -17,6 +17,14 @@ and every law is its inverse with the error dynamics e'' + k_d e' + k_p e = 0,
 u = (y_r'' - k_p e - k_d e' - f_hat) / b, e = y_hat - y_r (25). For the MBC
 this is exactly (7) with f = g + eta, c_P = k_p, c_D = k_d.
 
+This table is :data:`LAW_SPECS`, one :class:`LawSpec` per law (name, equation,
+input choice, input gain with its unit and range, sign of b, the estimates it
+reads, label and line style). Everything else follows from it: ``LAWS`` and the
+law codes, each law's input choice, the fields of :class:`Gains` and the gains
+vector of the kernels, the kernels' table (:func:`law_table`), the controller
+node's ``law`` and gain parameters, and the figures' labels and styles. The
+arithmetic is the kernel :func:`input_of`, by input choice and estimates.
+
 gamma_i(y): the paper's gamma_i0 = 40 m/(A s^2) is dimensionally consistent
 with gamma_i = gamma_i0 / y only when y is taken in millimetres, so here
 gamma_i(y) = gamma_i0 * y_ref / y with y_ref = 1 mm (Sec. 3.2.4).
@@ -24,23 +32,177 @@ gamma_i(y) = gamma_i0 * y_ref / y with y_ref = 1 mm (Sec. 3.2.4).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, make_dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
 from .jit import kernel
+from .layout import EST_SIZE, G_S, INPUT_KINDS, KIND_I, MBC_ETA, MBC_Y, MBC_YD, MFC_Y, MFC_YD, MFC_YDD
 from .liftoff import KeepUp, Regain
 from .trajectory import Trajectory
 
-LAWS = ("mbc", "mfc_v", "mfc_F", "mfc_u", "mfc_i")
-#: Which input choice of allocation.INPUT_KINDS each law commands.
-LAW_INPUT = {"mbc": "v", "mfc_v": "v", "mfc_F": "F", "mfc_u": "u", "mfc_i": "i"}
+
+class GainSpec(NamedTuple):
+    """One gain of the laws: a field of :class:`Gains` and a parameter of the controller node.
+
+    Parameters
+    ----------
+    name : str
+        Field and parameter name, e.g. "gamma_v".
+    default : float
+        Default value (Sec. 4.1/4.2), in `unit`.
+    unit : str
+        SI unit as text ("dimensionless" for none).
+    meaning : str
+        What it is, with its equation, e.g. "Input gain of (13)".
+    low, high : float
+        The range the controller node accepts, in `unit`.
+    """
+
+    name: str  #: field and parameter name
+    default: float  #: default value, in `unit`
+    unit: str  #: SI unit as text
+    meaning: str  #: what it is, with its equation
+    low: float  #: smallest accepted value
+    high: float  #: largest accepted value
+
+
+class LawSpec(NamedTuple):
+    """One control law: everything the stage, the node, the kernels and the figures know of it.
+
+    Its input is u = (y_r'' - k_p e - k_d e' - f_hat) / b (25) on the estimates named by `estimate`, in the
+    input choice `kind`, with b = sign * gain (times gamma_i(y) / gamma_i0 for the current, (20)).
+
+    Parameters
+    ----------
+    name : str
+        The law's name (the controller's ``law`` parameter); its index in :data:`LAW_SPECS` is its code
+        (kernels, the command topic's ``law``).
+    equation : str
+        The paper's equation of the law, e.g. "(14)".
+    kind : str
+        Input choice it commands, one of layout.INPUT_KINDS.
+    gain : GainSpec or None
+        Its input gain; None for b = 1 (the MBC (7)).
+    sign : float
+        Sign of b = sign * gain, +1.0 or -1.0 (Sec. 3.2).
+    estimate : str
+        The estimates it reads: "mfc" (differentiators, f_hat by (24b)) or "mbc" (observer (10), f = g + eta).
+    label : str
+        Its name in the figures' legends and captions.
+    style : dict
+        matplotlib line style of its curves (color, ls).
+    """
+
+    name: str  #: the ``law`` parameter's value; its index in LAW_SPECS is its code
+    equation: str  #: the paper's equation
+    kind: str  #: input choice, one of layout.INPUT_KINDS
+    gain: GainSpec | None  #: its input gain (None: b = 1)
+    sign: float  #: sign of b
+    estimate: str  #: "mfc" or "mbc"
+    label: str  #: label in the figures
+    style: dict  #: matplotlib line style in the figures
+
+
+#: The gains every law shares: the error dynamics e'' + k_d e' + k_p e = 0 (25).
+COMMON_GAINS = (GainSpec("kp", 5000.0, "1/s^2", "k_p = c_P of (7), (14), (17), (19), (21)", 1.0, 1.0e6),
+                GainSpec("kd", 195.0, "1/s", "k_d = c_D", 0.1, 1.0e4))
+#: The laws, in the order of their codes. Adding a law: its specification here, its branch in the kernel
+#: :func:`law_input` if no input kind and estimate below already give its arithmetic, and its estimate in
+#: estimation (a field of layout.EST_FIELDS) if it needs a new one (docs/developer.md, "How to add a law").
+LAW_SPECS = (
+    LawSpec("mbc", "(7)", "v", None, 1.0, "mbc", "MBC (7)", {"color": "tab:blue", "ls": "--"}),
+    LawSpec("mfc_v", "(14)", "v", GainSpec("gamma_v", 1.0, "dimensionless", "Input gain of (13)", 0.01, 100.0),
+            1.0, "mfc", "MFC v (14)", {"color": "tab:green"}),
+    LawSpec("mfc_F", "(17)", "F", GainSpec("gamma_F", 1.0, "1/kg", "Input gain of (16)", 0.01, 100.0),
+            -1.0, "mfc", "MFC F (17)", {"color": "tab:orange"}),
+    LawSpec("mfc_u", "(19)", "u", GainSpec("gamma_u", 1.6e-5, "m^3/(A^2 s^2)", "Input gain of (19)", 1.0e-8, 1.0e-2),
+            -1.0, "mfc", "MFC u (19)", {"color": "tab:purple"}),
+    LawSpec("mfc_i", "(21)", "i", GainSpec("gamma_i0", 40.0, "m/(A s^2)", "Input gain of (20) at y = 1 mm", 0.1,
+                                           1.0e4), -1.0, "mfc", "MFC i (21)", {"color": "tab:red"}),
+)
+ESTIMATES = ("mfc", "mbc")  #: the estimates a law may read (LawSpec.estimate)
+
+
+class LawTable(NamedTuple):
+    """What the kernels and the stage derive from a table of :class:`LawSpec` (:func:`law_table`).
+
+    Parameters
+    ----------
+    names : tuple of str
+        The laws' names, in the order of their codes.
+    gains : tuple of GainSpec
+        :data:`COMMON_GAINS`, then each law's input gain once, in the table's order: the fields of the gains
+        vector the kernels take.
+    kind : ndarray of int64
+        Per law, its input choice (index in layout.INPUT_KINDS).
+    observer : ndarray of bool
+        Per law, whether it reads the observer's estimates ("mbc") instead of the differentiators'.
+    gain : ndarray of int64
+        Per law, the index of its input gain in `gains`; -1 for b = 1.
+    sign : ndarray of float
+        Per law, the sign of b.
+    """
+
+    names: tuple  #: the laws' names, in the order of their codes
+    gains: tuple  #: the gains vector's fields (GainSpec)
+    kind: np.ndarray  #: per law: index in layout.INPUT_KINDS
+    observer: np.ndarray  #: per law: reads the observer's estimates
+    gain: np.ndarray  #: per law: index of its input gain in `gains`, -1 for b = 1
+    sign: np.ndarray  #: per law: sign of b
+
+
+def law_table(specs=LAW_SPECS) -> LawTable:
+    """The kernels' and the stage's view of a table of laws, checked.
+
+    Parameters
+    ----------
+    specs : sequence of LawSpec, optional
+        The laws, in the order of their codes; default :data:`LAW_SPECS`.
+
+    Returns
+    -------
+    LawTable
+
+    Raises
+    ------
+    ValueError
+        For a repeated name, an unknown input kind or estimate, a sign other than +-1, an "mfc" law
+        without an input gain, or two laws that give one gain name different specifications.
+    """
+    names = tuple(s.name for s in specs)
+    gains = {g.name: g for g in COMMON_GAINS}
+    for s in specs:
+        if names.count(s.name) > 1 or s.name == LAND:
+            raise ValueError(f"law {s.name!r}: its name is taken")
+        if s.kind not in INPUT_KINDS or s.estimate not in ESTIMATES or s.sign not in (1.0, -1.0):
+            raise ValueError(f"law {s.name!r}: kind {s.kind!r} (one of {INPUT_KINDS}), estimate {s.estimate!r} "
+                             f"(one of {ESTIMATES}), sign {s.sign!r} (+1.0 or -1.0)")
+        if s.gain is None and s.estimate == "mfc":
+            raise ValueError(f"law {s.name!r}: an ultra-local law (24b) needs its input gain")
+        if s.gain is not None and gains.setdefault(s.gain.name, s.gain) != s.gain:
+            raise ValueError(f"law {s.name!r}: gain {s.gain.name!r} differs from the one of the same name")
+    order = list(gains)
+    return LawTable(names, tuple(gains.values()),
+                    np.array([INPUT_KINDS.index(s.kind) for s in specs], dtype=np.int64),
+                    np.array([s.estimate == "mbc" for s in specs], dtype=np.bool_),
+                    np.array([-1 if s.gain is None else order.index(s.gain.name) for s in specs], dtype=np.int64),
+                    np.array([s.sign for s in specs], dtype=np.float64))
+
+
 #: The last resort after the laws: no current at all, the plate lands on its screws.
 LAND = "land"
+TABLE = law_table()  #: the laws of :data:`LAW_SPECS` as the kernels and the stage take them
+LAWS = TABLE.names  #: the laws' names; the index is the law's code
+#: Which input choice of layout.INPUT_KINDS each law commands.
+LAW_INPUT = {s.name: s.kind for s in LAW_SPECS}
 #: Law codes of the kernels: the index in LAWS, and LAND after them.
 LAW_CODES = LAWS + (LAND,)
-_KINDS = "vFui"  # allocation.INPUT_KINDS, in its order
-_LAW_KIND = np.array([_KINDS.index(LAW_INPUT[law]) for law in LAWS], dtype=np.int64)
+LAND_CODE = len(LAWS)  #: the kernels' code of LAND
+GAIN_FIELDS = tuple(g.name for g in TABLE.gains)  #: the gains vector's fields, in its order
+# the table as compile-time constants of the kernels (module-level arrays)
+_LAW_KIND, _LAW_OBSERVER, _LAW_GAIN, _LAW_SIGN = TABLE.kind, TABLE.observer, TABLE.gain, TABLE.sign
 #: Why the requested law did not give the step's input (codes of :func:`control_step`).
 NO_REASON, INVALID_ESTIMATES, STALE_ESTIMATES, NON_FINITE = 0, 1, 2, 3
 #: The causes a step's LawCommand names (LawCommand.causes): KeepUp's landing, Regain's drop or give-up,
@@ -53,37 +215,8 @@ Y_MIN_I = 0.8e-3  #: smallest y used in gamma_i(y) (the safety limit of Sec. 3.2
 MAX_AGE = 0.1  #: default age (s) beyond which the controller takes estimates as stale
 
 
-@dataclass(frozen=True)
-class Gains:
-    """Controller gains, defaults from Sec. 4.1/4.2 (SI units).
-
-    Parameters
-    ----------
-    kp : float
-        k_p = c_P of (7), (14), (17), (19), (21), 1/s^2.
-    kd : float
-        k_d = c_D, 1/s.
-    gamma_v : float
-        Input gain of (13), -.
-    gamma_F : float
-        Input gain of (16), 1/kg.
-    gamma_u : float
-        Input gain of (19), m^3/(A^2 s^2).
-    gamma_i0 : float
-        Input gain of (20) at y = 1 mm, m/(A s^2).
-
-    Raises
-    ------
-    ValueError
-        If a gain is not a positive finite number.
-    """
-
-    kp: float = 5000.0  #: k_p = c_P, 1/s^2
-    kd: float = 195.0  #: k_d = c_D, 1/s
-    gamma_v: float = 1.0  #: input gain of (13), 1
-    gamma_F: float = 1.0  #: input gain of (16), 1/kg
-    gamma_u: float = 1.6e-5  #: input gain of (19), m^3/(A^2 s^2)
-    gamma_i0: float = 40.0  #: input gain of (20) at y = 1 mm, m/(A s^2)
+class _GainChecks:
+    """The methods of :class:`Gains` (its fields come from the table of laws)."""
 
     def __post_init__(self):
         for f in fields(self):
@@ -92,19 +225,45 @@ class Gains:
                 raise ValueError(f"gain {f.name} must be a positive finite number, got {value!r}")
 
     def input_gain(self, kind: str) -> float:
-        """Signed constant part of the input gain b for one input choice (the module's table).
+        """Signed constant part of the input gain b for one input choice (of the first "mfc" law of that kind).
 
         Parameters
         ----------
         kind : str
-            Input choice, one of allocation.INPUT_KINDS ("v", "F", "u", "i").
+            Input choice, one of layout.INPUT_KINDS ("v", "F", "u", "i").
 
         Returns
         -------
         float
             +gamma_v, -gamma_F, -gamma_u or -gamma_i0.
         """
-        return {"v": self.gamma_v, "F": -self.gamma_F, "u": -self.gamma_u, "i": -self.gamma_i0}[kind]
+        spec = next(s for s in LAW_SPECS if s.kind == kind and s.estimate == "mfc")
+        return spec.sign * getattr(self, spec.gain.name)
+
+    def vector(self) -> np.ndarray:
+        """The gains as the kernels take them, in the order of :data:`GAIN_FIELDS`.
+
+        Returns
+        -------
+        ndarray
+            kp (1/s^2), kd (1/s), then each law's input gain (its unit).
+        """
+        return np.array([getattr(self, name) for name in GAIN_FIELDS])
+
+
+def _gains_doc(gains) -> str:
+    lines = ["Controller gains, defaults from Sec. 4.1/4.2 (SI units): one field per gain of the table of laws.",
+             "", "Parameters", "----------"]
+    for g in gains:
+        lines += [f"{g.name} : float", f"    {g.meaning}, {g.unit}."]
+    return "\n".join(lines + ["", "Raises", "------", "ValueError", "    If a gain is not a positive finite number."])
+
+
+#: The controller's gains: a frozen dataclass with one float field per GainSpec of :data:`TABLE` (kp, kd, gamma_v,
+#: gamma_F, gamma_u, gamma_i0), their defaults from Sec. 4.1/4.2.
+Gains = make_dataclass("Gains", [(g.name, float, field(default=g.default)) for g in TABLE.gains],
+                       bases=(_GainChecks,), frozen=True, namespace={"__doc__": _gains_doc(TABLE.gains)})
+Gains.__module__ = __name__
 
 
 @kernel
@@ -130,7 +289,7 @@ def input_scale(kind: str, y) -> np.ndarray:
     Parameters
     ----------
     kind : str
-        Input choice, one of allocation.INPUT_KINDS.
+        Input choice, one of layout.INPUT_KINDS.
     y : array_like
         Conditioned measurements, m.
 
@@ -191,22 +350,63 @@ def disturbance_estimate(ydd_shifted, g_s, b):
 
 
 @kernel
+def input_of(observer, kind, b0, est, y, ref, kp, kd, g, values, y_hat, f_hat):
+    """Input of one law, given by its row of the table of laws, on the estimates: eq. (25).
+
+    Parameters
+    ----------
+    observer : bool
+        True: the observer's estimates with f = g + eta_hat (the MBC (7)); False: the differentiators'
+        with f_hat of (24b) on the input signal of `kind`.
+    kind : int
+        The law's input choice (index in layout.INPUT_KINDS).
+    b0 : float
+        Signed constant part of its input gain b, sign * gain (1 for the MBC).
+    est : ndarray, shape (layout.EST_SIZE,)
+        Estimates in the layout of layout.EST_FIELDS.
+    y : ndarray, shape (3,)
+        Latest conditioned measurement, m (for gamma_i(y)).
+    ref : ndarray, shape (3, 3)
+        y_r, y_r', y_r'' (m, m/s, m/s^2).
+    kp, kd : float
+        Gains k_p (1/s^2) and k_d (1/s).
+    g : float
+        Gravity, m/s^2.
+    values, y_hat, f_hat : ndarray, shape (3,)
+        Filled with the input (units of `kind`), its filtered measurement (m) and its estimate of f (m/s^2).
+    """
+    for c in range(3):
+        if observer:  # mbc (7): f = g + eta_hat, b = 1
+            y_hat[c] = est[MBC_Y + c]
+            yd_hat = est[MBC_YD + c]
+            f_hat[c] = g + est[MBC_ETA + c]
+            b = b0
+        else:
+            y_hat[c] = est[MFC_Y + c]
+            yd_hat = est[MFC_YD + c]
+            f_hat[c] = disturbance_estimate(est[MFC_YDD + c], est[G_S + 3 * kind + c], b0)
+            b = b0 * current_scale(y[c]) if kind == KIND_I else b0
+        values[c] = ultra_local_law(ref[2, c], y_hat[c] - ref[0, c], yd_hat - ref[1, c], f_hat[c], b, kp, kd)
+
+
+@kernel
 def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat):
-    """Input of law ``law`` (code, index in LAWS) on the estimates: the module's table, eq. (25).
+    """Input of law ``law`` (code, index in LAWS) on the estimates: its row of :data:`TABLE`, eq. (25).
 
     Parameters
     ----------
     law : int
         Index in LAWS.
-    est : ndarray, shape (30,)
-        Estimates in the order of estimation.EST_FIELDS (mfc_y, mfc_yd, mfc_ydd, g_s (4 x 3),
-        mbc_y, mbc_yd, mbc_eta).
+    est : ndarray, shape (layout.EST_SIZE,)
+        Estimates in the layout of layout.EST_FIELDS (mfc_y, mfc_yd, mfc_ydd, g_s (4 x 3), mbc_y, mbc_yd,
+        mbc_eta).
     y : ndarray, shape (3,)
         Latest conditioned measurement, m (for gamma_i(y)).
     ref : ndarray, shape (3, 3)
         y_r, y_r', y_r'' (m, m/s, m/s^2).
-    gains : ndarray, shape (6,)
-        kp, kd, gamma_v, gamma_F, gamma_u, gamma_i0 (the fields of :class:`Gains`).
+    gains : ndarray
+        The gains in the order of :data:`GAIN_FIELDS` (kp, kd, gamma_v, gamma_F, gamma_u, gamma_i0:
+        :meth:`Gains.vector`).
     g : float
         Gravity, m/s^2.
     values, y_hat, f_hat : ndarray, shape (3,)
@@ -216,23 +416,11 @@ def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat):
     Returns
     -------
     int
-        The input choice (index in allocation.INPUT_KINDS).
+        The input choice (index in layout.INPUT_KINDS).
     """
     kind = _LAW_KIND[law]
-    kp, kd = gains[0], gains[1]
-    for c in range(3):
-        if law == 0:  # mbc (7): f = g + eta_hat, b = 1
-            y_hat[c] = est[21 + c]
-            yd_hat = est[24 + c]
-            f_hat[c] = g + est[27 + c]
-            b = 1.0
-        else:
-            gain = gains[2] if kind == 0 else -gains[2 + kind]  # signed constant part of b
-            y_hat[c] = est[c]
-            yd_hat = est[3 + c]
-            f_hat[c] = disturbance_estimate(est[6 + c], est[9 + 3 * kind + c], gain)
-            b = gain * current_scale(y[c]) if kind == 3 else gain
-        values[c] = ultra_local_law(ref[2, c], y_hat[c] - ref[0, c], yd_hat - ref[1, c], f_hat[c], b, kp, kd)
+    b0 = 1.0 if _LAW_GAIN[law] < 0 else _LAW_SIGN[law] * gains[_LAW_GAIN[law]]  # signed constant part of b
+    input_of(_LAW_OBSERVER[law], kind, b0, est, y, ref, gains[0], gains[1], g, values, y_hat, f_hat)
     return kind
 
 
@@ -263,7 +451,7 @@ def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_h
     -------
     tuple of int
         (law that gave the input, index in LAW_CODES, LAND included; input choice, index in
-        allocation.INPUT_KINDS, 3 (i) for LAND; reason code: NO_REASON, INVALID_ESTIMATES,
+        layout.INPUT_KINDS, 3 (i) for LAND; reason code: NO_REASON, INVALID_ESTIMATES,
         STALE_ESTIMATES or NON_FINITE).
     """
     reason = NO_REASON
@@ -280,12 +468,12 @@ def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_h
         kind = law_input(fallback, est, y, ref, gains, g, values, y_hat, f_hat)
         if np.all(np.isfinite(values)):
             return fallback, kind, reason
-    finite = np.all(np.isfinite(est[0:3]))
+    finite = np.all(np.isfinite(est[MFC_Y:MFC_Y + 3]))
     for c in range(3):
         values[c] = 0.0
-        y_hat[c] = est[c] if finite else np.nan
+        y_hat[c] = est[MFC_Y + c] if finite else np.nan
         f_hat[c] = np.nan
-    return len(LAWS), 3, reason
+    return LAND_CODE, KIND_I, reason
 
 
 @dataclass
@@ -297,7 +485,7 @@ class LawCommand:
     law : str
         The law that produced `values` (the fallback when it took over, "land" for the landing).
     kind : str
-        Input choice, one of allocation.INPUT_KINDS.
+        Input choice, one of layout.INPUT_KINDS.
     values : ndarray, shape (3,)
         Input for channels 1..3, in the units of `kind`.
     y_r : ndarray, shape (3,)
@@ -317,7 +505,7 @@ class LawCommand:
     """
 
     law: str  #: the law that produced `values` (the fallback when it took over)
-    kind: str  #: input choice, one of allocation.INPUT_KINDS
+    kind: str  #: input choice, one of layout.INPUT_KINDS
     values: np.ndarray  #: input for channels 1..3 (units of `kind`)
     y_r: np.ndarray  #: reference used, m
     e_hat: np.ndarray  #: filtered error y_hat - y_r, m
@@ -462,15 +650,14 @@ class ControllerStage:
         """Load (or compile) the kernels of :meth:`step` (see SensorConditioning.warm); the stage is unchanged."""
         keep_up, regain, self.keep_up, self.regain = self.keep_up, self.regain, KeepUp(late_age=0.0), Regain(error=0.0)
         try:
-            self.step_vector(0.0, np.full(3, 5.5e-3), np.zeros(30), 0.0, True, "", now=0.0)
+            self.step_vector(0.0, np.full(3, 5.5e-3), np.zeros(EST_SIZE), 0.0, True, "", now=0.0)
         finally:
             self.keep_up, self.regain = keep_up, regain
 
     @property
     def gain_vector(self) -> np.ndarray:
-        """kp, kd, gamma_v, gamma_F, gamma_u, gamma_i0 as the kernels take them."""
-        gains = self.gains
-        return np.array([gains.kp, gains.kd, gains.gamma_v, gains.gamma_F, gains.gamma_u, gains.gamma_i0])
+        """The gains as the kernels take them, in the order of :data:`GAIN_FIELDS` (:meth:`Gains.vector`)."""
+        return self.gains.vector()
 
     def evaluate(self, law: str, est, ref):
         """The input of one law on given estimates and reference (kernel :func:`law_input`).
@@ -494,7 +681,7 @@ class ControllerStage:
         values, y_hat, f_hat = np.empty(3), np.empty(3), np.empty(3)
         kind = law_input(LAWS.index(law), est.vector(), np.ascontiguousarray(est.y, dtype=float), np.array(ref),
                          self.gain_vector, self.g, values, y_hat, f_hat)
-        return _KINDS[kind], values, y_hat, f_hat
+        return INPUT_KINDS[kind], values, y_hat, f_hat
 
     def step(self, est, now: float | None = None) -> LawCommand:
         """One control step at the estimates' time est.t (kernel :func:`control_step`).
@@ -526,8 +713,8 @@ class ControllerStage:
             Time of the estimates, s.
         y : array_like, shape (3,)
             Latest conditioned measurement, m.
-        est : array_like, shape (30,)
-            The estimates in the order of estimation.EST_FIELDS.
+        est : array_like, shape (layout.EST_SIZE,)
+            The estimates in the layout of layout.EST_FIELDS.
         delay : float
             The differentiator's delay, s.
         valid : bool
@@ -574,5 +761,5 @@ class ControllerStage:
         if why == NON_FINITE:
             causes[CAUSE_NON_FINITE] = f"law {self._law} gave a non-finite input"
         reason = "; ".join(causes.values())
-        return LawCommand(LAW_CODES[law], _KINDS[kind], values, ref[0], y_hat - ref[0], y_hat, f_hat,
+        return LawCommand(LAW_CODES[law], INPUT_KINDS[kind], values, ref[0], y_hat - ref[0], y_hat, f_hat,
                           law != LAWS.index(self._law), reason, tuple(causes))

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from maglev_control.laws import LAWS
+from maglev_control.laws import LAW_SPECS, LAWS
 
 from .. import config as configuration
 from ..errors import FigureMissing
@@ -50,10 +50,20 @@ FAULT_EXPERIMENTS = ("actuator_additive", "actuator_multiplicative", "sensor_ste
 FAULT_TITLES = {"actuator_additive": "additive fault i_1 (+0.4 A)",
                 "actuator_multiplicative": "multiplicative fault (1 + 0.4) i_1",
                 "sensor_step": "sensor fault y_1 (+0.2 mm)"}
-LAW_LABELS = {"mbc": "MBC (7)", "mfc_v": "MFC v (14)", "mfc_F": "MFC F (17)", "mfc_u": "MFC u (19)",
-              "mfc_i": "MFC i (21)"}
-LAW_STYLE = {"mbc": dict(color="tab:blue", ls="--"), "mfc_v": dict(color="tab:green"),
-             "mfc_F": dict(color="tab:orange"), "mfc_u": dict(color="tab:purple"), "mfc_i": dict(color="tab:red")}
+
+
+def law_labels(specs=LAW_SPECS) -> dict:
+    """{law: label} of a table of laws (maglev_control.laws.LawSpec.label)."""
+    return {s.name: s.label for s in specs}
+
+
+def law_styles(specs=LAW_SPECS) -> dict:
+    """{law: matplotlib line style} of a table of laws (maglev_control.laws.LawSpec.style)."""
+    return {s.name: dict(s.style) for s in specs}
+
+
+LAW_LABELS = law_labels()  #: each law's label in legends and captions (from the table of laws)
+LAW_STYLE = law_styles()  #: each law's line style (from the table of laws)
 DPI = 110
 
 

@@ -34,7 +34,7 @@ _NOT_RUN = {"rms_um": [math.nan] * 3, "stable": True}
 
 
 def format_table3(results: dict) -> str:
-    """The table as text: RMS of e_hat in um, the paper's value in parentheses, "!" where not stable."""
+    """The table as text: RMS of e_hat in um, the paper's value in parentheses ("-": none), "!" where not stable."""
     head = f"{'Experiment':26s}{'Sensor':7s}" + "".join(f"{law:>18s}" for law in LAWS)
     lines = ["RMS of e_hat in um: simulated (paper)", head, "-" * len(head)]
     for e, row in results.items():
@@ -44,7 +44,8 @@ def format_table3(results: dict) -> str:
                 m = row[law]
                 sim = m["rms_um"][k]
                 mark = "" if m["stable"] else "!"
-                cells.append(f"{sim:9.1f}{mark:1s}({PAPER_TABLE3[e][law][k]:5.1f})")
+                paper = PAPER_TABLE3.get(e, {}).get(law)  # None: a law the paper does not have
+                cells.append(f"{sim:9.1f}{mark:1s}(" + (f"{paper[k]:5.1f}" if paper else f"{'-':>5s}") + ")")
             lines.append(f"{(ROW_NAMES.get(e, e) if k == 0 else ''):26s}{'y_' + str(k + 1):7s}"
                          + "".join(f"{c:>18s}" for c in cells))
     lines.append("! = not stable (lost, landed, or still oscillating at the window's end: results.metrics)")

@@ -28,7 +28,7 @@ from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
 from ..allocation import INPUT_KINDS
-from ..laws import LAWS, MAX_AGE, Gains
+from ..laws import LAW_SPECS, MAX_AGE, Gains, law_table
 from ..liftoff import (BEFORE_REARM, KEEP_UP_WINDOW_S, LATE_PERIODS, REGAIN_WINDOW_S, REST_GAP, RESTART,
                        DriverWatch, KeepUp, LiftOff, Regain)
 from ..messages import command_values, estimates_from_values, law_code
@@ -37,23 +37,39 @@ from ..stages import keep_up, make_controller, regain, sampling
 from ..trajectory import Trajectory
 from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
 
-_G = Gains()
 _L = LiftOff()
 _K = KeepUp()
 _R = Regain()
-PARAMS = sampling_params() + [
-    Param("law", "mbc", "Active control law: mbc (7), mfc_v (14), mfc_F (17), mfc_u (19), mfc_i (21).", choices=LAWS),
-    Param("fallback", "mbc", "Law that takes over in the same step when the active law's output is not finite.",
-          choices=LAWS),
+
+
+def law_params(specs=LAW_SPECS) -> list[Param]:
+    """The parameters a table of laws gives the node: ``law``, ``fallback`` and one per gain (laws.law_table).
+
+    Parameters
+    ----------
+    specs : sequence of laws.LawSpec, optional
+        The laws; default laws.LAW_SPECS.
+
+    Returns
+    -------
+    list of Param
+        ``law`` and ``fallback`` (choices: the laws' names), then kp, kd and each law's input gain (its
+        default, "meaning, unit." as the description, its range).
+    """
+    table = law_table(specs)
+    laws = ", ".join(f"{s.name} {s.equation}" for s in specs)
+    return ([Param("law", table.names[0], f"Active control law: {laws}.", choices=table.names),
+             Param("fallback", table.names[0], "Law that takes over in the same step when the active law's output "
+                   "is not finite.", choices=table.names)]
+            + [Param(g.name, g.default, f"{g.meaning}, {g.unit}.", (g.low, g.high)) for g in table.gains])
+
+
+_LAW_PARAMS = law_params()
+PARAMS = sampling_params() + _LAW_PARAMS[:2] + [
     Param("max_age", MAX_AGE, "Estimates older than this when they arrive (node clock: sim time in lockstep, wall "
           "time in real time) are stale: that step commands the landing (no current), as for invalid "
           "estimates; s, 0: no check.", (0.0, 10.0)),
-    Param("kp", _G.kp, "k_p = c_P, 1/s^2.", (1.0, 1.0e6)),
-    Param("kd", _G.kd, "k_d = c_D, 1/s.", (0.1, 1.0e4)),
-    Param("gamma_v", _G.gamma_v, "Input gain of (13), dimensionless.", (0.01, 100.0)),
-    Param("gamma_F", _G.gamma_F, "Input gain of (16), 1/kg.", (0.01, 100.0)),
-    Param("gamma_u", _G.gamma_u, "Input gain of (19), m^3/(A^2 s^2).", (1.0e-8, 1.0e-2)),
-    Param("gamma_i0", _G.gamma_i0, "Input gain of (20) at y = 1 mm, m/(A s^2).", (0.1, 1.0e4)),
+] + _LAW_PARAMS[2:] + [
     Param("reference_delay", False, "Delay the reference by the differentiator delay (Fig. 11)."),
     Param("hover_gap", _L.hover_gap, "Hover gap of the default lift-off reference (and of the lift-off after a "
           "re-arm), m.", (0.8e-3, REST_GAP)),
@@ -77,7 +93,7 @@ PARAMS = sampling_params() + [
           "say why (a loop that cannot hold the plate would drop and lift off for ever); drops, 0: never.",
           (0, 1000)),
 ]
-GAINS = ("kp", "kd", "gamma_v", "gamma_F", "gamma_u", "gamma_i0")
+GAINS = tuple(p.name for p in _LAW_PARAMS[2:])  #: the gain parameters: the fields of laws.Gains
 
 
 class ControllerNode(Node):
