@@ -108,9 +108,9 @@ class LawSpec(NamedTuple):
 #: The gains every law shares: the error dynamics e'' + k_d e' + k_p e = 0 (25).
 COMMON_GAINS = (GainSpec("kp", 5000.0, "1/s^2", "k_p = c_P of (7), (14), (17), (19), (21)", 1.0, 1.0e6),
                 GainSpec("kd", 195.0, "1/s", "k_d = c_D", 0.1, 1.0e4))
-#: The laws, in the order of their codes. Adding a law: its specification here, its branch in the kernel
-#: :func:`law_input` if no input kind and estimate below already give its arithmetic, and its estimate in
-#: estimation (a field of layout.EST_FIELDS) if it needs a new one (docs/developer.md, "How to add a law").
+#: The laws, in the order of their codes. Adding a law: its specification here; its branch in the kernel
+#: :func:`input_of` only if no input kind and estimates already give its arithmetic; its estimate in estimation
+#: (a field of layout.EST_FIELDS) only if it needs a new one (docs/developer.md, "How to add a law").
 LAW_SPECS = (
     LawSpec("mbc", "(7)", "v", None, 1.0, "mbc", "MBC (7)", {"color": "tab:blue", "ls": "--"}),
     LawSpec("mfc_v", "(14)", "v", GainSpec("gamma_v", 1.0, "dimensionless", "Input gain of (13)", 0.01, 100.0),
