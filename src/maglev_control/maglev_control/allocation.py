@@ -23,8 +23,7 @@ import numpy as np
 from maglev_common.jit import kernel
 from maglev_common.model import ControllerModel, magnet_current, magnet_force
 
-#: The four input choices of Sec. 3, in a fixed order used by every array below.
-INPUT_KINDS = ("v", "F", "u", "i")
+from .layout import INPUT_KINDS  # the four input choices of Sec. 3, in the order of every array below
 
 
 @kernel
