@@ -3,9 +3,14 @@
 The file is a ROS 2 parameters file (node name -> ros__parameters). Nested
 mappings become dotted parameter names, as rcl's parser does, and the `/**`
 section applies to every node.
+
+``--set NODE.PARAM=VALUE`` (``maglev launch``, ``maglev sim``) is read here too, once:
+:func:`parse_overrides` and :func:`override_value` check the text, :func:`apply_overrides` puts the
+values into a loaded configuration for the in-process simulator.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -79,8 +84,14 @@ def _flatten(d: dict, prefix: str = "") -> dict:
     return out
 
 
-def load(path: str | Path | None = None) -> dict[str, dict[str, Any]]:
-    """{node name (e.g. 'controller'): flat parameter dict} with `/**` merged in."""
+def load(path: str | Path | Mapping | None = None) -> dict[str, dict[str, Any]]:
+    """{node name (e.g. 'controller'): flat parameter dict} with `/**` merged in.
+
+    `path` is the parameters file (default :func:`default_path`), or a configuration that is already
+    loaded (e.g. by :func:`apply_overrides`), returned as a copy.
+    """
+    if isinstance(path, Mapping):
+        return {str(node): dict(params) for node, params in path.items()}
     path = Path(path) if path else default_path()
     data = read_yaml(path)
     if not isinstance(data, dict):
@@ -96,4 +107,117 @@ def load(path: str | Path | None = None) -> dict[str, dict[str, Any]]:
         else:
             nodes[str(key).rsplit("/", 1)[-1]] = params
     out = {name: {**common, **nodes.get(name, {})} for name in set(nodes) | set(NODES)}
+    return out
+
+
+def parse_overrides(items: Iterable[str]) -> dict[str, str]:
+    """``NODE.PARAM=VALUE`` strings of ``--set`` as {"NODE.PARAM": "VALUE"}, the value still YAML text.
+
+    Parameters
+    ----------
+    items : iterable of str
+        The ``--set`` arguments, e.g. ``controller.kp=4000.0``.
+
+    Returns
+    -------
+    dict
+        {"NODE.PARAM": "VALUE"}; a later item for the same key wins.
+
+    Raises
+    ------
+    ConfigError
+        One line for an item that is not NODE.PARAM=VALUE or whose VALUE is not YAML (:func:`override_value`).
+    """
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        node, dot, param = key.partition(".")
+        if not sep or not dot or not node or not param:
+            raise ConfigError(f"--set {item!r}: expected NODE.PARAM=VALUE (e.g. controller.kp=4000.0)")
+        override_value(key, value)
+        out[key] = value
+    return out
+
+
+def override_value(key: str, text: str) -> Any:
+    """The value of ``--set KEY=TEXT``: `text` read as YAML (a scalar or a list).
+
+    Parameters
+    ----------
+    key : str
+        NODE.PARAM, for the error line.
+    text : str
+        The value as typed.
+
+    Returns
+    -------
+    bool, int, float, str or list
+
+    Raises
+    ------
+    ConfigError
+        If `text` is empty, not YAML, a mapping or null.
+    """
+    try:
+        parsed = yaml.safe_load(f"v: {text}\n")
+    except yaml.YAMLError:
+        parsed = None
+    if not text.strip() or not isinstance(parsed, dict) or list(parsed) != ["v"] or parsed["v"] is None \
+            or isinstance(parsed["v"], dict):
+        raise ConfigError(f"--set {key}={text}: the value is not a YAML scalar or list")
+    return parsed["v"]
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, (int, float)):
+        return "a number"
+    if isinstance(value, (list, tuple)):
+        return "a list"
+    return "a string"
+
+
+def apply_overrides(cfg: Mapping[str, Mapping[str, Any]], overrides: Mapping[str, str],
+                    source: str | Path | None = None) -> dict[str, dict[str, Any]]:
+    """A copy of the loaded configuration `cfg` with the ``--set`` values of `overrides` in it.
+
+    Only a parameter that the file gives the node (its own section or ``/**``) can be set, with a value
+    of the same kind (a number for a number, and so on), so that a misspelt name or value is an error
+    and never silently ignored.
+
+    Parameters
+    ----------
+    cfg : mapping
+        {node: {parameter: value}} as :func:`load` returns it.
+    overrides : mapping of str to str
+        {"NODE.PARAM": "VALUE"} as :func:`parse_overrides` returns it.
+    source : str or Path, optional
+        The parameters file, for the error line (default: the package's maglev.yaml).
+
+    Returns
+    -------
+    dict
+        {node: {parameter: value}}; `cfg` is not changed.
+
+    Raises
+    ------
+    ConfigError
+        One line for an unknown node, a parameter the file does not give that node, or a value of
+        another kind.
+    """
+    out = load(cfg)
+    where = Path(source).name if source else default_path().name
+    for key, text in overrides.items():
+        node, _, param = key.partition(".")
+        if node not in NODES:
+            raise ConfigError(f"--set {key}={text}: no node {node!r} (nodes: {', '.join(NODES)})")
+        if param not in out[node]:
+            raise ConfigError(f"--set {key}={text}: {where} gives {node} no parameter {param!r} "
+                              f"(its parameters: {', '.join(sorted(out[node]))})")
+        value, old = override_value(key, text), out[node][param]
+        if _kind(value) != _kind(old):
+            raise ConfigError(f"--set {key}={text}: {param} is {_kind(old)} ({old!r} in {where}), "
+                              f"got {_kind(value)}")
+        out[node][param] = value
     return out

@@ -14,7 +14,8 @@ import time
 
 from maglev_msgs_py import scheduling
 
-from ..graph.launcher import DEFAULT_STOP_TIMEOUT, DISCOVERY_ENV, MODES, Graph, discovery, parse_overrides
+from ..config import parse_overrides
+from ..graph.launcher import DEFAULT_STOP_TIMEOUT, DISCOVERY_ENV, MODES, Graph, discovery
 
 EPILOG = f"""\
 environment:

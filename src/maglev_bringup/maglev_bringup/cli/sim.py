@@ -7,6 +7,7 @@ import time
 
 from maglev_control.laws import LAWS
 
+from .. import config as configuration
 from ..errors import MaglevError
 from ..offline.simulation import PAPER_BLOCK
 from ..offline.table3 import run_table3, simulate_run
@@ -29,6 +30,9 @@ def add_parser(sub) -> None:
                         "graph's M is block_size in the configuration)")
     s.add_argument("--seed", type=int, help="noise seed")
     s.add_argument("--params", help="parameters file (default: the package's maglev.yaml)")
+    s.add_argument("--set", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override one parameter of the file for one node (repeatable; VALUE is YAML, e.g. "
+                        "controller.gamma_i0=25), as `maglev launch --set` does")
     s.add_argument("--jobs", type=int, help="worker processes for table3 (default 2)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--out", metavar="DIR",
@@ -46,7 +50,7 @@ def run(args) -> int:
         raise MaglevError("sim needs --experiment (or the target 'table3')")
     t0 = time.perf_counter()
     label = f"{args.experiment}/{args.law}" if args.law else args.experiment
-    r = simulate_run(args.experiment, args.law, args.params, args.fs, _block(args), args.seed,
+    r = simulate_run(args.experiment, args.law, _config(args), args.fs, _block(args), args.seed,
                      progress=None if args.json else Progress(label), keep_run=bool(args.out))
     wall = time.perf_counter() - t0
     if args.json:
@@ -64,7 +68,7 @@ def run(args) -> int:
 def _table3(args) -> int:
     t0 = time.perf_counter()
     runs = {} if args.out else None
-    results = run_table3(args.fs, _block(args), args.seed, args.params,
+    results = run_table3(args.fs, _block(args), args.seed, _config(args),
                          progress=None if args.json else Progress("table3", None), jobs=args.jobs, runs=runs)
     if args.json:
         print(json.dumps({**table3_json(results), "wall_seconds": time.perf_counter() - t0}))
@@ -74,6 +78,14 @@ def _table3(args) -> int:
     if runs is not None:
         _say_report(write_report(runs, args.out, table=results, title="maglev sim table3"), args.json)
     return 0
+
+
+def _config(args):
+    """The parameters file (--params), or with --set the configuration loaded from it with the overrides in."""
+    if not args.overrides:
+        return args.params
+    overrides = configuration.parse_overrides(args.overrides)
+    return configuration.apply_overrides(configuration.load(args.params), overrides, args.params)
 
 
 def _block(args) -> int:

@@ -4,60 +4,69 @@
 # in-process simulator and the graph run with identical settings (`maglev sim`
 # runs at the paper's M = 1 unless --block; the graph at block_size below).
 # Units: SI (m, A, N, s, rad/s, Hz) unless a name says otherwise.
+#
+# The paper's own set is maglev_paper.yaml beside this file (the same keys;
+# tests/test_config_files.py keeps them so): `maglev sim table3 --params
+# <that file>`. Every value here is the paper's (Sec. 4, Table 2) except:
+#   block_size 32   paper: M = 1 (a control step per sample). The graph's steps
+#                   cost messages, not arithmetic (docs/performance.md), so it
+#                   runs a step per block of 32 samples: control at 1 kHz.
+# Values the paper does not give are marked "(not in the paper)" with the reason.
 /**:
   ros__parameters:
     fs: 32000.0            # sample rate f_s of the gap sensors, Hz (paper: 32 kHz)
     # M: samples per message; the control period is M / f_s (paper: M = 1). 32 is the
-    # smallest M at which the lockstep graph in a container came near one simulated
-    # second per wall second (0.65 here on 2026-12-18, 1.2-1.4 on an earlier VM; M = 16,
-    # 8, 4: 0.28, 0.12, 0.06; bench/bench_graph.py --blocks 32,16,8,4): its steps cost
-    # messages, not arithmetic, so a smaller M only slows it (docs/performance.md)
+    # smallest M at which the lockstep graph in a container comes near one simulated
+    # second per wall second: its steps cost messages, not arithmetic, so a smaller M
+    # only slows it (docs/performance.md; bench/bench_graph.py --blocks 32,16,8,4)
     block_size: 32
 
 /maglev/plate_sim:
   ros__parameters:
-    seed: 1                # seed of sensor noise
-    substeps: 1            # integration sub-steps per sample period
+    seed: 1                # seed of sensor noise (not in the paper: the simulated plate's)
+    substeps: 1            # integration sub-steps per sample period (not in the paper: the simulator's)
 
 /maglev/sensor:
   ros__parameters:
     notch_enabled: true
     notch_frequency: 942.0 # rad/s, dominant plate mode (Remark 9)
-    notch_q: 2.0           # quality factor of the notch
+    notch_q: 2.0           # quality factor of the notch (not in the paper, which gives none; what other Q
+                           # do under the multiplicative fault: docs/results.md)
     sensors: [1, 2, 3]     # the three sensors used (Remark 2)
 
 /maglev/estimator:
   ros__parameters:
-    alpha: 4.0
+    alpha: 4.0             # alpha = beta = 4, N = 0, wc = 840 rad/s, mid-point rule: Sec. 4.1, Table 1
     beta: 4.0
     N: 0
     wc: 840.0              # differentiator cutoff, rad/s
     T: 0.0                 # differentiator window, s (0: from wc)
     method: midpoint
-    observer_poles: [-820.0, -840.0, -860.0]
-    observer_lowpass_wc: 840.0
+    observer_poles: [-820.0, -840.0, -860.0]  # 1/s, Sec. 4.2
+    observer_lowpass_wc: 840.0  # rad/s (not in the paper, which adds low-pass filters to the observer's
+                                # estimates to match the differentiator's stop-band, Fig. 10a: its wc)
 
 /maglev/controller:
   ros__parameters:
     law: mbc               # mbc | mfc_v | mfc_F | mfc_u | mfc_i
-    fallback: mbc
-    max_age: 0.1           # s: older estimates are stale -> that step lands (real time)
-    kp: 5000.0             # 1/s^2
+    fallback: mbc          # the law that takes over when the active law's output is not finite (not in the paper)
+    max_age: 0.1           # s: older estimates are stale -> that step lands (real time; not in the paper)
+    kp: 5000.0             # 1/s^2 (k_p = c_P, Sec. 4.1, 4.2)
     kd: 195.0              # 1/s
     gamma_v: 1.0
-    gamma_F: 1.0           # 1/kg
+    gamma_F: 1.0           # 1/kg (the paper's choice; its model gives 0.84, unstable on its test bed)
     gamma_u: 1.6e-5        # m^3/(A^2 s^2)
     gamma_i0: 40.0         # m/(A s^2) at y = 1 mm (the paper's, for its M = 1). At the graph's block_size 32
                            # law (21) needs 25, chosen by Sec. 4.1's procedure: `maglev sweep graph_gamma_i0`
                            # (sweeps/graph_gamma_i0.yaml, docs/sweeps.md); the switching scenario sets it
-    reference_delay: false # delay y_r by the differentiator delay (Fig. 11)
+    reference_delay: false # delay y_r by the differentiator delay (the remedy of Fig. 11; off: (14) as written)
 
 /maglev/allocator:
   ros__parameters:
-    h_min: 0.0008
+    h_min: 0.0008          # m: the air gaps are limited to 0.8-5.5 mm, the currents to 0-8 A (Sec. 4)
     h_max: 0.0055
     i_max: 8.0
-    a: [0.0, 0.5, 0.5]     # F_d4 rule (18)
+    a: [0.0, 0.5, 0.5]     # F_d4 rule (18): F_d4 = (F_2 + F_3) / 2 (Sec. 4.1)
 
 /maglev/launcher:
   ros__parameters:

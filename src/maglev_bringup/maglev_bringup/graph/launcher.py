@@ -63,7 +63,7 @@ import yaml
 from maglev_msgs_py import scheduling
 from maglev_msgs_py.contract import NAMESPACE, TEARDOWN_LIMIT_S, TEARDOWN_SIGNAL
 
-from ..config import default_path, dds_profiles_path, read_yaml
+from ..config import default_path, dds_profiles_path, override_value, read_yaml
 from ..errors import ConfigError
 
 MODES = ("lockstep", "realtime")
@@ -213,27 +213,6 @@ def format_value(value: Any) -> str:
     return str(value)
 
 
-def parse_overrides(items: Iterable[str]) -> dict[str, str]:
-    """`NODE.PARAM=VALUE` strings -> {"NODE.PARAM": "VALUE"} (the value stays YAML text)."""
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        node, dot, param = key.partition(".")
-        if not sep or not dot or not node or not param:
-            raise ConfigError(f"--set {item!r}: expected NODE.PARAM=VALUE (e.g. controller.kp=4000.0)")
-        out[key] = value
-    return out
-
-
-def _check_value(key: str, text: str) -> None:
-    try:
-        parsed = yaml.safe_load(f"v: {text}\n")
-    except yaml.YAMLError:
-        parsed = None
-    if not text.strip() or not isinstance(parsed, dict) or list(parsed) != ["v"] or parsed["v"] is None:
-        raise ConfigError(f"--set {key}={text}: the value is not a YAML scalar or list")
-
-
 def child_env(env: Mapping[str, str] | None = None, domain_id: int | None = None,
               network: bool = False, rt_priority: int = 0) -> dict[str, str]:
     """The nodes' environment: ROS_DOMAIN_ID as given, discovery LOCALHOST unless set or --network, the graph's
@@ -365,7 +344,7 @@ class Graph:
             if node not in self.parameters:
                 raise ConfigError(f"--set {key}=...: no node {node!r} in the graph ({', '.join(labels)})")
             self.parameters[node][param] = text = format_value(value)
-            _check_value(key, text)
+            override_value(key, text)
         self.container = spec.container if container is None else bool(container)
         modules = {s.label: s.module or resolve_module(s.package, s.executable) for s in specs}
         self._dir = Path(tempfile.mkdtemp(prefix="maglev-launch-"))
