@@ -1,6 +1,6 @@
 """Benchmarks 1-3 of issue #5: the estimators' FIR sums (prints numbers; not a test).
 
-    .venv/bin/python bench/bench_estimator.py [--quick | --full] [--only 1,2,3]
+    .venv/bin/python bench/bench_estimator.py [--quick | --full | --smoke] [--only 1,2,3]
 
 1. Streaming estimator (alpha = beta = 4, wc = 840 rad/s, f_s = 32 kHz, three channels, the
    sums of all five laws: y_hat, y'_hat, the y'' sum and the four input sums of (24b)):
@@ -19,7 +19,9 @@
    the measured and the modelled crossover n_s; the cost of the automatically chosen path.
 
 Timing: every number is the minimum over repeats, the compared variants interleaved (the
-machine is shared).  The last line is one JSON object.
+machine is shared).  --smoke: a few seconds (short signals, four points of the grid), every path run
+once.  The bank is read through its public attributes only (``hist``, ``C``, ``L``, ``path``).  The
+last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -89,7 +91,7 @@ def floor_runner(bank: DifferentiatorBank, y, s, M: int, store: bool = True):
     """The direct FIR's floor on the bank's own ring buffer and stacked weights."""
     n = y.shape[0] // M * M
     rows = np.concatenate([y, s.reshape(len(s), -1)], axis=1)
-    H, C, W = bank._hist, np.ascontiguousarray(bank._C), bank.L + 1
+    H, C, W = bank.hist, np.ascontiguousarray(bank.C), bank.L + 1
     out = np.empty((C.shape[0], H.shape[1]))
     cap = H.shape[0]
 
@@ -117,12 +119,12 @@ def stage_runner(M: int, y, s):
     return run, n // M
 
 
-def bench1(quick: bool) -> dict:
+def bench1(quick: bool, smoke: bool = False) -> dict:
     D = EstimatorConfig().differentiator(FS)
     res = {"design": {"alpha": 4, "beta": 4, "wc": 840.0, "n_s": D.n_samples, "window": D.L + 1,
                       "columns": 15, "rows": 4}}
     for M in (1, 32):
-        n = 2000 * (1 if M == 1 else 16)  # 2000 estimates (M = 1) or 1000 blocks per round
+        n = (200 if smoke else 2000) * (1 if M == 1 else 16)  # 2000 estimates (M = 1) or 1000 blocks per round
         y, s = signals(n)
         bank = DifferentiatorBank(D)
         fns, counts = {}, {}
@@ -130,7 +132,7 @@ def bench1(quick: bool) -> dict:
                              "product_only": floor_runner(DifferentiatorBank(D), y, s, M, store=False),
                              "stage": stage_runner(M, y, s)}.items():
             fns[name], counts[name] = f, c
-        t = interleaved_min(fns, 9 if quick else 25)
+        t = interleaved_min(fns, 2 if smoke else 9 if quick else 25)
         per = {k: t[k] / counts[k] * 1e6 for k in t}  # us per estimate (= per block)
         res[f"M{M}"] = {"path": bank.path, "bank_us_per_block": per["bank"], "floor_us_per_block": per["floor"],
                         "product_only_us_per_block": per["product_only"],
@@ -149,9 +151,9 @@ def bench1(quick: bool) -> dict:
 
 
 # -- 2 ------------------------------------------------------------------------------------------
-def bench2(quick: bool) -> dict:
+def bench2(quick: bool, smoke: bool = False) -> dict:
     D = EstimatorConfig().differentiator(FS)
-    N = 10 ** 6
+    N = 10 ** 5 if smoke else 10 ** 6
     rng = np.random.default_rng(1)
     t = np.arange(N) / FS
     x = 2e-3 + 1e-4 * np.sin(2 * np.pi * 3 * t) + 2e-5 * np.sin(2 * np.pi * 40 * t) + 1e-6 * rng.standard_normal(N)
@@ -174,7 +176,7 @@ def bench2(quick: bool) -> dict:
         if algdiff is not None:
             fns[f"algdiff{n}"] = (lambda n=n: algdiff.estimateDer(n, x, conv="valid"))
     fns["apply012"] = lambda: D.apply(x, (0, 1, 2))
-    tm = interleaved_min(fns, 3 if quick else 7)
+    tm = interleaved_min(fns, 1 if smoke else 3 if quick else 7)
     out = D.apply(x, (0, 1, 2))
     errs, oa_errs = [], []
     for n in (0, 1, 2):
@@ -199,7 +201,7 @@ def bench2(quick: bool) -> dict:
         if algdiff is not None:
             line += f", AlgDiff estimateDer {tm[f'algdiff{n}'] * 1e3:.1f} ms"
         print(line + f"; |apply - np.convolve| <= {errs[n]:.1e} of the range (oaconvolve: {oa_errs[n]:.1e})")
-    print(f"[2] orders 0, 1, 2 of 1e6 samples: apply {tm['apply012'] * 1e3:.1f} ms "
+    print(f"[2] orders 0, 1, 2 of {N:.0e} samples: apply {tm['apply012'] * 1e3:.1f} ms "
           f"against np.convolve {conv * 1e3:.1f} ms "
           f"({res['batch_speedup_vs_convolve_3orders']:.2f} x) and oaconvolve {oa * 1e3:.1f} ms "
           f"({res['batch_speedup_vs_oaconvolve_3orders']:.2f} x); one order at a time: "
@@ -239,20 +241,20 @@ def accuracy(alpha, wc, n_total: int, M: int = 32, chunk: int = 1 << 18) -> floa
     return float((diff_max / ref_max).max())
 
 
-def grid_costs(quick: bool) -> list:
+def grid_costs(quick: bool, smoke: bool = False) -> list:
     rows = []
-    for alpha in GRID_ALPHA:
-        for wc in GRID_WC:
+    for alpha in ((3, 6) if smoke else GRID_ALPHA):
+        for wc in ((840.0, 1440.0) if smoke else GRID_WC):
             D = disc(alpha, wc)
             row = {"alpha": alpha, "wc": wc, "n_s": D.n_samples}
             for M in (1, 32):
-                n = (1000 if quick else 2000) * (1 if M == 1 else 16)
+                n = (200 if smoke else 1000 if quick else 2000) * (1 if M == 1 else 16)
                 y, s = signals(n + 64)
                 fns, counts = {}, {}
                 for path in ("direct", "recursive"):
                     f, c = bank_runner(DifferentiatorBank(D, path=path), y, s, M)
                     fns[path], counts[path] = f, c
-                t = interleaved_min(fns, 3 if quick else 7)
+                t = interleaved_min(fns, 1 if smoke else 3 if quick else 7)
                 auto = DifferentiatorBank(D)
                 auto.push(y[:M], s[:M])
                 model = auto.modelled_costs(M)
@@ -301,8 +303,8 @@ def modelled_crossover(M: int, alpha: int = 4) -> int | None:
     return lo
 
 
-def bench3(quick: bool, full: bool) -> dict:
-    n_acc = 10 ** 6 if quick else 10 ** 7
+def bench3(quick: bool, full: bool, smoke: bool = False) -> dict:
+    n_acc = 10 ** 5 if smoke else 10 ** 6 if quick else 10 ** 7
     res = {"accuracy_samples": n_acc, "accuracy": {}}
     for alpha, wc in ((4, 840.0), (8, 1440.0)):
         t0 = time.perf_counter()
@@ -316,7 +318,7 @@ def bench3(quick: bool, full: bool) -> dict:
         res["accuracy"]["alpha4_wc840_M1_1e6"] = e
         print(f"[3] the same per sample (M = 1), 1e6 samples: {e:.1e} ({time.perf_counter() - t0:.0f} s)")
     res["recursive_max_rel_error"] = max(res["accuracy"].values())
-    rows = grid_costs(quick)
+    rows = grid_costs(quick, smoke)
     res["grid"] = rows
     for M in (1, 32):
         measured, grid_x, fit = crossover(rows, M)
@@ -344,7 +346,7 @@ def bench3(quick: bool, full: bool) -> dict:
     # the whole EstimatorStage per sample at the grid's corners, automatic path
     corners = {}
     fns, paths = {}, {}
-    y, s = signals(2000)
+    y, s = signals(200 if smoke else 2000)
     for alpha, wc in ((2, 1440.0), (4, 840.0), (8, 540.0)):
         for path in ("auto", "direct"):
             st = EstimatorStage(EstimatorConfig(alpha=alpha, beta=alpha, wc=wc), fs=FS)
@@ -357,7 +359,7 @@ def bench3(quick: bool, full: bool) -> dict:
                 for k in range(y.shape[0]):
                     st.process_block(y[k:k + 1], s[k], k / FS)
             fns[(alpha, wc, path)] = run
-    t = interleaved_min(fns, 5 if quick else 9)
+    t = interleaved_min(fns, 1 if smoke else 5 if quick else 9)
     for (alpha, wc, path), v in t.items():
         corners.setdefault(f"alpha{alpha}_wc{wc:.0f}", {"n_s": disc(alpha, wc).n_samples})[path] = v / y.shape[0] * 1e6
         corners[f"alpha{alpha}_wc{wc:.0f}"][f"{path}_path"] = paths[(alpha, wc, path)]
@@ -374,19 +376,20 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer samples (1e6 for the accuracy run)")
     ap.add_argument("--full", action="store_true", help="also the per-sample accuracy run")
     ap.add_argument("--only", default="1,2,3", help="comma-separated benchmarks to run")
+    ap.add_argument("--smoke", action="store_true", help="a few seconds: every path once, the numbers rough")
     args = ap.parse_args()
     only = {int(k) for k in args.only.split(",")}
     out = {}
     if 1 in only:
-        r = bench1(args.quick)
+        r = bench1(args.quick, args.smoke)
         out.update({"estimator_ratio_to_floor": r["estimator_ratio_to_floor"],
                     "block_estimator_ratio_to_floor": r["block_estimator_ratio_to_floor"], "bench1": r})
     if 2 in only:
-        r = bench2(args.quick)
+        r = bench2(args.quick, args.smoke)
         out.update({"batch_speedup_vs_convolve": r["batch_speedup_vs_convolve"],
                     "batch_max_rel_error": r["max_rel_error_vs_convolve"], "bench2": r})
     if 3 in only:
-        r = bench3(args.quick, args.full)
+        r = bench3(args.quick, args.full, args.smoke)
         out.update({"recursive_crossover_ns": r["recursive_crossover_ns"],
                     "recursive_max_rel_error": r["recursive_max_rel_error"], "bench3": r})
     sys.stdout.flush()

@@ -3,6 +3,7 @@
     .venv/bin/python bench/bench_graph.py [--seconds S] [--blocks 32,8] [--clock-every N]
                                           [--rt-blocks 1024,512,256,64,32]
                                           [--rt-seconds S | --full] [--no-realtime] [--no-rt-container]
+                                          [--smoke]
 
 Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine only.
 
@@ -23,7 +24,9 @@ Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine onl
    fewer than 0.1 % misses (the graph in one container process unless --no-rt-container).
    The search stops at the first rate that fails.  For reference,
    the share of ticks a bare rclpy timer gets a whole period late on this machine.
-The last line is one JSON object.
+--smoke: a few seconds per graph (200 pings, lockstep M = 32 in a container for 2 s, one real-time rate
+for 2 s); the numbers are rough. The exit status is 1 when a graph gave no numbers (its "error" is in the
+JSON). The last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -204,7 +207,7 @@ def timer_floor(period: float, seconds: float) -> dict:
             "late_p99_ms": 1e3 * late[int(0.99 * (n - 1))] if late else 0.0}
 
 
-def main() -> None:
+def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0, help="lockstep: wall seconds per block size")
     ap.add_argument("--blocks", default="32,8", help="lockstep block sizes (the first one gives the headline ratio)")
@@ -218,7 +221,11 @@ def main() -> None:
     ap.add_argument("--no-realtime", action="store_true")
     ap.add_argument("--rt-container", action=argparse.BooleanOptionalAction, default=True,
                     help="real time: the graph in one container process (default) or a process per node")
+    ap.add_argument("--smoke", action="store_true", help="a few seconds per graph: lockstep in a container only, "
+                    "one real-time rate")
     args = ap.parse_args()
+    if args.smoke:
+        args.pings, args.blocks, args.seconds, args.rt_blocks, args.rt_seconds = 200, "32", 2.0, "1024", 2.0
     os.environ.update(bench_env())  # the ping-pong too
     hop = ping_pong(args.pings)
     hop_in = ping_pong(args.pings, in_process=True)
@@ -228,7 +235,7 @@ def main() -> None:
           f"{5 * hop_in * 1e3:.3f} ms")
     out = {"one_hop_us": hop * 1e6, "one_hop_in_process_us": hop_in * 1e6, "lockstep": []}
     for M in (int(x) for x in args.blocks.split(",")):
-        for container in (True, False):
+        for container in ((True,) if args.smoke else (True, False)):
             r = lockstep_rate(M, args.seconds, container=container, clock_every=args.clock_every)
             what = "container" if container else "a process per node"
             if "error" not in r:
@@ -256,7 +263,8 @@ def main() -> None:
     from maglev_control.stages import sampling
     fs = sampling(config.load()["plate_sim"])[0]
     M0 = int(args.blocks.split(",")[0])
-    core_ms = min(1e3 * (M0 / fs) / sim_factor("mbc", M0, seconds=2.0) for _ in range(3))
+    core_ms = min(1e3 * (M0 / fs) / sim_factor("mbc", M0, seconds=0.5 if args.smoke else 2.0)
+                  for _ in range(1 if args.smoke else 3))
     out["core_ms_per_step"] = core_ms
     if True in first and "wall_ms_per_step" in first[True]:
         limit = core_ms + 5 * hop_in * 1e3
@@ -289,8 +297,12 @@ def main() -> None:
         print(f"real time: highest control rate with < {100 * MISS_LIMIT:.1f} % misses: "
               f"{out['realtime_max_rate_hz']} Hz "
               f"({rt_seconds:.0f} s per rate)")
+    failed = [r for r in out["lockstep"] + out.get("realtime", []) if "error" in r]
+    if failed:
+        out["error"] = "; ".join(f"{r['mode']} M={r['M']}: {r['error']}" for r in failed)
     print(json.dumps(out))
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,7 +1,7 @@
 """How many late blocks the closed loop tolerates at a block size M: the real-time failure, in-process and exact.
 
     .venv/bin/python bench/bench_late_blocks.py [--blocks 32,64,96] [--late 0,0.001,0.005,0.02,0.05]
-                                               [--law mbc] [--seeds 3] [--seconds 6]
+                                               [--law mbc] [--seeds 3] [--seconds 6] [--smoke]
 
 In real time the plate steps a block every M / f_s with the newest currents it has; when the graph's answer
 to the last block comes late, it steps on the currents before them (maglev_plant_sim.stepper). Here the
@@ -55,7 +55,10 @@ def main() -> int:
     ap.add_argument("--law", default="mbc")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--smoke", action="store_true", help="a few seconds: M = 64, p = 0 and 0.05, one seed, 3.5 s")
     args = ap.parse_args()
+    if args.smoke:
+        args.blocks, args.late, args.seeds, args.seconds = "64", "0,0.05", 1, 3.5
     table = {}
     for M in (int(b) for b in args.blocks.split(",")):
         for p in (float(x) for x in args.late.split(",")):

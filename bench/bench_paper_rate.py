@@ -1,6 +1,6 @@
 """The whole closed loop at the paper's rate (M = 1: one control step per 32 kHz sample), per sample.
 
-    .venv/bin/python bench/bench_paper_rate.py [--quick] [--law mfc_v] [--experiment vertical]
+    .venv/bin/python bench/bench_paper_rate.py [--quick | --smoke] [--law mfc_v] [--experiment vertical]
 
 1. The in-process loop (maglev_bringup.offline.simulation.ClosedLoop.run: the five stages' kernels in the
    graph's order inside one compiled loop) on one experiment at M = 1, 8 and 32: us per sample and
@@ -12,7 +12,8 @@
    stacked weights (4 x 262) times the window (262 x 15), as numpy does it from Python, and the
    compiled direct sums alone).
 
-The last line is one JSON object (paper_rate_us_per_sample, paper_rate_sim_per_wall, ...).
+--smoke: a few seconds (0.1 sim-s, 1000 recorded samples). The last line is one JSON object
+(paper_rate_us_per_sample, paper_rate_sim_per_wall, ...).
 """
 from __future__ import annotations
 
@@ -196,14 +197,16 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="a shorter experiment and fewer recorded samples")
     ap.add_argument("--law", default="mfc_v")
     ap.add_argument("--experiment", default="vertical")
+    ap.add_argument("--smoke", action="store_true", help="a few seconds: 0.1 sim-s, 1000 recorded samples")
     args = ap.parse_args()
     scenario = load(args.experiment)
-    if args.quick:
-        scenario = replace(scenario, duration=1.0)
+    if args.quick or args.smoke:
+        scenario = replace(scenario, duration=0.1 if args.smoke else 1.0)
+    short = args.quick or args.smoke
     res = {}
     for M in (1, 8, 32):
         wall = loop_seconds(replace(scenario, duration=0.01), args.law, M, 1)  # kernels loaded
-        wall = loop_seconds(scenario, args.law, M, 1 if args.quick else 3)
+        wall = loop_seconds(scenario, args.law, M, 1 if short else 3)
         us = wall / (scenario.duration * FS) * 1e6
         res[f"sim_per_wall_M{M}"] = scenario.duration / wall
         print(f"[paper rate] closed loop {args.law}, {args.experiment} ({scenario.duration} sim-s), M = {M:2d}: "
@@ -212,11 +215,11 @@ def main() -> None:
             res["paper_rate_us_per_sample"] = us
             res["paper_rate_sim_per_wall"] = scenario.duration / wall
     shares = stage_shares(replace(scenario, duration=min(scenario.duration, 0.25 if args.quick else 0.5)),
-                          args.law, 4000 if args.quick else 16000)
+                          args.law, 1000 if args.smoke else 4000 if args.quick else 16000)
     total = sum(shares.values())
     print("[paper rate] each stage's kernels alone at M = 1 (us per sample): "
           + ", ".join(f"{k} {v:.2f}" for k, v in shares.items()) + f"; sum {total:.2f}")
-    ref = matvec_references(2000 if args.quick else 20000)
+    ref = matvec_references(200 if args.smoke else 2000 if args.quick else 20000)
     print(f"[paper rate] references: the paper's hardware {PAPER_US} us per sample for the MFC alone; "
           f"the estimator's bare stacked mat-vec (4 x {ref['taps']}) @ ({ref['taps']} x 15): numpy from Python "
           f"{ref['numpy_us']:.2f} us, the compiled direct sums {ref['kernel_us']:.2f} us")

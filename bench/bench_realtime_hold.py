@@ -2,14 +2,17 @@
 
     .venv/bin/python bench/bench_realtime_hold.py [--blocks 32,48,64,80,96] [--seconds 20]
                                                   [--compositions container,processes] [--rt-priority N]
+                                                  [--smoke]
 
 For each composition and block size M (rate f_s / M): ``maglev launch --mode realtime [--container]
---set <node>.block_size=M [--rt-priority N]`` (ROS domain $BENCH_DOMAIN_ID, default 178), wait up to 40 s for
-the default lift-off to reach 2 mm, then watch for --seconds: the plate's late blocks (deadline misses: a tick at which
-the previous block had not been answered, from plate_sim's /diagnostics), whether every plate state stayed
-within 0.1 mm of 2 mm, and the controller's keep_up state. A rate *holds* when the plate hovered all the
-window with under 0.1 % late blocks. Also prints the launcher's calibration line. The last line is one JSON
-object with the highest rate that holds per composition.
+--set <node>.block_size=M [--rt-priority N]`` (ROS domain $BENCH_DOMAIN_ID, default 178), wait up to 40 s
+(--hover-wait) for the default lift-off to reach 2 mm, then watch for --seconds: the plate's late blocks (deadline
+misses: a tick at which the previous block had not been answered, from plate_sim's /diagnostics), whether every
+plate state stayed within 0.1 mm of 2 mm, and the controller's keep_up state. A rate *holds* when the plate
+hovered all the window with under 0.1 % late blocks. Also prints the launcher's calibration line. --smoke: one
+rate (M = 96) in a container, 8 s to lift off, a 2 s window. The exit status is 1 when a graph did not come up
+(no calibration line: its "error" is in the JSON). The last line is one JSON object with the highest rate that
+holds per composition.
 """
 from __future__ import annotations
 
@@ -28,7 +31,8 @@ from bench_recovery import BAND, HOVER, Launch, Watch, wait  # noqa: E402
 NODES = ("plate_sim", "sensor", "estimator", "controller", "allocator")
 
 
-def run_one(M: int, container: bool, seconds: float, dom: int, env: dict, rt_priority: int = 0) -> dict:
+def run_one(M: int, container: bool, seconds: float, dom: int, env: dict, rt_priority: int = 0,
+            hover_wait: float = 40.0) -> dict:
     argv = [sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", "realtime"]
     argv += ["--container"] if container else []
     argv += ["--rt-priority", str(rt_priority)] if rt_priority else []
@@ -40,7 +44,10 @@ def run_one(M: int, container: bool, seconds: float, dom: int, env: dict, rt_pri
     try:
         cal = wait(lambda: any("this machine sustains" in ln for ln in launch.since(0)), 60.0)
         out["calibration"] = next((ln for ln in launch.since(0) if "this machine sustains" in ln), "")
-        hovered = cal is not None and wait(watch.hovering, 40.0)
+        if cal is None:
+            out.update(holds=False, error="the launcher printed no calibration line within 60 s")
+            return out
+        hovered = wait(watch.hovering, hover_wait)
         plate = lambda: watch.diag.get("maglev/plate_sim", (0, "", {}))[2]  # noqa: E731
         if hovered is None:
             out.update(holds=False, why="never hovered at 2 mm", keep_up=watch.diag.get(
@@ -79,22 +86,29 @@ def main() -> int:
     ap.add_argument("--compositions", default="container,processes")
     ap.add_argument("--rt-priority", type=int, default=0, help="the nodes' SCHED_FIFO priority (maglev launch "
                     "--rt-priority; 0: the normal scheduler)")
+    ap.add_argument("--hover-wait", type=float, default=40.0, help="wall s to wait for the lift-off to reach 2 mm")
+    ap.add_argument("--smoke", action="store_true", help="a few seconds: M = 96 in a container, 8 s to lift off, "
+                    "2 s window")
     args = ap.parse_args()
+    if args.smoke:
+        args.blocks, args.seconds, args.compositions, args.hover_wait = "96", 2.0, "container", 8.0
     dom = int(os.environ.get("BENCH_DOMAIN_ID", "178"))
     env = dict(os.environ, ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     os.environ.update(ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    best = {}
+    best, errors = {}, []
     for comp in [c.strip() for c in args.compositions.split(",") if c.strip()]:
         best[comp] = None
         for M in [int(b) for b in args.blocks.split(",")]:
-            r = run_one(M, comp == "container", args.seconds, dom, env, args.rt_priority)
+            r = run_one(M, comp == "container", args.seconds, dom, env, args.rt_priority, args.hover_wait)
             print(json.dumps(r), flush=True)
+            if "error" in r:
+                errors.append(f"{comp} M={M}: {r['error']}")
             if r.get("holds") and (best[comp] is None or r["rate_hz"] > best[comp]["rate_hz"]):
                 best[comp] = {"M": M, "rate_hz": r["rate_hz"], "late_pct": r["late_pct"]}
     print(json.dumps({"bench": "realtime_hold", "seconds": args.seconds, "rt_priority": args.rt_priority,
-                      "highest_holding": best,
+                      "highest_holding": best, **({"error": "; ".join(errors)} if errors else {}),
                       "load_average": round(os.getloadavg()[0], 2)}), flush=True)
-    return 0
+    return 1 if errors else 0
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_recovery.py [--mode lockstep|realtime] [--cycles 100] [--seed 1]
                                              [--block M] [--container] [--rt-priority N]
-                                             [--set NODE.PARAM=VALUE ...] [-v]
+                                             [--set NODE.PARAM=VALUE ...] [-v] [--smoke]
 
 Starts the real launcher, ``maglev launch --respawn 0.5`` (a subprocess, ROS domain $BENCH_DOMAIN_ID,
 default 170), waits until the plate hovers at 2 mm, then repeats cycles of:
@@ -27,6 +27,7 @@ A cycle recovers when step 4 succeeds within ``--hover-timeout`` wall seconds; t
 re-arm (or, without a trip, the resume) to the start of that second. A cycle that does not recover prints the
 launcher's last lines and the nodes' diagnostics. Prints one line per cycle, then cycles, recoveries, median/max
 time to hover; the last line is one JSON object. Lockstep by default with lockstep_timeout 0.2 s (the trip after 2 s).
+--smoke: one stall cycle at M = 64.
 """
 from __future__ import annotations
 
@@ -236,7 +237,11 @@ def main() -> int:
     ap.add_argument("--trip-timeout", type=float, default=60.0, help="wall s to wait for the driver's trip")
     ap.add_argument("--trace", action="store_true", help="print the plate's state every 2 s while waiting to hover")
     ap.add_argument("-v", "--verbose", action="store_true", help="print the launcher's output as it comes")
+    ap.add_argument("--smoke", action="store_true", help="one stall cycle at M = 64 (lockstep unless --mode)")
     args = ap.parse_args()
+    if args.smoke:
+        args.cycles, args.actions, args.block = 1, "stall", args.block or 64
+        args.hover_timeout, args.trip_timeout = min(args.hover_timeout, 60.0), min(args.trip_timeout, 30.0)
     dom = int(os.environ.get("BENCH_DOMAIN_ID", "170"))
     env = dict(os.environ, ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     os.environ.update(ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")

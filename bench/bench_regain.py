@@ -1,6 +1,6 @@
 """A plate at the magnets: how long until it hovers again, with the controller's Regain and without it.
 
-    .venv/bin/python bench/bench_regain.py [--block 64] [--late 0.02,0.1,0.2] [--seeds 6] [--seconds 20]
+    .venv/bin/python bench/bench_regain.py [--block 64] [--late 0.02,0.1,0.2] [--seeds 6] [--seconds 20] [--smoke]
 
 The in-process loop (``ClosedLoop.step``: the five stages in the graph's order, from maglev.yaml) lifts off
 with the default lift-off, hovers, and is then put against the magnets (gaps 0, 0.3, 0, 0.4 mm: the tilt
@@ -60,7 +60,10 @@ def main() -> int:
     ap.add_argument("--late", default="0.02,0.1,0.2", help="fractions p of late steps")
     ap.add_argument("--seeds", type=int, default=6)
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--smoke", action="store_true", help="a few seconds: p = 0.1, one seed, a 2 s window")
     args = ap.parse_args()
+    if args.smoke:
+        args.late, args.seeds, args.seconds = "0.1", 1, 2.0
     table = {}
     for p in (float(x) for x in args.late.split(",")):
         for name, err in (("law alone", 0.0), ("regain", Regain().error)):

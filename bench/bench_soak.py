@@ -1,6 +1,6 @@
 """Soak benchmark: the graph in real-time mode for a long time; memory growth and deadline misses (prints numbers).
 
-    .venv/bin/python bench/bench_soak.py [--minutes 10] [--block 32] [--interval 10]
+    .venv/bin/python bench/bench_soak.py [--minutes 10] [--block 32] [--interval 10] [--smoke]
 
 Starts the whole graph (`maglev_bringup.graph.launcher.Graph`, realtime, its own domain: BENCH_DOMAIN_ID or 157),
 samples every node's resident memory (VmRSS from /proc) and plate_sim's diagnostics (steps, deadline
@@ -33,7 +33,10 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--block", type=int, default=None, help="block size M of every node (default: maglev.yaml)")
     ap.add_argument("--interval", type=float, default=10.0, help="s between samples")
+    ap.add_argument("--smoke", action="store_true", help="a few seconds: 6 s, a sample every 2 s")
     args = ap.parse_args()
+    if args.smoke:
+        args.minutes, args.interval = 0.1, 2.0
     dom = int(os.environ.get("BENCH_DOMAIN_ID", "157"))
     os.environ["ROS_DOMAIN_ID"] = str(dom)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

@@ -2,6 +2,7 @@
 against the bare in-process run of the same points (prints numbers; not a test).
 
     .venv/bin/python bench/bench_sweep.py [--points N] [--block M] [--scenario NAME] [--repeats R] [--fig6]
+                                          [--smoke]
 
 The points: law (14) on the shipped scenario (default ``vertical``, the Sec. 4.1 procedure, 3.9 s) at
 M = 32 (default; M = 1 is the paper's rate), alpha = beta in {4, 5} x omega_c from 940 rad/s up: stable
@@ -15,7 +16,8 @@ points of about equal cost. Measured in one run, interleaved when --repeats > 1 
 Overhead per point = (Dask with 1 worker - bare) / points, also as a share of the bare point.
 Speed-up = time with 1 worker / time with 2 workers (goal: >= 1.8x on 2 cores; overhead goal < 5 %).
 --fig6 also times ``maglev sweep fig6`` itself (70 points at the paper's M = 1; long before the numba
-kernels). The last line is one JSON object.
+kernels). --smoke: two points at M = 64, bare and on one worker (no speed-up). The last line is one JSON
+object.
 """
 from __future__ import annotations
 
@@ -90,7 +92,11 @@ def main() -> None:
     ap.add_argument("--scenario", default="vertical")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--fig6", action="store_true", help="also time `maglev sweep fig6` (M = 1, 70 points)")
+    ap.add_argument("--smoke", action="store_true", help="a few seconds: two points at M = 64, bare and on one "
+                    "worker")
     args = ap.parse_args()
+    if args.smoke:
+        args.points, args.block, args.repeats, args.fig6 = 2, 64, 1, False
     points = bench_points(args.points, args.block, args.scenario)
     n = len(points)
     print(f"{n} points: law (14), {args.scenario}, M = {args.block}, on {engine.default_workers()} cores "
@@ -99,15 +105,18 @@ def main() -> None:
     for rep in range(args.repeats):
         runs["bare"].append(bare(points))
         runs["dask1"].append(on_dask(points, 1))
-        runs["dask2"].append(on_dask(points, 2))
+        runs["dask2"].append(None if args.smoke else on_dask(points, 2))
+        two = "" if args.smoke else f", 2 workers {runs['dask2'][-1]['seconds']:.1f} s"
         print(f"  repeat {rep + 1}: bare {runs['bare'][-1]['seconds']:.1f} s, 1 worker "
-              f"{runs['dask1'][-1]['seconds']:.1f} s, 2 workers {runs['dask2'][-1]['seconds']:.1f} s", flush=True)
-    best = {k: min(v, key=lambda r: r["seconds"]) for k, v in runs.items()}
-    b, d1, d2 = best["bare"], best["dask1"], best["dask2"]
+              f"{runs['dask1'][-1]['seconds']:.1f} s{two}", flush=True)
+    best = {k: min(v, key=lambda r: r["seconds"]) for k, v in runs.items() if None not in v}
+    b, d1, d2 = best["bare"], best["dask1"], best.get("dask2")
     per_point = (d1["seconds"] - b["seconds"]) / n
     share = d1["seconds"] / b["seconds"] - 1
-    speedup = d1["seconds"] / d2["seconds"]
+    speedup = d1["seconds"] / d2["seconds"] if d2 else None
     for name, r in (("bare in-process", b), ("Dask, 1 worker", d1), ("Dask, 2 workers", d2)):
+        if r is None:
+            continue
         extra = f"  (+{r['startup']:.1f} s start-up, {r['shutdown']:.1f} s shutdown)" if "startup" in r else ""
         print(f"{name:18s} {r['seconds']:7.1f} s  {60 * n / r['seconds']:6.1f} points/min  "
               f"{r['seconds'] / n:5.2f} s/point  (in the task {r['point_wall'] / n:5.2f} s)  "
@@ -117,13 +126,14 @@ def main() -> None:
     print(f"  of which outside the point's own run (scheduling, transfer, waiting): "
           f"{(d1['seconds'] - d1['point_wall']) / n * 1e3:+.0f} ms per point; the points' own runs took "
           f"{(d1['point_wall'] / b['point_wall'] - 1) * 100:+.1f} % longer on the worker than in this process")
-    print(f"speed-up 2 workers / 1 worker: {speedup:.2f}x (goal >= 1.8x)")
+    if speedup is not None:
+        print(f"speed-up 2 workers / 1 worker: {speedup:.2f}x (goal >= 1.8x)")
     result = {"points": n, "block": args.block, "scenario": args.scenario,
               "bare_points_per_min": 60 * n / b["seconds"], "points_per_min_1_worker": 60 * n / d1["seconds"],
-              "points_per_min_2_workers": 60 * n / d2["seconds"], "speedup_2_workers": speedup,
+              "points_per_min_2_workers": 60 * n / d2["seconds"] if d2 else None, "speedup_2_workers": speedup,
               "overhead_per_point_s": per_point, "overhead_per_point_share": share,
               "outside_task_per_point_s": (d1["seconds"] - d1["point_wall"]) / n,
-              "cluster_startup_s": d2["startup"], "load_average": os.getloadavg()[0]}
+              "cluster_startup_s": (d2 or d1)["startup"], "load_average": os.getloadavg()[0]}
     if args.fig6:
         f6 = fig6_seconds()
         print(f"maglev sweep fig6 (M = 1, {f6['points']} points): {f6['seconds']:.0f} s, {f6['stable']} stable "

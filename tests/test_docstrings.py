@@ -49,6 +49,7 @@ DOCUMENTED = [
     "maglev_plant_sim.stepper",
     "maglev_plant_sim.factory",
     "maglev_bringup.errors",
+    "maglev_bringup.config",
     "maglev_bringup.offline.table3",
     "maglev_bringup.results.runs",
     "maglev_bringup.results.tables",
