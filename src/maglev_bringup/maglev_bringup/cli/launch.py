@@ -14,7 +14,7 @@ import time
 
 from maglev_msgs_py import scheduling
 
-from ..config import parse_overrides
+from ..config import load, parse_overrides
 from ..graph.launcher import DEFAULT_STOP_TIMEOUT, DISCOVERY_ENV, MODES, Graph, discovery
 
 EPILOG = f"""\
@@ -73,7 +73,6 @@ def calibrate(graph: Graph) -> str:
     """The one line on what this machine sustains in real time against the graph's M/f_s (graph.capacity)."""
     import yaml
 
-    from ..config import load
     from ..graph.capacity import Capacity, free_cores, message_cost  # rclpy: only when it is needed
     from ..offline.calibration import block_time
 
