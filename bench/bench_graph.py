@@ -25,7 +25,7 @@ Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine onl
    The search stops at the first rate that fails.  For reference,
    the share of ticks a bare rclpy timer gets a whole period late on this machine.
 --smoke: a few seconds per graph (200 pings, lockstep M = 32 in a container for 2 s, one real-time rate
-for 2 s); the numbers are rough. The exit status is 1 when a graph gave no numbers (its "error" is in the
+for 1 s); the numbers are rough. The exit status is 1 when a graph gave no numbers (its "error" is in the
 JSON). The last line is one JSON object.
 """
 from __future__ import annotations
@@ -225,7 +225,7 @@ def main() -> int:
                     "one real-time rate")
     args = ap.parse_args()
     if args.smoke:
-        args.pings, args.blocks, args.seconds, args.rt_blocks, args.rt_seconds = 200, "32", 2.0, "1024", 2.0
+        args.pings, args.blocks, args.seconds, args.rt_blocks, args.rt_seconds = 200, "32", 2.0, "1024", 1.0
     os.environ.update(bench_env())  # the ping-pong too
     hop = ping_pong(args.pings)
     hop_in = ping_pong(args.pings, in_process=True)
