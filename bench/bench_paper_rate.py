@@ -85,7 +85,8 @@ def time_controller(t, est, y, law, fallback, gains, g, reference, values, y_hat
     n = 0
     for k in range(t.shape[0]):
         reference_at(*reference, t[k], ref)
-        used, kind, why = control_step(law, fallback, True, False, est[k], y[k], ref, gains, g, values, y_hat, f_hat)
+        used, kind, why = control_step(law, fallback, True, False, est[k], y[k], ref, gains, g, values, y_hat, f_hat,
+                                       0.0)
         n += kind
     return n
 

@@ -352,7 +352,26 @@ def disturbance_estimate(ydd_shifted, g_s, b):
 
 
 @kernel
-def input_of(observer, kind, b0, est, y, ref, kp, kd, g, values, y_hat, f_hat):
+def predicted_error(e, ed, edd, tau):
+    """The error and its rate predicted over a horizon: e + e' tau + e'' tau^2 / 2 and e' + e'' tau.
+
+    Parameters
+    ----------
+    e, ed, edd : float
+        The error e = y_hat - y_r (m), its rate (m/s) and its acceleration (m/s^2) now.
+    tau : float
+        The horizon, s.
+
+    Returns
+    -------
+    tuple of float
+        (e(t + tau) m, e'(t + tau) m/s), to second order.
+    """
+    return e + ed * tau + 0.5 * edd * tau * tau, ed + edd * tau
+
+
+@kernel
+def input_of(observer, kind, b0, est, y, ref, kp, kd, g, values, y_hat, f_hat, tau):
     """Input of one law, given by its row of the table of laws, on the estimates: eq. (25).
 
     Parameters
@@ -376,6 +395,9 @@ def input_of(observer, kind, b0, est, y, ref, kp, kd, g, values, y_hat, f_hat):
         Gravity, m/s^2.
     values, y_hat, f_hat : ndarray, shape (3,)
         Filled with the input (units of `kind`), its filtered measurement (m) and its estimate of f (m/s^2).
+    tau : float
+        Prediction horizon, s: the law acts on e and e' predicted tau ahead (:func:`predicted_error`) with the
+        differentiators' y''_hat and the reference's y_r''; 0: the paper's law on e and e' as estimated.
     """
     for c in range(3):
         if observer:  # mbc (7): f = g + eta_hat, b = 1
@@ -388,11 +410,15 @@ def input_of(observer, kind, b0, est, y, ref, kp, kd, g, values, y_hat, f_hat):
             yd_hat = est[MFC_YD + c]
             f_hat[c] = disturbance_estimate(est[MFC_YDD + c], est[G_S + 3 * kind + c], b0)
             b = b0 * current_scale(y[c]) if kind == KIND_I else b0
-        values[c] = ultra_local_law(ref[2, c], y_hat[c] - ref[0, c], yd_hat - ref[1, c], f_hat[c], b, kp, kd)
+        if tau > 0.0:
+            e, ed = predicted_error(y_hat[c] - ref[0, c], yd_hat - ref[1, c], est[MFC_YDD + c] - ref[2, c], tau)
+            values[c] = ultra_local_law(ref[2, c], e, ed, f_hat[c], b, kp, kd)
+        else:
+            values[c] = ultra_local_law(ref[2, c], y_hat[c] - ref[0, c], yd_hat - ref[1, c], f_hat[c], b, kp, kd)
 
 
 @kernel
-def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat):
+def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat, tau):
     """Input of law ``law`` (code, index in LAWS) on the estimates: its row of :data:`TABLE`, eq. (25).
 
     Parameters
@@ -422,12 +448,12 @@ def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat):
     """
     kind = _LAW_KIND[law]
     b0 = 1.0 if _LAW_GAIN[law] < 0 else _LAW_SIGN[law] * gains[_LAW_GAIN[law]]  # signed constant part of b
-    input_of(_LAW_OBSERVER[law], kind, b0, est, y, ref, gains[0], gains[1], g, values, y_hat, f_hat)
+    input_of(_LAW_OBSERVER[law], kind, b0, est, y, ref, gains[0], gains[1], g, values, y_hat, f_hat, tau)
     return kind
 
 
 @kernel
-def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_hat, f_hat):
+def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_hat, f_hat, tau):
     """The controller stage's choice for one step: the active law, else the fallback law, else landing.
 
     The requested law gives the input when the estimates are valid and fresh and its input is
@@ -448,6 +474,8 @@ def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_h
     values, y_hat, f_hat : ndarray, shape (3,)
         Filled as by :func:`law_input`; for LAND, zero currents, y_hat the differentiator's (NaN if
         not finite) and f_hat NaN.
+    tau : float
+        Prediction horizon of the laws, s (:func:`input_of`); 0: off.
 
     Returns
     -------
@@ -462,12 +490,12 @@ def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_h
     elif stale:
         reason = STALE_ESTIMATES
     else:
-        kind = law_input(law, est, y, ref, gains, g, values, y_hat, f_hat)
+        kind = law_input(law, est, y, ref, gains, g, values, y_hat, f_hat, tau)
         if np.all(np.isfinite(values)):
             return law, kind, NO_REASON
         reason = NON_FINITE
     if reason == NON_FINITE and fallback != law:
-        kind = law_input(fallback, est, y, ref, gains, g, values, y_hat, f_hat)
+        kind = law_input(fallback, est, y, ref, gains, g, values, y_hat, f_hat, tau)
         if np.all(np.isfinite(values)):
             return fallback, kind, reason
     finite = np.all(np.isfinite(est[MFC_Y:MFC_Y + 3]))
@@ -560,16 +588,23 @@ class ControllerStage:
     regain : liftoff.Regain, optional
         Taking the plate back after a stretch without control that left it far from its reference
         (no current until it rests on its screws, then a lift-off); default off (``Regain(error=0)``).
+    predict_horizon : float, optional
+        Prediction horizon tau of the laws, s: each law acts on its error and rate predicted tau ahead
+        (:func:`input_of`); default 0, the paper's laws.
 
     Raises
     ------
     ValueError
-        For an unknown law or fallback.
+        For an unknown law or fallback, or a horizon that is negative or not finite.
     """
 
     def __init__(self, gains: Gains | None = None, law: str = "mbc", reference: Trajectory | None = None,
                  reference_delay: bool = False, g: float = 9.81, fallback: str = "mbc", max_age: float = MAX_AGE,
-                 keep_up: KeepUp | None = None, regain: Regain | None = None):
+                 keep_up: KeepUp | None = None, regain: Regain | None = None, predict_horizon: float = 0.0):
+        if not (math.isfinite(predict_horizon) and predict_horizon >= 0.0):
+            raise ValueError(f"predict_horizon must be a finite number of seconds >= 0, got {predict_horizon!r}")
+        #: prediction horizon of the laws, s (0: the paper's laws on the estimates as they are)
+        self.predict_horizon = float(predict_horizon)
         self.gains = gains or Gains()
         self.max_age = float(max_age)  #: estimates older than this (s) at step(est, now) are stale; 0: no check
         self.stale_steps = 0  #: steps taken on stale estimates (each commands the landing)
@@ -700,11 +735,11 @@ class ControllerStage:
         Returns
         -------
         tuple
-            ``(law code, fallback code, gain vector, g, the reference's kernel_args(), reference delay)``,
-            the delay in s (0 without reference_delay).
+            ``(law code, fallback code, gain vector, g, the reference's kernel_args(), reference delay,
+            prediction horizon)``, the delay and the horizon in s (the delay 0 without reference_delay).
         """
         return (LAWS.index(self._law), LAWS.index(self._fallback), self.gain_vector, self.g,
-                self.reference.kernel_args(), delay if self.reference_delay else 0.0)
+                self.reference.kernel_args(), delay if self.reference_delay else 0.0, self.predict_horizon)
 
     @property
     def gain_vector(self) -> np.ndarray:
@@ -732,7 +767,7 @@ class ControllerStage:
         """
         values, y_hat, f_hat = np.empty(3), np.empty(3), np.empty(3)
         kind = law_input(LAWS.index(law), est.vector(), np.ascontiguousarray(est.y, dtype=float), np.array(ref),
-                         self.gain_vector, self.g, values, y_hat, f_hat)
+                         self.gain_vector, self.g, values, y_hat, f_hat, self.predict_horizon)
         return INPUT_KINDS[kind], values, y_hat, f_hat
 
     def step(self, est, now: float | None = None) -> LawCommand:
@@ -798,7 +833,7 @@ class ControllerStage:
         law, kind, why = control_step(LAWS.index(self._law), LAWS.index(self._fallback),
                                       bool(valid) and not landed and not hold, stale,
                                       np.ascontiguousarray(est, dtype=float), np.ascontiguousarray(y, dtype=float),
-                                      ref, self.gain_vector, self.g, values, y_hat, f_hat)
+                                      ref, self.gain_vector, self.g, values, y_hat, f_hat, self.predict_horizon)
         # every cause of this step's landing or fallback, the state's (KeepUp, Regain) before the input's: a new
         # fault is named even while the plate is already held on its screws for another reason
         causes = {}

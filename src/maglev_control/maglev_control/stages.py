@@ -20,7 +20,8 @@ from .observer import observer_gain
 from .sensor import SensorConditioning, SensorConfig
 
 __all__ = ["NS_PER_S", "sample_ns", "sample_time", "sampling", "estimator_params", "check_estimator",
-           "make_sensor", "make_estimator", "make_controller", "keep_up", "make_allocator"]
+           "make_sensor", "make_estimator", "make_controller", "keep_up", "regain", "predict_horizon",
+           "make_allocator"]
 
 
 def sample_time(n: int, fs: float) -> float:
@@ -122,10 +123,11 @@ def make_controller(params: dict) -> ControllerStage:
     ----------
     params : dict
         The controller node's parameters: ``law``, ``fallback``, ``max_age`` (s),
-        ``reference_delay``, the gains of (7)-(21), ``hover_gap`` (m), ``liftoff_time`` (s)
-        of the lift-off (:class:`~maglev_control.liftoff.LiftOff`), ``late_periods``, ``landing_time``
-        (s) of the gentle landing (:func:`keep_up`) and ``regain_error`` (m), ``regain_drop_time`` (s),
-        ``regain_give_up`` of the taking back after a stretch without control (:func:`regain`).
+        ``reference_delay``, ``predict_periods`` (:func:`predict_horizon`), the gains of (7)-(21),
+        ``hover_gap`` (m), ``liftoff_time`` (s) of the lift-off (:class:`~maglev_control.liftoff.LiftOff`),
+        ``late_periods``, ``landing_time`` (s) of the gentle landing (:func:`keep_up`) and ``regain_error`` (m),
+        ``regain_drop_time`` (s), ``regain_give_up`` of the taking back after a stretch without control
+        (:func:`regain`).
 
     Returns
     -------
@@ -134,9 +136,29 @@ def make_controller(params: dict) -> ControllerStage:
     stage = ControllerStage(config_from_params(Gains, params), law=params.get("law", "mbc"),
                             reference_delay=bool(params.get("reference_delay", False)),
                             fallback=params.get("fallback", "mbc"), max_age=float(params.get("max_age", MAX_AGE)),
-                            keep_up=keep_up(params), regain=regain(params))
+                            keep_up=keep_up(params), regain=regain(params),
+                            predict_horizon=predict_horizon(params))
     stage.set_reference(LiftOff.from_params(params).reference())
     return stage
+
+
+def predict_horizon(params: dict) -> float:
+    """The laws' prediction horizon tau of a controller's parameters (laws.ControllerStage, predict_horizon).
+
+    Parameters
+    ----------
+    params : dict
+        The controller node's parameters: ``predict_periods`` (control periods M/f_s, default 0: the paper's
+        laws), ``fs`` (Hz) and ``block_size``.
+
+    Returns
+    -------
+    float
+        tau = predict_periods * M / f_s, s. Half a period is the mean delay of the block's hold: a command
+        computed from a block's newest sample acts over the M samples of the next block.
+    """
+    fs, M = sampling(params)
+    return float(params.get("predict_periods", 0.0)) * M / fs
 
 
 def regain(params: dict) -> Regain:

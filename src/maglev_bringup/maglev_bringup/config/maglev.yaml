@@ -11,6 +11,14 @@
 #   block_size 32   paper: M = 1 (a control step per sample). The graph's steps
 #                   cost messages, not arithmetic (docs/performance.md), so it
 #                   runs a step per block of 32 samples: control at 1 kHz.
+#   gamma_i0 25     paper: 40 (for its M = 1). At M = 32 law (21) loses the plate
+#                   with 40 in every experiment; 25 is Sec. 4.1's procedure at the
+#                   graph's M (`maglev sweep graph_gamma_i0`, docs/sweeps.md).
+#   predict_periods 0.5   paper: none (0). Each command is held over the next block:
+#                   the laws act on e, e' predicted half a period (0.5 ms) ahead,
+#                   the hold's mean delay. With both, 4 of Table 3's 25 cells are
+#                   unstable at M = 32 instead of 11 (docs/results.md, "Control
+#                   that accounts for its delays").
 # Values the paper does not give are marked "(not in the paper)" with the reason.
 /**:
   ros__parameters:
@@ -56,10 +64,12 @@
     gamma_v: 1.0
     gamma_F: 1.0           # 1/kg (the paper's choice; its model gives 0.84, unstable on its test bed)
     gamma_u: 1.6e-5        # m^3/(A^2 s^2)
-    gamma_i0: 40.0         # m/(A s^2) at y = 1 mm (the paper's, for its M = 1). At the graph's block_size 32
-                           # law (21) needs 25, chosen by Sec. 4.1's procedure: `maglev sweep graph_gamma_i0`
-                           # (sweeps/graph_gamma_i0.yaml, docs/sweeps.md); the switching scenario sets it
+    gamma_i0: 25.0         # m/(A s^2) at y = 1 mm; paper: 40 at its M = 1. At the graph's block_size 32 law (21)
+                           # needs 25, chosen by Sec. 4.1's procedure: `maglev sweep graph_gamma_i0`
+                           # (sweeps/graph_gamma_i0.yaml, docs/sweeps.md)
     reference_delay: false # delay y_r by the differentiator delay (the remedy of Fig. 11; off: (14) as written)
+    predict_periods: 0.5   # the laws act on e, e' predicted this many control periods M/f_s ahead: 0.5, the
+                           # hold's mean delay (paper: 0, (25) as written; not in the paper)
 
 /maglev/allocator:
   ros__parameters:

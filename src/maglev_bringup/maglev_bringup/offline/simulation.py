@@ -217,7 +217,8 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         The estimates vector the estimator's kernel fills (the estimator's ``bank.out``).
     controller : tuple
         ``ControllerStage.loop_args(delay)``: ``(law code, fallback code, gain vector, g,
-        Trajectory.kernel_args(), reference delay)`` (the delay in s, 0 without reference_delay).
+        Trajectory.kernel_args(), reference delay, prediction horizon)`` (s; the delay 0 without
+        reference_delay).
     allocator : tuple
         ``Allocator.kernel_args()``.
     currents : ndarray, shape (4,)
@@ -245,7 +246,7 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         Whether the law has acted by then.
     """
     state, substeps, faults, plate_consts, noise_std, quant = plate
-    law, fallback, gains, g, reference, delay = controller
+    law, fallback, gains, g, reference, delay, horizon = controller
     t_log, y_log, yhat_log, yr_log, ehat_log, fhat_log, cur_log, coil_log, sat_log, gaps_log, law_log = log
     raw, y, h = np.empty((M, 4)), np.empty((M, 3)), np.empty((M, 4))
     invalid, frozen, failed = np.zeros(4, np.int64), np.zeros(4, np.int64), np.zeros(4, np.int64)
@@ -261,7 +262,8 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         finite = estimate_block(y, applied, *estimator)
         reference_at(*reference, t - delay, ref)
         acting = status != INVALID and finite
-        used, kind, _ = control_step(law, fallback, acting, False, est, y[M - 1], ref, gains, g, values, y_hat, f_hat)
+        used, kind, _ = control_step(law, fallback, acting, False, est, y[M - 1], ref, gains, g, values, y_hat, f_hat,
+                                     horizon)
         allocate(kind, values, h[M - 1], *allocator, currents, saturated, h_c, applied)
         r = row + k
         t_log[r] = t

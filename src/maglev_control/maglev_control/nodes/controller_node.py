@@ -34,7 +34,7 @@ from ..laws import LAW_SPECS, MAX_AGE, Gains, law_table
 from ..liftoff import (BEFORE_REARM, KEEP_UP_WINDOW_S, LATE_PERIODS, REGAIN_WINDOW_S, REST_GAP, RESTART,
                        DriverWatch, KeepUp, LiftOff, Regain)
 from ..messages import command_values, estimates_from_values, law_code
-from ..stages import keep_up, make_controller, regain, sampling
+from ..stages import keep_up, make_controller, predict_horizon, regain, sampling
 from ..trajectory import Trajectory
 from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
 
@@ -72,6 +72,10 @@ PARAMS = sampling_params() + _LAW_PARAMS[:2] + [
           "estimates; s, 0: no check.", (0.0, 10.0)),
 ] + _LAW_PARAMS[2:] + [
     Param("reference_delay", False, "Delay the reference by the differentiator delay (Fig. 11)."),
+    Param("predict_periods", 0.0, "Prediction horizon of the laws in control periods block_size/fs: each law acts on "
+          "its error e and rate e' predicted tau = predict_periods * block_size / fs ahead, to second order (e + e' "
+          "tau + e'' tau^2/2 with the differentiators' y'' and the reference's y_r''); 0.5 is the mean delay of the "
+          "block's hold; 0: the paper's laws (25).", (0.0, 20.0)),
     Param("hover_gap", _L.hover_gap, "Hover gap of the default lift-off reference (and of the lift-off after a "
           "re-arm), m.", (0.8e-3, REST_GAP)),
     Param("liftoff_time", _L.duration, "Duration of the default lift-off from the rest gap (and after a re-arm), s.",
@@ -160,6 +164,8 @@ class ControllerNode(Node):
             self.get_logger().info("gains: " + ", ".join(f"{k}={p[k]:g}" for k in sorted(changed & set(GAINS))))
         if "reference_delay" in changed:
             self.stage.reference_delay = bool(p["reference_delay"])
+        if "predict_periods" in changed:
+            self.stage.predict_horizon = predict_horizon(p)
         if "fallback" in changed:
             self.stage.set_fallback(p["fallback"])
         if "max_age" in changed:

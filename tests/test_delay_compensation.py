@@ -1,0 +1,67 @@
+"""Control that accounts for its delays: the graph's blocks hold each command for M / f_s, and the laws' prediction
+over a horizon tau (controller.predict_periods, laws.ControllerStage.predict_horizon) takes it into account. Off
+(tau = 0) it is the paper's law, bit for bit."""
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from maglev_bringup import config as configuration
+from maglev_bringup.offline.simulation import simulate
+from maglev_bringup.scenarios import load
+from maglev_control.laws import ControllerStage, predicted_error
+from maglev_control.layout import EST_SIZE, MFC_Y, MFC_YD, MFC_YDD
+from maglev_control.stages import make_controller, predict_horizon
+
+
+def test_the_prediction_is_the_second_order_taylor_polynomial():
+    e, ed = predicted_error(1e-6, 2e-3, -4.0, 1e-3)
+    assert math.isclose(e, 1e-6 + 2e-3 * 1e-3 - 0.5 * 4.0 * 1e-6, rel_tol=1e-12)
+    assert math.isclose(ed, 2e-3 - 4.0 * 1e-3, rel_tol=1e-12)
+    assert predicted_error(1e-6, 2e-3, -4.0, 0.0) == (1e-6, 2e-3)
+
+
+def _step(stage, est):
+    return stage.step_vector(1.0, np.full(3, 2e-3), est, 0.004, True)
+
+
+def test_a_horizon_moves_the_mfc_input_by_the_predicted_error_and_zero_is_the_paper_law():
+    est = np.zeros(EST_SIZE)
+    est[MFC_Y:MFC_Y + 3] = 2.01e-3  # 10 um below the reference
+    est[MFC_YD:MFC_YD + 3] = 1e-3  # moving on at 1 mm/s
+    est[MFC_YDD:MFC_YDD + 3] = 9.81
+    paper = _step(ControllerStage(law="mfc_v"), est)
+    zero = _step(ControllerStage(law="mfc_v", predict_horizon=0.0), est)
+    np.testing.assert_array_equal(zero.values, paper.values)
+    tau = 0.5e-3
+    ahead = _step(ControllerStage(law="mfc_v", predict_horizon=tau), est)
+    kp, kd = 5000.0, 195.0
+    # v = y_r'' - kp e - kd e' - f_hat (gamma_v = 1): the prediction adds -kp (e' tau + e'' tau^2/2) - kd e'' tau
+    shift = -kp * (1e-3 * tau + 0.5 * 9.81 * tau ** 2) - kd * 9.81 * tau
+    np.testing.assert_allclose(ahead.values - paper.values, shift, rtol=1e-9)
+    np.testing.assert_array_equal(ahead.e_hat, paper.e_hat)  # the logged error is the estimate's, not predicted
+
+
+def test_the_horizon_is_given_in_control_periods():
+    assert predict_horizon({"fs": 32000.0, "block_size": 32, "predict_periods": 0.5}) == 0.5e-3
+    assert predict_horizon({"fs": 32000.0, "block_size": 32}) == 0.0  # absent: the paper's law
+    assert make_controller({"block_size": 16, "predict_periods": 1.0}).predict_horizon == 0.5e-3
+
+
+@pytest.mark.parametrize("bad", [-1e-3, math.inf, math.nan])
+def test_a_bad_horizon_is_refused_with_the_reason(bad):
+    with pytest.raises(ValueError, match="predict_horizon must be a finite number of seconds >= 0"):
+        ControllerStage(predict_horizon=bad)
+
+
+def test_the_default_configuration_holds_every_law_at_the_graphs_block_size():
+    """A short lift-off and hover for each law at the graph's M with the shipped parameters file."""
+    cfg = configuration.load()
+    M = int(cfg["plate_sim"]["block_size"])
+    short = replace(load("vertical"), duration=2.5)
+    for law in ("mbc", "mfc_v", "mfc_F", "mfc_u", "mfc_i"):
+        log = simulate(short, law=law, block=M).arrays()
+        after = log["t"] > 2.0
+        assert np.all(np.isfinite(log["e_hat"][after])), law
+        assert np.abs(log["e_hat"][after]).max() < 200e-6, (law, np.abs(log["e_hat"][after]).max())
