@@ -10,12 +10,14 @@ import sys
 import numpy as np
 import pytest
 
+from maglev_bringup import config as configuration
 from maglev_bringup.results.metrics import evaluate_log
 from maglev_bringup.scenarios import load
 from maglev_bringup.offline.simulation import simulate
 from maglev_control.laws import LAWS
 
 PAPER_M = 1  # the paper's rate: a control step per 32 kHz sample
+PAPER = configuration.load(configuration.paper_path())  # the paper's own set (its gains, no compensation)
 #: Table 3's cells that are not stable with the paper's gains at M = 1 (docs/results.md: gamma_i0 = 40 is 1.75 x
 #: this plate's current gain; the notch's phase lag under the multiplicative fault)
 NOT_STABLE_AT_M1 = {("tilt", "mfc_i"), ("actuator_additive", "mfc_i"), ("actuator_multiplicative", "mbc"),
@@ -25,7 +27,7 @@ NOT_STABLE_AT_M1 = {("tilt", "mfc_i"), ("actuator_additive", "mfc_i"), ("actuato
 @pytest.fixture(scope="module")
 def vertical_runs():
     sc = load("vertical")
-    return sc, {law: simulate(sc, law=law, block=PAPER_M) for law in LAWS}
+    return sc, {law: simulate(sc, law=law, block=PAPER_M, cfg=PAPER) for law in LAWS}
 
 
 @pytest.mark.parametrize("law", LAWS)
@@ -67,7 +69,7 @@ def test_same_seed_same_result_other_seed_other_noise():
 def test_actuator_fault_is_rejected_by_the_mfc():
     """Sec. 4.4.1: after the abrupt additive fault the MFC brings the plate back to 2 mm."""
     sc = load("actuator_additive")
-    log = simulate(sc, law="mfc_v", block=PAPER_M)
+    log = simulate(sc, law="mfc_v", block=PAPER_M, cfg=PAPER)
     m = evaluate_log(log, sc)
     assert m.stable and m.recovery_ms is not None and m.recovery_ms < 400
 
@@ -87,8 +89,9 @@ def test_sim_json_output():
 
 
 def test_table3_at_the_papers_rate_holds_every_cell_but_the_five_explained():
-    """`maglev sim table3` (M = 1 by default): all 25 cells, each stable except NOT_STABLE_AT_M1."""
-    out = run_cli("sim", "table3", "--json", timeout=900)
+    """`maglev sim table3 --params maglev_paper.yaml` (M = 1, the paper's set): all 25 cells, each stable except
+    NOT_STABLE_AT_M1."""
+    out = run_cli("sim", "table3", "--json", "--params", str(configuration.paper_path()), timeout=900)
     assert out.returncode == 0, out.stderr
     d = json.loads(out.stdout)
     assert set(d["experiments"]) == {"vertical", "tilt", "actuator_additive", "actuator_multiplicative", "sensor_step"}

@@ -35,7 +35,7 @@ def rec():
 
 
 def params(node, M):
-    p = dict(configuration.load()[node])
+    p = dict(configuration.load(configuration.paper_path())[node])  # the recording's: the paper's set
     p["block_size"] = M
     return p
 

@@ -377,7 +377,7 @@ def _from_the_magnets(regain_error, late, seed, seconds, M=64):
     the plate was within 0.1 mm of 2 mm for 1 s (None: not within `seconds`) and the drops."""
     from maglev_bringup import config as configuration
     from maglev_bringup.offline.simulation import ClosedLoop
-    cfg = configuration.load()
+    cfg = configuration.load(configuration.paper_path())  # the laws as the paper has them
     for n in ("plate_sim", "sensor", "estimator", "controller", "allocator"):
         cfg[n]["block_size"] = M
     cfg["controller"]["regain_error"] = regain_error

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from maglev_bringup import cli
+from maglev_bringup import config as configuration
 from maglev_bringup.errors import FigureMissing
 from maglev_bringup.offline import table3
 from maglev_bringup.results import figures
@@ -25,6 +26,8 @@ from maglev_bringup.scenarios import load
 from maglev_bringup.offline.simulation import simulate
 from maglev_control.laws import LAWS
 from maglev_msgs_py import contract
+
+PAPER = configuration.load(configuration.paper_path())  # the paper's set: its gains and M = 1
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 ALL_FIGURES = [name for name, _, _ in figures.FIGURES]
@@ -52,9 +55,9 @@ def runs():
     out = []
     for experiment, law in CELLS:
         scenario = short(experiment)
-        out.append(analysis.run_from_log(simulate(scenario, law=law), scenario, law))
+        out.append(analysis.run_from_log(simulate(scenario, law=law, cfg=PAPER), scenario, law))
     switching = load("switching")  # the live switching run, whole (6 s)
-    out.append(analysis.run_from_log(simulate(switching, law="mbc"), switching, "mbc"))
+    out.append(analysis.run_from_log(simulate(switching, law="mbc", cfg=PAPER), switching, "mbc"))
     return out
 
 

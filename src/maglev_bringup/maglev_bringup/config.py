@@ -27,6 +27,12 @@ def default_path() -> Path:
     return Path(str(resources.files("maglev_bringup") / "config" / "maglev.yaml"))
 
 
+def paper_path() -> Path:
+    """The paper's own set beside it, maglev_bringup/config/maglev_paper.yaml (the same keys; M = 1, the paper's
+    gains, no compensation): what `maglev sim table3 --params <it>` runs as the paper did."""
+    return Path(str(resources.files("maglev_bringup") / "config" / "maglev_paper.yaml"))
+
+
 def dds_profiles_path(localhost: bool = False) -> Path:
     """The package's Fast DDS profiles: maglev_bringup/config/fastdds.xml (a 50 ms heartbeat), or with `localhost`
     fastdds_localhost.xml (the same, and LOCALHOST discovery over UDP on 127.0.0.1 only; see the files)."""

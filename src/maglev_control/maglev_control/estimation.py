@@ -37,7 +37,8 @@ from . import recursive_fir
 from .algdiff import AlgebraicDifferentiator, DiscreteDifferentiator
 from .laws import current_scale, disturbance_estimate
 # the estimates vector the kernels fill (the fields of :class:`Estimates`, in this order), by name
-from .layout import EST_FIELDS, EST_SIZE, INPUT_KINDS, MBC_Y, MFC_Y, N_KINDS  # noqa: F401 (EST_FIELDS: the layout)
+from .layout import (EST_FIELDS, EST_SIZE, G_S, INPUT_KINDS, MBC_ETA, MBC_Y, MBC_YD, MFC_Y, MFC_YD,  # noqa: F401
+                     MFC_YDD, N_KINDS)  # (EST_FIELDS: the layout the estimates follow)
 from .lti import filter_block
 from .observer import DisturbanceObserver
 
@@ -573,7 +574,9 @@ class DifferentiatorBank:
             out = self._fir.estimate(self.hist, w, n - 1)
             return out[0, :3], out[1, :3], out[2, :3], out[3, 3:].reshape(N_KINDS, 3)
         direct_sums(self.C, self.hist, self.pos[0], self.out)
-        return self.out[0:3], self.out[3:6], self.out[6:9], self.out[9:21].reshape(N_KINDS, 3)
+        o = self.out
+        return (o[MFC_Y:MFC_Y + 3], o[MFC_YD:MFC_YD + 3], o[MFC_YDD:MFC_YDD + 3],
+                o[G_S:G_S + 3 * N_KINDS].reshape(N_KINDS, 3))
 
 
 class EstimatorState(NamedTuple):
@@ -810,7 +813,7 @@ class EstimatorStage:
             bank.push(y, self._signals(applied, y))
             x_mbc = self.observer.process_block(y, np.broadcast_to(applied[0], y.shape))[-1]
             out = np.concatenate([np.ravel(a) for a in bank.estimate()] + [x_mbc.T.ravel()])
-            finite = bool(np.isfinite(out[:3]).all() and np.isfinite(out[21:]).all())
+            finite = bool(np.isfinite(out[MFC_Y:MFC_Y + 3]).all() and np.isfinite(out[MBC_Y:]).all())
         self._y_last = y[-1].copy()
         self._v_last = applied[0].copy()
         self.n += y.shape[0]
@@ -841,8 +844,10 @@ class EstimatorStage:
             "non-finite estimate" for the latter).
         """
         ok = valid and finite
-        return Estimates(t=t, y=np.array(y_last, dtype=float), mfc_y=out[0:3].copy(), mfc_yd=out[3:6].copy(),
-                         mfc_ydd=out[6:9].copy(), g_s=out[9:21].reshape(N_KINDS, 3).copy(),
-                         mbc_y=out[21:24].copy(), mbc_yd=out[24:27].copy(), mbc_eta=out[27:30].copy(),
+        return Estimates(t=t, y=np.array(y_last, dtype=float), mfc_y=out[MFC_Y:MFC_Y + 3].copy(),
+                         mfc_yd=out[MFC_YD:MFC_YD + 3].copy(), mfc_ydd=out[MFC_YDD:MFC_YDD + 3].copy(),
+                         g_s=out[G_S:G_S + 3 * N_KINDS].reshape(N_KINDS, 3).copy(),
+                         mbc_y=out[MBC_Y:MBC_Y + 3].copy(), mbc_yd=out[MBC_YD:MBC_YD + 3].copy(),
+                         mbc_eta=out[MBC_ETA:MBC_ETA + 3].copy(),
                          delay=self.delay, valid=ok,
                          reason=reason if not valid else ("" if ok else "non-finite estimate"))

@@ -440,6 +440,8 @@ def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat, tau):
     values, y_hat, f_hat : ndarray, shape (3,)
         Filled with the input (units of the law's input choice), its filtered measurement (m) and
         its estimate of f (m/s^2).
+    tau : float
+        Prediction horizon, s (:func:`input_of`); 0: the paper's law.
 
     Returns
     -------

@@ -19,8 +19,8 @@ mbc_eta      27      observer eta_hat after its low-pass               m/s^2
 Each field holds channels 1..3; ``g_s`` holds them per input kind, row by row in the order of
 :data:`INPUT_KINDS` (channel c of kind k at ``G_S + 3 * k + c``).
 
-Kernels read these names as compile-time constants, so the kernel cache must see this file: it
-names the marker ``@kernel``, and maglev_control.jit hashes every file that does.
+Kernels read these names as compile-time constants, so the kernel cache must see this file:
+maglev_common.jit keys each kernel's cache by the modules its module imports, this one among them.
 
 May import: nothing (the standard library only); every stage module may import it.
 """
