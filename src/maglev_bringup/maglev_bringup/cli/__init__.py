@@ -10,6 +10,7 @@
     maglev analyze BAG... [--out DIR]     the paper's metrics, Table 3, figures and a report from bags
     maglev bag info|recover BAG           a bag's topics, or a bag rebuilt after a hard kill
     maglev monitor [--once]               a live terminal view of the running graph
+    maglev view [--port P] [--rate HZ]    the running graph in Foxglove, live (a WebSocket server)
     maglev sweep fig4|fig6|fig7|fig8      the tuning studies of Sec. 4.1 on Dask, figures and a report
 
 Layering (as rosbags' ``convert``): this package parses the command line and reports; each
@@ -30,11 +31,11 @@ from __future__ import annotations
 
 import argparse
 
-from . import analyze, bag, design, experiment, launch, monitor, ros, sim, sweep
+from . import analyze, bag, design, experiment, launch, monitor, ros, sim, sweep, view
 from .output import EXIT_ERROR, guard
 
 #: The command modules, in the order of `maglev --help`.
-COMMANDS = (design, sim, launch, ros, experiment, analyze, bag, monitor, sweep)
+COMMANDS = (design, sim, launch, ros, experiment, analyze, bag, monitor, view, sweep)
 
 
 class _Parser(argparse.ArgumentParser):
