@@ -2,6 +2,7 @@
 
     maglev launch [--mode lockstep|realtime] [--params FILE] [--network] [--container] [--rt-priority N]
                   [--set NODE.PARAM=VALUE ...] [--exit-on-failure] [--respawn [S]]
+                  [--view [--view-port P] [--view-rate HZ]]
 
 The graph and its processes are :class:`maglev_bringup.graph.launcher.Graph`.
 """
@@ -10,6 +11,8 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import subprocess
+import sys
 import time
 
 from maglev_msgs_py import scheduling
@@ -63,6 +66,11 @@ def add_parser(sub) -> None:
                    help="real time: first measure what this machine sustains (the stages and a message between "
                         "processes, about a second) and say in one line whether M/f_s can be kept up with "
                         "(default: on; maglev_bringup.graph.capacity)")
+    p.add_argument("--view", action="store_true",
+                   help="also serve the graph to Foxglove, live: `maglev view` beside the nodes (stopped with them)")
+    p.add_argument("--view-port", type=int, default=8765, metavar="P", help="--view: the server's port (default 8765)")
+    p.add_argument("--view-rate", default="250", metavar="HZ",
+                   help="--view: the data channels' rate, Hz (default 250; 0: full rate)")
     p.add_argument("--stop-timeout", type=float, default=DEFAULT_STOP_TIMEOUT, metavar="S",
                    help="seconds to wait for the nodes after SIGINT/SIGTERM before SIGKILL "
                         f"(default {DEFAULT_STOP_TIMEOUT:.0f})")
@@ -86,6 +94,17 @@ def calibrate(graph: Graph) -> str:
     return cap.line(M / fs)
 
 
+def _stop_view(view: subprocess.Popen, timeout: float) -> None:
+    """Stop the view's process: SIGINT, then SIGKILL after `timeout` s."""
+    if view.poll() is None:
+        view.send_signal(signal.SIGINT)
+    try:
+        view.wait(timeout)
+    except subprocess.TimeoutExpired:
+        view.kill()
+        view.wait()
+
+
 def run(args) -> int:
     """The `maglev launch` command: start, supervise, forward signals, stop."""
     graph = Graph(mode=args.mode, params=args.params, overrides=parse_overrides(args.overrides),
@@ -103,6 +122,7 @@ def run(args) -> int:
         except Exception as exc:  # noqa: BLE001 - a calibration that fails must not stop the graph
             graph.say(f"real time: could not measure what this machine sustains ({type(exc).__name__}: {exc})")
     received: list[int] = []
+    view = None
 
     def on_signal(signum, frame):  # noqa: ARG001
         if received:  # a second signal: do not wait any longer
@@ -113,15 +133,23 @@ def run(args) -> int:
     try:
         graph.start()
         graph.say("started " + ", ".join(f"{lab} (pid {pid})" for lab, pid in graph.pids().items()))
+        if args.view:  # the same server as `maglev view`, in its own process on the graph's domain
+            view = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "view", "--port", str(args.view_port),
+                                     "--rate", str(args.view_rate)], env=env, stdin=subprocess.DEVNULL)
+            graph.say(f"view (pid {view.pid}) on ws://127.0.0.1:{args.view_port}")
         while not received and graph.any_alive() and not (graph.exit_on_failure and graph.failed.is_set()):
             time.sleep(0.1)
         sig = signal.SIGTERM if received and received[0] != signal.SIGINT else signal.SIGINT
+        if view is not None:
+            _stop_view(view, graph.stop_timeout)
         if received:
             graph.say(f"{signal.Signals(received[0]).name}: stopping {len(graph.nodes)} nodes")
         elif not graph.any_alive():
             graph.say("every node has exited")
         graph.stop(sig)
     finally:
+        if view is not None:
+            _stop_view(view, graph.stop_timeout)
         graph.cleanup()
         for s, h in previous.items():
             signal.signal(s, h)
