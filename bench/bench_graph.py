@@ -112,10 +112,10 @@ def bench_env() -> dict:
     return dict(os.environ, ROS_DOMAIN_ID=DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
-def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: bool = False,
-                  clock_every: int | None = None) -> dict:
-    """Run the graph (a process per node, or all in one container process) with block size M for
-    `seconds` wall seconds; plate_sim's numbers. clock_every: plate_sim's parameter (default: maglev.yaml's)."""
+def start_graph(M: int, mode: str = "lockstep", container: bool = False,
+                clock_every: int | None = None) -> subprocess.Popen:
+    """`maglev launch` with block size M (a process per node, or all in one container process) on the bench's
+    domain, its output discarded. clock_every: plate_sim's parameter (default: maglev.yaml's)."""
     from maglev_bringup import config
     src = yaml.safe_load(config.default_path().read_text())
     src["/**"]["ros__parameters"]["block_size"] = M
@@ -123,51 +123,79 @@ def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: boo
         src["/maglev/plate_sim"]["ros__parameters"]["clock_every"] = clock_every
     tmp = Path(tempfile.mkdtemp()) / "bench.yaml"
     tmp.write_text(yaml.safe_dump(src))
-    env = bench_env()
-    proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", mode,
-                             "--params", str(tmp), "--container" if container else "--no-container"], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.executors import SingleThreadedExecutor
+    return subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", mode,
+                             "--params", str(tmp), "--container" if container else "--no-container"],
+                            env=bench_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
-    from maglev_msgs_py import contract, qos
-    os.environ.update(env)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("bench_diag", context=ctx)
-    seen = []
 
-    def on_diag(arr):
+class PlateDiagnostics:
+    """plate_sim's diagnostics on the bench's domain, as (monotonic arrival time, {key: value}) in `seen`."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+
+        from maglev_msgs_py import contract, qos
+        os.environ.update(bench_env())
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("bench_diag", context=self.ctx)
+        self.seen: list = []
+        self.node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS, self._on_diag, qos.DIAGNOSTICS)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+
+    def _on_diag(self, arr) -> None:
         for st in arr.status:
             if st.name == "maglev/plate_sim":
-                seen.append((time.monotonic(), {kv.key: kv.value for kv in st.values}))
-    node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS, on_diag, qos.DIAGNOSTICS)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    t_end = time.monotonic() + 60
-    while time.monotonic() < t_end and not any(float(v.get("sim_time", 0)) > 0.2 for _, v in seen):
-        ex.spin_once(timeout_sec=0.1)
-    start = seen[-1] if seen else None
-    t_stop = time.monotonic() + seconds
-    while time.monotonic() < t_stop:
-        ex.spin_once(timeout_sec=0.1)
-    end = seen[-1] if seen else None
-    proc.send_signal(2)
-    proc.wait(30)
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
-    if not start or end is start:
-        return {"M": M, "mode": mode, "container": container, "error": "no diagnostics from plate_sim"}
+                self.seen.append((time.monotonic(), {kv.key: kv.value for kv in st.values}))
+
+    def spin(self, seconds: float, until=None) -> None:
+        """Take diagnostics for `seconds` (or until ``until()``)."""
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end and not (until and until()):
+            self.ex.spin_once(timeout_sec=0.1)
+
+    def wait_running(self, timeout: float = 60.0) -> bool:
+        """Wait until plate_sim reports more than 0.2 s of sim time."""
+        self.spin(timeout, lambda: any(float(v.get("sim_time", 0)) > 0.2 for _, v in self.seen))
+        return bool(self.seen)
+
+    def close(self) -> None:
+        import rclpy
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+def step_rate(start, end) -> dict:
+    """Steps per wall second between two of plate_sim's diagnostics (PlateDiagnostics.seen entries)."""
     steps = int(end[1]["steps"]) - int(start[1]["steps"])
     wall = end[0] - start[0]
     sim = float(end[1]["sim_time"]) - float(start[1]["sim_time"])
-    out = {"M": M, "mode": mode, "container": container, "steps_per_s": steps / wall,
-           "wall_ms_per_step": 1e3 * wall / max(steps, 1),
-           "sim_per_wall": sim / wall, "wall_s": wall, "steps": steps}
+    return {"steps_per_s": steps / wall, "wall_ms_per_step": 1e3 * wall / max(steps, 1),
+            "sim_per_wall": sim / wall, "wall_s": wall, "steps": steps}
+
+
+def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: bool = False,
+                  clock_every: int | None = None) -> dict:
+    """Run the graph (a process per node, or all in one container process) with block size M for
+    `seconds` wall seconds; plate_sim's numbers. clock_every: plate_sim's parameter (default: maglev.yaml's)."""
+    proc = start_graph(M, mode, container, clock_every)
+    diag = PlateDiagnostics()
+    diag.wait_running()
+    start = diag.seen[-1] if diag.seen else None
+    diag.spin(seconds)
+    end = diag.seen[-1] if diag.seen else None
+    proc.send_signal(2)
+    proc.wait(30)
+    diag.close()
+    if not start or end is start:
+        return {"M": M, "mode": mode, "container": container, "error": "no diagnostics from plate_sim"}
+    out = {"M": M, "mode": mode, "container": container, **step_rate(start, end)}
     if mode == "realtime":
         misses = int(end[1]["deadline_misses"]) - int(start[1]["deadline_misses"])
-        out.update({"deadline_misses": misses, "miss_ratio": misses / max(steps, 1),
+        out.update({"deadline_misses": misses, "miss_ratio": misses / max(out["steps"], 1),
                     "timer_late_max_ms": float(end[1].get("timer_late_max_ms", "nan"))})
     return out
 

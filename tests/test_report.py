@@ -11,6 +11,9 @@ import dataclasses
 import io
 import json
 import re
+import shutil
+import subprocess
+import tempfile
 
 import numpy as np
 import pytest
@@ -21,6 +24,7 @@ from maglev_bringup.offline import table3
 from maglev_bringup.results import figures
 from maglev_bringup.results import runs as analysis
 from maglev_bringup.results.report import write_report
+from maglev_bringup.results.tables import PAPER_TABLE3
 from maglev_bringup.scenarios import load
 from maglev_bringup.offline.simulation import simulate
 from maglev_control.laws import LAWS
@@ -148,15 +152,25 @@ def test_report_holds_the_table_and_every_figure(runs, tmp_path):
         assert f"]({name})" in md, name
         assert f'src="{name}"' in page, name
     table = analysis.metrics_of(figures.group_runs(runs)["actuator_additive"]["mfc_v"]).rms_um
+    assert "RMS of e_hat in um: simulated (paper)" in md
+    assert f"{table[0]:9.1f} ( 20.1)" in md  # simulated (stable) beside the paper's value
+    cell = re.search(r'<td class="cell ([\w-]+)" data-experiment="actuator_additive" data-law="mfc_v" '
+                     r'title="([^"]*)">(.*?)</td>', page)
+    assert cell and cell.group(1) == "verdict-stable" and cell.group(2) == "stable"
+    assert f'<span class="k">y1</span> {table[0]:.1f} <span class="paper">(20.1)</span>' in cell.group(3)
+    assert re.search(r'<td class="cell not-run" data-experiment="vertical" data-law="mbc" '
+                     r'title="not among the runs">', page)
     for text in (md, page):
-        assert "RMS of e_hat in um: simulated (paper)" in text
-        assert f"{table[0]:9.1f} ( 20.1)" in text  # simulated (stable) beside the paper's value
         assert "Multiplicative fault" not in text.split("Runs")[0]  # not run: no row
         assert "Not among the runs: actuator_multiplicative" in text  # Fig. 13 names it
         assert "Missing figures" not in text
+        assert "Fig. 13 of the paper" in text  # the caption says what the paper's figure shows
     assert "nan" in md.split("```text")[1]  # vertical with mbc was not run: a nan cell, and the legend says so
     assert "not among the runs" in md.split("```text")[1]
-    assert "<pre>" in page and "</html>" in page
+    assert page.count('<tr data-experiment=') == len(runs)  # a row per run in the runs table
+    assert '<a href="#fig13_faults">' in page and 'id="fig13_faults"' in page
+    assert "<script src" not in page and "http" not in page.split("<script>")[1]  # nothing from the network
+    assert "</html>" in page
 
 
 def test_missing_experiments_are_named_and_their_figures_skipped(runs, tmp_path):
@@ -278,3 +292,39 @@ def test_sim_table3_out_writes_the_report_of_its_runs(tmp_path, monkeypatch):
     assert "](fig15_sensor_fault.png)" in md and "](fig13_faults.png)" in md
     assert "sensor_step (mbc, mfc_v)" in md
     assert_png(tmp_path / "t" / "fig15_sensor_fault.png")
+
+
+def _chromium(*args, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        pytest.skip("chromium is not installed (scripts/test.sh installs Debian's package with apt-get as root)")
+    with tempfile.TemporaryDirectory() as profile:
+        return subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+                               f"--user-data-dir={profile}", *args], capture_output=True, text=True,
+                              timeout=timeout, check=True)
+
+
+@pytest.mark.graph
+def test_report_page_in_a_real_browser(runs, tmp_path):
+    """Headless Chromium renders the page: a screenshot that shows the coloured table, and the DOM after its script."""
+    import matplotlib.image as mpimg
+    path = write_report(runs, tmp_path / "page")
+    url = path.resolve().as_uri()
+    shot = tmp_path / "page" / "screenshot.png"
+    _chromium(f"--screenshot={shot}", "--window-size=1400,1100", url)
+    assert shot.read_bytes()[:8] == PNG_SIGNATURE
+    img = mpimg.imread(shot)[..., :3]
+    assert img.shape[:2] == (1100, 1400) and float(np.std(img)) > 0.05, "the screenshot is blank"
+    green = np.all(np.abs(img - np.array([0xe3, 0xf4, 0xe1]) / 255) < 0.02, axis=-1)
+    assert green.sum() > 2000, "no stable (green) cells of Table 3 in the screenshot"
+    dom = _chromium("--dump-dom", url).stdout
+    table = figures.group_runs(runs)
+    metrics = analysis.metrics_of
+    for e in (e for e in table if e in PAPER_TABLE3):
+        for law in LAWS:
+            cells = re.findall(rf'<td class="cell ([\w-]+)" data-experiment="{e}" data-law="{law}"', dom)
+            want = "not-run" if law not in table[e] else \
+                "verdict-stable" if metrics(table[e][law]).stable else "verdict-unstable"
+            assert cells == [want], (e, law, cells)
+    assert re.search(r'<table id="runs" class="sortable" data-ready="1">', dom), "the sorting script did not run"
+    assert dom.count("<tr data-experiment=") == len(runs)

@@ -5,11 +5,14 @@ the graph's topics (names from maglev_msgs_py.contract) and logs them to the cha
 :mod:`maglev_bringup.view.channels` through foxglove-sdk's server (``foxglove.start_server``).
 
 - **Never holds the graph back.** The ~1 kHz data topics are taken as raw bytes with the
-  observer QoS :data:`OBSERVER_QOS` (best effort, shallow): the graph's reliable writers never
-  wait for the view, and a view that falls behind loses its own samples, not the graph's. A data
-  callback reads the stamp from the bytes and keeps one message per 1/rate s of stamps
-  (:class:`~maglev_bringup.view.channels.Decimator`); only the kept ones are decoded and logged.
-  The newest estimates are only kept as bytes, for the measured y of the next kept command.
+  observer QoS :data:`OBSERVER_QOS` (best effort): the graph's reliable writers never wait for
+  the view, and a view that falls behind loses its own samples, not the graph's. Their
+  subscriptions belong to a second node that no executor waits on, so a message does not wake
+  the view's Python: the middleware queues it and a timer drains the queues every
+  :data:`DRAIN_PERIOD_S` (a woken observer at every message competes with the graph's nodes for
+  the cores exactly when a step is due). Draining reads each stamp from the bytes and keeps one
+  message per 1/rate s of stamps (:class:`~maglev_bringup.view.channels.Decimator`); only the
+  kept ones are decoded and logged, with the measured y of the estimates of the same stamp.
 - **Parameters** (``Capability.Parameters``): every node's parameters as ``/maglev/<node>.<name>``
   (:mod:`maglev_bringup.view.params`), read and set through the nodes' own parameter services
   (rclpy's AsyncParameterClient, as `maglev param`), so the nodes validate. A refused value is
@@ -35,6 +38,7 @@ import threading
 import time
 
 import foxglove
+import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from foxglove import Capability, MessageSchema, Parameter, ParameterType, Schema, Service, ServiceSchema, StatusLevel
 from rcl_interfaces.msg import ParameterType as RosType
@@ -59,8 +63,11 @@ try:
 except ImportError:  # pragma: no cover - older rclpy
     from rclpy.executors import SingleThreadedExecutor as _Executor
 
-#: The data topics' QoS for the view: best effort and shallow, so the graph never waits for it.
-OBSERVER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.BEST_EFFORT,
+#: How often the data topics' queues are drained, s (wall clock).
+DRAIN_PERIOD_S = 0.05
+#: The data topics' QoS for the view: best effort, so the graph never waits for it; deep enough for
+#: DRAIN_PERIOD_S of 1 kHz control steps several times over.
+OBSERVER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500, reliability=ReliabilityPolicy.BEST_EFFORT,
                           durability=DurabilityPolicy.VOLATILE)
 #: How long a server callback waits for a node's parameter service or plate_sim's Trigger, s.
 CALL_TIMEOUT_S = 5.0
@@ -124,7 +131,7 @@ class View(Client):
         self.dec = {"command": ch.Decimator(rate), "currents": ch.Decimator(rate), "plate": ch.Decimator(rate)}
         self.counts = {"command": 0, "currents": 0, "plate": 0, "sent": 0, "undecodable": 0}
         self.latest_ns = 0  #: newest data stamp seen (the log time of status and diagnostics)
-        self._estimates = None
+        self._estimates: dict[int, bytes] = {}  #: stamp -> estimates of the steps drained last
         self._latched = {"active_law": None, "driver": None, "faults": None}
         self._status_sent = None
         self._status_t = 0.0
@@ -132,10 +139,16 @@ class View(Client):
         self.channels = {spec.topic: self._channel(spec) for spec in ch.CHANNELS}
         self._sensor_channels = [self.channels[ch.SENSOR_TOPIC.format(k=k)] for k in ch.SENSORS]
         n = self.node
-        n.create_subscription(JointState, contract.COMMAND, self._on_command, OBSERVER_QOS, raw=True)
-        n.create_subscription(JointState, contract.ESTIMATES, self._on_estimates, OBSERVER_QOS, raw=True)
-        n.create_subscription(JointState, contract.CURRENTS, self._on_currents, OBSERVER_QOS, raw=True)
-        n.create_subscription(JointState, contract.PLATE_STATE, self._on_plate, OBSERVER_QOS, raw=True)
+        # the data topics on a node no executor waits on: drained by a timer (module docstring)
+        self.data_node = rclpy.create_node(f"maglev_view_data_{os.getpid()}", context=self.context,
+                                           start_parameter_services=False)
+        self._data = [(self.data_node.create_subscription(JointState, topic, lambda _m: None, OBSERVER_QOS,
+                                                          raw=True), handler)
+                      for topic, handler in ((contract.ESTIMATES, self._on_estimates),
+                                             (contract.COMMAND, self._on_command),
+                                             (contract.CURRENTS, self._on_currents),
+                                             (contract.PLATE_STATE, self._on_plate))]
+        n.create_timer(DRAIN_PERIOD_S, self._drain)
         for key, topic in (("active_law", contract.ACTIVE_LAW), ("driver", contract.DRIVER),
                            ("faults", contract.FAULTS)):
             n.create_subscription(String, topic, lambda msg, k=key: self._on_latched(k, msg.data), qos.LATCHED)
@@ -165,12 +178,29 @@ class View(Client):
             return foxglove.Channel(spec.topic, message_encoding="json", schema=schema)
         return foxglove.Channel(spec.topic, schema=spec.schema)
 
-    def _on_command(self, data: bytes) -> None:
+    def _drain(self) -> None:
+        """Take what the data topics' queues hold (estimates first, for the commands of the same steps)."""
+        estimates = {}
+        for sub, handler in self._data:
+            for _ in range(OBSERVER_QOS.depth):
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, True)
+                if got is None:
+                    break
+                handler(got[0], estimates)
+        self._estimates = estimates
+
+    def _on_estimates(self, data: bytes, estimates: dict) -> None:
+        stamp = ch.stamp_of(data)
+        if stamp is not None:
+            estimates[stamp] = data
+
+    def _on_command(self, data: bytes, estimates: dict) -> None:
         self.counts["command"] += 1
         stamp = ch.stamp_of(data)
         if stamp is None or not self.dec["command"].keep(stamp):
             return
-        got = self.decoders.sensors(data, self._estimates)
+        got = self.decoders.sensors(data, estimates.get(stamp) or self._estimates.get(stamp))
         if got is None:
             return self._undecodable(contract.COMMAND)
         stamp, msgs = got
@@ -179,10 +209,7 @@ class View(Client):
             channel.log(msg, log_time=stamp)
         self.counts["sent"] += len(msgs)
 
-    def _on_estimates(self, data: bytes) -> None:
-        self._estimates = data
-
-    def _on_currents(self, data: bytes) -> None:
+    def _on_currents(self, data: bytes, _estimates=None) -> None:
         self.counts["currents"] += 1
         stamp = ch.stamp_of(data)
         if stamp is None or not self.dec["currents"].keep(stamp):
@@ -193,7 +220,7 @@ class View(Client):
         self.channels[ch.CURRENTS_TOPIC].log(got[1], log_time=got[0])
         self.counts["sent"] += 1
 
-    def _on_plate(self, data: bytes) -> None:
+    def _on_plate(self, data: bytes, _estimates=None) -> None:
         self.counts["plate"] += 1
         stamp = ch.stamp_of(data)
         if stamp is None or not self.dec["plate"].keep(stamp):
@@ -386,4 +413,7 @@ class View(Client):
         if server is not None:
             server.stop()
             self.server = None
+        data_node = getattr(self, "data_node", None)
+        if data_node is not None:
+            data_node.destroy_node()
         super().close()

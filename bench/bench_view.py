@@ -1,0 +1,171 @@
+"""The live view's cost to the graph: the lockstep step rate with and without `maglev view` and a client (numbers).
+
+    .venv/bin/python bench/bench_view.py [--seconds S] [--rounds N] [--container] [--rate HZ] [--block M]
+
+Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine only. One lockstep
+graph (bench_graph.start_graph) runs throughout; the windows alternate: without a viewer (no
+view process at all), then with `maglev view` running and a Foxglove client (websockets)
+connected and subscribed to every channel, N rounds of each, --seconds per window (default 10),
+each window measured from plate_sim's diagnostics (bench_graph.PlateDiagnostics), and the CPU
+time the view process and the graph's processes took in it (psutil). Alternating on one graph
+keeps the machine's drift out of the ratio; on a machine shared with other work the windows
+still differ by tens of percent, so take several rounds. The issue's goal: the rate with a
+viewer within 5 % of the rate without (ratio >= 0.95). The last line is one JSON object.
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import psutil
+from bench_graph import PlateDiagnostics, bench_env, start_graph, step_rate
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Viewer:
+    """`maglev view` on the bench's domain and a Foxglove client subscribed to every channel (its own thread)."""
+
+    def __init__(self, rate: float):
+        self.port = _free_port()
+        self.proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "view", "--port", str(self.port),
+                                      "--rate", str(rate)], env=bench_env(), stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.DEVNULL)
+        self.messages = 0
+        self.subscribed = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=lambda: asyncio.run(self._client()), daemon=True)
+        self._thread.start()
+
+    async def _client(self) -> None:
+        import websockets
+        for _ in range(300):
+            try:
+                ws = await websockets.connect(f"ws://127.0.0.1:{self.port}", max_size=None,
+                                              subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"])
+                break
+            except OSError:
+                await asyncio.sleep(0.1)
+        else:
+            return
+        async with ws:
+            while not self._stop.is_set():
+                try:
+                    frame = await asyncio.wait_for(ws.recv(), 0.2)
+                except asyncio.TimeoutError:
+                    continue
+                if isinstance(frame, str):
+                    msg = json.loads(frame)
+                    if msg.get("op") == "advertise":
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                            {"id": c["id"], "channelId": c["id"]} for c in msg["channels"]]}))
+                elif frame[0] == 1:
+                    self.messages += 1
+                    if self.messages >= 50:
+                        self.subscribed.set()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(10)
+        self.proc.send_signal(2)
+        try:
+            self.proc.wait(20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def _cpu(procs) -> float:
+    total = 0.0
+    for p in procs:
+        try:
+            t = p.cpu_times()
+            total += t.user + t.system
+        except psutil.Error:
+            pass
+    return total
+
+
+def window(diag: PlateDiagnostics, seconds: float, graph: psutil.Process, view: psutil.Process | None = None) -> dict:
+    """plate_sim's step rate over the next `seconds` (from the first diagnostics in the window to the last), and
+    the CPU the graph's processes and the view took, % of one core."""
+    n0 = len(diag.seen)
+    diag.spin(1.2, lambda: len(diag.seen) > n0)  # a fresh report to start from
+    nodes = graph.children(recursive=True) + [graph]
+    c0, v0, t0 = _cpu(nodes), _cpu([view] if view else []), time.monotonic()
+    start = diag.seen[-1]
+    diag.spin(seconds)
+    out = step_rate(start, diag.seen[-1])
+    wall = time.monotonic() - t0
+    out["graph_cpu_pct"] = 100 * (_cpu(nodes) - c0) / wall
+    if view is not None:
+        out["view_cpu_pct"] = 100 * (_cpu([view]) - v0) / wall
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=10.0, help="wall seconds per window")
+    ap.add_argument("--rounds", type=int, default=4, help="windows without and with a viewer (alternating)")
+    ap.add_argument("--container", action="store_true", help="the graph in one container process")
+    ap.add_argument("--rate", type=float, default=250.0, help="the view's --rate (0: full rate)")
+    ap.add_argument("--block", type=int, default=32, help="block size M")
+    args = ap.parse_args()
+    proc = start_graph(args.block, container=args.container)
+    graph = psutil.Process(proc.pid)
+    diag = PlateDiagnostics()
+    out = {"container": args.container, "M": args.block, "view_rate_hz": args.rate, "without": [], "with": []}
+    try:
+        if not diag.wait_running():
+            raise SystemExit("no diagnostics from plate_sim")
+        diag.spin(3.0)  # past the lift-off's start
+        for _ in range(args.rounds):
+            out["without"].append(window(diag, args.seconds, graph))
+            viewer = Viewer(args.rate)
+            try:
+                t0 = time.monotonic()
+                diag.spin(60.0, viewer.subscribed.is_set)
+                if not viewer.subscribed.is_set():
+                    raise SystemExit("the viewer's client got no data within 60 s")
+                n0 = viewer.messages
+                w = window(diag, args.seconds, graph, psutil.Process(viewer.proc.pid))
+                w["client_messages_per_s"] = (viewer.messages - n0) / w["wall_s"]
+                w["viewer_start_s"] = time.monotonic() - t0 - w["wall_s"]
+                out["with"].append(w)
+            finally:
+                viewer.close()
+    finally:
+        diag.close()
+        proc.send_signal(2)
+        proc.wait(30)
+    for key in ("without", "with"):
+        out[f"{key}_steps_per_s"] = sum(w["steps"] for w in out[key]) / sum(w["wall_s"] for w in out[key])
+    out["ratio_with_to_without"] = out["with_steps_per_s"] / out["without_steps_per_s"]
+    ratio = out["ratio_with_to_without"]
+    out["view_cpu_pct"] = sum(w["view_cpu_pct"] for w in out["with"]) / len(out["with"])
+    out["load_average_1min"] = os.getloadavg()[0]
+    what = "one container process" if args.container else "a process per node"
+    for a, b in zip(out["without"], out["with"]):
+        print(f"window: without a viewer {a['steps_per_s']:.0f} steps/s (graph {a['graph_cpu_pct']:.0f} % CPU), with "
+              f"{b['steps_per_s']:.0f} steps/s (graph {b['graph_cpu_pct']:.0f} %, view {b['view_cpu_pct']:.1f} % CPU; "
+              f"client: {b['client_messages_per_s']:.0f} messages/s)")
+    print(f"lockstep M={args.block}, {what}, view at {args.rate:g} Hz: {out['without_steps_per_s']:.0f} steps/s "
+          f"without a viewer, {out['with_steps_per_s']:.0f} with one connected: ratio {ratio:.3f} "
+          f"({'within' if ratio >= 0.95 else 'NOT within'} 5 %); the view took {out['view_cpu_pct']:.1f} % of one "
+          f"core; load average {out['load_average_1min']:.1f} on {os.cpu_count()} cores")
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
