@@ -58,10 +58,16 @@ DOCUMENTED = [
     "maglev_bringup.cli",
     "maglev_bringup.cli.output",
     "maglev_bringup.cli.ros_experiment",
+    "maglev_bringup.cli.view",
+    "maglev_bringup.view.channels",
+    "maglev_bringup.view.params",
+    "maglev_bringup.graph.view",
+    "maglev_bringup.results.report",
 ] + STAGE_MODULES
 #: Modules whose public functions (kernels included) with parameters document them in a numpydoc
 #: Parameters section, under a one-line summary.
-NUMPYDOC = ["maglev_msgs_py.contract", "maglev_control.stages", "maglev_control.params"] + STAGE_MODULES
+NUMPYDOC = ["maglev_msgs_py.contract", "maglev_control.stages", "maglev_control.params", "maglev_bringup.view.channels",
+            "maglev_bringup.view.params"] + STAGE_MODULES
 #: NUMPYDOC modules where the rule also applies to the public methods of the classes and to the classes
 #: themselves (their docstring documents the constructor's parameters); properties there have a one-line
 #: docstring.

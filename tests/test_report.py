@@ -10,6 +10,7 @@ import contextlib
 import dataclasses
 import io
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -297,7 +298,10 @@ def test_sim_table3_out_writes_the_report_of_its_runs(tmp_path, monkeypatch):
 def _chromium(*args, timeout: float = 120.0) -> subprocess.CompletedProcess:
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
     if exe is None:
-        pytest.skip("chromium is not installed (scripts/test.sh installs Debian's package with apt-get as root)")
+        why = "chromium is not installed (scripts/test.sh installs Debian's package with apt-get as root)"
+        if os.environ.get("CI"):
+            pytest.fail(why + "; CI must run the browser test")
+        pytest.skip(why)
     with tempfile.TemporaryDirectory() as profile:
         return subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
                                f"--user-data-dir={profile}", *args], capture_output=True, text=True,

@@ -70,6 +70,28 @@ def test_parameter_names_and_client_values():
     assert "has no such parameter" in vp.reason("controller", "nope", "Invalid access to undeclared parameter(s): []")
 
 
+def test_the_shipped_layout_names_only_channels_fields_and_services_the_view_has():
+    from maglev_bringup.cli.view import LAYOUT
+    from maglev_bringup.graph.view import SERVICES
+    layout = json.loads(LAYOUT.read_text())
+    topics = {spec.topic: spec for spec in ch.CHANNELS}
+
+    def panels(node):
+        return [node] if isinstance(node, str) else panels(node["first"]) + panels(node["second"])
+    used = panels(layout["layout"])
+    assert sorted(used) == sorted(layout["configById"])
+    kinds = {p.split("!")[0] for p in used}
+    assert {"Plot", "StateTransitions", "Indicator", "DiagnosticSummary", "Parameters", "CallService"} <= kinds
+    paths = [p["value"] for c in layout["configById"].values() for p in c.get("paths", [])]
+    paths += [c["path"] for c in layout["configById"].values() if "path" in c]
+    for path in paths:
+        topic, _, field = path.partition(".")
+        field = field.split("[")[0]
+        assert topic in topics and field in topics[topic].schema["properties"], path
+    assert {c["serviceName"] for k, c in layout["configById"].items() if k.startswith("CallService")} <= set(SERVICES)
+    assert "/maglev/view/sensor3.e_hat" in paths and "/maglev/view/currents.i[3]" in paths
+
+
 # ---------------------------------------------------------------- against a graph
 
 DATA_CHANNELS = [ch.SENSOR_TOPIC.format(k=k) for k in ch.SENSORS] + [ch.CURRENTS_TOPIC, ch.PLATE_TOPIC]

@@ -36,7 +36,18 @@ def full_name(node: str, name: str) -> str:
 
 
 def node_path(node: str) -> str:
-    """The full name of a node of the graph: "controller" -> "/maglev/controller"."""
+    """The full name of a node of the graph.
+
+    Parameters
+    ----------
+    node : str
+        "controller" or a full name.
+
+    Returns
+    -------
+    str
+        "/maglev/controller" (a full name as it is).
+    """
     return node if node.startswith("/") else f"{contract.NAMESPACE}/{node}"
 
 
