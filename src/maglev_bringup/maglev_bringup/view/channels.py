@@ -183,15 +183,18 @@ class Decoders:
 
     def __init__(self):
         self.commands = {kind: ValuesCodec(contract.command_spec(kind)) for kind in COMMAND_KINDS}
+        self._kind = COMMAND_KINDS[0]
         self.estimates = ValuesCodec(contract.ESTIMATES_SPEC)
         self.currents = ValuesCodec(contract.CURRENTS_SPEC)
         self.plate = ValuesCodec(contract.PLATE_STATE_SPEC)
 
     def command(self, data: bytes):
-        """(stamp ns, input kind, values) of a command, or None if it is none of the layouts."""
-        for kind, codec in self.commands.items():
-            out = codec.decode(data)
+        """(stamp ns, input kind, values) of a command, or None if it is none of the layouts (the last kind
+        that matched is tried first: the law changes seldom)."""
+        for kind in sorted(self.commands, key=lambda k: k != self._kind):
+            out = self.commands[kind].decode(data)
             if out is not None:
+                self._kind = kind
                 return out[0], kind, out[1]
         return None
 
