@@ -92,6 +92,31 @@ def test_the_shipped_layout_names_only_channels_fields_and_services_the_view_has
     assert "/maglev/view/sensor3.e_hat" in paths and "/maglev/view/currents.i[3]" in paths
 
 
+def test_view_command_line():
+    from maglev_bringup import cli
+    for argv in (["view", "--rate", "-1"], ["view", "--rate", "inf"], ["view", "--port", "70000"]):
+        with pytest.raises(SystemExit) as exc:
+            cli.build_parser().parse_args(argv)
+        assert exc.value.code == 2
+    assert cli.build_parser().parse_args(["view", "--full-rate"]).rate == 0.0
+    assert cli.build_parser().parse_args(["view"]).rate == ch.DEFAULT_RATE_HZ
+
+
+@pytest.mark.graph
+def test_a_port_in_use_is_one_error_line():
+    import subprocess
+    import sys
+
+    from graph_harness import ros_env, unique_domain_id
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        r = subprocess.run([sys.executable, "-m", "maglev_bringup.cli", "view", "--port", str(busy.getsockname()[1])],
+                           env=ros_env(unique_domain_id()), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("maglev: error: cannot start the Foxglove server on "), r.stderr
+
+
 # ---------------------------------------------------------------- against a graph
 
 DATA_CHANNELS = [ch.SENSOR_TOPIC.format(k=k) for k in ch.SENSORS] + [ch.CURRENTS_TOPIC, ch.PLATE_TOPIC]
