@@ -11,7 +11,10 @@ Layers, from the bottom; a module imports only from its own layer and the layers
 ``offline/``       the in-process simulation and Table 3; no rclpy
 ``sweep/``         the tuning studies of Sec. 4.1 (Figs. 4, 6, 7, 8) on Dask, on top of ``offline`` and
                    ``results``; no rclpy
-``graph/``         the ROS 2 graph: launcher, container, recorder, experiment runner, monitor
+``view/``          the live view's pure part: its channels, the parameter naming and the checks of a
+                   client's input (`maglev view`); no rclpy
+``graph/``         the ROS 2 graph: launcher, container, recorder, experiment runner, monitor, the live
+                   view's server (foxglove-sdk)
 ``cli/``           the `maglev` command, one module per command; imports the others, nothing
                    imports it
 =================  ==========================================================================

@@ -6,9 +6,10 @@
 ``recorder``   the recorder node: every topic into a bag
 ``client``     one rclpy node of a command on its own context, and what it asks the graph
 ``experiment`` the experiment runner and the suite (`maglev experiment`)
-``monitor``    the live view (`maglev monitor`)
+``monitor``    the live terminal view (`maglev monitor`)
+``view``       the live view in Foxglove: a WebSocket server on the graph (`maglev view`)
 =============  =====================================================================
 
-May import: rclpy and the ROS messages, maglev_msgs_py, maglev_bringup.errors, config,
-scenarios, results.
+May import: rclpy and the ROS messages, foxglove (foxglove-sdk), maglev_msgs_py,
+maglev_bringup.errors, config, scenarios, results, view.
 """
