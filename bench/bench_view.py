@@ -1,6 +1,7 @@
 """The live view's cost to the graph: the lockstep step rate with and without `maglev view` and a client (numbers).
 
     .venv/bin/python bench/bench_view.py [--seconds S] [--rounds N] [--container] [--rate HZ] [--block M]
+                                         [--priority idle|normal]
 
 Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine only. One lockstep
 graph (bench_graph.start_graph) runs throughout; the windows alternate: without a viewer (no
@@ -37,11 +38,11 @@ def _free_port() -> int:
 class Viewer:
     """`maglev view` on the bench's domain and a Foxglove client subscribed to every channel (its own thread)."""
 
-    def __init__(self, rate: float):
+    def __init__(self, rate: float, priority: str = "normal"):
         self.port = _free_port()
         self.proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "view", "--port", str(self.port),
-                                      "--rate", str(rate)], env=bench_env(), stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.DEVNULL)
+                                      "--rate", str(rate), "--priority", priority], env=bench_env(),
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self.messages = 0
         self.subscribed = threading.Event()
         self._stop = threading.Event()
@@ -121,18 +122,20 @@ def main() -> None:
     ap.add_argument("--container", action="store_true", help="the graph in one container process")
     ap.add_argument("--rate", type=float, default=250.0, help="the view's --rate (0: full rate)")
     ap.add_argument("--block", type=int, default=32, help="block size M")
+    ap.add_argument("--priority", choices=("idle", "normal"), default="normal", help="the view's --priority")
     args = ap.parse_args()
     proc = start_graph(args.block, container=args.container)
     graph = psutil.Process(proc.pid)
     diag = PlateDiagnostics()
-    out = {"container": args.container, "M": args.block, "view_rate_hz": args.rate, "without": [], "with": []}
+    out = {"container": args.container, "M": args.block, "view_rate_hz": args.rate, "view_priority": args.priority,
+           "without": [], "with": []}
     try:
         if not diag.wait_running():
             raise SystemExit("no diagnostics from plate_sim")
         diag.spin(3.0)  # past the lift-off's start
         for _ in range(args.rounds):
             out["without"].append(window(diag, args.seconds, graph))
-            viewer = Viewer(args.rate)
+            viewer = Viewer(args.rate, args.priority)
             try:
                 t0 = time.monotonic()
                 diag.spin(60.0, viewer.subscribed.is_set)
@@ -160,7 +163,8 @@ def main() -> None:
         print(f"window: without a viewer {a['steps_per_s']:.0f} steps/s (graph {a['graph_cpu_pct']:.0f} % CPU), with "
               f"{b['steps_per_s']:.0f} steps/s (graph {b['graph_cpu_pct']:.0f} %, view {b['view_cpu_pct']:.1f} % CPU; "
               f"client: {b['client_messages_per_s']:.0f} messages/s)")
-    print(f"lockstep M={args.block}, {what}, view at {args.rate:g} Hz: {out['without_steps_per_s']:.0f} steps/s "
+    print(f"lockstep M={args.block}, {what}, view at {args.rate:g} Hz ({args.priority}): "
+          f"{out['without_steps_per_s']:.0f} steps/s "
           f"without a viewer, {out['with_steps_per_s']:.0f} with one connected: ratio {ratio:.3f} "
           f"({'within' if ratio >= 0.95 else 'NOT within'} 5 %); the view took {out['view_cpu_pct']:.1f} % of one "
           f"core; load average {out['load_average_1min']:.1f} on {os.cpu_count()} cores")

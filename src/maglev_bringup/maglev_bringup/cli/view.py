@@ -4,11 +4,17 @@ A Foxglove WebSocket server (foxglove-sdk) on the graph of ROS_DOMAIN_ID: the pl
 every node's parameters and plate_sim's fault services (:mod:`maglev_bringup.graph.view`). In
 Foxglove: Open connection -> Foxglove WebSocket -> the printed address; then Layout -> Import
 from file -> config/foxglove_layout.json. Ctrl-C (or SIGTERM) stops it, exit status 0.
+
+``--priority idle`` runs the view's threads (Fast DDS's receive threads, the executor, the
+server's) under Linux's SCHED_IDLE policy: only on a core that nothing else wants, so the view
+lags and drops its own samples (best effort) rather than take a core from a node. The default is
+the normal scheduler.
 """
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 from pathlib import Path
 
@@ -48,6 +54,18 @@ def add_view_arguments(p) -> None:
                    help=f"the data channels' rate, Hz of message stamps (default {DEFAULT_RATE_HZ:g}; 0: full rate)")
     p.add_argument("--full-rate", dest="rate", action="store_const", const=0.0,
                    help="every control step (same as --rate 0)")
+    p.add_argument("--priority", choices=("idle", "normal"), default="normal",
+                   help="idle: run under SCHED_IDLE (only on cores nothing else wants); normal: the normal "
+                        "scheduler (default)")
+
+
+def background() -> str:
+    """This thread, and every thread it starts from now on, under SCHED_IDLE; "" or why not (one line)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError) as exc:  # not Linux, or a policy the kernel refuses
+        return f"the view keeps the normal scheduler (SCHED_IDLE: {exc})"
+    return ""
 
 
 def add_parser(sub) -> None:
@@ -61,6 +79,10 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     """`maglev view`: serve until SIGINT/SIGTERM."""
     from ..graph.view import View  # rclpy: imported when the command runs, so `maglev --help` works without ROS
+    if args.priority == "idle":  # before rclpy and the server start their threads: they inherit it
+        note = background()
+        if note:
+            warning(note)
     stopped: list = []
     previous = {sig: signal.signal(sig, lambda *_: stopped.append(True)) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
