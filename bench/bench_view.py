@@ -1,12 +1,13 @@
 """The live view's cost to the graph: the lockstep step rate with and without `maglev view` and a client (numbers).
 
     .venv/bin/python bench/bench_view.py [--seconds S] [--rounds N] [--container] [--rate HZ] [--block M]
-                                         [--priority idle|normal]
+                                         [--priority idle|normal] [--bare]
 
 Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine only. One lockstep
 graph (bench_graph.start_graph) runs throughout; the windows alternate: without a viewer (no
 view process at all), then with `maglev view` running and a Foxglove client (websockets)
 connected and subscribed to every channel, N rounds of each, --seconds per window (default 10),
+(--bare: a process that only subscribes to the view's four data topics and never takes a message),
 each window measured from plate_sim's diagnostics (bench_graph.PlateDiagnostics), and the CPU
 time the view process and the graph's processes took in it (psutil). Alternating on one graph
 keeps the machine's drift out of the ratio; on a machine shared with other work the windows
@@ -22,6 +23,7 @@ import os
 import socket
 import subprocess
 import sys
+import textwrap
 import threading
 import time
 
@@ -98,6 +100,36 @@ def _cpu(procs) -> float:
     return total
 
 
+BARE = textwrap.dedent('''
+    import signal, time, rclpy
+    from sensor_msgs.msg import JointState
+    from maglev_bringup.graph.view import OBSERVER_QOS
+    from maglev_msgs_py import contract
+    rclpy.init()
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+    node = rclpy.create_node("bench_bare_subscriber")
+    subs = [node.create_subscription(JointState, t, lambda m: None, OBSERVER_QOS, raw=True)
+            for t in (contract.ESTIMATES, contract.COMMAND, contract.CURRENTS, contract.PLATE_STATE)]
+    while not stop:  # never takes a message: what the middleware alone costs the graph
+        time.sleep(0.1)
+''')
+
+
+class BareSubscriber:
+    """A process that subscribes to the view's four data topics with its QoS and never takes a message."""
+
+    def __init__(self):
+        self.proc = subprocess.Popen([sys.executable, "-c", BARE], env=bench_env())
+        self.messages = 0
+        self.subscribed = threading.Event()
+        threading.Timer(8.0, self.subscribed.set).start()  # discovery and matching
+
+    def close(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(20)
+
+
 def window(diag: PlateDiagnostics, seconds: float, graph: psutil.Process, view: psutil.Process | None = None) -> dict:
     """plate_sim's step rate over the next `seconds` (from the first diagnostics in the window to the last), and
     the CPU the graph's processes and the view took, % of one core."""
@@ -123,19 +155,22 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=250.0, help="the view's --rate (0: full rate)")
     ap.add_argument("--block", type=int, default=32, help="block size M")
     ap.add_argument("--priority", choices=("idle", "normal"), default="normal", help="the view's --priority")
+    ap.add_argument("--bare", action="store_true",
+                    help="instead of the view: a process that subscribes to its four data topics (its QoS) and never "
+                         "takes a message (the middleware's share of the cost)")
     args = ap.parse_args()
     proc = start_graph(args.block, container=args.container)
     graph = psutil.Process(proc.pid)
     diag = PlateDiagnostics()
     out = {"container": args.container, "M": args.block, "view_rate_hz": args.rate, "view_priority": args.priority,
-           "without": [], "with": []}
+           "bare": args.bare, "without": [], "with": []}
     try:
         if not diag.wait_running():
             raise SystemExit("no diagnostics from plate_sim")
         diag.spin(3.0)  # past the lift-off's start
         for _ in range(args.rounds):
             out["without"].append(window(diag, args.seconds, graph))
-            viewer = Viewer(args.rate, args.priority)
+            viewer = BareSubscriber() if args.bare else Viewer(args.rate, args.priority)
             try:
                 t0 = time.monotonic()
                 diag.spin(60.0, viewer.subscribed.is_set)
@@ -159,6 +194,7 @@ def main() -> None:
     out["view_cpu_pct"] = sum(w["view_cpu_pct"] for w in out["with"]) / len(out["with"])
     out["load_average_1min"] = os.getloadavg()[0]
     what = "one container process" if args.container else "a process per node"
+    what += ", a bare subscriber instead of the view" if args.bare else ""
     for a, b in zip(out["without"], out["with"]):
         print(f"window: without a viewer {a['steps_per_s']:.0f} steps/s (graph {a['graph_cpu_pct']:.0f} % CPU), with "
               f"{b['steps_per_s']:.0f} steps/s (graph {b['graph_cpu_pct']:.0f} %, view {b['view_cpu_pct']:.1f} % CPU; "
