@@ -157,8 +157,9 @@ def test_channels_advertised_and_the_plate_hovers_at_2_mm(viewed):
     t.wait_for(lambda: want <= client.topics(), 30, "every channel advertised")
     diag = next(c for c in client.channels.values() if c["topic"] == contract.DIAGNOSTICS)
     assert diag["schemaName"] == "diagnostic_msgs/msg/DiagnosticArray" and diag["encoding"] == "json"
-    assert {s for s in client.services} == set(contract.INJECT_SERVICE.values()) | {contract.CLEAR_FAULTS,
-                                                                                     contract.REARM}
+    services = set(contract.INJECT_SERVICE.values()) | {contract.CLEAR_FAULTS, contract.REARM}
+    t.wait_for(lambda: set(client.services) == services, 30, "the fault services advertised",
+               detail=lambda: f"advertised: {sorted(client.services)}")
 
     def hovering():
         p = _latest(client, ch.PLATE_TOPIC)

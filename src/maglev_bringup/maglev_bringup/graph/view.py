@@ -12,7 +12,8 @@ the graph's topics (names from maglev_msgs_py.contract) and logs them to the cha
   :data:`DRAIN_PERIOD_S` (a woken observer at every message competes with the graph's nodes for
   the cores exactly when a step is due). Draining reads each stamp from the bytes and keeps one
   message per 1/rate s of stamps (:class:`~maglev_bringup.view.channels.Decimator`); only the
-  kept ones are decoded and logged, with the measured y of the estimates of the same stamp.
+  kept ones are decoded and logged, with the measured y of the estimates of the same stamp. While no
+  client has subscribed to a data channel nothing is taken or decoded.
 - **Parameters** (``Capability.Parameters``): every node's parameters as ``/maglev/<node>.<name>``
   (:mod:`maglev_bringup.view.params`), read and set through the nodes' own parameter services
   (rclpy's AsyncParameterClient, as `maglev param`), so the nodes validate. A refused value is
@@ -138,6 +139,7 @@ class View(Client):
         self._warn = Throttled(self.node.get_logger(), "warning")
         self.channels = {spec.topic: self._channel(spec) for spec in ch.CHANNELS}
         self._sensor_channels = [self.channels[ch.SENSOR_TOPIC.format(k=k)] for k in ch.SENSORS]
+        self._data_channels = [self.channels[spec.topic] for spec in ch.CHANNELS if spec.decimated]
         n = self.node
         # the data topics on a node no executor waits on: drained by a timer (module docstring)
         self.data_node = rclpy.create_node(f"maglev_view_data_{os.getpid()}", context=self.context,
@@ -179,7 +181,10 @@ class View(Client):
         return foxglove.Channel(spec.topic, schema=spec.schema)
 
     def _drain(self) -> None:
-        """Take what the data topics' queues hold (estimates first, for the commands of the same steps)."""
+        """Take what the data topics' queues hold (estimates first, for the commands of the same steps); nothing
+        while no client has subscribed to a data channel (the queues keep only their newest messages)."""
+        if not any(c.has_sinks() for c in self._data_channels):
+            return
         estimates = {}
         for sub, handler in self._data:
             for _ in range(OBSERVER_QOS.depth):
