@@ -126,10 +126,10 @@ class View(Client):
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, rate: float = ch.DEFAULT_RATE_HZ):
+        self.dec = {"command": ch.Decimator(rate), "currents": ch.Decimator(rate), "plate": ch.Decimator(rate)}
         super().__init__(f"maglev_view_{os.getpid()}", parameter_services=False, signals=False, executor=_Executor)
         self.rate = rate
         self.decoders = ch.Decoders()
-        self.dec = {"command": ch.Decimator(rate), "currents": ch.Decimator(rate), "plate": ch.Decimator(rate)}
         self.counts = {"command": 0, "currents": 0, "plate": 0, "sent": 0, "undecodable": 0}
         self.latest_ns = 0  #: newest data stamp seen (the log time of status and diagnostics)
         self._estimates: dict[int, bytes] = {}  #: stamp -> estimates of the steps drained last
