@@ -51,6 +51,7 @@ DOCUMENTED = [
     "maglev_bringup.errors",
     "maglev_bringup.offline.table3",
     "maglev_bringup.results.runs",
+    "maglev_bringup.results.completeness",
     "maglev_bringup.results.tables",
     "maglev_bringup.graph.client",
     "maglev_bringup.graph.capacity",

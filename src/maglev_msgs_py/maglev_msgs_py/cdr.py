@@ -150,6 +150,25 @@ def _f64_bytes(values, n: int) -> bytes:
     return a.tobytes()
 
 
+def leading_stamp(data: bytes) -> int | None:
+    """The stamp a message begins with, ns: header.stamp of a JointState or a Header, the time of a Clock.
+
+    Parameters
+    ----------
+    data : bytes
+        The message as CDR bytes (as a raw subscription delivers them).
+
+    Returns
+    -------
+    int or None
+        sec * 1e9 + nanosec of the first field, ns; None when the bytes are not little-endian CDR or too short.
+    """
+    if len(data) < 12 or data[:2] != _HEAD[:2]:
+        return None
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    return sec * NS_PER_S + nanosec
+
+
 def clock_bytes(stamp_ns: int) -> bytes:
     """rosgraph_msgs/Clock at `stamp_ns` (sim time) as CDR."""
     stamp_ns = int(stamp_ns)

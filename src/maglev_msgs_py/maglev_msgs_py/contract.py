@@ -59,6 +59,11 @@ ACTIVE_LAW = f"{NAMESPACE}/controller/active_law"
 REFERENCE = f"{NAMESPACE}/controller/reference"
 CURRENTS = f"{NAMESPACE}/allocator/currents"
 EXPERIMENT = f"{NAMESPACE}/experiment"  #: std_msgs/String (latched JSON): the run a bag holds
+#: std_msgs/Header (latched), by a recorder that holds a lockstep run back rather than lose a block (its ``hold``
+#: parameter): frame_id its node's full name, stamp the newest block stamp up to which it has written every data
+#: topic it records. plate_sim steps block k only while such a recorder is at most :data:`HOLD_WINDOW_BLOCKS`
+#: behind (maglev_plant_sim.stepper.RecorderHolds).
+RECORDER_ACK = f"{NAMESPACE}/recorder/written"
 DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
 
@@ -323,6 +328,13 @@ QOS_PROFILES = {
     # max_age): a node that stalled finds at most that much backlog, not seconds of it
     "data_realtime": ("keep_last", 100, "reliable", "volatile"),
     "latched": ("keep_last", 1, "reliable", "transient_local"),
-    "clock": ("keep_last", 10, "reliable", "volatile"),
+    # as deep as "data": a recorder that holds the run back (HOLD_WINDOW_BLOCKS) loses no /clock message either; the
+    # nodes' own clock subscriptions (rclpy's time source) are best effort, depth 1, and never hold the writer back
+    "clock": ("keep_last", 2000, "reliable", "volatile"),
     "diagnostics": ("keep_last", 50, "reliable", "volatile"),  # as diagnostic_updater publishes it
 }
+
+#: Lockstep back-pressure: the blocks a recorder holding the run (:data:`RECORDER_ACK`) may be behind before the plate
+#: waits for it, half the "data" writers' history (so a block it has not written is still in every writer's history,
+#: however long the recorder is stalled: the plate waits rather than step on).
+HOLD_WINDOW_BLOCKS = QOS_PROFILES["data"][1] // 2

@@ -7,6 +7,7 @@ Data path::
     /maglev/plate/state          <- truth after the block: coil1..4 (A), gap1..4 (m), same stamp,
                                     published only while it has a subscriber
     /maglev/allocator/currents   -> i1..i4 (A) answering a block (its stamp copied)
+    /maglev/recorder/written     -> lockstep: how far a recorder of the run has written (back-pressure)
     /maglev/plate/faults         <- JSON list of active and scheduled faults (latched)
     /diagnostics                 <- one status "maglev/plate_sim"
 
@@ -38,7 +39,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from maglev_control.params import sampling
@@ -142,6 +143,8 @@ class PlateSimNode(Node):
                            lambda text: self.report("warn", text))
         self.create_subscription(JointState, contract.CURRENTS, self.inbox, qos.data_path(self.mode == "lockstep"),
                                  raw=True)
+        if self.mode == "lockstep":  # back-pressure: a recorder of the run holds the plate rather than lose a block
+            self.create_subscription(Header, contract.RECORDER_ACK, self._on_recorder_ack, qos.LATCHED)
         for kind in contract.FAULT_KINDS:
             self.create_service(Trigger, contract.INJECT_SERVICE[kind],
                                 lambda req, res, k=kind: self._inject(k, res))
@@ -271,6 +274,13 @@ class PlateSimNode(Node):
     def driver_heard(self) -> bool:
         return self.driver_pub.wait_for_all_acked(Duration(seconds=0))
 
+    def recorders(self) -> set[str]:
+        return {f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                for i in self.get_publishers_info_by_topic(contract.RECORDER_ACK)}
+
+    def _on_recorder_ack(self, msg: Header) -> None:
+        self.stepper.acknowledged(msg.frame_id, msg.stamp.sec * contract.NS_PER_S + msg.stamp.nanosec)
+
     def ticks(self, on: bool) -> None:
         if not on:
             if self.rt_timer is not None:
@@ -395,6 +405,11 @@ class PlateSimNode(Node):
                   "active_faults": active, "scheduled_faults": len(lst) - active,
                   "driver": self.driver.state, "driver_trips": self.driver.trips,
                   "commands_ignored_disarmed": self.driver.ignored}
+        if st.lockstep:
+            held_s = st.holds.held_s + (now - st.held_since if st.held_since is not None else 0.0)
+            values.update({"recorders_holding": len(st.holds.written), "held_by_recorders": st.holds.held,
+                           "held_by_recorders_s": f"{held_s:.3f}",
+                           "recorders_let_go": ", ".join(st.holds.released)})
         if not st.lockstep:
             values.update({"timer_late_max_ms": f"{st.tick_late_max * 1e3:.3f}", "blocks_caught_up": st.caught_up,
                            "blocks_skipped": st.skipped,

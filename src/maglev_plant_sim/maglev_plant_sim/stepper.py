@@ -27,6 +27,12 @@ lockstep
     driver is armed but commands no current (the controller landed the plate by itself because the
     graph could not keep up: maglev_control.liftoff.KeepUp) publishes such a status too, so the
     control side lifts off again.
+    Back-pressure (:class:`RecorderHolds`): a recorder that is part of the run acknowledges the blocks it has
+    written (``contract.RECORDER_ACK``); the plate steps block k+1 only while every such recorder has written
+    block k+1-HOLD_WINDOW_BLOCKS, so no block leaves the writers' history before the recorder has it, however
+    long it stalls. Held, the plate waits (no lockstep timeout runs); a recorder that goes away stops holding,
+    one that has not acknowledged for HOLD_MAX_S is let go with an error (its bag then misses blocks).
+    Observers that do not acknowledge (the monitor, live views) never hold the plate.
 real time
     ``tick`` (a wall timer of period M/f_s) steps one block with the latest currents (the last are
     held when the answer is late). Stamps are wall time: start_wall_ns + sample_ns(n, f_s). A tick
@@ -50,14 +56,14 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from maglev_msgs_py.contract import NS_PER_S, REARM, driver_rearmed_note, sample_ns
+from maglev_msgs_py.contract import HOLD_WINDOW_BLOCKS, NS_PER_S, REARM, driver_rearmed_note, sample_ns
 
 from .driver import ARMED, CurrentDriver
 from .faults import format_time
 from .plate import Plate
 
-__all__ = ["State", "Output", "Stepper", "SETTLE_S", "MAX_TIMEOUTS", "LAND_S", "REARM_WAIT_S", "MAX_CATCH_UP",
-           "REARM_STEADY_S", "REST_TOLERANCE", "format_stamp"]
+__all__ = ["State", "Output", "Stepper", "RecorderHolds", "HOLD_MAX_S", "SETTLE_S", "MAX_TIMEOUTS", "LAND_S",
+           "REARM_WAIT_S", "MAX_CATCH_UP", "REARM_STEADY_S", "REST_TOLERANCE", "format_stamp"]
 
 #: Wall seconds between "graph connected" and block 0 (discovery of the matching endpoints).
 SETTLE_S = 0.5
@@ -81,6 +87,10 @@ REARM_WAIT_S = 1.0
 #: respawned controller answer its first block ~5 s after it started, on the loaded 2-core VM), and a plate that
 #: trips again before that lands for good.
 REARM_GRACE_S = 10.0
+#: Lockstep: wall seconds the plate waits at most for one recorder's acknowledgement before it lets it go (steps on
+#: without waiting for it; its bag then misses blocks). A recorder SIGSTOPped, or starved on a loaded machine,
+#: for less than this loses nothing.
+HOLD_MAX_S = 120.0
 
 
 class State(enum.StrEnum):
@@ -122,6 +132,9 @@ class Output(Protocol):
     def driver_heard(self) -> bool:
         """True once every subscriber of the driver's state has its last message."""
 
+    def recorders(self) -> set[str]:
+        """Lockstep: the full names of the nodes that publish recorder acknowledgements (contract.RECORDER_ACK)."""
+
     def ticks(self, on: bool) -> None:
         """Real time: start (or reset) the tick timer of period M/f_s, or stop it."""
 
@@ -129,6 +142,48 @@ class Output(Protocol):
 def format_stamp(ns: int) -> str:
     """A stamp (ns) as the plate's messages print it, in s."""
     return format_time(ns * 1e-9)
+
+
+class RecorderHolds:
+    """Lockstep back-pressure: the recorders that must not lose a block, and how far each has written.
+
+    Parameters
+    ----------
+    window_ns : int
+        How far (ns of stamps) a recorder may be behind the next block before the plate waits for it
+        (HOLD_WINDOW_BLOCKS blocks).
+    """
+
+    def __init__(self, window_ns: int):
+        self.window_ns = int(window_ns)
+        self.written: dict[str, int] = {}  #: recorder -> newest stamp up to which it has written everything, ns
+        self.held = 0  #: times the plate waited
+        self.held_s = 0.0  #: wall s it waited in all
+        self.released: list[str] = []  #: recorders let go after HOLD_MAX_S
+
+    def acknowledge(self, recorder: str, stamp: int) -> None:
+        """`recorder` has written every block up to `stamp` (ns)."""
+        if recorder not in self.released:
+            self.written[recorder] = max(int(stamp), self.written.get(recorder, -1))
+
+    def behind(self, next_stamp: int) -> str | None:
+        """The recorder the block stamped `next_stamp` (ns) must wait for, or None."""
+        for recorder, stamp in self.written.items():
+            if next_stamp - stamp > self.window_ns:
+                return recorder
+        return None
+
+    def keep(self, present: set[str]) -> list[str]:
+        """Forget the recorders not in `present` (gone); returns those forgotten."""
+        gone = [r for r in self.written if r not in present]
+        for r in gone:
+            del self.written[r]
+        return gone
+
+    def release(self, recorder: str) -> None:
+        """Stop waiting for `recorder` (it did not acknowledge for HOLD_MAX_S)."""
+        self.written.pop(recorder, None)
+        self.released.append(recorder)
 
 
 class Stepper:
@@ -183,6 +238,8 @@ class Stepper:
         self._grace_until = 0.0  #: lockstep: the first block after a re-arm does not trip the driver before this
         self.missing = ""  #: what the graph still lacks while connecting
         self.stop_line = ""  #: why the plate stopped (disarmed)
+        self.holds = RecorderHolds(HOLD_WINDOW_BLOCKS * sample_ns(M, fs))  #: lockstep back-pressure
+        self.held_since: float | None = None  #: lockstep: wall s since the next block waits for a recorder
 
     # ------------------------------------------------------------------ start
     def start(self, missing: list[str]) -> tuple[bool, str]:
@@ -303,7 +360,47 @@ class Stepper:
         if self.stop_reached():
             self._finish()
             return
+        self._step_unless_held()
+
+    # ---------------------------------------------------------- back-pressure
+    def _next_stamp(self) -> int:
+        return sample_ns(self.plate.n + self.M - 1, self.fs)
+
+    def _step_unless_held(self) -> None:
+        """Lockstep: step the next block, unless a recorder of the run is too far behind (then wait for it)."""
+        if self.holds.written and self.holds.behind(self._next_stamp()) is not None:
+            if self.held_since is None:
+                self.held_since = self.monotonic()
+                self.holds.held += 1
+            return
         self.step()
+
+    def acknowledged(self, recorder: str, stamp: int) -> None:
+        """Lockstep: `recorder` has written every block up to `stamp` (ns); step on if it held the plate."""
+        self.holds.acknowledge(recorder, stamp)
+        if self.held_since is not None and self.holds.behind(self._next_stamp()) is None:
+            self._unhold()
+
+    def _unhold(self) -> None:
+        self.holds.held_s += self.monotonic() - self.held_since
+        self.held_since = None
+        if self.state == State.RUNNING and self.pending is None:
+            self.step()
+
+    def _watch_holds(self) -> None:
+        """While held: let go of recorders that are gone, or silent for HOLD_MAX_S."""
+        gone = self.holds.keep(self.out.recorders())
+        if gone:
+            self.out.report("warn", f"recorder {', '.join(gone)} went away: no longer waiting for it", log=True)
+        waiting = self.holds.behind(self._next_stamp())
+        if waiting is not None and self.monotonic() - self.held_since > HOLD_MAX_S:
+            self.holds.release(waiting)
+            self.out.report("error", f"recorder {waiting} has not written block t="
+                            f"{format_stamp(self._next_stamp() - self.holds.window_ns)} s for {HOLD_MAX_S:g} s: "
+                            "stepping on without waiting for it (its bag misses blocks)", publish=True, log=True)
+            waiting = self.holds.behind(self._next_stamp())
+        if waiting is None:
+            self._unhold()
 
     def _realtime_command(self, stamp: int, cur: np.ndarray) -> None:
         if self.last_stamp is None or stamp > self.last_stamp:
@@ -332,6 +429,9 @@ class Stepper:
         after a re-arm once every node has heard of it."""
         if self.state == State.REARMING:
             self._resume()
+            return
+        if self.held_since is not None:
+            self._watch_holds()
             return
         if self.state != State.RUNNING or self.pending is None:
             return
@@ -495,4 +595,7 @@ class Stepper:
             return "re-armed: waiting until every node has the driver's status"
         if not self.lockstep:
             return f"stepping in real time, t={t} s, {self.misses} deadline misses"
+        if self.held_since is not None:
+            return (f"held at t={t} s: waiting for recorder {self.holds.behind(self._next_stamp())} to write "
+                    f"its backlog ({self.monotonic() - self.held_since:.1f} s)")
         return f"stepping in lockstep, t={t} s"

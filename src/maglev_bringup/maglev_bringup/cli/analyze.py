@@ -17,30 +17,36 @@ def add_parser(sub) -> None:
     a.add_argument("--json", action="store_true", help="one JSON object (one bag: the keys of `maglev sim --json`; "
                                                         "several: {experiments: {EXPERIMENT: {LAW: rms}}})")
     a.add_argument("--out", metavar="DIR", help="write the figures of Sec. 4 (PNG) and report.md/report.html to DIR")
+    a.add_argument("--allow-gaps", action="store_true", help="compute the metrics of a bag that misses blocks "
+                   "anyway (refused otherwise); its summary, JSON and figures are marked incomplete")
     a.set_defaults(func=run)
 
 
 def run(args) -> int:
     """`maglev analyze`."""
-    return analyze_bags(args.bags, args.out, args.json)
+    return analyze_bags(args.bags, args.out, args.json, allow_gaps=args.allow_gaps)
 
 
-def analyze_bags(bags, out=None, as_json: bool = False) -> int:
+def analyze_bags(bags, out=None, as_json: bool = False, allow_gaps: bool = False) -> int:
     """Metrics of each bag; several bags: Table 3 beside the paper's values (--json: the object
-    `maglev sim table3 --json` prints); out: figures and report. Returns the exit status."""
-    runs = [load_run(path) for path in bags]
+    `maglev sim table3 --json` prints); out: figures and report. An incomplete bag is refused (BagError naming
+    the topic and the span) unless allow_gaps, which marks it. Returns the exit status."""
+    runs = [load_run(path, allow_gaps=allow_gaps) for path in bags]
     results = [(path, run["info"], metrics_of(run)) for path, run in zip(bags, runs)]
     report = str(write_report(runs, out)) if out else None
     table = metrics_table(group_runs(runs)) if len(results) > 1 else None
     if as_json:
         if len(results) == 1:
             path, info, m = results[0]
-            print(json.dumps({"law": info["law"], "experiment": info["experiment"], **m.to_dict()}))
+            gaps = {"gaps": runs[0]["gaps"]} if runs[0].get("gaps") else {}
+            print(json.dumps({"law": info["law"], "experiment": info["experiment"], **m.to_dict(), **gaps}))
         else:
             print(json.dumps(table3_json(table)))
     else:
-        for path, info, m in results:
+        for (path, info, m), run in zip(results, runs):
             print(m.summary(f"{path}: {info['experiment']} with {info['law']}"))
+            for line in run.get("gaps", []):
+                print(f"  INCOMPLETE BAG (--allow-gaps): {line}")
         text = table3_text(table) if table else None
         if text:
             print(text)

@@ -13,6 +13,11 @@ the same two control steps as in `maglev sim`.
 It collects the controller's commands (y_r, y_hat, e_hat per control step) and
 the allocator's saturation flags until the scenario's duration, then computes
 the same metrics as `maglev sim` (in lockstep the numbers are identical).
+The runner and its recorder are part of the run: both acknowledge what they
+have (contract.RECORDER_ACK), so on a busy machine the plate waits for them
+rather than let them lose a block (back-pressure, maglev_plant_sim.stepper).
+With a bag, the metrics are the bag's (:func:`~maglev_bringup.results.runs.load_run`,
+after a check that it is whole), so what is reported is what the bag holds.
 
 `maglev experiment suite` (:func:`run_suite`) runs Table 3's experiments (and
 `switching`) for every law, each through its own graph and into its own bag,
@@ -34,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 from trajectory_msgs.msg import JointTrajectory
 
 from maglev_control.allocation import INPUT_KINDS
@@ -43,7 +48,8 @@ from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Inbox
 
 from ..errors import ExperimentError, GraphError
-from ..results.runs import lost_steps, metrics_of, run_arrays
+from ..results.completeness import check_blocks
+from ..results.runs import load_run, lost_steps, metrics_of, run_arrays
 from ..scenarios import ONCE, SUITE, Scenario, load
 from .client import Client
 from .launcher import Graph, read_graph
@@ -69,6 +75,19 @@ class Runner(Client):
                               lambda stamp, v: self.saturated.__setitem__(stamp, v["saturated"]), self._bad)]
         self.node.create_subscription(JointState, contract.COMMAND, self.inboxes[0], qos.DATA, raw=True)
         self.node.create_subscription(JointState, contract.CURRENTS, self.inboxes[1], qos.DATA, raw=True)
+        self._ack = self.node.create_publisher(Header, contract.RECORDER_ACK, qos.LATCHED)
+        self._acked = -1
+
+    def acknowledge(self) -> None:
+        """Back-pressure: tell the plate how far the runner has every control step (it waits past the window)."""
+        if not self.commands or not self.saturated:
+            return
+        acked = min(max(self.commands), max(self.saturated))
+        if acked > self._acked:
+            self._acked = acked
+            msg = Header(frame_id=self.node.get_fully_qualified_name())
+            msg.stamp.sec, msg.stamp.nanosec = divmod(acked, contract.NS_PER_S)
+            self._ack.publish(msg)
 
     def _fast_command(self, data: bytes):
         for codec in self._command_codecs:
@@ -135,6 +154,7 @@ def drive(client: Runner, scenario: Scenario, law: str, progress=None, timeout: 
     n_seen = 0
     while True:
         client.spin(0.1)
+        client.acknowledge()
         stamps = client.commands.keys() & client.saturated.keys()
         t_sim = max(client.commands) * 1e-9 if client.commands else 0.0
         if progress is not None and time.monotonic() - last_progress > 0.2:
@@ -195,6 +215,7 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
             raise ExperimentError(f"bag {bag} already exists: refusing to overwrite it")
         nodes.append("maglev_bringup/recorder")
         overrides["recorder.bag"] = str(Path(bag).resolve())
+        overrides["recorder.hold"] = True  # part of the run: the plate waits for it rather than let it lose a block
     with Graph(mode=mode, params=params, nodes=nodes, overrides=overrides, output=lambda *_: None,
                domain_id=domain_id, container=container) as graph:
         if domain_id is not None:
@@ -209,6 +230,11 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
                 client.spin(0.5)
         finally:
             client.close()
+    if bag is not None:  # the evidence is the bag: whole, and the metrics are its own
+        check = check_blocks(bag, until_ns=round(scenario.duration * contract.NS_PER_S))
+        if not check.whole:
+            raise ExperimentError(f"bag {bag} is incomplete: " + "; ".join(check.lines()[:5]))
+        run = load_run(bag)
     return {"metrics": metrics_of(run), "run": run, "scenario": scenario}
 
 

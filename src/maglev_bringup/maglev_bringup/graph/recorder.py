@@ -10,6 +10,8 @@ topics           topics and namespaces to record (default [/maglev, /diagnostics
                  a topic is recorded when it equals an entry or lies under it
 compression      none | zstd (zstd-compressed MCAP chunks)
 depth            queue depth of every subscription (default 10000)
+hold             lockstep back-pressure: acknowledge what is written (default false; true for the recorder
+                 of an experiment, the suite and `maglev launch --bag`)
 discovery_period wall seconds between looks for new topics
 flush_period     wall seconds between flushes of complete MCAP chunks to the file
 
@@ -37,6 +39,18 @@ What it does:
   3 s), then writes the summary, footer and metadata.yaml. A hard kill loses
   at most the last ``flush_period``; ``maglev bag recover DIR``
   rebuilds a bag from the rest.
+- Back-pressure (``hold``): every ACK_PERIOD wall seconds it publishes on
+  contract.RECORDER_ACK how far it has written: the newest block stamp
+  written on every data topic it records. plate_sim then steps block k only
+  once it has written block k - contract.HOLD_WINDOW_BLOCKS, so a recorder
+  stalled for any time (a loaded machine, SIGSTOP) loses no block: the run
+  waits for it (maglev_plant_sim.stepper.RecorderHolds). Without ``hold`` it
+  is an observer: it never holds the run back, and a gap says what it lost.
+- A bag knows whether it is whole: at close metadata.yaml's custom_data
+  ``maglev.blocks`` gets, per block topic, the messages written, the first and
+  newest stamp and the samples DDS reported lost (BagWriter.blocks_summary);
+  ``maglev bag check`` and ``maglev analyze`` compare the bag with it
+  (maglev_bringup.results.completeness).
 - /diagnostics: status "maglev/recorder" with the count per topic (and losses DDS
   reports, ERROR), once a second; the log at close: "recorded N messages on K
   topics to DIR".
@@ -50,8 +64,9 @@ from pathlib import Path
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
 
-from maglev_msgs_py import convert
+from maglev_msgs_py import contract, convert, qos
 from maglev_msgs_py.node_tools import Diagnostics, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare
 
@@ -66,6 +81,10 @@ STOP_MAX = 3.0
 #: (silently: DDS reports no lost message for a keep-last overwrite). The queue grows only while the
 #: recorder is behind (no preallocation: same RSS at 200 and 10000).
 DEPTH = 10000
+#: hold: wall seconds between acknowledgements (about 40 blocks of a container's lockstep; far inside the window)
+ACK_PERIOD = 0.02
+#: The data topics whose progress an acknowledgement reports (one message per block each).
+ACK_TOPICS = tuple(t for t, (_, kind) in bagmod.KNOWN_TOPICS.items() if kind == "data")
 
 
 def params() -> list[Param]:
@@ -81,6 +100,9 @@ def params() -> list[Param]:
               "recorder can fall behind by per topic without losing one.", (1, 100000), read_only=True),
         Param("discovery_period", 0.5, "Wall seconds between looks for new topics to record.", (0.05, 60.0),
               read_only=True),
+        Param("hold", False, "Lockstep back-pressure: acknowledge what is written (contract.RECORDER_ACK), so the "
+              "plate waits for this recorder rather than let it lose a block; false: an observer that never holds "
+              "the run back.", read_only=True),
         Param("flush_period", 1.0, "Wall seconds between flushes of complete MCAP chunks to the file (what a "
               "hard kill can lose).", (0.05, 60.0), read_only=True),
     ]
@@ -114,6 +136,12 @@ class RecorderNode(Node):
                 h, depth, rel, dur = bagmod.PROFILES[kind]
                 self._subscribe(topic, msgtype, {"history": h, "depth": self.depth, "reliability": rel,
                                                  "durability": dur})
+        self.newest: dict[str, int] = {}     # data topic -> newest stamp written, ns
+        self.acked = -1
+        self.ack_pub = None
+        if self.params["hold"]:
+            self.ack_pub = self.create_publisher(Header, contract.RECORDER_ACK, qos.LATCHED)
+            self.ack_timer = wall_timer(self, ACK_PERIOD, self._acknowledge)
         self.discovery = wall_timer(self, self.params["discovery_period"], self._discover)
         self.flusher = wall_timer(self, self.params["flush_period"], self._flush)
         self.diag = Diagnostics(self, self._status)
@@ -160,7 +188,8 @@ class RecorderNode(Node):
         if self.closed:
             return
         for topic, types in self.get_topic_names_and_types():
-            if topic in self.subs or topic in self.skipped or not bagmod.topic_selected(topic, self.patterns):
+            if topic in self.subs or topic in self.skipped or not bagmod.topic_selected(topic, self.patterns) \
+                    or topic == contract.RECORDER_ACK:  # the recorders' own progress is not the run's
                 continue
             if len(types) != 1:
                 self.skipped[topic] = f"several types on one topic: {', '.join(types)}"
@@ -194,7 +223,21 @@ class RecorderNode(Node):
                 known = bagmod.KNOWN_TOPICS.get(topic)
                 offered = [bagmod.profile_qos(known[1])] if known else [bagmod.make_qos()]
             self.bag.connect(topic, self.sub_types[topic], offered)
-        self.bag.write(topic, t_ns, data)
+        stamp = self.bag.write(topic, t_ns, data)
+        if stamp is not None and topic in ACK_TOPICS and stamp > self.newest.get(topic, -1):
+            self.newest[topic] = stamp
+
+    def _acknowledge(self) -> None:
+        """hold: publish how far every data topic is written (the oldest of their newest stamps), when it moved."""
+        if self.closed or not self.newest:
+            return
+        acked = min(self.newest.values())
+        if acked <= self.acked:
+            return
+        self.acked = acked
+        msg = Header(frame_id=self.get_fully_qualified_name())
+        msg.stamp.sec, msg.stamp.nanosec = divmod(acked, contract.NS_PER_S)
+        self.ack_pub.publish(msg)
 
     def _on_lost(self, topic: str, n: int) -> None:
         self.lost[topic] = self.lost.get(topic, 0) + int(n)
@@ -241,8 +284,13 @@ class RecorderNode(Node):
         """Called by node_tools.run on SIGINT/SIGTERM: drain, then finalise the bag (idempotent)."""
         if self.closed:
             return
+        if self.ack_pub is not None:  # the plate stops waiting for us at once (it sees the publisher go)
+            self.ack_timer.cancel()
+            self.destroy_publisher(self.ack_pub)
+            self.ack_pub = None
         drained = self._drain(time.time_ns())
         self.closed = True
+        self.bag.set_custom(bagmod.BLOCKS_KEY, self.bag.blocks_summary(self.lost))
         self.bag.close()
         elapsed = time.monotonic() - self.started
         self.get_logger().info(

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import datetime
 import importlib
+import json
 import struct
 import sys
 from dataclasses import dataclass
@@ -41,7 +42,7 @@ from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosbags.typesys import Stores, get_typestore
 from ruamel.yaml import YAML
 
-from maglev_msgs_py import contract
+from maglev_msgs_py import cdr, contract
 
 from ..errors import BagError
 
@@ -76,6 +77,11 @@ KNOWN_TOPICS: dict[str, tuple[str, str]] = {
     contract.EXPERIMENT: ("std_msgs/msg/String", "latched"),
     contract.DIAGNOSTICS: ("diagnostic_msgs/msg/DiagnosticArray", "diagnostics"),
 }
+#: The topics that carry one message per block (or per clock_every blocks: /clock), stamped with it: what a whole
+#: bag has without a gap (maglev_bringup.results.completeness).
+BLOCK_TOPICS = tuple(t for t, (_, kind) in KNOWN_TOPICS.items() if kind in ("data", "clock"))
+#: custom_data key of metadata.yaml: the recorder's counts per block topic (BagWriter.blocks_summary)
+BLOCKS_KEY = "maglev.blocks"
 
 
 # ---------------------------------------------------------------- names and types
@@ -261,6 +267,7 @@ class BagWriter:
         if compression == "zstd":  # zstd-compressed MCAP chunks, as rosbag2's MCAP plugin writes them
             self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.set_custom_data("maglev.recorder", "timestamps: receive time on the recorder's clock")
+        self.blocks: dict[str, list] = {}  #: block topic -> [count, first stamp, newest stamp] as written, ns
         try:
             self._writer.open()
         except (WriterError, OSError) as exc:
@@ -288,9 +295,34 @@ class BagWriter:
         self.types[topic] = msgtype
         self.counts[topic] = 0
 
-    def write(self, topic: str, t_ns: int, data: bytes) -> None:
+    def write(self, topic: str, t_ns: int, data: bytes) -> int | None:
+        """Write one message (CDR bytes) at receive time `t_ns`; returns its stamp (ns) on a block topic
+        (:data:`BLOCK_TOPICS`: counted for :meth:`blocks_summary`), else None."""
         self._writer.write(self._connections[topic], int(t_ns), data)
         self.counts[topic] += 1
+        if topic not in BLOCK_TOPICS:
+            return None
+        stamp = cdr.leading_stamp(data)
+        if stamp is None:
+            return None
+        seen = self.blocks.get(topic)
+        if seen is None:
+            self.blocks[topic] = [1, stamp, stamp]
+        else:
+            seen[0] += 1
+            seen[2] = max(seen[2], stamp)
+        return stamp
+
+    def set_custom(self, key: str, value: str) -> None:
+        """A custom_data entry of metadata.yaml (written at :meth:`close`)."""
+        self._writer.set_custom_data(key, value)
+
+    def blocks_summary(self, lost: dict | None = None) -> str:
+        """What the recorder wrote of each block topic, as the JSON of custom_data ``maglev.blocks``:
+        ``{topic: {"count", "first_ns", "last_ns", "lost"}}`` (lost: the samples DDS reported lost)."""
+        lost = lost or {}
+        return json.dumps({t: {"count": n, "first_ns": a, "last_ns": b, "lost": int(lost.get(t, 0))}
+                           for t, (n, a, b) in sorted(self.blocks.items())}, sort_keys=True)
 
     @property
     def total(self) -> int:
@@ -348,6 +380,32 @@ def bag_info(path: str | Path) -> dict[str, tuple[str, int]]:
         return {name: (t.msgtype, t.msgcount) for name, t in reader.topics.items()}
     finally:
         reader.close()
+
+
+def bag_custom(path: str | Path) -> dict[str, str]:
+    """The custom_data of the bag's metadata.yaml ({} when it has none)."""
+    reader = _open_reader(Path(path))
+    try:
+        return dict(reader.metadata.custom or {})
+    finally:
+        reader.close()
+
+
+def read_raw(path: str | Path, topics: Iterable[str]) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, timestamp_ns, CDR bytes) of every message of `topics` the bag has, in timestamp order (no
+    deserialisation; topics the bag lacks are skipped)."""
+    reader = _open_reader(Path(path))
+    wanted = set(topics)
+
+    def messages():
+        try:
+            connections = [c for c in reader.connections if c.topic in wanted]
+            if connections:
+                for conn, t_ns, data in reader.messages(connections=connections):
+                    yield conn.topic, t_ns, bytes(data)
+        finally:
+            reader.close()
+    return messages()
 
 
 def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, Any]]:

@@ -558,6 +558,7 @@ def write_figures(runs, out_dir) -> list[FigureResult]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     grouped = group_runs(runs)
+    incomplete = [f"{r['info']['experiment']}/{r['info']['law']}" for r in runs if r.get("gaps")]
     results = []
     for name, title, fn in FIGURES:
         path = out / name
@@ -568,6 +569,10 @@ def write_figures(runs, out_dir) -> list[FigureResult]:
                 path.unlink()
             results.append(FigureResult(name, title, missing=str(exc)))
             continue
+        if incomplete:  # metrics and curves over a gap (maglev analyze --allow-gaps): say so on the figure
+            mark = f"INCOMPLETE BAG (blocks missing): {', '.join(incomplete)}"
+            fig.text(0.5, 0.005, mark, ha="center", va="bottom", fontsize=8, color="red")
+            caption = f"{mark}. {caption}"
         fig.savefig(path, dpi=DPI)
         results.append(FigureResult(name, title, path=path, caption=caption))
     return results

@@ -27,7 +27,11 @@ y          (n, 3)    conditioned measurement (if recorded), m
 currents   (n, 4)    commanded currents i_1..i_4 (if recorded), A
 coil/gaps  (n, 4)    simulated truth: coil currents, A; air gaps, m (if recorded)
 delay      float     differentiator delay delta_t (if known), s
+gaps       list      a bag's missing spans, one line each (only when loaded with allow_gaps)
 =========  ========  =====================================================
+
+A bag is loaded only when it is whole (:func:`maglev_bringup.results.completeness.check_blocks`, to the
+experiment's duration); ``allow_gaps`` loads an incomplete one and says what it misses in ``gaps``.
 """
 from __future__ import annotations
 
@@ -43,6 +47,7 @@ from .. import config as configuration
 from ..errors import BagError
 from ..scenarios import Scenario
 from .bag import bag_info, read_bag
+from .completeness import check_blocks
 from .metrics import RunMetrics, evaluate
 
 
@@ -50,8 +55,11 @@ def _values(msg, spec: dict) -> dict:
     return contract.unpack(spec, msg.name, msg.position)
 
 
-def load_run(path) -> dict:
+def load_run(path, allow_gaps: bool = False) -> dict:
     """The arrays of one recorded run and its description (keys: see the module docstring).
+
+    An incomplete bag (a block topic misses blocks of the run) is refused with a BagError naming the topic and
+    the span, unless `allow_gaps`: then the run has ``gaps``, one line per missing span.
 
     y, currents, coil/gaps and delay are there when the bag holds the estimator's
     estimates, the allocator's currents and the plate's state (maglev experiment --bag
@@ -59,11 +67,20 @@ def load_run(path) -> dict:
     BagError names a missing topic or message, or a message that is not what maglev records.
     """
     try:
-        return _load_run(path)
+        run = _load_run(path)
     except BagError:
         raise
     except (ValueError, IndexError, TypeError) as exc:  # not what maglev records (layout, JSON)
         raise BagError(f"bag {path}: unexpected message content: {' '.join(str(exc).split())}") from None
+    check = check_blocks(path, until_ns=round(float(run["info"]["duration"]) * contract.NS_PER_S))
+    if not check.whole:
+        if not allow_gaps:
+            lines = check.lines()
+            more = f" (and {len(lines) - 3} more)" if len(lines) > 3 else ""
+            raise BagError(f"bag {path} is incomplete: {'; '.join(lines[:3])}{more}; refusing metrics over a gap "
+                           "(--allow-gaps computes them anyway, marked)")
+        run["gaps"] = check.lines()
+    return run
 
 
 def _load_run(path) -> dict:
