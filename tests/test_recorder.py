@@ -21,6 +21,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
 from graph_harness import GraphProcess, TestNode, ros_env, unique_domain_id
 
@@ -376,3 +377,79 @@ def test_helpers_match_the_contract():
     text = bag.qos_yaml([bag.profile_qos("latched")])
     assert "durability: transient_local" in text and "sec: 9223372036" in text
     assert bag.default_bag_path().startswith("bags/maglev_")
+
+
+# ---------------------------------------------------------------- whether a bag is whole
+
+
+def _write_run_bag(path: Path, n_blocks: int, cut: range = range(0)) -> None:
+    """A bag as an experiment's recorder writes it: the run's description, commands and currents for n_blocks
+    blocks (1 ms apart), with the blocks of `cut` cut out of the currents after the recorder counted them."""
+    import json
+
+    from rosbags.typesys import Stores, get_typestore
+
+    from maglev_msgs_py import cdr
+    store = get_typestore(Stores.ROS2_JAZZY)
+    String = store.types["std_msgs/msg/String"]
+    info = {"experiment": "lift_off", "law": "mfc_v", "duration": (n_blocks - 1) * BLOCK_NS * 1e-9,
+            "evaluation": [0.0, (n_blocks - 1) * 1e-3], "fault_time": None}
+    command = cdr.ValuesCodec(contract.command_spec("v"))
+    currents = cdr.ValuesCodec(contract.CURRENTS_SPEC)
+    w = bag.BagWriter(path)
+    w.connect(contract.EXPERIMENT, "std_msgs/msg/String", [bag.profile_qos("latched")])
+    w.write(contract.EXPERIMENT, 0, store.serialize_cdr(String(data=json.dumps(info)), "std_msgs/msg/String"))
+    for topic in (contract.COMMAND, contract.CURRENTS):
+        w.connect(topic, "sensor_msgs/msg/JointState", [bag.profile_qos("data")])
+    for k in range(n_blocks):
+        s = k * BLOCK_NS
+        w.write(contract.COMMAND, s, command.encode(s, np.full(sum(contract.command_spec("v").values()), 1e-6)))
+        data = currents.encode(s, np.zeros(sum(contract.CURRENTS_SPEC.values())))
+        if k in cut:  # counted by the recorder, not in the file: what a gap cut out of a bag looks like
+            w.blocks[contract.CURRENTS][0] += 1
+        else:
+            w.write(contract.CURRENTS, s, data)
+    w.set_custom(bag.BLOCKS_KEY, w.blocks_summary())
+    w.close()
+
+
+def test_an_incomplete_bag_names_the_topic_and_the_span_and_analyze_refuses_it_unless_allowed(tmp_path, capsys):
+    from maglev_bringup.cli import main
+    from maglev_bringup.errors import BagError
+    from maglev_bringup.results.completeness import check_blocks
+    from maglev_bringup.results.runs import load_run
+
+    _write_run_bag(tmp_path / "whole", 300)
+    check = check_blocks(tmp_path / "whole")
+    assert check.whole and check.blocks == {contract.COMMAND: 300, contract.CURRENTS: 300}, check.lines()
+    assert main(["bag", "check", str(tmp_path / "whole")]) == 0
+    assert "whole: 300 blocks on each of 2 block topics, t=0.000000 to 0.299000 s" in capsys.readouterr().out
+
+    _write_run_bag(tmp_path / "cut", 300, cut=range(120, 170))
+    check = check_blocks(tmp_path / "cut")
+    assert not check.whole
+    assert check.lines() == [f"{contract.CURRENTS} misses 50 blocks, t=0.120000 to 0.169000 s",
+                             f"{contract.CURRENTS}: the recorder wrote 300 messages, the bag has 250"]
+    assert main(["bag", "check", str(tmp_path / "cut")]) == 1
+    out = capsys.readouterr().out
+    assert f"INCOMPLETE: {contract.CURRENTS} misses 50 blocks, t=0.120000 to 0.169000 s (and 1 more)" in out
+    main(["bag", "info", str(tmp_path / "cut")])
+    assert "INCOMPLETE" in capsys.readouterr().out  # info says it too (and exits 0)
+
+    # the end of a run missing on every topic: the run's duration says where it should end
+    _write_run_bag(tmp_path / "short", 300)
+    check = check_blocks(tmp_path / "short", until_ns=399 * BLOCK_NS)
+    assert [g.line() for g in check.gaps] == [f"{t} misses 100 blocks, t=0.300000 to 0.399000 s"
+                                              for t in sorted((contract.COMMAND, contract.CURRENTS))]
+
+    with pytest.raises(BagError) as exc:
+        load_run(tmp_path / "cut")
+    assert f"is incomplete: {contract.CURRENTS} misses 50 blocks, t=0.120000 to 0.169000 s" in str(exc.value)
+    assert "--allow-gaps" in str(exc.value) and "\n" not in str(exc.value)
+    assert main(["analyze", str(tmp_path / "cut")]) == 2
+    assert "maglev: error: bag" in capsys.readouterr().err
+    run = load_run(tmp_path / "cut", allow_gaps=True)
+    assert run["missing"][0].startswith(f"{contract.CURRENTS} misses 50 blocks")
+    assert len(run["t"]) == 250, "metrics over the steps the bag holds"
+    assert main(["analyze", str(tmp_path / "cut"), "--allow-gaps"]) == 0
+    assert "INCOMPLETE BAG (--allow-gaps): /maglev/allocator/currents misses 50 blocks" in capsys.readouterr().out

@@ -445,7 +445,7 @@ class _Out:
     """A Stepper's node side, recorded (maglev_plant_sim.stepper.Output)."""
 
     def __init__(self):
-        self.blocks, self.statuses, self.heard = [], [], False
+        self.blocks, self.statuses, self.heard, self.present = [], [], False, set()
 
     def publish(self, stamp, raw):
         self.blocks.append(stamp)
@@ -470,6 +470,9 @@ class _Out:
 
     def driver_heard(self):
         return self.heard
+
+    def recorders(self):
+        return self.present
 
     def ticks(self, on):
         pass
@@ -508,6 +511,47 @@ def test_after_a_re_arm_the_plate_steps_once_every_node_has_heard_and_names_the_
     clock[0] += REARM_WAIT_S + 0.01
     st.watchdog()
     assert st.state == State.RUNNING
+
+
+def test_lockstep_waits_for_a_recorder_of_the_run_that_falls_behind_and_never_for_one_that_went_away():
+    """Back-pressure: the plate steps block k only once every holder has written block k - HOLD_WINDOW_BLOCKS; while
+    held no lockstep timeout runs; a holder that goes away, or is silent for HOLD_MAX_S, holds no more."""
+    from maglev_msgs_py.contract import HOLD_WINDOW_BLOCKS as W
+    from maglev_plant_sim.stepper import HOLD_MAX_S
+    st, out, clock = _stepper()
+    st.lockstep_timeout = 0.2
+    rec = "/maglev/recorder"
+    out.present = {rec}
+    st.begin()
+    st.acknowledged(rec, out.blocks[0])  # it has written block 0
+    for _ in range(W + 5):
+        st.command(out.blocks[-1], np.full(4, 1.0))
+    assert len(out.blocks) == W + 1 and st.held_since is not None, "block W+1 waits for the recorder"
+    assert "waiting for recorder /maglev/recorder" in st.message()
+    for _ in range(20):
+        clock[0] += 1.0
+        st.watchdog()
+    assert len(out.blocks) == W + 1 and st.timeouts == 0, "held: no republishing, no timeout, no trip"
+    st.acknowledged(rec, out.blocks[10])
+    assert len(out.blocks) == W + 2 and st.held_since is None
+    for _ in range(20):
+        st.command(out.blocks[-1], np.full(4, 1.0))
+    assert len(out.blocks) == W + 11, "it steps on up to block 10 + W, then waits again"
+    # a second holder (the experiment runner) far ahead changes nothing; the first one going away releases the plate
+    st.acknowledged("/maglev_experiment", out.blocks[-1])
+    out.present = {"/maglev_experiment"}
+    st.watchdog()
+    assert len(out.blocks) == W + 12 and set(st.holds.written) == {"/maglev_experiment"}
+    # a holder that is there but silent is let go after HOLD_MAX_S (its bag then misses blocks)
+    for _ in range(W + 5):
+        st.command(out.blocks[-1], np.full(4, 1.0))
+    n = len(out.blocks)
+    clock[0] += HOLD_MAX_S + 1.0
+    st.watchdog()
+    assert len(out.blocks) == n + 1 and st.holds.released == ["/maglev_experiment"] and not st.holds.written
+    st.acknowledged("/maglev_experiment", out.blocks[0])  # too late: it holds no more
+    st.command(out.blocks[-1], np.full(4, 1.0))
+    assert len(out.blocks) == n + 2
 
 
 def test_the_first_block_after_a_re_arm_trips_the_driver_only_after_the_grace():

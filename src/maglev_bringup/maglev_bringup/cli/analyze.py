@@ -38,14 +38,14 @@ def analyze_bags(bags, out=None, as_json: bool = False, allow_gaps: bool = False
     if as_json:
         if len(results) == 1:
             path, info, m = results[0]
-            gaps = {"gaps": runs[0]["gaps"]} if runs[0].get("gaps") else {}
-            print(json.dumps({"law": info["law"], "experiment": info["experiment"], **m.to_dict(), **gaps}))
+            missing = {"missing": runs[0]["missing"]} if runs[0].get("missing") else {}
+            print(json.dumps({"law": info["law"], "experiment": info["experiment"], **m.to_dict(), **missing}))
         else:
             print(json.dumps(table3_json(table)))
     else:
         for (path, info, m), run in zip(results, runs):
             print(m.summary(f"{path}: {info['experiment']} with {info['law']}"))
-            for line in run.get("gaps", []):
+            for line in run.get("missing", []):
                 print(f"  INCOMPLETE BAG (--allow-gaps): {line}")
         text = table3_text(table) if table else None
         if text:

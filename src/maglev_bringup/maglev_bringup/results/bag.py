@@ -384,11 +384,14 @@ def bag_info(path: str | Path) -> dict[str, tuple[str, int]]:
 
 def bag_custom(path: str | Path) -> dict[str, str]:
     """The custom_data of the bag's metadata.yaml ({} when it has none)."""
-    reader = _open_reader(Path(path))
+    path = Path(path)
+    _check_bag_dir(path)
     try:
-        return dict(reader.metadata.custom or {})
-    finally:
-        reader.close()
+        meta = YAML(typ="safe").load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    except Exception as exc:  # noqa: BLE001 - a damaged metadata.yaml: one line says which bag
+        raise BagError(f"cannot read {path / 'metadata.yaml'}: {' '.join(str(exc).split())}") from None
+    custom = meta.get("custom_data") if isinstance(meta, dict) else None
+    return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
 
 
 def read_raw(path: str | Path, topics: Iterable[str]) -> Iterator[tuple[str, int, bytes]]:

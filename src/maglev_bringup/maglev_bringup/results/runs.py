@@ -27,11 +27,11 @@ y          (n, 3)    conditioned measurement (if recorded), m
 currents   (n, 4)    commanded currents i_1..i_4 (if recorded), A
 coil/gaps  (n, 4)    simulated truth: coil currents, A; air gaps, m (if recorded)
 delay      float     differentiator delay delta_t (if known), s
-gaps       list      a bag's missing spans, one line each (only when loaded with allow_gaps)
+missing    list      an incomplete bag's missing spans, one line each (only when loaded with allow_gaps)
 =========  ========  =====================================================
 
 A bag is loaded only when it is whole (:func:`maglev_bringup.results.completeness.check_blocks`, to the
-experiment's duration); ``allow_gaps`` loads an incomplete one and says what it misses in ``gaps``.
+experiment's duration); ``allow_gaps`` loads an incomplete one and says what it misses in ``missing``.
 """
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ def load_run(path, allow_gaps: bool = False) -> dict:
     """The arrays of one recorded run and its description (keys: see the module docstring).
 
     An incomplete bag (a block topic misses blocks of the run) is refused with a BagError naming the topic and
-    the span, unless `allow_gaps`: then the run has ``gaps``, one line per missing span.
+    the span, unless `allow_gaps`: then the run has ``missing``, one line per missing span.
 
     y, currents, coil/gaps and delay are there when the bag holds the estimator's
     estimates, the allocator's currents and the plate's state (maglev experiment --bag
@@ -79,7 +79,7 @@ def load_run(path, allow_gaps: bool = False) -> dict:
             more = f" (and {len(lines) - 3} more)" if len(lines) > 3 else ""
             raise BagError(f"bag {path} is incomplete: {'; '.join(lines[:3])}{more}; refusing metrics over a gap "
                            "(--allow-gaps computes them anyway, marked)")
-        run["gaps"] = check.lines()
+        run["missing"] = check.lines()
     return run
 
 
