@@ -109,3 +109,17 @@ def test_monitor_once_on_an_empty_domain_fails_with_one_line():
     ours = [ln for ln in out.stderr.splitlines() if ln.startswith("maglev:")]
     assert len(ours) == 1 and f"no maglev graph on ROS_DOMAIN_ID={dom}" in ours[0], out.stderr
     assert "Traceback" not in out.stderr and out.stdout == ""
+
+
+def test_the_monitor_is_an_observer_that_counts_the_blocks_it_skipped():
+    """The monitor never holds the run back (no acknowledgement): what it skips, it counts from the stamps."""
+    import numpy as np
+
+    from maglev_bringup.graph.monitor import _Counter
+    from maglev_msgs_py import cdr, contract
+    codec = cdr.ValuesCodec(contract.CURRENTS_SPEC)
+    c = _Counter()
+    for k in (0, 1, 2, 5, 6, 6, 10):  # 3, 4 and 7..9 skipped; a repeat is not a skip
+        c(codec.encode(31_000 + k * 1_000_000, np.zeros(sum(contract.CURRENTS_SPEC.values()))))
+    assert c.skipped == 5 and c.n == 7
+    assert "observer skipped currents 5 blocks" in render({"skipped": {"currents": 5}})

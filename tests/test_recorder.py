@@ -196,6 +196,93 @@ def test_recording_the_lockstep_graph(tmp_path):
     assert bag.bag_info(bag_a)[contract.CLOCK] == ("rosgraph_msgs/msg/Clock", counts[contract.CLOCK])
 
 
+@pytest.mark.graph
+def test_a_stalled_recorder_of_the_run_holds_the_plate_back_and_its_bag_is_whole_and_equals_the_simulator(tmp_path):
+    """Back-pressure: recorder A (hold) is SIGSTOPped far longer than the writers' history lasts (2000 blocks, about
+    a second of a container's lockstep), then SIGCONT: the plate waited for it, nothing is lost, and the bag's
+    trajectory is the in-process simulator's. Recorder B (hold) gets SIGTERM while the plate steps at full speed
+    and A works off its backlog: it ends (a generous timeout; the time is printed), its bag closed and readable by
+    the independent mcap reader, and the plate no longer waits for it."""
+    import json
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from trajectory_msgs.msg import JointTrajectory
+
+    from maglev_bringup.offline.simulation import simulate
+    from maglev_bringup.results.completeness import check_blocks
+    from maglev_bringup.scenarios import load
+    from maglev_msgs_py import convert, qos
+    scenario, law = load("lift_off"), "mfc_v"
+    stop_at = scenario.duration
+    n_blocks = int(round(stop_at * NS_PER_S / BLOCK_NS))
+    dom = unique_domain_id()
+    bag_a, bag_b = tmp_path / "a", tmp_path / "b"
+    overrides = {"plate_sim.autostart": False, "plate_sim.stop_at": stop_at, "controller.law": law}
+    hold = ("-p", "hold:=true", "-p", "use_sim_time:=true")
+    with Recorder(dom, bag_a, *hold) as rec_a, Recorder(dom, bag_b, *hold, "-r", "__node:=recorder_b") as rec_b, \
+            GraphProcess(mode="lockstep", overrides=overrides, domain_id=dom, args=["--container"]) as graph, \
+            TestNode(dom) as t:
+        diags = t.subscribe_collect(contract.DIAGNOSTICS, DiagnosticArray, qos.DIAGNOSTICS)
+
+        def plate(key: str):
+            for arr in reversed(list(diags)):
+                for st in arr.status:
+                    if st.name == "maglev/plate_sim":
+                        return {kv.key: kv.value for kv in st.values}.get(key)
+            return None
+        graph.wait_ready(t, timeout=90)
+        t.wait_for(lambda: recorder_subscribed(t, contract.CURRENTS, 2), 30, "both recorders subscribed",
+                   detail=lambda: rec_a.output() + rec_b.output())
+        wp = scenario.trajectory().waypoints
+        ref = t.publisher(contract.REFERENCE, JointTrajectory, qos.REFERENCE)
+        ref.publish(convert.trajectory_to_msg(wp.t, wp.pos, wp.vel, wp.acc))
+        t.wait_for(lambda: t.node.count_subscribers(contract.REFERENCE) >= 1, 30, "controller subscribed")
+        time.sleep(0.5)  # matching of the other topics, the latched reference
+        ok, msg = t.call_trigger(f"{contract.NAMESPACE}/{contract.PLATE_NODE}/start")
+        assert ok, msg
+        t.wait_for(lambda: float(plate("sim_time") or 0) > 0.0, 60, "the plate stepping")
+        rec_a.proc.send_signal(signal.SIGSTOP)
+        try:
+            t.wait_for(lambda: int(plate("held_by_recorders") or 0) >= 1, 60, "the plate held by recorder A")
+            held_at = float(plate("sim_time"))
+            time.sleep(4.0)  # stalled on purpose: no block may be lost meanwhile
+            assert float(plate("sim_time")) == held_at, "the plate waits while the recorder is stopped"
+        finally:
+            rec_a.proc.send_signal(signal.SIGCONT)
+        t0 = time.monotonic()
+        assert rec_b.stop(signal.SIGTERM, timeout=60.0) == 0, rec_b.output()
+        term_s = time.monotonic() - t0
+        t.wait_for(lambda: plate("state") == "finished", 240, "the run to its end",
+                   detail=lambda: f"plate at t={plate('sim_time')} s, {plate('state')}")
+        time.sleep(1.0)
+        assert rec_a.stop(signal.SIGINT) == 0, rec_a.output()
+        print(f"\nplate held at t={held_at:.3f} s ({int(held_at * 1e3)} of {n_blocks} blocks) while recorder A was "
+              f"stopped; recorder B ended {term_s:.2f} s after SIGTERM with A working off its backlog")
+
+    # recorder A: whole, and the trajectory is the simulator's
+    check = check_blocks(bag_a, until_ns=n_blocks * BLOCK_NS)
+    assert check.whole, check.lines()
+    assert "lost" not in rec_a.output()
+    cond, cur = {}, {}
+    for topic, _, m in bag.read_bag(bag_a, [contract.CONDITIONED, contract.CURRENTS]):
+        if topic == contract.CONDITIONED:
+            cond[stamp(m)] = np.asarray(m.position).reshape(-1, len(contract.CONDITIONED_NAMES))[-1, :3]
+        else:
+            cur[stamp(m)] = contract.unpack(contract.CURRENTS_SPEC, m.name, m.position)["i"]
+    stamps = sorted(cond)[:n_blocks]
+    assert len(stamps) == n_blocks and sorted(cur)[:n_blocks] == stamps
+    log = simulate(scenario, law=law).arrays()
+    np.testing.assert_allclose(np.array([cond[s] for s in stamps]), log["y"][:n_blocks], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.array([cur[s] for s in stamps]), log["currents"][:n_blocks], rtol=0, atol=1e-9)
+    blocks = json.loads(bag.bag_custom(bag_a)[bag.BLOCKS_KEY])
+    assert blocks[contract.CURRENTS]["lost"] == 0 and blocks[contract.CURRENTS]["count"] >= n_blocks
+
+    # recorder B: closed after SIGTERM, the same messages through rosbags and the independent mcap reader
+    assert f"to {bag_b}" in summary_line(rec_b)
+    ours = Counter(topic for topic, _, _ in bag.read_bag(bag_b))
+    assert Counter(topic for topic, _, _ in mcap_messages(bag_b)) == ours and ours[contract.CURRENTS] > 0
+
+
 # ---------------------------------------------------------------- a publisher of our own
 
 

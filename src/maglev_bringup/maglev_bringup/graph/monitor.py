@@ -4,7 +4,10 @@ One rclpy node on its own context (:class:`Monitor`, a graph Client) subscribes 
 estimates (measured y), the commanded currents, the latched status topics
 (active law, driver, faults) and /diagnostics. The ~1 kHz data topics are
 taken as raw bytes by a callback that only keeps the newest message and counts
-them (for the rates); they are deserialised once per refresh.
+them (for the rates); they are deserialised once per refresh. The monitor is an
+observer: it never holds the run back (it does not acknowledge, unlike a
+recorder of the run), so when it falls behind it skips blocks, and it counts
+them from the stamps (the line "observer").
 
 :func:`render` turns a plain snapshot dict into the text (no rclpy), so it is
 unit-testable. :func:`watch`: on a terminal the screen is cleared and redrawn
@@ -20,6 +23,7 @@ Snapshot layout (every entry may be missing or None)::
      "estimates": {"y": [m]*3, "valid": 1.0, "age": s},
      "currents": {"i": [A]*4, "saturated": [0/1]*4, "age": s},
      "rates": {"plate_state": Hz, "estimates": Hz, "currents": Hz},
+     "skipped": {"plate_state": blocks, "estimates": blocks, "currents": blocks},
      "active_law": str, "driver": str, "faults": [fault dicts of plate/faults] or str,
      "diagnostics": {"plate_sim": {"level": "ok|warn|error|stale", "message": str,
                                    "values": {key: str}, "age": s}, ...}}
@@ -36,7 +40,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from maglev_msgs_py import contract, convert, qos
+from maglev_msgs_py import cdr, contract, convert, qos
 
 from ..errors import GraphError
 from .client import Client
@@ -198,6 +202,11 @@ def render(snapshot: dict) -> str:
                  f"{plate.get('miss_ratio', '-')}   lockstep timeouts {plate.get('lockstep_timeouts', '-')}   "
                  f"rejected commands {plate.get('rejected_commands', '-')}")
 
+    skipped = s.get("skipped") or {}
+    if skipped:
+        lines.append("observer skipped " + ", ".join(f"{k} {int(v)}" for k, v in skipped.items())
+                     + " blocks (a monitor never holds the run back)")
+
     # nodes
     lines.append("nodes")
     for name in _node_order(diags):
@@ -219,7 +228,8 @@ def render(snapshot: dict) -> str:
 
 
 class _Counter:
-    """The newest raw message of a topic, the number received and a rate over a window of >= 1 s."""
+    """The newest raw message of a topic, the number received, a rate over a window of >= 1 s, and the blocks
+    skipped: missing between consecutive stamps, in units of the smallest stamp spacing seen (the block period)."""
 
     def __init__(self):
         self.data = None
@@ -227,11 +237,23 @@ class _Counter:
         self.n = 0
         self._win = None  # (t, n)
         self.rate = None
+        self.skipped = 0
+        self._stamp = None
+        self._period = None
 
     def __call__(self, data) -> None:
         self.data = data
         self.t = time.monotonic()
         self.n += 1
+        stamp = cdr.leading_stamp(data)
+        if stamp is not None:
+            if self._stamp is not None and stamp > self._stamp:
+                d = stamp - self._stamp
+                if self._period is None or d < self._period:
+                    self._period = d
+                self.skipped += round(d / self._period) - 1
+            if self._stamp is None or stamp > self._stamp:
+                self._stamp = stamp
         if self._win is None:
             self._win = (self.t, self.n)
 
@@ -315,6 +337,7 @@ class Monitor(Client):
         return {"domain_id": os.environ.get("ROS_DOMAIN_ID") or "0", "elapsed": now - self.t0,
                 **{key: self._decode(key) for key in self.data},
                 "rates": {key: c.update_rate(now) for key, c in self.data.items()},
+                "skipped": {key: c.skipped for key, c in self.data.items()},
                 "active_law": self.latched.get("active_law"), "driver": self.latched.get("driver"),
                 "faults": faults,
                 "diagnostics": {name: {**{k: v for k, v in d.items() if k != "t"}, "age": now - d["t"]}
