@@ -113,9 +113,10 @@ def bench_env() -> dict:
 
 
 def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: bool = False,
-                  clock_every: int | None = None) -> dict:
+                  clock_every: int | None = None, extra=()) -> dict:
     """Run the graph (a process per node, or all in one container process) with block size M for
-    `seconds` wall seconds; plate_sim's numbers. clock_every: plate_sim's parameter (default: maglev.yaml's)."""
+    `seconds` wall seconds; plate_sim's numbers. clock_every: plate_sim's parameter (default: maglev.yaml's);
+    extra: more `maglev launch` arguments (e.g. --bag DIR)."""
     from maglev_bringup import config
     src = yaml.safe_load(config.default_path().read_text())
     src["/**"]["ros__parameters"]["block_size"] = M
@@ -125,7 +126,7 @@ def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: boo
     tmp.write_text(yaml.safe_dump(src))
     env = bench_env()
     proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", mode,
-                             "--params", str(tmp), "--container" if container else "--no-container"], env=env,
+                             "--params", str(tmp), "--container" if container else "--no-container", *extra], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -165,6 +166,8 @@ def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: boo
     out = {"M": M, "mode": mode, "container": container, "steps_per_s": steps / wall,
            "wall_ms_per_step": 1e3 * wall / max(steps, 1),
            "sim_per_wall": sim / wall, "wall_s": wall, "steps": steps}
+    if "held_by_recorders" in end[1]:  # lockstep back-pressure: how often, how long the plate waited for a recorder
+        out.update({k: end[1][k] for k in ("recorders_holding", "held_by_recorders", "held_by_recorders_s")})
     if mode == "realtime":
         misses = int(end[1]["deadline_misses"]) - int(start[1]["deadline_misses"])
         out.update({"deadline_misses": misses, "miss_ratio": misses / max(steps, 1),

@@ -1,7 +1,7 @@
 """`maglev launch`: start the maglev graph without the `launch` package, supervise it, stop it on a signal.
 
     maglev launch [--mode lockstep|realtime] [--params FILE] [--network] [--container] [--rt-priority N]
-                  [--set NODE.PARAM=VALUE ...] [--exit-on-failure] [--respawn [S]]
+                  [--set NODE.PARAM=VALUE ...] [--exit-on-failure] [--respawn [S]] [--bag DIR]
 
 The graph and its processes are :class:`maglev_bringup.graph.launcher.Graph`.
 """
@@ -11,10 +11,13 @@ import argparse
 import os
 import signal
 import time
+from pathlib import Path
 
 from maglev_msgs_py import scheduling
 
-from ..graph.launcher import DEFAULT_STOP_TIMEOUT, DISCOVERY_ENV, MODES, Graph, discovery, parse_overrides
+from ..errors import ConfigError
+from ..graph.launcher import (DEFAULT_STOP_TIMEOUT, DISCOVERY_ENV, MODES, Graph, discovery, parse_overrides,
+                              read_graph)
 
 EPILOG = f"""\
 environment:
@@ -63,6 +66,9 @@ def add_parser(sub) -> None:
                    help="real time: first measure what this machine sustains (the stages and a message between "
                         "processes, about a second) and say in one line whether M/f_s can be kept up with "
                         "(default: on; maglev_bringup.graph.capacity)")
+    p.add_argument("--bag", metavar="DIR", help="record every /maglev topic, /diagnostics and /clock to this rosbag2 "
+                   "(MCAP) directory with a recorder that is part of the run: in lockstep the plate waits for it "
+                   "rather than let it lose a block (recorder.hold; --set recorder.hold=false: an observer)")
     p.add_argument("--stop-timeout", type=float, default=DEFAULT_STOP_TIMEOUT, metavar="S",
                    help="seconds to wait for the nodes after SIGINT/SIGTERM before SIGKILL "
                         f"(default {DEFAULT_STOP_TIMEOUT:.0f})")
@@ -88,7 +94,13 @@ def calibrate(graph: Graph) -> str:
 
 def run(args) -> int:
     """The `maglev launch` command: start, supervise, forward signals, stop."""
-    graph = Graph(mode=args.mode, params=args.params, overrides=parse_overrides(args.overrides),
+    overrides, nodes = parse_overrides(args.overrides), None
+    if args.bag:
+        if Path(args.bag).exists():
+            raise ConfigError(f"--bag {args.bag}: it already exists (refusing to overwrite a bag)")
+        nodes = [n for n in read_graph(args.params).nodes] + ["maglev_bringup/recorder"]
+        overrides = {"recorder.bag": str(Path(args.bag).resolve()), "recorder.hold": "true", **overrides}
+    graph = Graph(mode=args.mode, params=args.params, overrides=overrides, nodes=nodes,
                   network=args.network, exit_on_failure=args.exit_on_failure, stop_timeout=args.stop_timeout,
                   respawn=args.respawn, container=args.container, rt_priority=args.rt_priority)
     env = graph.env
