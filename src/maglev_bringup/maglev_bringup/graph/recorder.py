@@ -27,7 +27,7 @@ What it does:
   with the type's name, definition and hash (rosbags' Jazzy typestore) and the
   publishers' QoS as ``offered_qos_profiles`` (latched topics transient_local).
 - Reliable subscriptions with deep queues (``depth``, default 10000 samples per
-  topic, deeper than qos.DATA's 200): a stall of the recorder's thread of a few
+  topic, deeper than qos.DATA's 2000): a stall of the recorder's thread of a few
   seconds at 1 kHz per topic drops nothing.
 - Timestamps: the receive time on the node's clock (sim time with
   use_sim_time, as the launcher passes it in lockstep mode; 0 before the first
@@ -76,8 +76,8 @@ NODE_NAME = "recorder"
 #: after SIGINT/SIGTERM: take queued messages for at least this long (in-flight samples), at most STOP_MAX
 STOP_GRACE = 0.25
 STOP_MAX = 3.0
-#: Default queue depth of every subscription. qos.DATA's 200 is not enough here: on 2 busy cores the
-#: recorder's Python thread was seen stalled for 0.1-0.6 s, and a keep-last reader queue overflows
+#: Default queue depth of every subscription. A reader queue as shallow as qos.DATA's is not enough here: on 2
+#: busy cores the recorder's Python thread was seen stalled for 0.1-0.6 s, and a keep-last reader queue overflows
 #: (silently: DDS reports no lost message for a keep-last overwrite). The queue grows only while the
 #: recorder is behind (no preallocation: same RSS at 200 and 10000).
 DEPTH = 10000
