@@ -186,13 +186,15 @@ def drive(client: Runner, scenario: Scenario, law: str, progress=None, timeout: 
 
 
 def _wait_recorder(client: Runner, timeout: float = 30.0) -> None:
-    """Until the recorder's subscriptions to the data path are visible (then the first block is recorded)."""
+    """Until the recorder's subscriptions to the data path, and its acknowledgements (back-pressure), are visible
+    (then the first block is recorded, and the plate waits for it when it falls behind)."""
     topics = (contract.RAW, contract.CONDITIONED, contract.ESTIMATES, contract.COMMAND, contract.CURRENTS,
               contract.EXPERIMENT)
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if all(any(i.node_name == "recorder" for i in client.node.get_subscriptions_info_by_topic(t))
-               for t in topics):
+               for t in topics) and \
+                any(i.node_name == "recorder" for i in client.node.get_publishers_info_by_topic(contract.RECORDER_ACK)):
             client.spin(0.2)  # discovery of the endpoints goes both ways
             return
         client.spin(0.05)
