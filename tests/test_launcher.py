@@ -500,3 +500,12 @@ def test_real_graph_smoke():
         time.sleep(2.0)
         assert graph.alive() and "exited on its own" not in graph.output(), graph.output()
         assert graph.stop(signal.SIGINT, timeout=STOP_BOUND) == 0, graph.output()
+
+
+def test_launch_bag_refuses_an_existing_bag_before_starting_anything(tmp_path, capsys):
+    """`maglev launch --bag DIR` adds a recorder of the run; an existing DIR is one error line, nothing started."""
+    from maglev_bringup.cli import main
+    (tmp_path / "old").mkdir()
+    assert main(["launch", "--bag", str(tmp_path / "old")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "already exists" in err and "maglev: error:" in err
