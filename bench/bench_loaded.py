@@ -80,9 +80,6 @@ def cells(full: bool):
 def run_stage(name: str, out: Path, full: bool, jobs: int, domains: list[int]) -> dict:
     """The runs into out/<name>; their bags, completeness, RMS and wall time."""
     from maglev_bringup.graph.experiment import run_suite
-    from maglev_bringup.results.completeness import check_blocks
-    from maglev_bringup.results.runs import load_run, metrics_of
-    from maglev_msgs_py import contract
     lines: list[str] = []
 
     def say(line: str) -> None:
@@ -93,14 +90,25 @@ def run_stage(name: str, out: Path, full: bool, jobs: int, domains: list[int]) -
     for experiments, laws in cells(full):
         bags += run_suite(out / name, laws, experiments, jobs=jobs, domain_ids=domains, say=say)
     wall = time.monotonic() - t0
-    res = {"wall_s": wall, "finished": len(bags), "failed": [ln for ln in lines if "failed:" in ln], "runs": {}}
+    res = {"wall_s": wall, "finished": len(bags), "failed": [ln for ln in lines if "failed:" in ln]}
+    res.update(check_bags(bags))
+    return res
+
+
+def check_bags(bags) -> dict:
+    """{"runs": {bag name: {"whole", "missing", "rms_um"}}, "whole": how many are whole}."""
+    from maglev_bringup.results.completeness import check_blocks
+    from maglev_bringup.results.runs import load_run, metrics_of
+    from maglev_msgs_py import contract
+    res: dict = {"runs": {}}
     for b in bags:
         key = Path(b).name
         entry: dict = {}
         try:
             run = load_run(b, allow_gaps=True)
             check = check_blocks(b, until_ns=round(float(run["info"]["duration"]) * contract.NS_PER_S))
-            entry = {"whole": check.whole, "missing": check.lines()[:5], "rms_um": metrics_of(run).rms_um.tolist()}
+            entry = {"whole": check.whole, "missing": check.lines()[:5],
+                     "rms_um": [float(x) for x in metrics_of(run).rms_um]}
         except Exception as exc:  # noqa: BLE001 - a bag that cannot be read is a result too
             entry = {"whole": False, "missing": [f"unreadable: {exc}"], "rms_um": None}
         res["runs"][key] = entry
