@@ -2,7 +2,8 @@
 unloaded run's (prints numbers; not a test).
 
     .venv/bin/python bench/bench_loaded.py [--busy N] [--jobs 2] [--domain-ids 91 92] [--full] [--out DIR]
-                                           [--no-unloaded] [--no-shutdown] [--code TREE]
+                                           [--no-unloaded] [--no-shutdown] [--code TREE] [--no-container]
+                                           [--only EXPERIMENT/LAW ...]
 
 1. Unloaded: the runs (default: every law on `vertical`, and every other experiment of the suite with `mbc`, so
    every law and every experiment; --full: the whole suite, five laws times five experiments and switching),
@@ -18,7 +19,8 @@ RMS of the loaded run equal to the unloaded run's to 1e-9, and no process of our
 (every process started here carries MAGLEV_SOAK_TAG in its environment; /proc says which are still there).
 The wall time of each stage is printed against the unloaded one. --code TREE runs the experiments with the
 packages of another source tree (a checkout of an older commit: what it lost in the same soak), while the bags
-are checked with this one's. The last line is one JSON object.
+are checked with this one's. --no-container: a process per node (the recorder its own process, as a hand-started
+one); --only: these runs alone. The last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -67,17 +69,20 @@ def lingering(busy: list) -> list[tuple[int, str]]:
         time.sleep(0.5)
 
 
-def cells(full: bool):
-    """(experiments, laws) pairs for run_suite: every law and every experiment (or the whole suite)."""
+def cells(full: bool, only=None):
+    """(experiments, laws) pairs for run_suite: every law and every experiment (or the whole suite, or `only`)."""
     from maglev_bringup.scenarios import SUITE
     from maglev_control.laws import LAWS
+    if only:
+        return [([e], [law]) for e, _, law in (x.partition("/") for x in only)]
     if full:
         return [(list(SUITE), list(LAWS))]
     others = [e for e in SUITE if e != "vertical"]
     return [(["vertical"], list(LAWS)), (others, ["mbc"])]
 
 
-def run_stage(name: str, out: Path, full: bool, jobs: int, domains: list[int]) -> dict:
+def run_stage(name: str, out: Path, full: bool, jobs: int, domains: list[int], container: bool = True,
+              only=None) -> dict:
     """The runs into out/<name>; their bags, completeness, RMS and wall time."""
     from maglev_bringup.graph.experiment import run_suite
     lines: list[str] = []
@@ -87,8 +92,8 @@ def run_stage(name: str, out: Path, full: bool, jobs: int, domains: list[int]) -
         print(f"  [{name}] {line}", flush=True)
     t0 = time.monotonic()
     bags = []
-    for experiments, laws in cells(full):
-        bags += run_suite(out / name, laws, experiments, jobs=jobs, domain_ids=domains, say=say)
+    for experiments, laws in cells(full, only):
+        bags += run_suite(out / name, laws, experiments, jobs=jobs, domain_ids=domains, say=say, container=container)
     wall = time.monotonic() - t0
     res = {"wall_s": wall, "finished": len(bags), "failed": [ln for ln in lines if "failed:" in ln]}
     res.update(check_bags(bags))
@@ -186,6 +191,9 @@ def main() -> None:
     ap.add_argument("--no-unloaded", action="store_true", help="skip the unloaded reference")
     ap.add_argument("--no-shutdown", action="store_true", help="skip the SIGTERM-under-load measurement")
     ap.add_argument("--code", metavar="TREE", help="run the experiments with the packages of this source tree")
+    ap.add_argument("--container", action=argparse.BooleanOptionalAction, default=True,
+                    help="each graph in one process (default) or a process per node")
+    ap.add_argument("--only", nargs="+", metavar="EXPERIMENT/LAW", help="only these runs")
     args = ap.parse_args()
     from maglev_bringup.results import completeness, runs  # noqa: F401 - this tree's checks, before --code
     if args.code:  # the children (experiments, graphs) import the other tree's packages first
@@ -201,13 +209,14 @@ def main() -> None:
     report: dict = {"code": args.code or "this tree", "busy": args.busy, "cpu_count": os.cpu_count(),
                     "jobs": args.jobs, "out": str(out), "loadavg_start": os.getloadavg()}
     if not args.no_unloaded:
-        report["unloaded"] = run_stage("unloaded", out, args.full, args.jobs, args.domain_ids)
+        report["unloaded"] = run_stage("unloaded", out, args.full, args.jobs, args.domain_ids, args.container,
+                                       args.only)
         report["unloaded"]["lingering"] = lingering([])
     busy = [subprocess.Popen([sys.executable, "-c", BUSY]) for _ in range(args.busy)]
     try:
         time.sleep(1.0)
         report["loadavg_loaded_start"] = os.getloadavg()
-        report["loaded"] = run_stage("loaded", out, args.full, args.jobs, args.domain_ids)
+        report["loaded"] = run_stage("loaded", out, args.full, args.jobs, args.domain_ids, args.container, args.only)
         report["loaded"]["lingering"] = lingering(busy)
         if not args.no_shutdown:
             report["shutdown"] = shutdown_under_load(out, args.domain_ids[0])
