@@ -77,6 +77,23 @@ class Runner(Client):
         self.node.create_subscription(JointState, contract.CURRENTS, self.inboxes[1], qos.DATA, raw=True)
         self._ack = self.node.create_publisher(Header, contract.RECORDER_ACK, qos.LATCHED)
         self._acked = -1
+        self.written: dict[str, int] = {}  # the other holders (the recorder): how far each has written, ns
+        self.node.create_subscription(Header, contract.RECORDER_ACK, self._on_written, qos.LATCHED)
+
+    def _on_written(self, msg: Header) -> None:
+        if msg.frame_id != self.node.get_fully_qualified_name():
+            self.written[msg.frame_id] = msg.stamp.sec * contract.NS_PER_S + msg.stamp.nanosec
+
+    def wait_written(self, stamp: int, timeout: float = 120.0) -> None:
+        """Until every recorder of the run has written the block `stamp` (ns): then stopping it loses nothing
+        (its drain after the stop signal is bounded). ExperimentError after `timeout` s."""
+        end = time.monotonic() + timeout
+        while not self.written or min(self.written.values()) < stamp:
+            if time.monotonic() > end:
+                have = min(self.written.values(), default=-1) * 1e-9
+                raise ExperimentError(f"the recorder had not written the run's last block t={stamp * 1e-9:.6f} s "
+                                      f"after {timeout:g} s (it has t={have:.6f} s)")
+            self.spin(0.05)
 
     def acknowledge(self) -> None:
         """Back-pressure: tell the plate how far the runner has every control step (it waits past the window)."""
@@ -228,8 +245,9 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
             if bag is not None:  # the recorder subscribes to every contract topic in its constructor: matched?
                 _wait_recorder(client)
             run = drive(client, scenario, law, progress)
-            if bag is not None:  # the last messages reach the recorder before it is stopped
-                client.spin(0.5)
+            if bag is not None:  # the last block is written before the recorder is stopped
+                client.wait_written(max(client.commands.keys() & client.saturated.keys()))
+                client.spin(0.2)
         finally:
             client.close()
     if bag is not None:  # the evidence is the bag: whole, and the metrics are its own
