@@ -223,6 +223,12 @@ def test_a_stalled_recorder_of_the_run_holds_the_plate_back_and_its_bag_is_whole
             GraphProcess(mode="lockstep", overrides=overrides, domain_id=dom, args=["--container"]) as graph, \
             TestNode(dom) as t:
         diags = t.subscribe_collect(contract.DIAGNOSTICS, DiagnosticArray, qos.DIAGNOSTICS)
+        from std_msgs.msg import Header
+        acks = t.subscribe_collect(contract.RECORDER_ACK, Header, qos.LATCHED)
+
+        def written(recorder: str) -> int:
+            return max((a.stamp.sec * NS_PER_S + a.stamp.nanosec for a in list(acks) if a.frame_id == recorder),
+                       default=-1)
 
         def plate(key: str):
             for arr in reversed(list(diags)):
@@ -254,7 +260,9 @@ def test_a_stalled_recorder_of_the_run_holds_the_plate_back_and_its_bag_is_whole
         term_s = time.monotonic() - t0
         t.wait_for(lambda: plate("state") == "finished", 240, "the run to its end",
                    detail=lambda: f"plate at t={plate('sim_time')} s, {plate('state')}")
-        time.sleep(1.0)
+        # the plate ends up to HOLD_WINDOW_BLOCKS ahead of A: A says when it has written the last block
+        t.wait_for(lambda: written(f"{contract.NAMESPACE}/recorder") >= round(stop_at * NS_PER_S), 240,
+                   "recorder A to write the last block", detail=lambda: f"written {written('/maglev/recorder')}")
         assert rec_a.stop(signal.SIGINT) == 0, rec_a.output()
         print(f"\nplate held at t={held_at:.3f} s ({int(held_at * 1e3)} of {n_blocks} blocks) while recorder A was "
               f"stopped; recorder B ended {term_s:.2f} s after SIGTERM with A working off its backlog")
