@@ -546,5 +546,6 @@ def test_an_incomplete_bag_names_the_topic_and_the_span_and_analyze_refuses_it_u
     run = load_run(tmp_path / "cut", allow_gaps=True)
     assert run["missing"][0].startswith(f"{contract.CURRENTS} misses 50 blocks")
     assert len(run["t"]) == 250, "metrics over the steps the bag holds"
-    assert main(["analyze", str(tmp_path / "cut"), "--allow-gaps"]) == 0
+    assert main(["analyze", str(tmp_path / "cut"), "--allow-gaps", "--out", str(tmp_path / "report")]) == 0
     assert "INCOMPLETE BAG (--allow-gaps): /maglev/allocator/currents misses 50 blocks" in capsys.readouterr().out
+    assert "INCOMPLETE BAG (blocks missing): lift_off/mfc_v" in (tmp_path / "report" / "report.md").read_text()

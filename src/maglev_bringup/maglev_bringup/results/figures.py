@@ -558,7 +558,7 @@ def write_figures(runs, out_dir) -> list[FigureResult]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     grouped = group_runs(runs)
-    incomplete = [f"{r['info']['experiment']}/{r['info']['law']}" for r in runs if r.get("missing")]
+    incomplete = [f"{e}/{law}" for e, row in grouped.items() for law, r in row.items() if r.get("missing")]
     results = []
     for name, title, fn in FIGURES:
         path = out / name
