@@ -116,9 +116,10 @@ def bench_env() -> dict:
 
 
 def start_graph(M: int, mode: str = "lockstep", container: bool = False,
-                clock_every: int | None = None) -> subprocess.Popen:
+                clock_every: int | None = None, extra=()) -> subprocess.Popen:
     """`maglev launch` with block size M (a process per node, or all in one container process) on the bench's
-    domain, its output discarded. clock_every: plate_sim's parameter (default: maglev.yaml's)."""
+    domain, its output discarded. clock_every: plate_sim's parameter (default: maglev.yaml's); extra: more
+    `maglev launch` arguments (e.g. --bag DIR)."""
     from maglev_bringup import config
     src = yaml.safe_load(config.default_path().read_text())
     src["/**"]["ros__parameters"]["block_size"] = M
@@ -127,7 +128,7 @@ def start_graph(M: int, mode: str = "lockstep", container: bool = False,
     tmp = Path(tempfile.mkdtemp()) / "bench.yaml"
     tmp.write_text(yaml.safe_dump(src))
     return subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", mode,
-                             "--params", str(tmp), "--container" if container else "--no-container"],
+                             "--params", str(tmp), "--container" if container else "--no-container", *extra],
                             env=bench_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
@@ -181,10 +182,11 @@ def step_rate(start, end) -> dict:
 
 
 def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: bool = False,
-                  clock_every: int | None = None) -> dict:
+                  clock_every: int | None = None, extra=()) -> dict:
     """Run the graph (a process per node, or all in one container process) with block size M for
-    `seconds` wall seconds; plate_sim's numbers. clock_every: plate_sim's parameter (default: maglev.yaml's)."""
-    proc = start_graph(M, mode, container, clock_every)
+    `seconds` wall seconds; plate_sim's numbers. clock_every: plate_sim's parameter (default: maglev.yaml's);
+    extra: more `maglev launch` arguments (e.g. --bag DIR)."""
+    proc = start_graph(M, mode, container, clock_every, extra)
     diag = PlateDiagnostics()
     diag.wait_running()
     start = diag.seen[-1] if diag.seen else None
@@ -196,6 +198,8 @@ def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: boo
     if not start or end is start:
         return {"M": M, "mode": mode, "container": container, "error": "no diagnostics from plate_sim"}
     out = {"M": M, "mode": mode, "container": container, **step_rate(start, end)}
+    if "held_by_recorders" in end[1]:  # lockstep back-pressure: how often, how long the plate waited for a recorder
+        out.update({k: end[1][k] for k in ("recorders_holding", "held_by_recorders", "held_by_recorders_s")})
     if mode == "realtime":
         misses = int(end[1]["deadline_misses"]) - int(start[1]["deadline_misses"])
         out.update({"deadline_misses": misses, "miss_ratio": misses / max(out["steps"], 1),

@@ -21,6 +21,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
 from graph_harness import GraphProcess, TestNode, ros_env, unique_domain_id
 
@@ -193,6 +194,101 @@ def test_recording_the_lockstep_graph(tmp_path):
     assert (data_qos["reliability"], data_qos["durability"], data_qos["depth"]) == \
         ("reliable", "volatile", contract.QOS_PROFILES["data"][1])
     assert bag.bag_info(bag_a)[contract.CLOCK] == ("rosgraph_msgs/msg/Clock", counts[contract.CLOCK])
+
+
+@pytest.mark.graph
+def test_a_stalled_recorder_of_the_run_holds_the_plate_back_and_its_bag_is_whole_and_equals_the_simulator(tmp_path):
+    """Back-pressure: recorder A (hold) is SIGSTOPped far longer than the writers' history lasts (2000 blocks, about
+    a second of a container's lockstep), then SIGCONT: the plate waited for it, nothing is lost, and the bag's
+    trajectory is the in-process simulator's. Recorder B (hold) gets SIGTERM while the plate steps at full speed
+    and A works off its backlog: it ends (a generous timeout; the time is printed), its bag closed and readable by
+    the independent mcap reader, and the plate no longer waits for it."""
+    import json
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from trajectory_msgs.msg import JointTrajectory
+
+    from maglev_bringup.offline.simulation import simulate
+    from maglev_bringup.results.completeness import check_blocks
+    from maglev_bringup.scenarios import load
+    from maglev_msgs_py import convert, qos
+    scenario, law = load("lift_off"), "mfc_v"
+    stop_at = scenario.duration
+    n_blocks = int(round(stop_at * NS_PER_S / BLOCK_NS))
+    dom = unique_domain_id()
+    bag_a, bag_b = tmp_path / "a", tmp_path / "b"
+    overrides = {"plate_sim.autostart": False, "plate_sim.stop_at": stop_at, "controller.law": law}
+    hold = ("-p", "hold:=true", "-p", "use_sim_time:=true")
+    with Recorder(dom, bag_a, *hold) as rec_a, Recorder(dom, bag_b, *hold, "-r", "__node:=recorder_b") as rec_b, \
+            GraphProcess(mode="lockstep", overrides=overrides, domain_id=dom, args=["--container"]) as graph, \
+            TestNode(dom) as t:
+        diags = t.subscribe_collect(contract.DIAGNOSTICS, DiagnosticArray, qos.DIAGNOSTICS)
+        from std_msgs.msg import Header
+        acks = t.subscribe_collect(contract.RECORDER_ACK, Header, qos.LATCHED)
+
+        def written(recorder: str) -> int:
+            return max((a.stamp.sec * NS_PER_S + a.stamp.nanosec for a in list(acks) if a.frame_id == recorder),
+                       default=-1)
+
+        def plate(key: str):
+            for arr in reversed(list(diags)):
+                for st in arr.status:
+                    if st.name == "maglev/plate_sim":
+                        return {kv.key: kv.value for kv in st.values}.get(key)
+            return None
+        graph.wait_ready(t, timeout=90)
+        t.wait_for(lambda: recorder_subscribed(t, contract.CURRENTS, 2), 30, "both recorders subscribed",
+                   detail=lambda: rec_a.output() + rec_b.output())
+        wp = scenario.trajectory().waypoints
+        ref = t.publisher(contract.REFERENCE, JointTrajectory, qos.REFERENCE)
+        ref.publish(convert.trajectory_to_msg(wp.t, wp.pos, wp.vel, wp.acc))
+        t.wait_for(lambda: t.node.count_subscribers(contract.REFERENCE) >= 1, 30, "controller subscribed")
+        time.sleep(0.5)  # matching of the other topics, the latched reference
+        ok, msg = t.call_trigger(f"{contract.NAMESPACE}/{contract.PLATE_NODE}/start")
+        assert ok, msg
+        t.wait_for(lambda: float(plate("sim_time") or 0) > 0.0, 60, "the plate stepping")
+        rec_a.proc.send_signal(signal.SIGSTOP)
+        try:
+            t.wait_for(lambda: int(plate("held_by_recorders") or 0) >= 1, 60, "the plate held by recorder A")
+            held_at = float(plate("sim_time"))
+            time.sleep(4.0)  # stalled on purpose: no block may be lost meanwhile
+            assert float(plate("sim_time")) == held_at, "the plate waits while the recorder is stopped"
+        finally:
+            rec_a.proc.send_signal(signal.SIGCONT)
+        t0 = time.monotonic()
+        assert rec_b.stop(signal.SIGTERM, timeout=60.0) == 0, rec_b.output()
+        term_s = time.monotonic() - t0
+        t.wait_for(lambda: plate("state") == "finished", 240, "the run to its end",
+                   detail=lambda: f"plate at t={plate('sim_time')} s, {plate('state')}")
+        # the plate ends up to HOLD_WINDOW_BLOCKS ahead of A: A says when it has written the last block
+        t.wait_for(lambda: written(f"{contract.NAMESPACE}/recorder") >= round(stop_at * NS_PER_S), 240,
+                   "recorder A to write the last block", detail=lambda: f"written {written('/maglev/recorder')}")
+        assert rec_a.stop(signal.SIGINT) == 0, rec_a.output()
+        print(f"\nplate held at t={held_at:.3f} s ({int(held_at * 1e3)} of {n_blocks} blocks) while recorder A was "
+              f"stopped; recorder B ended {term_s:.2f} s after SIGTERM with A working off its backlog")
+
+    # recorder A: whole, and the trajectory is the simulator's
+    check = check_blocks(bag_a, until_ns=n_blocks * BLOCK_NS)
+    assert check.whole, check.lines()
+    assert "lost" not in rec_a.output()
+    cond, cur = {}, {}
+    for topic, _, m in bag.read_bag(bag_a, [contract.CONDITIONED, contract.CURRENTS]):
+        if topic == contract.CONDITIONED:
+            cond[stamp(m)] = np.asarray(m.position).reshape(-1, len(contract.CONDITIONED_NAMES))[-1, :3]
+        else:
+            cur[stamp(m)] = contract.unpack(contract.CURRENTS_SPEC, m.name, m.position)["i"]
+    stamps = sorted(cond)[:n_blocks]
+    assert len(stamps) == n_blocks and sorted(cur)[:n_blocks] == stamps
+    log = simulate(scenario, law=law).arrays()
+    np.testing.assert_allclose(np.array([cond[s] for s in stamps]), log["y"][:n_blocks], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.array([cur[s] for s in stamps]), log["currents"][:n_blocks], rtol=0, atol=1e-9)
+    blocks = json.loads(bag.bag_custom(bag_a)[bag.BLOCKS_KEY])
+    assert blocks[contract.CURRENTS]["lost"] == 0 and blocks[contract.CURRENTS]["count"] >= n_blocks
+
+    # recorder B: closed after SIGTERM, the same messages through rosbags and the independent mcap reader
+    assert f"to {bag_b}" in summary_line(rec_b)
+    ours = Counter(topic for topic, _, _ in bag.read_bag(bag_b))
+    assert Counter(topic for topic, _, _ in mcap_messages(bag_b)) == ours and ours[contract.CURRENTS] > 0
 
 
 # ---------------------------------------------------------------- a publisher of our own
@@ -376,3 +472,80 @@ def test_helpers_match_the_contract():
     text = bag.qos_yaml([bag.profile_qos("latched")])
     assert "durability: transient_local" in text and "sec: 9223372036" in text
     assert bag.default_bag_path().startswith("bags/maglev_")
+
+
+# ---------------------------------------------------------------- whether a bag is whole
+
+
+def _write_run_bag(path: Path, n_blocks: int, cut: range = range(0)) -> None:
+    """A bag as an experiment's recorder writes it: the run's description, commands and currents for n_blocks
+    blocks (1 ms apart), with the blocks of `cut` cut out of the currents after the recorder counted them."""
+    import json
+
+    from rosbags.typesys import Stores, get_typestore
+
+    from maglev_msgs_py import cdr
+    store = get_typestore(Stores.ROS2_JAZZY)
+    String = store.types["std_msgs/msg/String"]
+    info = {"experiment": "lift_off", "law": "mfc_v", "duration": (n_blocks - 1) * BLOCK_NS * 1e-9,
+            "evaluation": [0.0, (n_blocks - 1) * 1e-3], "fault_time": None}
+    command = cdr.ValuesCodec(contract.command_spec("v"))
+    currents = cdr.ValuesCodec(contract.CURRENTS_SPEC)
+    w = bag.BagWriter(path)
+    w.connect(contract.EXPERIMENT, "std_msgs/msg/String", [bag.profile_qos("latched")])
+    w.write(contract.EXPERIMENT, 0, store.serialize_cdr(String(data=json.dumps(info)), "std_msgs/msg/String"))
+    for topic in (contract.COMMAND, contract.CURRENTS):
+        w.connect(topic, "sensor_msgs/msg/JointState", [bag.profile_qos("data")])
+    for k in range(n_blocks):
+        s = k * BLOCK_NS
+        w.write(contract.COMMAND, s, command.encode(s, np.full(sum(contract.command_spec("v").values()), 1e-6)))
+        data = currents.encode(s, np.zeros(sum(contract.CURRENTS_SPEC.values())))
+        if k in cut:  # counted by the recorder, not in the file: what a gap cut out of a bag looks like
+            w.blocks[contract.CURRENTS][0] += 1
+        else:
+            w.write(contract.CURRENTS, s, data)
+    w.set_custom(bag.BLOCKS_KEY, w.blocks_summary())
+    w.close()
+
+
+def test_an_incomplete_bag_names_the_topic_and_the_span_and_analyze_refuses_it_unless_allowed(tmp_path, capsys):
+    from maglev_bringup.cli import main
+    from maglev_bringup.errors import BagError
+    from maglev_bringup.results.completeness import check_blocks
+    from maglev_bringup.results.runs import load_run
+
+    _write_run_bag(tmp_path / "whole", 300)
+    check = check_blocks(tmp_path / "whole")
+    assert check.whole and check.blocks == {contract.COMMAND: 300, contract.CURRENTS: 300}, check.lines()
+    assert main(["bag", "check", str(tmp_path / "whole")]) == 0
+    assert "whole: 300 blocks on each of 2 block topics, t=0.000000 to 0.299000 s" in capsys.readouterr().out
+
+    _write_run_bag(tmp_path / "cut", 300, cut=range(120, 170))
+    check = check_blocks(tmp_path / "cut")
+    assert not check.whole
+    assert check.lines() == [f"{contract.CURRENTS} misses 50 blocks, t=0.120000 to 0.169000 s",
+                             f"{contract.CURRENTS}: the recorder wrote 300 messages, the bag has 250"]
+    assert main(["bag", "check", str(tmp_path / "cut")]) == 1
+    out = capsys.readouterr().out
+    assert f"INCOMPLETE: {contract.CURRENTS} misses 50 blocks, t=0.120000 to 0.169000 s (and 1 more)" in out
+    main(["bag", "info", str(tmp_path / "cut")])
+    assert "INCOMPLETE" in capsys.readouterr().out  # info says it too (and exits 0)
+
+    # the end of a run missing on every topic: the run's duration says where it should end
+    _write_run_bag(tmp_path / "short", 300)
+    check = check_blocks(tmp_path / "short", until_ns=399 * BLOCK_NS)
+    assert [g.line() for g in check.gaps] == [f"{t} misses 100 blocks, t=0.300000 to 0.399000 s"
+                                              for t in sorted((contract.COMMAND, contract.CURRENTS))]
+
+    with pytest.raises(BagError) as exc:
+        load_run(tmp_path / "cut")
+    assert f"is incomplete: {contract.CURRENTS} misses 50 blocks, t=0.120000 to 0.169000 s" in str(exc.value)
+    assert "--allow-gaps" in str(exc.value) and "\n" not in str(exc.value)
+    assert main(["analyze", str(tmp_path / "cut")]) == 2
+    assert "maglev: error: bag" in capsys.readouterr().err
+    run = load_run(tmp_path / "cut", allow_gaps=True)
+    assert run["missing"][0].startswith(f"{contract.CURRENTS} misses 50 blocks")
+    assert len(run["t"]) == 250, "metrics over the steps the bag holds"
+    assert main(["analyze", str(tmp_path / "cut"), "--allow-gaps", "--out", str(tmp_path / "report")]) == 0
+    assert "INCOMPLETE BAG (--allow-gaps): /maglev/allocator/currents misses 50 blocks" in capsys.readouterr().out
+    assert "INCOMPLETE BAG (blocks missing): lift_off/mfc_v" in (tmp_path / "report" / "report.md").read_text()

@@ -1,7 +1,7 @@
 """`maglev launch`: start the maglev graph without the `launch` package, supervise it, stop it on a signal.
 
     maglev launch [--mode lockstep|realtime] [--params FILE] [--network] [--container] [--rt-priority N]
-                  [--set NODE.PARAM=VALUE ...] [--exit-on-failure] [--respawn [S]]
+                  [--set NODE.PARAM=VALUE ...] [--exit-on-failure] [--respawn [S]] [--bag DIR]
                   [--view [--view-port P] [--view-rate HZ]]
 
 The graph and its processes are :class:`maglev_bringup.graph.launcher.Graph`.
@@ -14,12 +14,14 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from maglev_common.params import sampling
 from maglev_msgs_py import scheduling
 
 from ..config import load, parse_overrides
-from ..graph.launcher import DEFAULT_STOP_TIMEOUT, DISCOVERY_ENV, MODES, Graph, discovery
+from ..errors import ConfigError
+from ..graph.launcher import DEFAULT_STOP_TIMEOUT, DISCOVERY_ENV, MODES, Graph, discovery, read_graph
 
 EPILOG = f"""\
 environment:
@@ -73,6 +75,9 @@ def add_parser(sub) -> None:
     p.add_argument("--view-port", type=int, default=8765, metavar="P", help="--view: the server's port (default 8765)")
     p.add_argument("--view-rate", default="250", metavar="HZ",
                    help="--view: the data channels' rate, Hz (default 250; 0: full rate)")
+    p.add_argument("--bag", metavar="DIR", help="record every /maglev topic, /diagnostics and /clock to this rosbag2 "
+                   "(MCAP) directory with a recorder that is part of the run: in lockstep the plate waits for it "
+                   "rather than let it lose a block (recorder.hold; --set recorder.hold=false: an observer)")
     p.add_argument("--stop-timeout", type=float, default=DEFAULT_STOP_TIMEOUT, metavar="S",
                    help="seconds to wait for the nodes after SIGINT/SIGTERM before SIGKILL "
                         f"(default {DEFAULT_STOP_TIMEOUT:.0f})")
@@ -107,7 +112,13 @@ def _stop_view(view: subprocess.Popen, timeout: float) -> None:
 
 def run(args) -> int:
     """The `maglev launch` command: start, supervise, forward signals, stop."""
-    graph = Graph(mode=args.mode, params=args.params, overrides=parse_overrides(args.overrides),
+    overrides, nodes = parse_overrides(args.overrides), None
+    if args.bag:
+        if Path(args.bag).exists():
+            raise ConfigError(f"--bag {args.bag}: it already exists (refusing to overwrite a bag)")
+        nodes = [n for n in read_graph(args.params).nodes] + ["maglev_bringup/recorder"]
+        overrides = {"recorder.bag": str(Path(args.bag).resolve()), "recorder.hold": "true", **overrides}
+    graph = Graph(mode=args.mode, params=args.params, overrides=overrides, nodes=nodes,
                   network=args.network, exit_on_failure=args.exit_on_failure, stop_timeout=args.stop_timeout,
                   respawn=args.respawn, container=args.container, rt_priority=args.rt_priority)
     env = graph.env

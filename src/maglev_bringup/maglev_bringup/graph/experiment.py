@@ -13,6 +13,11 @@ the same two control steps as in `maglev sim`.
 It collects the controller's commands (y_r, y_hat, e_hat per control step) and
 the allocator's saturation flags until the scenario's duration, then computes
 the same metrics as `maglev sim` (in lockstep the numbers are identical).
+The runner and its recorder are part of the run: both acknowledge what they
+have (contract.RECORDER_ACK), so on a busy machine the plate waits for them
+rather than let them lose a block (back-pressure, maglev_plant_sim.stepper).
+With a bag, the metrics are the bag's (:func:`~maglev_bringup.results.runs.load_run`,
+after a check that it is whole), so what is reported is what the bag holds.
 
 `maglev experiment suite` (:func:`run_suite`) runs Table 3's experiments (and
 `switching`) for every law, each through its own graph and into its own bag,
@@ -34,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 from trajectory_msgs.msg import JointTrajectory
 
 from maglev_control.allocation import INPUT_KINDS
@@ -43,7 +48,8 @@ from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Inbox
 
 from ..errors import ExperimentError, GraphError
-from ..results.runs import lost_steps, metrics_of, run_arrays
+from ..results.completeness import check_blocks
+from ..results.runs import load_run, lost_steps, metrics_of, run_arrays
 from ..scenarios import ONCE, SUITE, Scenario, load
 from .client import Client
 from .launcher import Graph, read_graph
@@ -69,6 +75,36 @@ class Runner(Client):
                               lambda stamp, v: self.saturated.__setitem__(stamp, v["saturated"]), self._bad)]
         self.node.create_subscription(JointState, contract.COMMAND, self.inboxes[0], qos.DATA, raw=True)
         self.node.create_subscription(JointState, contract.CURRENTS, self.inboxes[1], qos.DATA, raw=True)
+        self._ack = self.node.create_publisher(Header, contract.RECORDER_ACK, qos.LATCHED)
+        self._acked = -1
+        self.written: dict[str, int] = {}  # the other holders (the recorder): how far each has written, ns
+        self.node.create_subscription(Header, contract.RECORDER_ACK, self._on_written, qos.LATCHED)
+
+    def _on_written(self, msg: Header) -> None:
+        if msg.frame_id != self.node.get_fully_qualified_name():
+            self.written[msg.frame_id] = msg.stamp.sec * contract.NS_PER_S + msg.stamp.nanosec
+
+    def wait_written(self, stamp: int, timeout: float = 120.0) -> None:
+        """Until every recorder of the run has written the block `stamp` (ns): then stopping it loses nothing
+        (its drain after the stop signal is bounded). ExperimentError after `timeout` s."""
+        end = time.monotonic() + timeout
+        while not self.written or min(self.written.values()) < stamp:
+            if time.monotonic() > end:
+                have = min(self.written.values(), default=-1) * 1e-9
+                raise ExperimentError(f"the recorder had not written the run's last block t={stamp * 1e-9:.6f} s "
+                                      f"after {timeout:g} s (it has t={have:.6f} s)")
+            self.spin(0.05)
+
+    def acknowledge(self) -> None:
+        """Back-pressure: tell the plate how far the runner has every control step (it waits past the window)."""
+        if not self.commands or not self.saturated:
+            return
+        acked = min(max(self.commands), max(self.saturated))
+        if acked > self._acked:
+            self._acked = acked
+            msg = Header(frame_id=self.node.get_fully_qualified_name())
+            msg.stamp.sec, msg.stamp.nanosec = divmod(acked, contract.NS_PER_S)
+            self._ack.publish(msg)
 
     def _fast_command(self, data: bytes):
         for codec in self._command_codecs:
@@ -135,6 +171,7 @@ def drive(client: Runner, scenario: Scenario, law: str, progress=None, timeout: 
     n_seen = 0
     while True:
         client.spin(0.1)
+        client.acknowledge()
         stamps = client.commands.keys() & client.saturated.keys()
         t_sim = max(client.commands) * 1e-9 if client.commands else 0.0
         if progress is not None and time.monotonic() - last_progress > 0.2:
@@ -166,13 +203,15 @@ def drive(client: Runner, scenario: Scenario, law: str, progress=None, timeout: 
 
 
 def _wait_recorder(client: Runner, timeout: float = 30.0) -> None:
-    """Until the recorder's subscriptions to the data path are visible (then the first block is recorded)."""
+    """Until the recorder's subscriptions to the data path, and its acknowledgements (back-pressure), are visible
+    (then the first block is recorded, and the plate waits for it when it falls behind)."""
     topics = (contract.RAW, contract.CONDITIONED, contract.ESTIMATES, contract.COMMAND, contract.CURRENTS,
               contract.EXPERIMENT)
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if all(any(i.node_name == "recorder" for i in client.node.get_subscriptions_info_by_topic(t))
-               for t in topics):
+               for t in topics) and \
+                any(i.node_name == "recorder" for i in client.node.get_publishers_info_by_topic(contract.RECORDER_ACK)):
             client.spin(0.2)  # discovery of the endpoints goes both ways
             return
         client.spin(0.05)
@@ -195,6 +234,7 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
             raise ExperimentError(f"bag {bag} already exists: refusing to overwrite it")
         nodes.append("maglev_bringup/recorder")
         overrides["recorder.bag"] = str(Path(bag).resolve())
+        overrides["recorder.hold"] = True  # part of the run: the plate waits for it rather than let it lose a block
     with Graph(mode=mode, params=params, nodes=nodes, overrides=overrides, output=lambda *_: None,
                domain_id=domain_id, container=container) as graph:
         if domain_id is not None:
@@ -205,10 +245,16 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
             if bag is not None:  # the recorder subscribes to every contract topic in its constructor: matched?
                 _wait_recorder(client)
             run = drive(client, scenario, law, progress)
-            if bag is not None:  # the last messages reach the recorder before it is stopped
-                client.spin(0.5)
+            if bag is not None:  # the last block is written before the recorder is stopped
+                client.wait_written(max(client.commands.keys() & client.saturated.keys()))
+                client.spin(0.2)
         finally:
             client.close()
+    if bag is not None:  # the evidence is the bag: whole, and the metrics are its own
+        check = check_blocks(bag, until_ns=round(scenario.duration * contract.NS_PER_S))
+        if not check.whole:
+            raise ExperimentError(f"bag {bag} is incomplete: " + "; ".join(check.lines()[:5]))
+        run = load_run(bag)
     return {"metrics": metrics_of(run), "run": run, "scenario": scenario}
 
 
