@@ -11,6 +11,7 @@
     maglev bag info|recover BAG           a bag's topics, or a bag rebuilt after a hard kill
     maglev monitor [--once]               a live terminal view of the running graph
     maglev sweep fig4|fig6|fig7|fig8      the tuning studies of Sec. 4.1 on Dask, figures and a report
+    maglev stability [--law L] [--sweep S] the linearised loop: verdict, dominant poles, margins; a sweep predicted
 
 Layering (as rosbags' ``convert``): this package parses the command line and reports; each
 command module (:data:`COMMANDS`) adds its arguments (``add_parser(sub)``) and turns them into
@@ -30,11 +31,11 @@ from __future__ import annotations
 
 import argparse
 
-from . import analyze, bag, design, experiment, launch, monitor, ros, sim, sweep
+from . import analyze, bag, design, experiment, launch, monitor, ros, sim, stability, sweep
 from .output import EXIT_ERROR, guard
 
 #: The command modules, in the order of `maglev --help`.
-COMMANDS = (design, sim, launch, ros, experiment, analyze, bag, monitor, sweep)
+COMMANDS = (design, sim, launch, ros, experiment, analyze, bag, monitor, sweep, stability)
 
 
 class _Parser(argparse.ArgumentParser):

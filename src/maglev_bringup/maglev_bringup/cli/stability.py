@@ -1,0 +1,128 @@
+"""``maglev stability``: whether a loop is stable before running it (the linearised closed loop).
+
+    maglev stability [--law L] [--block M] [--params F] [--set node.param=value ...] [--fault KIND] [--json]
+    maglev stability --sweep NAME [--block M] [--compare DIR] [--json]
+
+:func:`add_parser` adds the sub-command, :func:`run` turns its arguments into calls on
+:mod:`maglev_bringup.analysis`. ``--set`` is parsed here (:func:`parse_sets`: ``node.param=value``, the value
+read as YAML, the node and the parameter checked against what a sweep may set). stdout holds the answer (with
+``--json`` one JSON object, the last line); a user error is one line (``maglev: error: ...``, exit status 2).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import yaml
+
+from ..errors import ConfigError
+
+
+def add_parser(sub) -> None:
+    """Add `maglev stability` to the subparsers `sub`."""
+    p = sub.add_parser("stability", help="the linearised closed loop: verdict, dominant poles, margins",
+                       description="Linearise the whole loop (plate with its bending mode and current lag, sensor "
+                                   "and notch, estimators, law, allocation, block hold) about the hover at 2 mm, "
+                                   "from the stages' own kernels, and print the verdict (spectral radius < 1), "
+                                   "the dominant poles and the margins at the plant input.")
+    p.add_argument("--law", help="the controller's law (default: the parameters file's)")
+    p.add_argument("--block", type=int, metavar="M", help="samples per control step (default 1: 32 kHz control; "
+                                                         "with --sweep the sweep's)")
+    p.add_argument("--params", metavar="FILE", help="parameters file (default: the package's maglev.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override one parameter (repeatable), e.g. --set controller.kp=4000")
+    p.add_argument("--fault", metavar="KIND", help="current_multiplicative (a gain 1 + value on its magnet's "
+                                                   "input), current_additive or sensor_step (a new operating point)")
+    p.add_argument("--fault-channel", type=int, default=1, metavar="N", help="the fault's magnet or sensor, 1..4")
+    p.add_argument("--fault-value", type=float, metavar="V", help="the fault's value (default: the kind's)")
+    p.add_argument("--no-margins", action="store_true", help="only the verdict and the poles (faster)")
+    p.add_argument("--sweep", metavar="NAME", help="predict every point of a shipped sweep (fig6, fig7, fig8, ...)")
+    p.add_argument("--compare", metavar="DIR", help="with --sweep: compare with the verdicts in DIR/points.csv")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+    p.set_defaults(func=run)
+
+
+def parse_sets(items, cfg: dict) -> dict:
+    """Apply ``node.param=value`` overrides to a copy of a configuration.
+
+    Parameters
+    ----------
+    items : list of str
+        The ``--set`` arguments; a value is read as YAML (``4000``, ``[1, 2, 3]``, ``true``).
+    cfg : dict
+        Parameters per node.
+
+    Returns
+    -------
+    dict
+        A new configuration.
+
+    Raises
+    ------
+    ConfigError
+        For a malformed item, an unknown node or parameter.
+    """
+    from ..sweep.points import known_parameters  # the stages' parameter names (numba: lazy, start-up time)
+    known = known_parameters(cfg)
+    out = {node: dict(values) for node, values in cfg.items()}
+    for item in items:
+        name, eq, text = item.partition("=")
+        node, dot, param = name.strip().partition(".")
+        if not eq or not dot or not param:
+            raise ConfigError(f"--set {item!r}: expected NODE.PARAM=VALUE, e.g. controller.kp=4000")
+        if node not in known:
+            raise ConfigError(f"--set {item!r}: unknown node {node!r}; expected one of {', '.join(sorted(known))}")
+        if param not in known[node]:
+            raise ConfigError(f"--set {item!r}: {node} has no parameter {param!r}")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ConfigError(f"--set {item!r}: the value is not readable") from None
+        base = known[node][param]
+        if isinstance(base, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        out[node][param] = value
+    return out
+
+
+def _finite(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    return x
+
+
+def run(args) -> int:
+    # the analysis (numba, scipy, python-control): imported when the command runs (start-up time)
+    from .. import config as configuration
+    from ..analysis import linearise, predict, stability
+    if args.compare and not args.sweep:
+        raise ConfigError("--compare needs --sweep NAME")
+    if args.sweep:
+        if args.law or args.set or args.fault:
+            raise ConfigError("--sweep takes its points' parameters from the sweep: no --law, --set or --fault")
+        result = predict.predict_sweep(args.sweep, block=args.block, params=args.params, compare=args.compare,
+                                       progress=lambda text: print(text, file=sys.stderr, flush=True))
+        if args.json:
+            print(json.dumps(_finite(result)))
+        else:
+            print(predict.text(result))
+        return 0
+    cfg = parse_sets(args.set, configuration.load(args.params))
+    cfg = linearise.analysis_config(cfg, law=args.law, block=args.block if args.block is not None else 1)
+    fault = stability.make_fault(args.fault, args.fault_channel, args.fault_value)
+    try:
+        result = stability.analyse(cfg, fault, margins=not args.no_margins, base=configuration.load(args.params))
+    except ValueError as exc:
+        if isinstance(exc, linearise.AnalysisError):
+            raise
+        raise linearise.AnalysisError(f"the stages refused the parameters: {exc}") from None
+    if args.json:
+        print(json.dumps(_finite(result)))
+    else:
+        print(stability.text(result))
+    return 0
