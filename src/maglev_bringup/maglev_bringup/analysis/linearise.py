@@ -258,13 +258,15 @@ def _step_map(loop: ClosedLoop, record: LoopState):
     return F
 
 
-def fixed_point_residual(loop: ClosedLoop, record: LoopState) -> float:
+def fixed_point_residual(loop: ClosedLoop, record: LoopState, kept=None) -> float:
     """max |F(x) - x| / scale at a checkpoint, with the window compared after its shift (dimensionless).
 
     Parameters
     ----------
     loop : ClosedLoop
     record : LoopState
+    kept : array_like of int, optional
+        Only these entries (default: all).
 
     Returns
     -------
@@ -274,6 +276,8 @@ def fixed_point_residual(loop: ClosedLoop, record: LoopState) -> float:
     with np.errstate(all="ignore"):
         r = (_step_map(loop, record)(x) - x) / scales(record)
     loop.restore(record)
+    if kept is not None:
+        r = r[np.asarray(kept)]
     return float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else math.inf
 
 
@@ -387,6 +391,59 @@ def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP) -> sp.cs
     op.loop.restore(op.record)
     n = kept.size
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+
+
+def linearised(op: OperatingPoint, tol: float = 1e-7, iterations: int = 4):
+    """The reduced Jacobian at the loop's own fixed point near `op`: chord-Newton on x = F(x), then A there.
+
+    A loop transferred onto another's hover (:func:`transfer`) sits near, not at, its own equilibrium when its
+    filters' steady-state gains differ by their discretisation (the differentiator's weights); the
+    equilibrium moves by that little. x <- x - (A - I)^-1 (F(x) - x) on the entries that reach the loop,
+    with A of the starting point, until the scaled residual is below `tol`; A is then taken again there.
+
+    Parameters
+    ----------
+    op : OperatingPoint
+    tol : float, optional
+        Scaled residual max |F(x) - x| / scale on the kept entries that needs no step.
+    iterations : int, optional
+        At most this many steps.
+
+    Returns
+    -------
+    op : OperatingPoint
+        At the fixed point (the same loop, a new record).
+    kept : ndarray of int
+        :func:`live`'s entries.
+    A : scipy.sparse.csr_matrix
+        :func:`jacobian` there, on `kept`.
+    """
+    kept, _ = live(op)
+    A = jacobian(op, kept)
+    D = scales(op.record)[kept]
+    x = op.x
+    F = step_map(op)
+    moved = False
+    lu = None
+    for _ in range(iterations):
+        with np.errstate(all="ignore"):
+            r = (F(x) - x)[kept]
+        if not np.all(np.isfinite(r)):
+            break
+        if np.max(np.abs(r) / D) < tol:
+            break
+        if lu is None:
+            lu = spla.splu((A - sp.identity(kept.size, format="csr")).tocsc())
+        x = x.copy()
+        x[kept] -= lu.solve(r)
+        moved = True
+    if moved:
+        record = unflatten(op.record, x)
+        op = OperatingPoint(op.loop, record, fixed_point_residual(op.loop, record))
+        kept, _ = live(op)
+        A = jacobian(op, kept)
+    op.loop.restore(op.record)
+    return op, kept, A
 
 
 def operator(op: OperatingPoint, kept=None, rel_step: float = REL_STEP) -> spla.LinearOperator:

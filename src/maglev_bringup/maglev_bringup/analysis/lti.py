@@ -32,7 +32,7 @@ def _csr(A):
     return A.tocsr() if sp.issparse(A) else sp.csr_matrix(np.asarray(A, dtype=float))
 
 
-def dominant(A, k: int = N_DOMINANT, vectors: bool = False):
+def dominant(A, k: int = N_DOMINANT, vectors: bool = False, tol: float = 1e-8):
     """The eigenvalues of largest modulus, largest first.
 
     Parameters
@@ -43,6 +43,8 @@ def dominant(A, k: int = N_DOMINANT, vectors: bool = False):
         How many (all of them below :data:`DENSE_LIMIT`).
     vectors : bool, optional
         Also return the eigenvectors.
+    tol : float, optional
+        ARPACK's relative accuracy (at M = 1 the loop's poles crowd near z = 1 and a tight one is slow).
 
     Returns
     -------
@@ -63,7 +65,7 @@ def dominant(A, k: int = N_DOMINANT, vectors: bool = False):
     M = _csr(A)
     rng = np.random.default_rng(0)  # ARPACK's start vector: fixed, so the answers repeat
     v0 = rng.standard_normal(n)
-    z, V = spla.eigs(M, k=k, which="LM", v0=v0, tol=1e-10, maxiter=20 * n, ncv=min(n - 1, max(2 * k + 1, 48)))
+    z, V = spla.eigs(M, k=k, which="LM", v0=v0, tol=tol, maxiter=20 * n, ncv=min(n - 1, max(2 * k + 1, 48)))
     order = np.argsort(-np.abs(z), kind="stable")
     return (z[order], V[:, order]) if vectors else z[order]
 
@@ -79,7 +81,7 @@ def spectral_radius(A) -> float:
     -------
     float
     """
-    return float(np.max(np.abs(dominant(A, k=4 if A.shape[0] > DENSE_LIMIT else A.shape[0]))))
+    return float(np.max(np.abs(dominant(A, k=6 if A.shape[0] > DENSE_LIMIT else A.shape[0], tol=1e-6))))
 
 
 def continuous(z, T: float):

@@ -122,7 +122,7 @@ def operating_point(cfg: dict, fault: Fault | None = None, reference=None, base:
     Raises
     ------
     AnalysisError
-        If neither the reference nor the loop itself hovers, or the transferred state is no fixed point.
+        If neither the reference nor the loop itself hovers.
     """
     faults = [fault] if fault is not None and FAULTS[fault.kind] == "operating point" else []
     settle = FAULT_SETTLE if faults else lin.SETTLE_S
@@ -131,10 +131,32 @@ def operating_point(cfg: dict, fault: Fault | None = None, reference=None, base:
             reference = lin.hover(reference_config(cfg, base), faults, settle)
         except AnalysisError:
             return lin.hover(cfg, faults, settle)
-    op = lin.transfer(cfg, reference)
-    if op.residual > lin.MAX_RESIDUAL:
-        raise AnalysisError(f"no equilibrium at the hover: |F(x) - x| = {op.residual:.2g} (scaled)")
-    return op
+    return lin.transfer(cfg, reference)
+
+
+def equilibrium(op: lin.OperatingPoint):
+    """The loop's own fixed point near `op` and its reduced Jacobian (:func:`.linearise.linearised`), checked.
+
+    Parameters
+    ----------
+    op : OperatingPoint
+
+    Returns
+    -------
+    op, kept, A
+        As :func:`.linearise.linearised`.
+
+    Raises
+    ------
+    AnalysisError
+        If no fixed point was found (scaled residual above linearise.MAX_RESIDUAL on the kept entries).
+    """
+    op, kept, A = lin.linearised(op)
+    residual = lin.fixed_point_residual(op.loop, op.record, kept)
+    if not residual <= lin.MAX_RESIDUAL:
+        raise AnalysisError(f"no equilibrium at the hover: |F(x) - x| = {residual:.2g} (scaled)")
+    op.residual = residual
+    return op, kept, A
 
 
 def input_entries(op: lin.OperatingPoint, kept) -> list[int]:
@@ -213,9 +235,7 @@ def analyse(cfg: dict, fault: Fault | None = None, margins: bool = True, referen
         rad/s, delay margin, s), ``states`` (full, reduced), ``residual``, ``block``, ``law``, ``seconds``.
     """
     t0 = time.perf_counter()
-    op = operating_point(cfg, fault, reference, base)
-    kept, dropped = lin.live(op)
-    A = lin.jacobian(op, kept)
+    op, kept, A = equilibrium(operating_point(cfg, fault, reference, base))
     inputs = input_entries(op, kept)
     if fault is not None and FAULTS[fault.kind] == "gain":
         A = lti.scale_row(A, inputs[fault.channel - 1], 1.0 + fault.value)
