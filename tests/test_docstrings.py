@@ -59,6 +59,11 @@ DOCUMENTED = [
     "maglev_bringup.cli",
     "maglev_bringup.cli.output",
     "maglev_bringup.cli.ros_experiment",
+    "maglev_bringup.cli.stability",
+    "maglev_bringup.analysis.lti",
+    "maglev_bringup.analysis.linearise",
+    "maglev_bringup.analysis.stability",
+    "maglev_bringup.analysis.predict",
 ] + STAGE_MODULES
 #: Modules whose public functions (kernels included) with parameters document them in a numpydoc
 #: Parameters section, under a one-line summary.

@@ -11,10 +11,13 @@ Layers, from the bottom; a module imports only from its own layer and the layers
 ``offline/``       the in-process simulation and Table 3; no rclpy
 ``sweep/``         the tuning studies of Sec. 4.1 (Figs. 4, 6, 7, 8) on Dask, on top of ``offline`` and
                    ``results``; no rclpy
+``analysis/``      whether a loop is stable before running it: the closed loop linearised about its hover
+                   from the stages' own step, its poles and margins (``maglev stability``), beside
+                   ``sweep`` (whose points it predicts); no rclpy
 ``graph/``         the ROS 2 graph: launcher, container, recorder, experiment runner, monitor
 ``cli/``           the `maglev` command, one module per command; imports the others, nothing
                    imports it
 =================  ==========================================================================
 
-``offline`` (and ``sweep``) and ``graph`` are side by side: neither imports the other.
+``offline`` (and ``sweep``, ``analysis``) and ``graph`` are side by side: neither imports the other.
 """

@@ -302,7 +302,7 @@ def text(result: dict) -> str:
         lines.append(f"fault: {f['kind']} on {f['channel']}, value {f['value']:g} (as a {f['as']})")
     lines.append("dominant poles:   |z|        freq rad/s   damping   part")
     for p in r["poles"]:
-        lines.append(f"                  {p['z_abs']:.6f}   {p['freq_rad_s']:10.1f}   {p['damping']:7.4f}   {p['part']}")
+        lines.append(f"{'':18s}{p['z_abs']:.6f}   {p['freq_rad_s']:10.1f}   {p['damping']:7.4f}   {p['part']}")
     if r["gain_margin"] is not None and r["stable"]:
         lines.append("margins at the plant input (the commanded currents):")
         for j, ((lo, hi), s) in enumerate(zip(r["gain_margin"], r["siso"]), start=1):

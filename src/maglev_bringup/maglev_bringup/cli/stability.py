@@ -97,6 +97,7 @@ def _finite(x):
 
 
 def run(args) -> int:
+    """Run `maglev stability` with its parsed arguments; returns the exit status."""
     # the analysis (numba, scipy, python-control): imported when the command runs (start-up time)
     from .. import config as configuration
     from ..analysis import linearise, predict, stability
