@@ -47,6 +47,8 @@ HOVER = 2.0e-3
 REL_STEP = 1e-6
 #: The sensor stage's frozen-reading check is off in the analysis (see the module docstring).
 ANALYSIS_SET = {"plate_sim": {"truth.noise_std": 0.0, "truth.quant": 0.0}, "sensor": {"frozen_limit": 0}}
+#: A move of the equilibrium (scaled) above which the Jacobian is taken again at the new point.
+RELINEARISE = 1e-2
 #: A fixed point's residual |F(x) - x| / scale above this is no equilibrium.
 MAX_RESIDUAL = 1e-4
 
@@ -281,6 +283,28 @@ def fixed_point_residual(loop: ClosedLoop, record: LoopState, kept=None) -> floa
     return float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else math.inf
 
 
+def scaled(A, op: OperatingPoint, kept):
+    """D^-1 A D (D = diag of :func:`scales` on `kept`): the same eigenvalues, entries of order one.
+
+    ARPACK's accuracy is relative to the matrix's norm, and A in SI units mixes m, A and m/s^2 (entries up
+    to 1e9): the scaled matrix is what the eigenvalues and margins are computed on. A row scaled by a gain
+    and each input's broken-loop response are the same in both coordinates.
+
+    Parameters
+    ----------
+    A : scipy.sparse matrix, shape (n, n)
+        :func:`jacobian` on `kept`.
+    op : OperatingPoint
+    kept : ndarray of int
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix
+    """
+    D = scales(op.record)[np.asarray(kept)]
+    return (sp.diags(1.0 / D) @ A @ sp.diags(D)).tocsr()
+
+
 def groups(record: LoopState) -> dict:
     """The state's entries by field, the window split by column: name -> indices into the flat vector.
 
@@ -399,7 +423,8 @@ def linearised(op: OperatingPoint, tol: float = 1e-7, iterations: int = 4):
     A loop transferred onto another's hover (:func:`transfer`) sits near, not at, its own equilibrium when its
     filters' steady-state gains differ by their discretisation (the differentiator's weights); the
     equilibrium moves by that little. x <- x - (A - I)^-1 (F(x) - x) on the entries that reach the loop,
-    with A of the starting point, until the scaled residual is below `tol`; A is then taken again there.
+    with A of the starting point, until the scaled residual is below `tol`; A is then taken again there when
+    the point moved by more than :data:`RELINEARISE` (scaled), else A of the starting point is kept.
 
     Parameters
     ----------
@@ -423,7 +448,7 @@ def linearised(op: OperatingPoint, tol: float = 1e-7, iterations: int = 4):
     D = scales(op.record)[kept]
     x = op.x
     F = step_map(op)
-    moved = False
+    moved = 0.0
     lu = None
     for _ in range(iterations):
         with np.errstate(all="ignore"):
@@ -435,11 +460,13 @@ def linearised(op: OperatingPoint, tol: float = 1e-7, iterations: int = 4):
         if lu is None:
             lu = spla.splu((A - sp.identity(kept.size, format="csr")).tocsc())
         x = x.copy()
-        x[kept] -= lu.solve(r)
-        moved = True
-    if moved:
+        dx = lu.solve(r)
+        x[kept] -= dx
+        moved = max(moved, float(np.max(np.abs(dx) / D)))
+    if moved > 0:
         record = unflatten(op.record, x)
         op = OperatingPoint(op.loop, record, fixed_point_residual(op.loop, record))
+    if moved > RELINEARISE:
         kept, _ = live(op)
         A = jacobian(op, kept)
     op.loop.restore(op.record)

@@ -236,6 +236,8 @@ def analyse(cfg: dict, fault: Fault | None = None, margins: bool = True, referen
     """
     t0 = time.perf_counter()
     op, kept, A = equilibrium(operating_point(cfg, fault, reference, base))
+    A = lin.scaled(A, op, kept)
+    D = lin.scales(op.record)[kept]
     inputs = input_entries(op, kept)
     if fault is not None and FAULTS[fault.kind] == "gain":
         A = lti.scale_row(A, inputs[fault.channel - 1], 1.0 + fault.value)
@@ -250,7 +252,7 @@ def analyse(cfg: dict, fault: Fault | None = None, margins: bool = True, referen
             continue
         seen.add(key)
         v = np.zeros(op.x.size, dtype=complex)
-        v[kept] = V[:, i]
+        v[kept] = D * V[:, i]
         part, _ = lin.part_of(op.record, op.loop.stages.plate, v)
         poles.append({"freq_rad_s": float(freq[i]), "damping": float(damping[i]), "part": part,
                       "z_abs": float(abs(z[i]))})
