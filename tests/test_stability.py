@@ -118,9 +118,9 @@ def test_the_analysis_reports_the_json_keys_and_a_gain_fault_beyond_the_margin_i
     assert all({"freq_rad_s", "damping", "part"} <= set(p) for p in r["poles"])
     lo, hi = r["gain_margin"][0]
     assert lo < 1 < hi
-    over = stability.make_fault("current_multiplicative", 1, 1.05 * hi - 1)
+    over = stability.make_fault("current_multiplicative", 1, 1.05 * hi - 1, as_gain=True)
     assert not stability.analyse(cfg, over, margins=False)["stable"]
-    under = stability.make_fault("current_multiplicative", 1, 0.95 * hi - 1)
+    under = stability.make_fault("current_multiplicative", 1, 0.95 * hi - 1, as_gain=True)
     assert stability.analyse(cfg, under, margins=False)["stable"]
 
 

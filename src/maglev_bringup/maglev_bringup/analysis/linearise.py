@@ -154,7 +154,7 @@ def hover(cfg: dict, faults=(), settle_s: float = SETTLE_S) -> OperatingPoint:
     return OperatingPoint(loop, record, fixed_point_residual(loop, record))
 
 
-def transfer(cfg: dict, reference: OperatingPoint, hold_steps: int | None = None) -> OperatingPoint:
+def transfer(cfg: dict, reference: OperatingPoint, hold_steps: int | None = None, faults=()) -> OperatingPoint:
     """The loop of `cfg` put onto the hover of a reference loop with the same plate, sensor and allocator.
 
     The new loop takes the reference's plate, sensor and carried inputs (currents, applied) and time; its
@@ -170,6 +170,9 @@ def transfer(cfg: dict, reference: OperatingPoint, hold_steps: int | None = None
         A hover (:func:`hover`).
     hold_steps : int, optional
         Steps after the transfer.
+    faults : sequence of maglev_plant_sim.faults.Fault, optional
+        Added to the new loop's plate (from t = 0: active at once); the fixed point then moves to the faulty
+        loop's (:func:`linearised`).
 
     Returns
     -------
@@ -183,6 +186,8 @@ def transfer(cfg: dict, reference: OperatingPoint, hold_steps: int | None = None
     s = loop.stages
     s.plate.restore(rec.plate)
     s.sensor.restore(rec.sensor)
+    for fault in faults:
+        s.plate.faults.add(fault)
     loop.k, loop.currents, loop.applied = int(rec.k), rec.currents.copy(), rec.applied.copy()
     s.estimator.reset(rec.estimator.window[-1, :3], rec.applied)
     s.estimator.n = int(rec.estimator.n)

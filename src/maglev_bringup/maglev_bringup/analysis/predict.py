@@ -90,6 +90,11 @@ def _simulated(compare: str) -> dict:
 
 
 def _why(pred: dict, sim: dict, window_s: float) -> str:
+    if pred["stable"] and sim["stable"] != "true" and not sim.get("reason"):
+        return (f"the simulation ran to its end with RMS {sim.get('rms_um_1', '?')} um and failed the metrics' "
+                "settle test (the RMS of its last 100 ms above 10 um and above half the window's): an error that "
+                f"keeps its size (noise through the loop, a lightly damped mode: here |z| = "
+                f"{pred['spectral_radius']:.6f} at {pred['freq_rad_s']:.0f} rad/s), not a growing mode")
     if pred["stable"] and sim["stable"] != "true":
         cur = sim.get("max_current_A", "")
         sat = sim.get("saturation_ms", "")

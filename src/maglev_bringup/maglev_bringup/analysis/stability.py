@@ -17,9 +17,11 @@ For one configuration (law, M, parameters, an optional fault):
    control steps, by state augmentation (:func:`.lti.delay_margin_steps`: exact for the sampled loop, to one
    block); beside it each magnet's phase margin over its crossover (python-control on G_j), in s.
 
-Faults enter by their linear effect: ``current_multiplicative`` as the gain 1 + value on its magnet's input
-(the row of A), ``current_additive`` and ``sensor_step`` as a new operating point (the fault in the plate's
-schedule from the hover on, settled, linearised there).
+Faults enter the plate's own fault schedule in the transferred loop (active at once), whose fixed point then
+moves to the faulty loop's (chord-Newton): a new operating point, and the fault's small-signal effect through
+the kernels (``current_multiplicative``: i -> (1 + value) i, with the currents the law settles to). With
+``as_gain`` a ``current_multiplicative`` fault is instead the gain 1 + value on its magnet's input at the
+healthy hover (the row of A): its linear effect alone, as the gain margins measure it.
 """
 from __future__ import annotations
 
@@ -38,8 +40,6 @@ from .linearise import AnalysisError
 
 #: Fault kinds the analysis takes, and how: "gain" on the magnet's input, or "operating point".
 FAULTS = {"current_multiplicative": "gain", "current_additive": "operating point", "sensor_step": "operating point"}
-#: When a fault of the "operating point" kind starts, and when the faulty hover is taken, s.
-FAULT_AT, FAULT_SETTLE = 2.0, 2.8
 #: Dominant poles reported.
 N_POLES = 8
 
@@ -67,7 +67,8 @@ def reference_config(cfg: dict, base: dict | None = None) -> dict:
     return ref
 
 
-def make_fault(kind: str | None, channel: int = 1, value: float | None = None) -> Fault | None:
+def make_fault(kind: str | None, channel: int = 1, value: float | None = None, as_gain: bool = False
+               ) -> Fault | None:
     """The fault of ``--fault KIND`` (channel 1..4, value default the kind's, KIND_SPEC).
 
     Parameters
@@ -78,6 +79,9 @@ def make_fault(kind: str | None, channel: int = 1, value: float | None = None) -
         Magnet (current faults) or sensor, 1..4.
     value : float, optional
         The fault's value (unit of KIND_SPEC).
+    as_gain : bool, optional
+        current_multiplicative only: as the gain 1 + value on the healthy hover's row of A (the linear
+        effect alone), not in the plate at its own operating point (the default).
 
     Returns
     -------
@@ -92,12 +96,27 @@ def make_fault(kind: str | None, channel: int = 1, value: float | None = None) -
         return None
     if kind not in FAULTS:
         raise AnalysisError(f"fault {kind!r} cannot be linearised; the analysis takes {', '.join(FAULTS)}")
+    if as_gain and FAULTS[kind] != "gain":
+        raise AnalysisError(f"--fault-as gain is for current_multiplicative, not {kind}")
     v = KIND_SPEC[kind].default if value is None else float(value)
-    t = FAULT_AT if FAULTS[kind] == "operating point" else 0.0
     try:
-        return Fault(kind=kind, channel=int(channel), value=v, t_start=t)
+        return Fault(kind=kind, channel=int(channel), value=v, t_start=-1.0 if as_gain else 0.0)
     except ValueError as exc:
         raise AnalysisError(f"--fault {kind}: {exc}") from None
+
+
+def is_gain(fault: Fault | None) -> bool:
+    """Whether a fault enters as a gain on the healthy hover's A (make_fault's `as_gain`), not in the plate.
+
+    Parameters
+    ----------
+    fault : Fault or None
+
+    Returns
+    -------
+    bool
+    """
+    return fault is not None and fault.t_start < 0
 
 
 def operating_point(cfg: dict, fault: Fault | None = None, reference=None, base: dict | None = None
@@ -109,7 +128,7 @@ def operating_point(cfg: dict, fault: Fault | None = None, reference=None, base:
     cfg : dict
         Parameters per node (:func:`.linearise.analysis_config` applied).
     fault : Fault, optional
-        An "operating point" fault is added to the reference's plate from FAULT_AT on.
+        Added to the transferred loop's plate (active at once; a gain fault, :func:`is_gain`, is not).
     reference : OperatingPoint, optional
         A reference hover already at hand (the sweep's: one for all its points).
     base : dict, optional
@@ -124,14 +143,13 @@ def operating_point(cfg: dict, fault: Fault | None = None, reference=None, base:
     AnalysisError
         If neither the reference nor the loop itself hovers.
     """
-    faults = [fault] if fault is not None and FAULTS[fault.kind] == "operating point" else []
-    settle = FAULT_SETTLE if faults else lin.SETTLE_S
+    faults = [fault] if fault is not None and not is_gain(fault) else []
     if reference is None:
         try:
-            reference = lin.hover(reference_config(cfg, base), faults, settle)
+            reference = lin.hover(reference_config(cfg, base))
         except AnalysisError:
-            return lin.hover(cfg, faults, settle)
-    return lin.transfer(cfg, reference)
+            reference = lin.hover(cfg)
+    return lin.transfer(cfg, reference, faults=faults)
 
 
 def equilibrium(op: lin.OperatingPoint):
@@ -239,7 +257,7 @@ def analyse(cfg: dict, fault: Fault | None = None, margins: bool = True, referen
     A = lin.scaled(A, op, kept)
     D = lin.scales(op.record)[kept]
     inputs = input_entries(op, kept)
-    if fault is not None and FAULTS[fault.kind] == "gain":
+    if is_gain(fault):
         A = lti.scale_row(A, inputs[fault.channel - 1], 1.0 + fault.value)
     z, V = lti.dominant(A, k=max(n_poles, 4), vectors=True)
     rho = float(np.max(np.abs(z)))
@@ -263,8 +281,10 @@ def analyse(cfg: dict, fault: Fault | None = None, margins: bool = True, referen
     out = {"stable": bool(stable), "spectral_radius": rho, "poles": poles, "gain_margin": None,
            "delay_margin_s": None, "delay_margin_steps": None, "delay_margin_samples": None, "siso": None,
            "states": [int(op.x.size), int(kept.size)], "residual": op.residual, "block": int(M),
-           "law": op.loop.stages.controller.law, "fault": None if fault is None else
-           {"kind": fault.kind, "channel": fault.channel, "value": fault.value, "as": FAULTS[fault.kind]}}
+           "law": op.loop.stages.controller.law, "fault": None}
+    if fault is not None:
+        out["fault"] = {"kind": fault.kind, "channel": fault.channel, "value": fault.value,
+                        "as": "gain" if is_gain(fault) else "operating point"}
     if margins and stable:
         omega = np.concatenate([[0.0], np.logspace(0.0, math.log10(0.999 * math.pi / T), 200), [math.pi / T]])
         responses = lti.loop_responses(A, inputs, omega, T)

@@ -32,10 +32,12 @@ def add_parser(sub) -> None:
     p.add_argument("--params", metavar="FILE", help="parameters file (default: the package's maglev.yaml)")
     p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="override one parameter (repeatable), e.g. --set controller.kp=4000")
-    p.add_argument("--fault", metavar="KIND", help="current_multiplicative (a gain 1 + value on its magnet's "
-                                                   "input), current_additive or sensor_step (a new operating point)")
+    p.add_argument("--fault", metavar="KIND", help="current_multiplicative, current_additive or sensor_step")
     p.add_argument("--fault-channel", type=int, default=1, metavar="N", help="the fault's magnet or sensor, 1..4")
     p.add_argument("--fault-value", type=float, metavar="V", help="the fault's value (default: the kind's)")
+    p.add_argument("--fault-as", choices=("point", "gain"), default="point",
+                   help="point: the fault in the plate, linearised at the faulty loop's own equilibrium (default); "
+                        "gain: current_multiplicative as the gain 1 + value on the healthy loop's input")
     p.add_argument("--no-margins", action="store_true", help="only the verdict and the poles (faster)")
     p.add_argument("--sweep", metavar="NAME", help="predict every point of a shipped sweep (fig6, fig7, fig8, ...)")
     p.add_argument("--compare", metavar="DIR", help="with --sweep: compare with the verdicts in DIR/points.csv")
@@ -115,7 +117,7 @@ def run(args) -> int:
         return 0
     cfg = parse_sets(args.set, configuration.load(args.params))
     cfg = linearise.analysis_config(cfg, law=args.law, block=args.block if args.block is not None else 1)
-    fault = stability.make_fault(args.fault, args.fault_channel, args.fault_value)
+    fault = stability.make_fault(args.fault, args.fault_channel, args.fault_value, as_gain=args.fault_as == "gain")
     try:
         result = stability.analyse(cfg, fault, margins=not args.no_margins, base=configuration.load(args.params))
     except ValueError as exc:
