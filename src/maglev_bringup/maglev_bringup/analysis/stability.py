@@ -294,7 +294,9 @@ def analyse(cfg: dict, fault: Fault | None = None, margins: bool = True, referen
             m = lti.margins(G[1:-1], omega[1:-1], T)
             siso.append({"phase_margin_deg": m["phase_margin_deg"], "crossover_rad_s": m["crossover_rad_s"],
                          "delay_margin_s": m["delay_margin_s"]})
-        d = lti.delay_margin_steps(A, inputs, d_max=max(64, int(0.05 / T)))
+        finite = [x["delay_margin_s"] for x in siso if math.isfinite(x["delay_margin_s"]) and x["delay_margin_s"] > 0]
+        guess = min(finite) / T if finite else 64  # each input's own margin brackets the joint one
+        d = lti.delay_margin_steps(A, inputs, d_max=int(2 * guess) + 4)
         out.update(gain_margin=gm, siso=siso, delay_margin_steps=int(d), delay_margin_samples=int(d * M),
                    delay_margin_s=float(d * T))
     elif margins:
