@@ -422,7 +422,7 @@ def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP) -> sp.cs
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
 
 
-def linearised(op: OperatingPoint, tol: float = 1e-7, iterations: int = 4):
+def linearised(op: OperatingPoint, tol: float = 1e-7, iterations: int = 16):
     """The reduced Jacobian at the loop's own fixed point near `op`: chord-Newton on x = F(x), then A there.
 
     A loop transferred onto another's hover (:func:`transfer`) sits near, not at, its own equilibrium when its
