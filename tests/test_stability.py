@@ -137,3 +137,31 @@ def test_set_overrides_are_parsed_and_bad_ones_named():
         parse_sets(["controller.kq=1"], cfg)
     with pytest.raises(stability.AnalysisError, match="cannot be linearised"):
         stability.make_fault("sensor_nan")
+
+
+def test_a_few_fig6_points_predicted_as_simulated():
+    """Fig. 6 at M = 32: (alpha, omega_c) = (4, 840) stable and (3, 540) unstable, by the linearised loop and by
+    the sweep's own simulated run; the unstable one oscillates at the predicted frequency (within 10 %)."""
+    from maglev_bringup.analysis import predict
+    from maglev_bringup.offline import simulation
+    from maglev_bringup.sweep import points as sweep_points
+    from maglev_bringup.sweep import spec as specs
+
+    base = sweep_points.load_config(None)
+    pts = {(p.values["estimator.alpha"], p.values["estimator.wc"]): p
+           for p in sweep_points.make_points(specs.load("fig6"), base, block=32)}
+    refs = {}
+    for key, expected in (((4.0, 840.0), True), ((3.0, 540.0), False)):
+        p = pts[key]
+        pred = predict.predict_point(p, base, refs)
+        assert pred["stable"] is expected, key
+        assert sweep_points.run_point(p)["stable"] is expected, key
+        if not expected:
+            with np.errstate(all="ignore"):
+                a = simulation.simulate(p.scenario, law=p.law, cfg=p.cfg, block=p.block).arrays()
+            t, e = a["t"], a["e_hat"][:, 0]
+            w = (t >= 3.75) & (t <= 3.9)
+            x = (e[w] - e[w].mean()) * np.hanning(w.sum())
+            f = np.fft.rfftfreq(8 * x.size, np.median(np.diff(t)))
+            peak = 2 * np.pi * f[1 + np.argmax(np.abs(np.fft.rfft(x, 8 * x.size))[1:])]
+            assert peak == pytest.approx(pred["freq_rad_s"], rel=0.1)
