@@ -11,6 +11,9 @@ Layers, from the bottom; a module imports only from its own layer and the layers
 ``offline/``       the in-process simulation and Table 3; no rclpy
 ``sweep/``         the tuning studies of Sec. 4.1 (Figs. 4, 6, 7, 8) on Dask, on top of ``offline`` and
                    ``results``; no rclpy
+``analysis/``      whether a loop is stable before running it: the closed loop linearised about its hover
+                   from the stages' own step, its poles and margins (``maglev stability``), beside
+                   ``sweep`` (whose points it predicts); no rclpy
 ``view/``          the live view's pure part: its channels, the parameter naming and the checks of a
                    client's input (`maglev view`); no rclpy
 ``graph/``         the ROS 2 graph: launcher, container, recorder, experiment runner, monitor, the live
@@ -19,5 +22,5 @@ Layers, from the bottom; a module imports only from its own layer and the layers
                    imports it
 =================  ==========================================================================
 
-``offline`` (and ``sweep``) and ``graph`` are side by side: neither imports the other.
+``offline`` (and ``sweep``, ``analysis``) and ``graph`` are side by side: neither imports the other.
 """
