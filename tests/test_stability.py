@@ -131,9 +131,9 @@ def test_set_overrides_are_parsed_and_bad_ones_named():
     assert cfg["controller"]["kp"] == 5000.0
     with pytest.raises(ConfigError, match="NODE.PARAM=VALUE"):
         parse_sets(["kp4000"], cfg)
-    with pytest.raises(ConfigError, match="unknown node"):
+    with pytest.raises(ConfigError, match="no node 'plate'"):
         parse_sets(["plate.kp=1"], cfg)
-    with pytest.raises(ConfigError, match="no parameter"):
+    with pytest.raises(ConfigError, match="no parameter 'kq'"):
         parse_sets(["controller.kq=1"], cfg)
     with pytest.raises(stability.AnalysisError, match="cannot be linearised"):
         stability.make_fault("sensor_nan")

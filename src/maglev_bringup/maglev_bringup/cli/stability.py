@@ -4,8 +4,8 @@
     maglev stability --sweep NAME [--block M] [--compare DIR] [--json]
 
 :func:`add_parser` adds the sub-command, :func:`run` turns its arguments into calls on
-:mod:`maglev_bringup.analysis`. ``--set`` is parsed here (:func:`parse_sets`: ``node.param=value``, the value
-read as YAML, the node and the parameter checked against what a sweep may set). stdout holds the answer (with
+:mod:`maglev_bringup.analysis`. ``--set`` is parsed as for ``maglev sim`` and ``maglev launch`` (:func:`parse_sets`, on
+:func:`maglev_bringup.config.apply_overrides`). stdout holds the answer (with
 ``--json`` one JSON object, the last line); a user error is one line (``maglev: error: ...``, exit status 2).
 """
 from __future__ import annotations
@@ -14,8 +14,7 @@ import json
 import math
 import sys
 
-import yaml
-
+from .. import config as configuration
 from ..errors import ConfigError
 
 
@@ -45,47 +44,29 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def parse_sets(items, cfg: dict) -> dict:
-    """Apply ``node.param=value`` overrides to a copy of a configuration.
+def parse_sets(items, cfg: dict, source=None) -> dict:
+    """Apply ``node.param=value`` overrides to a copy of a configuration, as ``maglev sim`` and ``maglev launch``.
 
     Parameters
     ----------
     items : list of str
-        The ``--set`` arguments; a value is read as YAML (``4000``, ``[1, 2, 3]``, ``true``).
+        The ``--set`` arguments (:func:`maglev_bringup.config.parse_overrides`).
     cfg : dict
         Parameters per node.
+    source : str or Path, optional
+        The parameters file, for the error line.
 
     Returns
     -------
     dict
-        A new configuration.
+        A new configuration (:func:`maglev_bringup.config.apply_overrides`).
 
     Raises
     ------
     ConfigError
-        For a malformed item, an unknown node or parameter.
+        One line for a malformed item, an unknown node or parameter, or a value of another kind.
     """
-    from ..sweep.points import known_parameters  # the stages' parameter names (numba: lazy, start-up time)
-    known = known_parameters(cfg)
-    out = {node: dict(values) for node, values in cfg.items()}
-    for item in items:
-        name, eq, text = item.partition("=")
-        node, dot, param = name.strip().partition(".")
-        if not eq or not dot or not param:
-            raise ConfigError(f"--set {item!r}: expected NODE.PARAM=VALUE, e.g. controller.kp=4000")
-        if node not in known:
-            raise ConfigError(f"--set {item!r}: unknown node {node!r}; expected one of {', '.join(sorted(known))}")
-        if param not in known[node]:
-            raise ConfigError(f"--set {item!r}: {node} has no parameter {param!r}")
-        try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError:
-            raise ConfigError(f"--set {item!r}: the value is not readable") from None
-        base = known[node][param]
-        if isinstance(base, float) and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        out[node][param] = value
-    return out
+    return configuration.apply_overrides(cfg, configuration.parse_overrides(items), source)
 
 
 def _finite(x):
@@ -101,7 +82,6 @@ def _finite(x):
 def run(args) -> int:
     """Run `maglev stability` with its parsed arguments; returns the exit status."""
     # the analysis (numba, scipy, python-control): imported when the command runs (start-up time)
-    from .. import config as configuration
     from ..analysis import linearise, predict, stability
     if args.compare and not args.sweep:
         raise ConfigError("--compare needs --sweep NAME")
@@ -115,7 +95,7 @@ def run(args) -> int:
         else:
             print(predict.text(result))
         return 0
-    cfg = parse_sets(args.set, configuration.load(args.params))
+    cfg = parse_sets(args.set, configuration.load(args.params), args.params)
     cfg = linearise.analysis_config(cfg, law=args.law, block=args.block if args.block is not None else 1)
     fault = stability.make_fault(args.fault, args.fault_channel, args.fault_value, as_gain=args.fault_as == "gain")
     try:
