@@ -533,7 +533,7 @@ def test_an_incomplete_bag_names_the_topic_and_the_span_and_analyze_refuses_it_u
 
     # the end of a run missing on every topic: the run's duration says where it should end
     _write_run_bag(tmp_path / "short", 300)
-    check = check_blocks(tmp_path / "short", until_ns=399 * BLOCK_NS)
+    check = check_blocks(tmp_path / "short", until_ns=400 * BLOCK_NS)  # a run of 400 blocks: the last at 0.399 s
     assert [g.line() for g in check.gaps] == [f"{t} misses 100 blocks, t=0.300000 to 0.399000 s"
                                               for t in sorted((contract.COMMAND, contract.CURRENTS))]
 

@@ -133,6 +133,8 @@ class View(Client):
         self.counts = {"command": 0, "currents": 0, "plate": 0, "sent": 0, "undecodable": 0}
         self.latest_ns = 0  #: newest data stamp seen (the log time of status and diagnostics)
         self._estimates: dict[int, bytes] = {}  #: stamp -> estimates of the steps drained last
+        #: commands newer than every estimate of their drain (both published while it ran): sent at the next one
+        self._later: list[bytes] = []
         self._latched = {"active_law": None, "driver": None, "faults": None}
         self._status_sent = None
         self._status_t = 0.0
@@ -186,6 +188,7 @@ class View(Client):
         if not any(c.has_sinks() for c in self._data_channels):
             return
         estimates = {}
+        later, self._later = self._later, []
         for sub, handler in self._data:
             for _ in range(OBSERVER_QOS.depth):
                 with sub.handle:
@@ -193,6 +196,9 @@ class View(Client):
                 if got is None:
                     break
                 handler(got[0], estimates)
+            if handler == self._on_estimates:  # the commands of the last drain whose estimates came in this one
+                for data in later:
+                    self._send_command(data, estimates, defer=False)
         self._estimates = estimates
 
     def _on_estimates(self, data: bytes, estimates: dict) -> None:
@@ -205,7 +211,17 @@ class View(Client):
         stamp = ch.stamp_of(data)
         if stamp is None or not self.dec["command"].keep(stamp):
             return
-        got = self.decoders.sensors(data, estimates.get(stamp) or self._estimates.get(stamp))
+        self._send_command(data, estimates, defer=True)
+
+    def _send_command(self, data: bytes, estimates: dict, defer: bool) -> None:
+        """The sensor channels' messages of one kept command, with the measured y of the estimates of its stamp;
+        a command newer than every estimate drained (`defer`) waits for the next drain, where they arrive."""
+        stamp = ch.stamp_of(data)
+        est = estimates.get(stamp) or self._estimates.get(stamp)
+        if est is None and defer and (not estimates or stamp > max(estimates)):
+            self._later.append(data)
+            return
+        got = self.decoders.sensors(data, est)
         if got is None:
             return self._undecodable(contract.COMMAND)
         stamp, msgs = got

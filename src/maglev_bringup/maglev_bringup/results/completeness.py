@@ -121,7 +121,8 @@ def check_stamps(stamps: dict, until_ns: int | None = None, recorded: dict | Non
     stamps : dict
         ``{topic: list of block stamps, ns}`` as found in the bag (repeats allowed).
     until_ns : int, optional
-        The run's last block stamp is at least this, ns (an experiment's duration).
+        The end of the run, ns (an experiment's duration): its last block's stamp, the newest sample, lies
+        within one block period before it (one sample before it at M = 1).
     recorded : dict, optional
         The recorder's counts, ``{topic: {"count", "first_ns", "last_ns", "lost"}}`` (custom_data maglev.blocks).
     path : str
@@ -147,8 +148,8 @@ def check_stamps(stamps: dict, until_ns: int | None = None, recorded: dict | Non
         min((s for s in spacings.values() if s > 0), default=0)
     first = min(int(a[0]) for a in arrays.values())
     last = max(int(a[-1]) for a in arrays.values())
-    if until_ns is not None and period and last < until_ns - period // 2:
-        last += int(np.ceil((until_ns - period // 2 - last) / period)) * period
+    if until_ns is not None and period and last < until_ns - period:
+        last += int(np.ceil((until_ns - period - last) / period)) * period
     out.period_ns, out.first_ns, out.last_ns = period, first, last
     if not period:
         return out
