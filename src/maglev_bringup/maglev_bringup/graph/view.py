@@ -231,26 +231,22 @@ class View(Client):
         self.counts["sent"] += len(msgs)
 
     def _on_currents(self, data: bytes, _estimates=None) -> None:
-        self.counts["currents"] += 1
-        stamp = ch.stamp_of(data)
-        if stamp is None or not self.dec["currents"].keep(stamp):
-            return
-        got = self.decoders.currents_msg(data)
-        if got is None:
-            return self._undecodable(contract.CURRENTS)
-        self.channels[ch.CURRENTS_TOPIC].log(got[1], log_time=got[0])
-        self.counts["sent"] += 1
+        self._forward("currents", data, self.decoders.currents_msg, contract.CURRENTS, ch.CURRENTS_TOPIC)
 
     def _on_plate(self, data: bytes, _estimates=None) -> None:
-        self.counts["plate"] += 1
+        self._forward("plate", data, self.decoders.plate_msg, contract.PLATE_STATE, ch.PLATE_TOPIC)
+
+    def _forward(self, key: str, data: bytes, decode, topic: str, channel: str) -> None:
+        """One message of a data topic, kept by its decimator and decoded, to its channel (stamp as log time)."""
+        self.counts[key] += 1
         stamp = ch.stamp_of(data)
-        if stamp is None or not self.dec["plate"].keep(stamp):
+        if stamp is None or not self.dec[key].keep(stamp):
             return
-        got = self.decoders.plate_msg(data)
+        got = decode(data)
         if got is None:
-            return self._undecodable(contract.PLATE_STATE)
+            return self._undecodable(topic)
         self.latest_ns = max(self.latest_ns, got[0])
-        self.channels[ch.PLATE_TOPIC].log(got[1], log_time=got[0])
+        self.channels[channel].log(got[1], log_time=got[0])
         self.counts["sent"] += 1
 
     def _undecodable(self, topic: str) -> None:
