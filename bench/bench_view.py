@@ -7,10 +7,11 @@ Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine onl
 graph (bench_graph.start_graph) runs throughout; the windows alternate: without a viewer (no
 view process at all), then with `maglev view` running and a Foxglove client (websockets)
 connected and subscribed to every channel, N rounds of each, --seconds per window (default 10),
-(--bare: a process that only subscribes to the view's four data topics and never takes a message),
+(--bare: a process that only subscribes to the view's four data topics and never takes a message, under
+SCHED_IDLE with --priority idle),
 each window measured from plate_sim's diagnostics (bench_graph.PlateDiagnostics), and the CPU
-time the view process and the graph's processes took in it (psutil). Alternating on one graph
-keeps the machine's drift out of the ratio; on a machine shared with other work the windows
+time the view process and the graph's processes took in it (psutil), and the client's (its thread's). Alternating on one
+graph keeps the machine's drift out of the ratio; on a machine shared with other work the windows
 still differ by tens of percent, so take several rounds. The issue's goal: the rate with a
 viewer within 5 % of the rate without (ratio >= 0.95). The last line is one JSON object.
 """
@@ -46,6 +47,7 @@ class Viewer:
                                       "--rate", str(rate), "--priority", priority], env=bench_env(),
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self.messages = 0
+        self.cpu_s = 0.0  #: the client thread's CPU time, s (time.thread_time)
         self.subscribed = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=lambda: asyncio.run(self._client()), daemon=True)
@@ -75,6 +77,7 @@ class Viewer:
                             {"id": c["id"], "channelId": c["id"]} for c in msg["channels"]]}))
                 elif frame[0] == 1:
                     self.messages += 1
+                    self.cpu_s = time.thread_time()
                     if self.messages >= 50:
                         self.subscribed.set()
 
@@ -119,9 +122,11 @@ BARE = textwrap.dedent('''
 class BareSubscriber:
     """A process that subscribes to the view's four data topics with its QoS and never takes a message."""
 
-    def __init__(self):
-        self.proc = subprocess.Popen([sys.executable, "-c", BARE], env=bench_env())
+    def __init__(self, priority: str = "normal"):
+        idle = ["chrt", "--idle", "0"] if priority == "idle" else []
+        self.proc = subprocess.Popen([*idle, sys.executable, "-c", BARE], env=bench_env())
         self.messages = 0
+        self.cpu_s = 0.0
         self.subscribed = threading.Event()
         threading.Timer(8.0, self.subscribed.set).start()  # discovery and matching
 
@@ -170,15 +175,16 @@ def main() -> None:
         diag.spin(3.0)  # past the lift-off's start
         for _ in range(args.rounds):
             out["without"].append(window(diag, args.seconds, graph))
-            viewer = BareSubscriber() if args.bare else Viewer(args.rate, args.priority)
+            viewer = BareSubscriber(args.priority) if args.bare else Viewer(args.rate, args.priority)
             try:
                 t0 = time.monotonic()
                 diag.spin(60.0, viewer.subscribed.is_set)
                 if not viewer.subscribed.is_set():
                     raise SystemExit("the viewer's client got no data within 60 s")
-                n0 = viewer.messages
+                n0, c0 = viewer.messages, viewer.cpu_s
                 w = window(diag, args.seconds, graph, psutil.Process(viewer.proc.pid))
                 w["client_messages_per_s"] = (viewer.messages - n0) / w["wall_s"]
+                w["client_cpu_pct"] = 100 * (viewer.cpu_s - c0) / w["wall_s"]
                 w["viewer_start_s"] = time.monotonic() - t0 - w["wall_s"]
                 out["with"].append(w)
             finally:
@@ -198,7 +204,7 @@ def main() -> None:
     for a, b in zip(out["without"], out["with"]):
         print(f"window: without a viewer {a['steps_per_s']:.0f} steps/s (graph {a['graph_cpu_pct']:.0f} % CPU), with "
               f"{b['steps_per_s']:.0f} steps/s (graph {b['graph_cpu_pct']:.0f} %, view {b['view_cpu_pct']:.1f} % CPU; "
-              f"client: {b['client_messages_per_s']:.0f} messages/s)")
+              f"client: {b['client_messages_per_s']:.0f} messages/s, {b['client_cpu_pct']:.1f} % CPU)")
     print(f"lockstep M={args.block}, {what}, view at {args.rate:g} Hz ({args.priority}): "
           f"{out['without_steps_per_s']:.0f} steps/s "
           f"without a viewer, {out['with_steps_per_s']:.0f} with one connected: ratio {ratio:.3f} "
