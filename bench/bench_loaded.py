@@ -3,7 +3,7 @@ unloaded run's (prints numbers; not a test).
 
     .venv/bin/python bench/bench_loaded.py [--busy N] [--jobs 2] [--domain-ids 91 92] [--full] [--out DIR]
                                            [--no-unloaded] [--no-shutdown] [--code TREE] [--no-container]
-                                           [--only EXPERIMENT/LAW ...]
+                                           [--only EXPERIMENT/LAW ...] [--smoke]
 
 1. Unloaded: the runs (default: every law on `vertical`, and every other experiment of the suite with `mbc`, so
    every law and every experiment; --full: the whole suite, five laws times five experiments and switching),
@@ -20,7 +20,9 @@ RMS of the loaded run equal to the unloaded run's to 1e-9, and no process of our
 The wall time of each stage is printed against the unloaded one. --code TREE runs the experiments with the
 packages of another source tree (a checkout of an older commit: what it lost in the same soak), while the bags
 are checked with this one's. --no-container: a process per node (the recorder its own process, as a hand-started
-one); --only: these runs alone. The last line is one JSON object.
+one); --only: these runs alone. --smoke: `vertical` with `mbc` once, beside one busy process, on $BENCH_DOMAIN_ID
+(that it runs). The exit status is 1 when a loaded run failed or left a bag that is not whole. The last line is
+one JSON object.
 """
 from __future__ import annotations
 
@@ -181,7 +183,7 @@ def shutdown_under_load(out: Path, domain: int, seconds: float = 4.0) -> dict:
     return res
 
 
-def main() -> None:
+def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--busy", type=int, default=os.cpu_count() or 1, help="busy processes beside the runs")
     ap.add_argument("--jobs", type=int, default=2)
@@ -194,7 +196,11 @@ def main() -> None:
     ap.add_argument("--container", action=argparse.BooleanOptionalAction, default=True,
                     help="each graph in one process (default) or a process per node")
     ap.add_argument("--only", nargs="+", metavar="EXPERIMENT/LAW", help="only these runs")
+    ap.add_argument("--smoke", action="store_true", help="vertical/mbc once beside one busy process")
     args = ap.parse_args()
+    if args.smoke:
+        args.only, args.busy, args.jobs, args.no_unloaded, args.no_shutdown = ["vertical/mbc"], 1, 1, True, True
+        args.domain_ids = [int(os.environ.get("BENCH_DOMAIN_ID", args.domain_ids[0]))]
     from maglev_bringup.results import completeness, runs  # noqa: F401 - this tree's checks, before --code
     if args.code:  # the children (experiments, graphs) import the other tree's packages first
         pkgs = [str(Path(args.code, "src", p).resolve()) for p in ("maglev_msgs_py", "maglev_control",
@@ -262,7 +268,8 @@ def main() -> None:
     print("lingering processes: " + ", ".join(f"{k} {len(v)}" for k, v in left.items())
           + f", at the end {len(report['lingering_at_end'])}")
     print(json.dumps(report, default=str))
+    return 1 if loaded["failed"] or loaded["whole"] < n else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

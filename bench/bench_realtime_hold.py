@@ -41,9 +41,12 @@ SETTLE_S = 2.0
 
 
 def switch_law(law: str, env: dict) -> str | None:
-    """Set the controller's law through its parameter service; None, or the refusal's text."""
-    res = subprocess.run([sys.executable, "-m", "maglev_bringup.cli", "param", "set", "controller", "law", law],
-                         env=env, capture_output=True, text=True, timeout=60)
+    """Set the controller's law through its parameter service; None, or the refusal's text (or why it got none)."""
+    try:
+        res = subprocess.run([sys.executable, "-m", "maglev_bringup.cli", "param", "set", "controller", "law", law],
+                             env=env, capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        return "`maglev param set` got no answer within 60 s (a real-time graph that leaves no core to others?)"
     return None if res.returncode == 0 else (res.stderr or res.stdout).strip()
 
 

@@ -132,15 +132,14 @@ class Watch:
         # one thread: the plate's state comes at the block rate, and this node is load on the graph it watches
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self._closing = False
         self._spinner = threading.Thread(target=self._spin, daemon=True)
         self._spinner.start()
 
     def _spin(self):
-        from rclpy.executors import ExternalShutdownException
-        try:
-            self.executor.spin()
-        except ExternalShutdownException:
-            pass
+        # spins until close() asks it to stop; the executor is shut down only after (one thread uses it at a time)
+        while not self._closing:
+            self.executor.spin_once(timeout_sec=0.1)
 
     def _state(self, data: bytes) -> None:
         self.state_raw = data
@@ -188,8 +187,9 @@ class Watch:
 
     def close(self) -> None:
         import rclpy
+        self._closing = True
+        self._spinner.join(5.0)  # spinning has stopped: no callback can meet the destroyed node
         self.executor.shutdown(timeout_sec=5.0)
-        self._spinner.join(5.0)  # spin has returned: no callback can meet the destroyed node
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 

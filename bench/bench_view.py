@@ -1,7 +1,7 @@
 """The live view's cost to the graph: the lockstep step rate with and without `maglev view` and a client (numbers).
 
     .venv/bin/python bench/bench_view.py [--seconds S] [--rounds N] [--container] [--rate HZ] [--block M]
-                                         [--priority idle|normal] [--bare]
+                                         [--priority idle|normal] [--bare] [--smoke]
 
 Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine only. One lockstep
 graph (bench_graph.start_graph) runs throughout; the windows alternate: without a viewer (no
@@ -13,7 +13,9 @@ each window measured from plate_sim's diagnostics (bench_graph.PlateDiagnostics)
 time the view process and the graph's processes took in it (psutil), and the client's (its thread's). Alternating on one
 graph keeps the machine's drift out of the ratio; on a machine shared with other work the windows
 still differ by tens of percent, so take several rounds. The issue's goal: the rate with a
-viewer within 5 % of the rate without (ratio >= 0.95). The last line is one JSON object.
+viewer within 5 % of the rate without (ratio >= 0.95). --smoke: one round of 2 s windows (that it runs; the
+numbers mean little). When the graph or the viewer gives no numbers it exits 1 with one line saying why.
+The last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -163,7 +165,10 @@ def main() -> None:
     ap.add_argument("--bare", action="store_true",
                     help="instead of the view: a process that subscribes to its four data topics (its QoS) and never "
                          "takes a message (the middleware's share of the cost)")
+    ap.add_argument("--smoke", action="store_true", help="one round of 2 s windows")
     args = ap.parse_args()
+    if args.smoke:
+        args.seconds, args.rounds = 2.0, 1
     proc = start_graph(args.block, container=args.container)
     graph = psutil.Process(proc.pid)
     diag = PlateDiagnostics()
