@@ -1,13 +1,14 @@
 """The live view's cost to the graph: the lockstep step rate with and without `maglev view` and a client (numbers).
 
     .venv/bin/python bench/bench_view.py [--seconds S] [--rounds N] [--container] [--rate HZ] [--block M]
-                                         [--priority idle|normal] [--bare] [--smoke]
+                                         [--priority idle|normal] [--bare [originals|copies]] [--smoke]
 
 Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine only. One lockstep
 graph (bench_graph.start_graph) runs throughout; the windows alternate: without a viewer (no
 view process at all), then with `maglev view` running and a Foxglove client (websockets)
 connected and subscribed to every channel, N rounds of each, --seconds per window (default 10),
-(--bare: a process that only subscribes to the view's four data topics and never takes a message, under
+(--bare [originals|copies]: a process that only subscribes to the four data topics, or to their decimated
+copies (contract.DECIMATED, what the view takes at rates up to 250 Hz), and never takes a message, under
 SCHED_IDLE with --priority idle),
 each window measured from plate_sim's diagnostics (bench_graph.PlateDiagnostics), and the CPU
 time the view process and the graph's processes took in it (psutil), and the client's (its thread's). Alternating on one
@@ -106,7 +107,7 @@ def _cpu(procs) -> float:
 
 
 BARE = textwrap.dedent('''
-    import signal, time, rclpy
+    import signal, sys, time, rclpy
     from sensor_msgs.msg import JointState
     from maglev_bringup.graph.view import OBSERVER_QOS
     from maglev_msgs_py import contract
@@ -114,8 +115,10 @@ BARE = textwrap.dedent('''
     stop = []
     signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
     node = rclpy.create_node("bench_bare_subscriber")
-    subs = [node.create_subscription(JointState, t, lambda m: None, OBSERVER_QOS, raw=True)
-            for t in (contract.ESTIMATES, contract.COMMAND, contract.CURRENTS, contract.PLATE_STATE)]
+    topics = (contract.ESTIMATES, contract.COMMAND, contract.CURRENTS, contract.PLATE_STATE)
+    if sys.argv[1] == "copies":
+        topics = [contract.DECIMATED[t] for t in topics]
+    subs = [node.create_subscription(JointState, t, lambda m: None, OBSERVER_QOS, raw=True) for t in topics]
     while not stop:  # never takes a message: what the middleware alone costs the graph
         time.sleep(0.1)
 ''')
@@ -124,9 +127,9 @@ BARE = textwrap.dedent('''
 class BareSubscriber:
     """A process that subscribes to the view's four data topics with its QoS and never takes a message."""
 
-    def __init__(self, priority: str = "normal"):
+    def __init__(self, priority: str = "normal", topics: str = "originals"):
         idle = ["chrt", "--idle", "0"] if priority == "idle" else []
-        self.proc = subprocess.Popen([*idle, sys.executable, "-c", BARE], env=bench_env())
+        self.proc = subprocess.Popen([*idle, sys.executable, "-c", BARE, topics], env=bench_env())
         self.messages = 0
         self.cpu_s = 0.0
         self.subscribed = threading.Event()
@@ -162,9 +165,10 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=250.0, help="the view's --rate (0: full rate)")
     ap.add_argument("--block", type=int, default=32, help="block size M")
     ap.add_argument("--priority", choices=("idle", "normal"), default="normal", help="the view's --priority")
-    ap.add_argument("--bare", action="store_true",
-                    help="instead of the view: a process that subscribes to its four data topics (its QoS) and never "
-                         "takes a message (the middleware's share of the cost)")
+    ap.add_argument("--bare", nargs="?", const="originals", choices=("originals", "copies"),
+                    help="instead of the view: a process that subscribes to the four data topics (the originals, or "
+                         "their decimated copies) with the view's QoS and never takes a message (the middleware's "
+                         "share of the cost)")
     ap.add_argument("--smoke", action="store_true", help="one round of 2 s windows")
     args = ap.parse_args()
     if args.smoke:
@@ -180,7 +184,7 @@ def main() -> None:
         diag.spin(3.0)  # past the lift-off's start
         for _ in range(args.rounds):
             out["without"].append(window(diag, args.seconds, graph))
-            viewer = BareSubscriber(args.priority) if args.bare else Viewer(args.rate, args.priority)
+            viewer = BareSubscriber(args.priority, args.bare) if args.bare else Viewer(args.rate, args.priority)
             try:
                 t0 = time.monotonic()
                 diag.spin(60.0, viewer.subscribed.is_set)
@@ -205,7 +209,7 @@ def main() -> None:
     out["view_cpu_pct"] = sum(w["view_cpu_pct"] for w in out["with"]) / len(out["with"])
     out["load_average_1min"] = os.getloadavg()[0]
     what = "one container process" if args.container else "a process per node"
-    what += ", a bare subscriber instead of the view" if args.bare else ""
+    what += f", a bare subscriber of the {args.bare} instead of the view" if args.bare else ""
     for a, b in zip(out["without"], out["with"]):
         print(f"window: without a viewer {a['steps_per_s']:.0f} steps/s (graph {a['graph_cpu_pct']:.0f} % CPU), with "
               f"{b['steps_per_s']:.0f} steps/s (graph {b['graph_cpu_pct']:.0f} %, view {b['view_cpu_pct']:.1f} % CPU; "

@@ -42,6 +42,7 @@ STAGE_MODULES = [
 DOCUMENTED = [
     "maglev_msgs_py.contract",
     "maglev_msgs_py.node_tools",
+    "maglev_msgs_py.decimate",
     "maglev_control.stages",
     "maglev_common.params",
     "maglev_control.liftoff",

@@ -20,17 +20,6 @@ from maglev_msgs_py import contract
 # ---------------------------------------------------------------- the pure part
 
 
-def test_decimator_keeps_one_message_per_period_of_stamps():
-    d = ch.Decimator(250.0)
-    kept = [n for n in range(4000) if d.keep(n * 1_000_000)]  # 4 s of 1 kHz stamps
-    assert len(kept) == 1000 and kept[:3] == [0, 4, 8]
-    assert d.keep(0)  # stamps that go back (a new run) start over
-    full = ch.Decimator(0.0)
-    assert all(full.keep(n) for n in range(100))
-    with pytest.raises(ValueError, match="rate"):
-        ch.Decimator(-1.0)
-
-
 def test_stamp_and_layouts_read_from_the_bytes():
     from maglev_msgs_py.cdr import ValuesCodec
     import numpy as np

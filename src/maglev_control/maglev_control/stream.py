@@ -25,6 +25,9 @@ The backlog rule
     works through its queue at the cost of a stamp comparison per block and answers the block the
     plate waits for. The block after dropped, skipped or lost ones starts a new stretch
     (:attr:`StreamCheck.gap`): the stages restart from its measurements.
+
+A node's answers also go to their decimated copy (:attr:`StreamCheck.copy`, a
+maglev_msgs_py.decimate.DecimatedCopy) when it has one: what a live view takes.
 """
 from __future__ import annotations
 
@@ -60,6 +63,8 @@ class StreamCheck:
         The block just accepted follows dropped, skipped or lost blocks.
     last_problem : str
         The last thing that went wrong, in one line ("" before the first).
+    copy : DecimatedCopy or None
+        Where :meth:`publish` also offers each answer (contract.DECIMATED); None: nowhere.
     """
 
     def __init__(self, fs: float, M: int, horizon: float | None = None):
@@ -72,6 +77,7 @@ class StreamCheck:
         self._answer = None  # (stamp, message) last published
         self._after_drop = False  # blocks were dropped since the last accepted one
         self._dropped_now = False  # the block just seen was dropped as obsolete
+        self.copy = None
 
     def set_horizon(self, horizon: float | None) -> None:
         """A new horizon, s (None: no backlog rule)."""
@@ -82,9 +88,11 @@ class StreamCheck:
         return self.horizon_ns is not None and newest is not None and stamp < newest - self.horizon_ns
 
     def publish(self, stamp: int, publisher, message) -> None:
-        """Publish the answer to block `stamp` and remember it."""
+        """Publish the answer to block `stamp` and remember it (and offer it to :attr:`copy`)."""
         publisher.publish(message)
         self._answer = (stamp, message)
+        if self.copy is not None:
+            self.copy.offer(stamp, message)
 
     def resend(self, stamp: int, publisher) -> bool:
         """A repeat of block `stamp`: publish its answer again if this node has one and the block is not

@@ -5,7 +5,8 @@ base of stamps; plain data), ``cdr`` (the data path's JointState as CDR bytes, n
 rclpy profiles of the contract), ``convert`` (messages to numpy and back), ``parameters`` (declaring
 parameters with descriptors, all-or-nothing validation), ``node_tools`` (a node's main and spin loop,
 raw inputs, /diagnostics, the one-line start-up error), ``scheduling`` (SCHED_FIFO for a node process's
-threads, MAGLEV_RT_PRIORITY; no rclpy).
+threads, MAGLEV_RT_PRIORITY; no rclpy), ``decimate`` (keeping one message per 1/rate s of stamps, and the
+decimated copies of the data topics for live views; no rclpy).
 
 May import: numpy, threadpoolctl (``scheduling``), rclpy and common_interfaces (``qos``, ``convert``,
 ``parameters``, ``node_tools``);

@@ -18,6 +18,8 @@ topic                            type                            content
 /maglev/plate/faults             std_msgs/String (latched)       active and scheduled faults, JSON
 /maglev/plate/driver             std_msgs/String (latched)       current driver: armed, ramping or disarmed
 /diagnostics                     diagnostic_msgs/DiagnosticArray health of every node
+<topic>/decimated                sensor_msgs/JointState          estimates, command, currents, state: the
+                                                                 first message of every 1/250 s of stamps
 ===============================  ==============================  ===========================================
 
 Blocks: a JointState whose `name` lists the C channels and whose `position`
@@ -29,6 +31,15 @@ lockstep mode the stamp is sim time, an exact integer of nanoseconds.
 
 Single-sample messages (estimates, command, currents) name every value, so
 each is its own plot series; their stamp is the control instant they belong to.
+
+Decimated copies (:data:`DECIMATED`): the node that publishes estimates,
+command, currents or the plate's state also sends the first message of every
+1/:data:`DECIMATED_RATE_HZ` s of stamps, the same bytes, to ``<topic>/decimated``
+(best effort), and only while something subscribes to it. A live view takes
+those instead of the ~1 kHz originals: a subscriber in another process costs the
+publishing node a send per message, and the copies are one message in four at
+M = 32. Every node keeps the same stamps (bins of the stamps themselves), so
+the copies of one control step arrive together.
 """
 from __future__ import annotations
 
@@ -64,6 +75,10 @@ EXPERIMENT = f"{NAMESPACE}/experiment"  #: std_msgs/String (latched JSON): the r
 #: topic it records. plate_sim steps block k only while such a recorder is at most :data:`HOLD_WINDOW_BLOCKS`
 #: behind (maglev_plant_sim.stepper.RecorderHolds).
 RECORDER_ACK = f"{NAMESPACE}/recorder/written"
+#: The rate of the decimated copies, Hz of stamps (the live view's default rate).
+DECIMATED_RATE_HZ = 250.0
+#: The decimated copy of each data topic a live view plots: topic -> its copy's topic.
+DECIMATED = {t: f"{t}/decimated" for t in (ESTIMATES, COMMAND, CURRENTS, PLATE_STATE)}
 DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
 
@@ -345,6 +360,8 @@ QOS_PROFILES = {
     # nodes' own clock subscriptions (rclpy's time source) are best effort, depth 1, and never hold the writer back
     "clock": ("keep_last", 2000, "reliable", "volatile"),
     "diagnostics": ("keep_last", 50, "reliable", "volatile"),  # as diagnostic_updater publishes it
+    # the decimated copies (DECIMATED): best effort, so a view that falls behind never holds a node back
+    "decimated": ("keep_last", 100, "best_effort", "volatile"),
 }
 
 #: Lockstep back-pressure: the blocks a recorder holding the run (:data:`RECORDER_ACK`) may be behind before the plate

@@ -22,6 +22,8 @@ def data_path(lockstep: bool) -> QoSProfile:
     """The QoS of a node's data-path subscription: every block in lockstep (DATA), latest wins in real time
     (DATA_REALTIME: a backlog older than that can no longer matter, see maglev_control.stream)."""
     return DATA if lockstep else DATA_REALTIME
+#: The decimated copies of the data topics for live views (contract.DECIMATED): best effort.
+DECIMATED = profile("decimated")
 #: Status topics (active law, faults): the last value is delivered to late joiners.
 LATCHED = profile("latched")
 #: /clock

@@ -43,6 +43,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from maglev_common.params import sampling
+from maglev_msgs_py.decimate import DecimatedCopy
 from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Diagnostics, Inbox, Throttled, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare, graph_wide_params
@@ -128,6 +129,8 @@ class PlateSimNode(Node):
 
         self.raw_pub = self.create_publisher(JointState, contract.RAW, qos.DATA)
         self.state_pub = self.create_publisher(JointState, contract.PLATE_STATE, qos.DATA)
+        self.state_copy = DecimatedCopy(self.create_publisher(JointState, contract.DECIMATED[contract.PLATE_STATE],
+                                                              qos.DECIMATED))
         self.faults_pub = self.create_publisher(String, contract.FAULTS, qos.LATCHED)
         self.clock_pub = (self.create_publisher(Clock, contract.CLOCK, qos.CLOCK)
                           if self.mode == "lockstep" else None)
@@ -235,9 +238,15 @@ class PlateSimNode(Node):
             clock = cdr.clock_bytes(stamp)
             self.clock_pub.publish(clock)
         state_msg = None
-        if self.state_pub.get_subscription_count() > 0:  # the truth is for recorders: only when one listens
-            state_msg = self.state_codec.encode(stamp, np.concatenate([plate.currents, plate.gaps]))
-            self.state_pub.publish(state_msg)
+        recorded = self.state_pub.get_subscription_count() > 0  # the truth is for recorders: only when one listens
+        viewed = self.state_copy.due(stamp)  # and for live views, decimated (contract.DECIMATED)
+        if recorded or viewed:
+            msg = self.state_codec.encode(stamp, np.concatenate([plate.currents, plate.gaps]))
+            if recorded:
+                self.state_pub.publish(msg)
+                state_msg = msg
+            if viewed:
+                self.state_copy.send(msg)
         self._last_msgs = (clock, raw_msg, state_msg)
         if len(plate.faults) or self._faults_key:
             self._publish_faults()

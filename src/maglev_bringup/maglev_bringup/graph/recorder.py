@@ -21,7 +21,9 @@ What it does:
   (with the contract's types and QoS, so nothing published right after the
   start is missed), and every ``discovery_period`` looks for other selected
   topics that have a publisher (type and QoS from the graph: reliable unless a
-  publisher is best effort, transient_local when every publisher is).
+  publisher is best effort, transient_local when every publisher is). The
+  decimated copies of the data topics (contract.DECIMATED, for live views) are
+  left out unless ``topics`` names one: the bag has the originals.
 - Subscriptions are raw (``raw=True``): the CDR bytes DDS delivered go into the
   bag unchanged (re-serialising with rclpy can produce bytes rosbags rejects),
   with the type's name, definition and hash (rosbags' Jazzy typestore) and the
@@ -83,6 +85,8 @@ STOP_MAX = 3.0
 DEPTH = 10000
 #: hold: wall seconds between acknowledgements (about 40 blocks of a container's lockstep; far inside the window)
 ACK_PERIOD = 0.02
+#: The decimated copies of data topics (contract.DECIMATED): recorded only when `topics` names one.
+DECIMATED_COPIES = frozenset(contract.DECIMATED.values())
 #: The data topics whose progress an acknowledgement reports (one message per block each).
 ACK_TOPICS = tuple(t for t, (_, kind) in bagmod.KNOWN_TOPICS.items() if kind == "data")
 
@@ -190,6 +194,8 @@ class RecorderNode(Node):
         for topic, types in self.get_topic_names_and_types():
             if topic in self.subs or topic in self.skipped or not bagmod.topic_selected(topic, self.patterns) \
                     or topic == contract.RECORDER_ACK:  # the recorders' own progress is not the run's
+                continue
+            if topic in DECIMATED_COPIES and topic not in self.patterns:  # copies of recorded data, for live views
                 continue
             if len(types) != 1:
                 self.skipped[topic] = f"several types on one topic: {', '.join(types)}"

@@ -4,14 +4,18 @@ One rclpy node on its own context (:class:`View`, a graph :class:`~.client.Clien
 the graph's topics (names from maglev_msgs_py.contract) and logs them to the channels of
 :mod:`maglev_bringup.view.channels` through foxglove-sdk's server (``foxglove.start_server``).
 
-- **Never holds the graph back.** The ~1 kHz data topics are taken as raw bytes with the
-  observer QoS :data:`OBSERVER_QOS` (best effort): the graph's reliable writers never wait for
-  the view, and a view that falls behind loses its own samples, not the graph's. Their
+- **Never holds the graph back.** At a rate up to contract.DECIMATED_RATE_HZ (the default) the
+  view subscribes to the graph's decimated copies of the data topics (contract.DECIMATED: one
+  message per 1/250 s of stamps, sent only while someone listens), not to the ~1 kHz originals:
+  each message to another process costs the node that publishes it a send. The data topics are
+  taken as raw bytes with the observer QoS :data:`OBSERVER_QOS` (best effort): the graph's
+  writers never wait for the view, and a view that falls behind loses its own samples, not the
+  graph's. Their
   subscriptions belong to a second node that no executor waits on, so a message does not wake
   the view's Python: the middleware queues it and a timer drains the queues every
   :data:`DRAIN_PERIOD_S` (a woken observer at every message competes with the graph's nodes for
   the cores exactly when a step is due). Draining reads each stamp from the bytes and keeps one
-  message per 1/rate s of stamps (:class:`~maglev_bringup.view.channels.Decimator`); only the
+  message per 1/rate s of stamps (:class:`maglev_msgs_py.decimate.Decimator`); only the
   kept ones are decoded and logged, with the measured y of the estimates of the same stamp. While no
   client has subscribed to a data channel nothing is taken or decoded.
 - **Parameters** (``Capability.Parameters``): every node's parameters as ``/maglev/<node>.<name>``
@@ -52,6 +56,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from maglev_msgs_py import contract, qos
+from maglev_msgs_py.decimate import Decimator
 from maglev_msgs_py.node_tools import Throttled
 
 from ..errors import GraphError
@@ -126,7 +131,7 @@ class View(Client):
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, rate: float = ch.DEFAULT_RATE_HZ):
-        self.dec = {"command": ch.Decimator(rate), "currents": ch.Decimator(rate), "plate": ch.Decimator(rate)}
+        self.dec = {"command": Decimator(rate), "currents": Decimator(rate), "plate": Decimator(rate)}
         super().__init__(f"maglev_view_{os.getpid()}", parameter_services=False, signals=False, executor=_Executor)
         self.rate = rate
         self.decoders = ch.Decoders()
@@ -146,7 +151,10 @@ class View(Client):
         # the data topics on a node no executor waits on: drained by a timer (module docstring)
         self.data_node = rclpy.create_node(f"maglev_view_data_{os.getpid()}", context=self.context,
                                            start_parameter_services=False)
-        self._data = [(self.data_node.create_subscription(JointState, topic, lambda _m: None, OBSERVER_QOS,
+        # at rates up to the graph's decimated copies', the copies (contract.DECIMATED): a quarter of the sends
+        # at M = 32 for the nodes that publish them; above it, or at every step, the originals
+        source = (lambda t: contract.DECIMATED[t]) if 0 < rate <= contract.DECIMATED_RATE_HZ else (lambda t: t)
+        self._data = [(self.data_node.create_subscription(JointState, source(topic), lambda _m: None, OBSERVER_QOS,
                                                           raw=True), handler)
                       for topic, handler in ((contract.ESTIMATES, self._on_estimates),
                                              (contract.COMMAND, self._on_command),

@@ -15,7 +15,8 @@ channel                      from (maglev_msgs_py.contract)   fields
 ===========================  ===============================  ==========================================
 
 The data channels (sensor, currents, plate) come from the ~1 kHz control-step topics and are
-decimated by their stamps to ``rate`` Hz (:class:`Decimator`; 0: every message). The status
+decimated by their stamps to ``rate`` Hz (:class:`maglev_msgs_py.decimate.Decimator`; 0: every
+message); at the default rate they come from the graph's decimated copies (contract.DECIMATED). The status
 channel is sent on every change and again every :data:`STATUS_PERIOD_S` (so a late client and
 the State Transitions panel have it); /diagnostics at the graph's own 1 Hz.
 """
@@ -31,7 +32,7 @@ from maglev_msgs_py.cdr import ValuesCodec
 from maglev_control.laws import LAWS
 
 #: The default rate of the data channels, Hz (`maglev view --rate`).
-DEFAULT_RATE_HZ = 250.0
+DEFAULT_RATE_HZ = contract.DECIMATED_RATE_HZ
 #: The status channel is sent again after this long without a change, s (wall clock).
 STATUS_PERIOD_S = 0.5
 #: The input kinds a command can carry (contract.command_spec).
@@ -124,38 +125,6 @@ CHANNELS = tuple(
        ChannelSpec(STATUS_TOPIC, (contract.ACTIVE_LAW, contract.DRIVER, contract.FAULTS), STATUS_SCHEMA, False),
        ChannelSpec(contract.DIAGNOSTICS, (contract.DIAGNOSTICS,), DIAGNOSTICS_SCHEMA, False,
                    "diagnostic_msgs/msg/DiagnosticArray")])
-
-
-class Decimator:
-    """Keeps one message per 1/rate s of stamps (the data's own time base).
-
-    Parameters
-    ----------
-    rate : float
-        Hz; 0 keeps every message.
-
-    Notes
-    -----
-    A message is kept when its stamp falls into a later bin of width 1/rate than the last kept one, so
-    the kept messages average `rate` per second of stamps whatever the control rate. A stamp that goes
-    back (a new run, a restarted plate) starts over.
-    """
-
-    def __init__(self, rate: float):
-        if not (rate >= 0 and math.isfinite(rate)):
-            raise ValueError(f"rate must be a finite number >= 0 Hz, not {rate!r}")
-        self.period_ns = int(round(contract.NS_PER_S / rate)) if rate > 0 else 0
-        self._bin = None
-
-    def keep(self, stamp_ns: int) -> bool:
-        """Whether the message stamped `stamp_ns` (ns) is sent."""
-        if not self.period_ns:
-            return True
-        b = stamp_ns // self.period_ns
-        if b == self._bin:
-            return False
-        self._bin = b
-        return True
 
 
 def stamp_of(data: bytes) -> int | None:

@@ -22,6 +22,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
+from maglev_msgs_py.decimate import DecimatedCopy
 from maglev_msgs_py import cdr, contract, convert, qos
 from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main
 from maglev_msgs_py.parameters import Param, declare
@@ -121,6 +122,8 @@ class ControllerNode(Node):
         self.out_codecs = {k: cdr.JointStateCodec.for_spec(contract.command_spec(k)) for k in INPUT_KINDS}
         self.inbox = inbox(self, "estimates", self.in_codec.decode, self._slow, self._estimates)
         self.pub = self.create_publisher(JointState, contract.COMMAND, qos.DATA)
+        self.check.copy = DecimatedCopy(self.create_publisher(JointState, contract.DECIMATED[contract.COMMAND],
+                                                              qos.DECIMATED))
         self.law_pub = self.create_publisher(String, contract.ACTIVE_LAW, qos.LATCHED)
         self.create_subscription(JointState, contract.ESTIMATES, self.inbox, qos.data_path(self.lockstep), raw=True)
         self.create_subscription(JointTrajectory, contract.REFERENCE, self._on_reference, qos.REFERENCE)
