@@ -259,3 +259,39 @@ def test_garbage_gets_a_status_and_the_graph_keeps_stepping(viewed):
         assert graph.alive()
     finally:
         other.close()
+
+
+@pytest.mark.graph
+def test_full_rate_takes_the_originals_every_control_step(viewed):
+    """A second view, `maglev view --full-rate`, on the same graph: every control step (the originals, not the
+    decimated copies the first view takes), 1 ms of stamps apart at M = 32; the first view's client goes on."""
+    import subprocess
+    import sys
+
+    from foxglove_client import FoxgloveClient
+    from graph_harness import ros_env
+    graph, t, first, _ = viewed
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "view", "--full-rate", "--port", str(port)],
+                            env=ros_env(graph.domain_id), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        client = FoxgloveClient(f"ws://127.0.0.1:{port}", timeout=90)
+        try:
+            topic = ch.PLATE_TOPIC
+            t.wait_for(lambda: len(client.messages[topic]) >= 50, 90, "50 plate messages at full rate",
+                       detail=lambda: f"{len(client.messages[topic])} so far")
+            stamps = [m["t"] for m in client.messages[topic][-50:]]
+            steps = sorted(round((b - a) * 1e3, 6) for a, b in zip(stamps, stamps[1:]))
+            assert steps[len(steps) // 2] == pytest.approx(1.0), steps  # M / f_s = 1 ms: every step
+            n = len(first.messages[topic])
+            t.wait_for(lambda: len(first.messages[topic]) > n, 30, "the first view's client still served")
+        finally:
+            client.close()
+    finally:
+        proc.send_signal(2)
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, proc.stderr.read()[-2000:]
