@@ -44,7 +44,8 @@ def _free_port() -> int:
 class Viewer:
     """`maglev view` on the bench's domain and a Foxglove client subscribed to every channel (its own thread)."""
 
-    def __init__(self, rate: float, priority: str = "normal"):
+    def __init__(self, rate: float, priority: str = "normal", client_priority: str = "normal"):
+        self.client_priority = client_priority
         self.port = _free_port()
         self.proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "view", "--port", str(self.port),
                                       "--rate", str(rate), "--priority", priority], env=bench_env(),
@@ -58,6 +59,8 @@ class Viewer:
 
     async def _client(self) -> None:
         import websockets
+        if self.client_priority == "idle":  # this thread only (Linux: pid 0 is the calling thread)
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
         for _ in range(300):
             try:
                 ws = await websockets.connect(f"ws://127.0.0.1:{self.port}", max_size=None,
@@ -169,6 +172,9 @@ def main() -> None:
                     help="instead of the view: a process that subscribes to the four data topics (the originals, or "
                          "their decimated copies) with the view's QoS and never takes a message (the middleware's "
                          "share of the cost)")
+    ap.add_argument("--client-priority", choices=("idle", "normal"), default="normal",
+                    help="the bench's Foxglove client thread under SCHED_IDLE (a client that takes no core from the "
+                         "graph, as a Foxglove on another machine) or the normal scheduler")
     ap.add_argument("--smoke", action="store_true", help="one round of 2 s windows")
     args = ap.parse_args()
     if args.smoke:
@@ -184,7 +190,8 @@ def main() -> None:
         diag.spin(3.0)  # past the lift-off's start
         for _ in range(args.rounds):
             out["without"].append(window(diag, args.seconds, graph))
-            viewer = BareSubscriber(args.priority, args.bare) if args.bare else Viewer(args.rate, args.priority)
+            viewer = (BareSubscriber(args.priority, args.bare) if args.bare
+                      else Viewer(args.rate, args.priority, args.client_priority))
             try:
                 t0 = time.monotonic()
                 diag.spin(60.0, viewer.subscribed.is_set)
