@@ -1,15 +1,16 @@
 """The node graph against its transport floor (prints numbers; not a test).
 
-    .venv/bin/python bench/bench_graph.py [--seconds S] [--blocks 32,8] [--clock-every N]
+    .venv/bin/python bench/bench_graph.py [--seconds S] [--blocks 32,8] [--clock-every N] [--baseline DIR]
                                           [--rt-blocks 1024,512,256,64,32]
                                           [--rt-seconds S | --full] [--no-realtime] [--no-rt-container]
                                           [--smoke]
 
 Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine only.
 
-1. Transport floor: a bare rclpy ping-pong (JointState of 8 doubles, EventsExecutor),
-   one-hop latency = round trip / 2, between two processes and between two nodes of one
-   process (the hop inside a container).
+1. Transport floor: a bare rclpy ping-pong of what the data path sends (the raw block at the first
+   block size M as CDR bytes: publish(bytes), raw subscriptions, EventsExecutor), one-hop latency =
+   round trip / 2, between two processes and between two nodes of one process (the hop inside a
+   container).
 2. Lockstep graph: wall time per control step for each block size M, read
    from plate_sim's diagnostics, against 5 x the one-hop latency (a control
    step is five hops: plate, sensor, estimator, controller, allocator), for the
@@ -24,6 +25,9 @@ Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine onl
    fewer than 0.1 % misses (the graph in one container process unless --no-rt-container).
    The search stops at the first rate that fails.  For reference,
    the share of ticks a bare rclpy timer gets a whole period late on this machine.
+--baseline DIR: every lockstep graph also runs from the sources of another checkout (DIR/src, e.g. an
+`git archive` of the commit before a change, its kernels compiled once), alternating with this one for
+each M and composition: a before/after in one run, under one load (``"tree": "baseline"`` in the JSON).
 --smoke: a few seconds per graph (200 pings, lockstep M = 32 in a container for 2 s, one real-time rate
 for 1 s); the numbers are rough. The exit status is 1 when a graph gave no numbers (its "error" is in the
 JSON). The last line is one JSON object.
@@ -53,36 +57,40 @@ ECHO = textwrap.dedent('''
     signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
     n = rclpy.create_node("bench_echo")
     pub = n.create_publisher(JointState, "/bench/pong", qos.DATA)
-    n.create_subscription(JointState, "/bench/ping", pub.publish, qos.DATA)
+    n.create_subscription(JointState, "/bench/ping", pub.publish, qos.DATA, raw=True)
     ex = EventsExecutor(); ex.add_node(n)
     while not stop:
         ex.spin_once(timeout_sec=0.1)
 ''')
 
 
-def ping_pong(n: int, in_process: bool = False) -> float:
+def ping_pong(n: int, in_process: bool = False, M: int = 32) -> float:
     """Median one-hop latency (round trip / 2), s: to an echo in another process, or (in_process) to an
-    echo node in this process on the same executor (the hop inside a container)."""
+    echo node in this process on the same executor (the hop inside a container). The message is what the
+    data path sends: plate_sim's raw block of M samples as CDR bytes, raw subscriptions (no message objects)."""
+    import numpy as np
     import rclpy
     from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
 
-    from maglev_msgs_py import qos
+    from maglev_msgs_py import cdr, contract, qos
     echo_proc = None if in_process else subprocess.Popen([sys.executable, "-c", ECHO])
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     nodes = [rclpy.create_node("bench_ping", context=ctx)]
     got = []
     pub = nodes[0].create_publisher(JointState, "/bench/ping", qos.DATA)
-    nodes[0].create_subscription(JointState, "/bench/pong", lambda m: got.append(time.perf_counter()), qos.DATA)
+    nodes[0].create_subscription(JointState, "/bench/pong", lambda m: got.append(time.perf_counter()), qos.DATA,
+                                 raw=True)
     ex = EventsExecutor(context=ctx)
     if in_process:
         nodes.append(rclpy.create_node("bench_echo", context=ctx))
         back = nodes[1].create_publisher(JointState, "/bench/pong", qos.DATA)
-        nodes[1].create_subscription(JointState, "/bench/ping", back.publish, qos.DATA)
+        nodes[1].create_subscription(JointState, "/bench/ping", back.publish, qos.DATA, raw=True)
     for node in nodes:
         ex.add_node(node)
-    msg = JointState(name=[f"x{i}" for i in range(8)], position=[0.0] * 8)
+    n_raw = len(contract.RAW_NAMES)
+    msg = cdr.JointStateCodec(contract.RAW_NAMES, M * n_raw).encode(10 ** 9, np.full(M * n_raw, 2e-3))
     t_end = time.monotonic() + 30
     while (pub.get_subscription_count() < 1 or nodes[0].count_publishers("/bench/pong") < 1) \
             and time.monotonic() < t_end:
@@ -115,11 +123,21 @@ def bench_env() -> dict:
     return dict(os.environ, ROS_DOMAIN_ID=DOMAIN, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
+def tree_env(src: str | None) -> dict:
+    """The bench's environment; with `src` (a checkout's ``src`` directory) its five packages come first on
+    PYTHONPATH, before this checkout's editable installs."""
+    env = bench_env()
+    if src:
+        pkgs = sorted(str(p) for p in Path(src).iterdir() if (p / p.name / "__init__.py").exists())
+        env["PYTHONPATH"] = os.pathsep.join(pkgs + [env["PYTHONPATH"]] if env.get("PYTHONPATH") else pkgs)
+    return env
+
+
 def start_graph(M: int, mode: str = "lockstep", container: bool = False,
-                clock_every: int | None = None, extra=()) -> subprocess.Popen:
+                clock_every: int | None = None, extra=(), tree: str | None = None) -> subprocess.Popen:
     """`maglev launch` with block size M (a process per node, or all in one container process) on the bench's
     domain, its output discarded. clock_every: plate_sim's parameter (default: maglev.yaml's); extra: more
-    `maglev launch` arguments (e.g. --bag DIR)."""
+    `maglev launch` arguments (e.g. --bag DIR); tree: run the sources of another checkout's src (:func:`tree_env`)."""
     from maglev_bringup import config
     src = yaml.safe_load(config.default_path().read_text())
     src["/**"]["ros__parameters"]["block_size"] = M
@@ -129,7 +147,7 @@ def start_graph(M: int, mode: str = "lockstep", container: bool = False,
     tmp.write_text(yaml.safe_dump(src))
     return subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", mode,
                              "--params", str(tmp), "--container" if container else "--no-container", *extra],
-                            env=bench_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            env=tree_env(tree), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 class PlateDiagnostics:
@@ -182,11 +200,11 @@ def step_rate(start, end) -> dict:
 
 
 def lockstep_rate(M: int, seconds: float, mode: str = "lockstep", container: bool = False,
-                  clock_every: int | None = None, extra=()) -> dict:
+                  clock_every: int | None = None, extra=(), src: str | None = None) -> dict:
     """Run the graph (a process per node, or all in one container process) with block size M for
     `seconds` wall seconds; plate_sim's numbers. clock_every: plate_sim's parameter (default: maglev.yaml's);
-    extra: more `maglev launch` arguments (e.g. --bag DIR)."""
-    proc = start_graph(M, mode, container, clock_every, extra)
+    extra: more `maglev launch` arguments (e.g. --bag DIR); src: another checkout's sources (:func:`tree_env`)."""
+    proc = start_graph(M, mode, container, clock_every, extra, src)
     diag = PlateDiagnostics()
     diag.wait_running()
     start = diag.seen[-1] if diag.seen else None
@@ -255,21 +273,30 @@ def main() -> int:
                     help="real time: the graph in one container process (default) or a process per node")
     ap.add_argument("--smoke", action="store_true", help="a few seconds per graph: lockstep in a container only, "
                     "one real-time rate")
+    ap.add_argument("--baseline", help="also run every lockstep graph from DIR/src (another checkout), alternating "
+                    "with this one: before/after in one run")
+    ap.add_argument("--compositions", default="container,processes",
+                    help="lockstep: container, processes or both (comma-separated)")
     args = ap.parse_args()
     if args.smoke:
         args.pings, args.blocks, args.seconds, args.rt_blocks, args.rt_seconds = 200, "32", 2.0, "1024", 1.0
     os.environ.update(bench_env())  # the ping-pong too
-    hop = ping_pong(args.pings)
-    hop_in = ping_pong(args.pings, in_process=True)
+    M0 = int(args.blocks.split(",")[0])
+    hop = ping_pong(args.pings, M=M0)
+    hop_in = ping_pong(args.pings, in_process=True, M=M0)
     floors = {False: hop, True: hop_in}
-    print(f"transport floor: one hop {hop * 1e6:.0f} us between two processes, {hop_in * 1e6:.0f} us between two "
-          f"nodes of one process (medians of {args.pings} round trips / 2); 5 hops {5 * hop * 1e3:.3f} ms and "
-          f"{5 * hop_in * 1e3:.3f} ms")
+    print(f"transport floor (the raw block at M={M0} as CDR bytes): one hop {hop * 1e6:.0f} us between two "
+          f"processes, {hop_in * 1e6:.0f} us between two nodes of one process (medians of {args.pings} round trips "
+          f"/ 2); 5 hops {5 * hop * 1e3:.3f} ms and {5 * hop_in * 1e3:.3f} ms")
     out = {"one_hop_us": hop * 1e6, "one_hop_in_process_us": hop_in * 1e6, "lockstep": []}
+    comps = {"container": True, "processes": False}
+    containers = (True,) if args.smoke else tuple(comps[c] for c in args.compositions.split(","))
+    trees = (("baseline", str(Path(args.baseline) / "src")), ("this", None)) if args.baseline else (("this", None),)
     for M in (int(x) for x in args.blocks.split(",")):
-        for container in ((True,) if args.smoke else (True, False)):
-            r = lockstep_rate(M, args.seconds, container=container, clock_every=args.clock_every)
-            what = "container" if container else "a process per node"
+        for container, (tree, src) in ((c, t) for c in containers for t in trees):
+            r = lockstep_rate(M, args.seconds, container=container, clock_every=args.clock_every, src=src)
+            r["tree"] = tree
+            what = ("container" if container else "a process per node") + (f" ({tree})" if args.baseline else "")
             if "error" not in r:
                 floor = floors[container]
                 r["ratio_to_transport"] = r["wall_ms_per_step"] / (5 * floor * 1e3)
@@ -280,7 +307,7 @@ def main() -> int:
             else:
                 print(f"lockstep M={M}, {what}: {r['error']}")
             out["lockstep"].append(r)
-    first = {r["container"]: r for r in out["lockstep"][:2]}
+    first = {r["container"]: r for r in out["lockstep"] if r["M"] == M0 and r["tree"] == "this"}
     # headline: the issue's graph (a process per node) against the inter-process hop; then the container
     # against its own (in-process) hop and against the inter-process one
     out["lockstep_ratio_to_transport"] = first.get(False, {}).get("ratio_to_transport")
@@ -294,7 +321,6 @@ def main() -> int:
     from maglev_bringup import config
     from maglev_control.stages import sampling
     fs = sampling(config.load()["plate_sim"])[0]
-    M0 = int(args.blocks.split(",")[0])
     core_ms = min(1e3 * (M0 / fs) / sim_factor("mbc", M0, seconds=0.5 if args.smoke else 2.0)
                   for _ in range(1 if args.smoke else 3))
     out["core_ms_per_step"] = core_ms

@@ -1,4 +1,4 @@
-"""What every maglev node shares: the main() wrapper, the executor, raw inputs and /diagnostics.
+"""What every maglev node shares: the main() wrapper, the executor, raw inputs, sim time and /diagnostics.
 
 A node process reports a value it cannot start with as one line, ``maglev: error: ...``, and
 exits with status 2 (:func:`error_exit`); a bad message is counted and reported, never raised
@@ -20,6 +20,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from . import contract, qos, scheduling
@@ -230,6 +231,56 @@ class Throttled:
                 self._last.clear()
             self._last[key] = now
             self._emit(self.logger, text)
+
+
+class BlockClock:
+    """A data-path node's clock: in lockstep, sim time taken from the stamps of the blocks it receives.
+
+    With ``use_sim_time`` (the launcher sets it in lockstep) rclpy's time source subscribes every node to
+    /clock, and every /clock message (one per block) then wakes every node: an executor event, a Clock
+    message object and a clock update each, about a third of a container's step at M = 32 (py-spy, see
+    docs/performance.md). A block's stamp is the sim time /clock carries for it, and a node takes each block
+    anyway; so a BlockClock removes the node's /clock subscription and moves the node's ROS clock on to the
+    newest stamp it has received (:meth:`advance`): ``use_sim_time`` stays true, ``get_clock().now()`` is sim
+    time and timers on sim time fire as with /clock. plate_sim still publishes /clock for the tools that
+    subscribe to it (recorders, ``ros2 topic echo /clock``, rqt).
+
+    Without ``use_sim_time`` (real time) the node keeps rclpy's clock (wall time) and :meth:`advance` does
+    nothing.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node; its ``use_sim_time`` parameter is read once, here.
+
+    Attributes
+    ----------
+    lockstep : bool
+        ``use_sim_time`` was true: the clock follows the stamps.
+    ns : int
+        Lockstep: the newest stamp received, ns (0 before the first block, as a sim clock before its first
+        /clock message).
+    """
+
+    def __init__(self, node):
+        self.node = node
+        self.clock = node.get_clock()
+        self.lockstep = bool(node.get_parameter("use_sim_time").value)
+        self.ns = 0
+        if self.lockstep:  # the time source's own /clock subscription: replaced by the stamps
+            for sub in list(node.subscriptions):
+                if sub.topic_name == contract.CLOCK:
+                    node.destroy_subscription(sub)
+
+    def advance(self, stamp: int) -> None:
+        """A block stamped `stamp` (ns) arrived: in lockstep the clock moves on to it (never back)."""
+        if self.lockstep and stamp > self.ns:
+            self.ns = stamp
+            self.clock.set_ros_time_override(Time(nanoseconds=stamp, clock_type=self.clock.clock_type))
+
+    def now_ns(self) -> int:
+        """The node's time, ns: the newest stamp received in lockstep (no clock read), wall time otherwise."""
+        return self.ns if self.lockstep else self.clock.now().nanoseconds
 
 
 def wall_timer(node, period: float, callback):

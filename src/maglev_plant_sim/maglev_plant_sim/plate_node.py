@@ -3,7 +3,9 @@
 Data path::
 
     /maglev/plate/raw            <- block of M raw readings s1..s4 (m), stamp = newest sample
-    /clock (lockstep)            <- that stamp, after the block (every clock_every-th block; default 1)
+    /clock (lockstep)            <- that stamp, after the block (every clock_every-th block; default 1),
+                                    published only while it has a subscriber (the tools: the graph's
+                                    nodes take sim time from the blocks' stamps, node_tools.BlockClock)
     /maglev/plate/state          <- truth after the block: coil1..4 (A), gap1..4 (m), same stamp,
                                     published only while it has a subscriber
     /maglev/allocator/currents   -> i1..i4 (A) answering a block (its stamp copied)
@@ -44,7 +46,7 @@ from std_srvs.srv import Trigger
 
 from maglev_common.params import sampling
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, Inbox, Throttled, node_main, wall_timer
+from maglev_msgs_py.node_tools import BlockClock, Diagnostics, Inbox, Throttled, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare, graph_wide_params
 
 from .driver import ARMED, CurrentDriver, DriverConfig
@@ -92,9 +94,10 @@ PARAMS = graph_wide_params() + [
     Param("stop_at", 0.0, "Stop stepping once the newest sample reaches this sim time, s; 0: never.",
           (0.0, 1e9)),
     Param("clock_every", 1, "Lockstep: /clock carries the stamp of every clock_every-th block (blocks 0, N, 2N, "
-          "...), right after the block. 1: every block. N > 1 makes the lockstep graph faster (each /clock "
-          "message wakes every node) but sim time then advances in steps of N M / f_s: a node's now(), and "
-          "a recorder's receive times, may lag a block's stamp by up to N blocks.", (1, 1000)),
+          "...), right after the block, while /clock has a subscriber (the tools: a recorder, ros2 topic echo, rqt; "
+          "the graph's nodes take sim time from the blocks' stamps). 1: every block. N > 1 wakes those "
+          "subscribers less often, but their sim time then advances in steps of N M / f_s: a tool's now(), "
+          "and a recorder's receive times, may lag a block's stamp by up to N blocks.", (1, 1000)),
     Param("lockstep_timeout", 2.0, "Wall seconds to wait for the command answering a block before it is "
           "republished (lockstep).", (0.01, 3600.0)),
     Param("driver.timeout", DriverConfig.timeout, "Current driver watchdog: sim seconds without a current "
@@ -112,6 +115,7 @@ class PlateSimNode(Node):
         self.params = p = declare(self, PARAMS, validate=self._validate, apply=self._apply)
         self.fs, self.M = sampling(p)
         self.mode = p["mode"]
+        self.time = BlockClock(self)  # its own sim time from the blocks it steps, not from its own /clock
         self.plate = make_plate(p)
         self.plate.warm(self.M)  # load the compiled kernels now, not at the first block
         self.driver = CurrentDriver(DriverConfig(p["driver.timeout"], p["driver.ramp_time"]))
@@ -230,8 +234,10 @@ class PlateSimNode(Node):
         plate, st = self.plate, self.stepper
         raw_msg = self.raw_codec.encode(stamp, raw)
         self.raw_pub.publish(raw_msg)
+        self.time.advance(stamp)
         clock = None
-        if self.clock_pub is not None and (st.steps - 1) % self.params["clock_every"] == 0:
+        if self.clock_pub is not None and (st.steps - 1) % self.params["clock_every"] == 0 \
+                and self.clock_pub.get_subscription_count() > 0:  # for the tools: only when one listens
             clock = cdr.clock_bytes(stamp)
             self.clock_pub.publish(clock)
         state_msg = None

@@ -19,7 +19,7 @@ from maglev_common.params import config_from_params
 from ..allocation import INPUT_KINDS, AllocatorConfig
 from ..messages import currents_values
 from ..stages import make_allocator, sampling
-from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
+from .common import BlockClock, StreamCheck, backlog_horizon, inbox, newest, sampling_params
 
 _D = AllocatorConfig()
 PARAMS = sampling_params() + [
@@ -37,7 +37,8 @@ class AllocatorNode(Node):
         self.fs, self.M = sampling(self.params)
         self.stage = make_allocator(self.params)
         self.stage.warm()  # load the compiled kernels now, not at the first message
-        self.lockstep = lockstep(self)
+        self.time = BlockClock(self)  # sim time from the blocks' stamps in lockstep (no /clock wake-ups)
+        self.lockstep = self.time.lockstep
         self.check = StreamCheck(self.fs, self.M, backlog_horizon(self.lockstep))
         self.saturated_steps = np.zeros(4, dtype=int)
         self.steps = 0
@@ -83,6 +84,7 @@ class AllocatorNode(Node):
         return convert.stamp_ns(msg), kind, v[kind], v["h"]
 
     def _command(self, stamp: int, kind: str, values: np.ndarray, h: np.ndarray) -> None:
+        self.time.advance(stamp)
         if not self.check.accept(stamp, newest(self)):
             self.check.resend(stamp, self.pub)
             return

@@ -1,16 +1,17 @@
 """Parameters, inputs and stream bookkeeping shared by the four control-side nodes.
 
 The stream bookkeeping and the backlog rule are the core's (maglev_control.stream.StreamCheck); here is
-what a node gives it: its clock (:func:`newest`) and the rule's horizon (:func:`backlog_horizon`).
+what a node gives it: its clock (:func:`newest`, a :class:`~maglev_msgs_py.node_tools.BlockClock` in
+``node.time``) and the rule's horizon (:func:`backlog_horizon`).
 """
 from __future__ import annotations
 
-from maglev_msgs_py.node_tools import Inbox, Throttled
+from maglev_msgs_py.node_tools import BlockClock, Inbox, Throttled
 from maglev_msgs_py.parameters import Param, graph_wide_params
 
 from ..stream import StreamCheck
 
-__all__ = ["StreamCheck", "sampling_params", "inbox", "lockstep", "backlog_horizon", "newest"]
+__all__ = ["StreamCheck", "BlockClock", "sampling_params", "inbox", "lockstep", "backlog_horizon", "newest"]
 
 
 def sampling_params() -> list[Param]:
@@ -43,6 +44,6 @@ def backlog_horizon(lockstep_mode: bool) -> float | None:
 
 
 def newest(node) -> int:
-    """The stamp of the newest block this node knows the plate has published, ns: its clock (sim time from
-    /clock in lockstep, wall time in real time)."""
-    return node.get_clock().now().nanoseconds
+    """The stamp of the newest block this node knows the plate has published, ns: its clock ``node.time`` (a
+    BlockClock: in lockstep the newest stamp the node has received, its sim time; wall time in real time)."""
+    return node.time.now_ns()

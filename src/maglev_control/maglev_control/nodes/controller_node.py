@@ -36,7 +36,7 @@ from ..liftoff import (BEFORE_REARM, KEEP_UP_WINDOW_S, LATE_PERIODS, REGAIN_WIND
 from ..messages import command_values, estimates_from_values, law_code
 from ..stages import keep_up, make_controller, predict_horizon, regain, sampling
 from ..trajectory import Trajectory
-from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
+from .common import BlockClock, StreamCheck, backlog_horizon, inbox, newest, sampling_params
 
 _L = LiftOff()
 _K = KeepUp()
@@ -109,7 +109,8 @@ class ControllerNode(Node):
         self.stage = make_controller(self.params)
         self.stage.warm()  # load the compiled kernels now, not at the first message
         self.driver = DriverWatch()
-        self.lockstep = lockstep(self)
+        self.time = BlockClock(self)  # sim time from the blocks' stamps in lockstep (no /clock wake-ups)
+        self.lockstep = self.time.lockstep
         self.check = StreamCheck(self.fs, self.M, backlog_horizon(self.lockstep))
         self.t_last, self.y_last = 0.0, None  # the last control instant (s) and its measurement (m)
         self.fallbacks = 0
@@ -205,7 +206,9 @@ class ControllerNode(Node):
         return convert.stamp_ns(msg), convert.msg_to_values(msg, contract.ESTIMATES_SPEC)
 
     def _estimates(self, stamp: int, v: dict) -> None:
-        if not self.check.accept(stamp, newest(self)):
+        self.time.advance(stamp)
+        now = newest(self)
+        if not self.check.accept(stamp, now):
             self.check.resend(stamp, self.pub)
             return
         gate = self.driver.gate(stamp)
@@ -223,7 +226,7 @@ class ControllerNode(Node):
             self._lift_off(np.array(v["y"], dtype=float), t)
         landing, drops = self.stage.keep_up.state, self.stage.regain.count
         self.t_last, self.y_last = t, v["y"]
-        cmd = self.stage.step(estimates_from_values(t, v), self.get_clock().now().nanoseconds * 1e-9)
+        cmd = self.stage.step(estimates_from_values(t, v), now * 1e-9)
         codec = self.out_codecs.get(cmd.kind)
         try:  # contract.command_spec order
             data = codec.encode(stamp, command_values(cmd, v["h"]))

@@ -30,7 +30,7 @@ from ..liftoff import BEFORE_REARM, RESTART, DriverWatch
 from ..messages import applied_inputs, estimates_values
 from ..pairing import InputPairing
 from ..stages import check_estimator, estimator_params, make_estimator, sampling
-from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
+from .common import BlockClock, StreamCheck, backlog_horizon, inbox, newest, sampling_params
 
 _D = EstimatorConfig()
 PARAMS = sampling_params() + [
@@ -61,7 +61,8 @@ class EstimatorNode(Node):
         self.fs, self.M = sampling(self.params)
         self.stage = make_estimator(self.params)
         self.stage.warm(self.M)  # load the compiled kernels now, not at the first message
-        self.lockstep = lockstep(self)
+        self.time = BlockClock(self)  # sim time from the blocks' stamps in lockstep (no /clock wake-ups)
+        self.lockstep = self.time.lockstep
         self.check = StreamCheck(self.fs, self.M, backlog_horizon(self.lockstep))
         self.pairing = InputPairing(self.check.period, self.lockstep)
         self.driver = DriverWatch()
@@ -127,6 +128,7 @@ class EstimatorNode(Node):
         return stamp, block, len(msg.effort) == 0 or msg.effort[0] > 0.5
 
     def _conditioned(self, stamp: int, block: np.ndarray, valid) -> None:
+        self.time.advance(stamp)
         if not self.check.accept(stamp, newest(self)):
             self.check.resend(stamp, self.pub)
             self._warn_stream(self.check.last_problem)
@@ -157,6 +159,7 @@ class EstimatorNode(Node):
         return convert.stamp_ns(msg), applied
 
     def _currents(self, stamp: int, applied: np.ndarray) -> None:
+        self.time.advance(stamp)
         if self.pairing.lost:
             self.get_logger().info(f"applied inputs arrive again (t={stamp * 1e-9:.6f} s)")
         self.pairing.add_applied(stamp, applied)

@@ -19,7 +19,7 @@ from maglev_common.model import PlateModel
 from maglev_common.params import config_from_params
 from ..sensor import SensorConfig, plane_maps
 from ..stages import make_sensor, sampling
-from .common import StreamCheck, backlog_horizon, inbox, lockstep, newest, sampling_params
+from .common import BlockClock, StreamCheck, backlog_horizon, inbox, newest, sampling_params
 
 _D = SensorConfig()
 PARAMS = sampling_params() + [
@@ -45,7 +45,8 @@ class SensorNode(Node):
         self.fs, self.M = sampling(self.params)
         self.stage = make_sensor(self.params)
         self.stage.warm(self.M)  # load the compiled kernels now, not at the first message
-        self.lockstep = lockstep(self)
+        self.time = BlockClock(self)  # sim time from the blocks' stamps in lockstep (no /clock wake-ups)
+        self.lockstep = self.time.lockstep
         self.check = StreamCheck(self.fs, self.M, backlog_horizon(self.lockstep))
         self.invalid_total = np.zeros(4, dtype=int)
         self.last_error = ""
@@ -86,6 +87,7 @@ class SensorNode(Node):
         return convert.msg_to_block(msg, contract.RAW_NAMES, self.M)
 
     def _process(self, stamp: int, raw: np.ndarray):
+        self.time.advance(stamp)
         if not self.check.accept(stamp, newest(self)):
             self.check.resend(stamp, self.pub)
             self._warn_stream(self.check.last_problem)
