@@ -26,7 +26,8 @@ Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine onl
    The search stops at the first rate that fails.  For reference,
    the share of ticks a bare rclpy timer gets a whole period late on this machine.
 --baseline DIR: every lockstep graph also runs from the sources of another checkout (DIR/src, e.g. an
-`git archive` of the commit before a change, its kernels compiled once), alternating with this one for
+`git archive` of the commit before a change; its kernels are cached in DIR/.cache, compiled at its first
+start), alternating with this one for
 each M and composition: a before/after in one run, under one load (``"tree": "baseline"`` in the JSON).
 --smoke: a few seconds per graph (200 pings, lockstep M = 32 in a container for 2 s, one real-time rate
 for 1 s); the numbers are rough. The exit status is 1 when a graph gave no numbers (its "error" is in the
@@ -130,6 +131,9 @@ def tree_env(src: str | None) -> dict:
     if src:
         pkgs = sorted(str(p) for p in Path(src).iterdir() if (p / p.name / "__init__.py").exists())
         env["PYTHONPATH"] = os.pathsep.join(pkgs + [env["PYTHONPATH"]] if env.get("PYTHONPATH") else pkgs)
+        # its own kernel cache: numba keys a cached kernel by its source file's time stamp, so two checkouts
+        # sharing one cache would recompile each other's kernels at every start
+        env["XDG_CACHE_HOME"] = str(Path(src).resolve().parent / ".cache")
     return env
 
 

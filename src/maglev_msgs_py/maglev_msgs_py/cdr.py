@@ -129,18 +129,22 @@ class ValuesCodec:
         self.spec = dict(spec)
         self.codec = JointStateCodec.for_spec(self.spec)
         self._slices = {k: (s.start if self.spec[k] == 1 else s) for k, s in layout(self.spec).items()}
+        self._items = tuple((k, isinstance(s, int), s) for k, s in self._slices.items())
 
     def encode(self, stamp_ns: int, values) -> bytes:
         """The message's bytes; `values` is the flat float64 array in the layout's order."""
         return self.codec.encode(stamp_ns, values)
 
     def decode(self, data: bytes):
-        """(stamp ns, {key: value or array copy}), or None if the message is not this layout."""
+        """(stamp ns, {key: value or array}), or None if the message is not this layout. The arrays are views
+        of one copy of the message's values (writable, shared with nothing else): one copy per message, not
+        one per key."""
         fast = self.codec.decode(data)
         if fast is None:
             return None
-        x = fast[1]
-        return fast[0], {k: (float(x[s]) if isinstance(s, int) else x[s].copy()) for k, s in self._slices.items()}
+        x = fast[1].copy()
+        values = x.tolist()
+        return fast[0], {k: (values[s] if scalar else x[s]) for k, scalar, s in self._items}
 
 
 def _f64_bytes(values, n: int) -> bytes:
