@@ -185,8 +185,15 @@ def profile_node(node: str, seconds: float, out: str, native: bool = False) -> l
                                  "--container" if container else "--no-container"], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     mode = ["--native"] if native else ["--nonblocking"]
+    os.environ.setdefault("BENCH_DOMAIN_ID", env["ROS_DOMAIN_ID"])
+    from bench_graph import PlateDiagnostics  # the bench's own module (bench/), its ROS domain: env's
     try:
-        time.sleep(20)  # start-up and discovery; the plate is stepping by then
+        diag = PlateDiagnostics()  # start-up, discovery and the first blocks (kernels loaded) before recording
+        running = diag.wait_running(timeout=180)
+        diag.spin(2.0)
+        diag.close()
+        if not running:
+            raise SystemExit("the graph did not step within 180 s")
         kids = subprocess.run(["ps", "--ppid", str(launcher.pid), "-o", "pid=,args="], capture_output=True,
                               text=True).stdout.splitlines()
         keys = ["plate_node", "sensor_node", "estimator_node", "controller_node", "allocator_node"] if node == "all" \

@@ -9,10 +9,15 @@ The backlog rule
     horizon``, where ``newest`` is the stamp of the newest block the node knows the plate has
     published (:meth:`StreamCheck.accept`).
 
-    - lockstep: ``newest`` is the node's sim clock (``/clock`` carries a block's stamp right after
-      the block) and the horizon is 0. The plate publishes block k+1 only once block k was
-      answered, or while it lands after a trip; so a block older than the clock is one the plate no
-      longer waits for, and its answer could only be ignored ("repeated or late").
+    - lockstep: ``newest`` is the node's sim clock, the newest stamp the node has received
+      (``maglev_msgs_py.node_tools.BlockClock``: the nodes take sim time from the blocks, not from
+      ``/clock``), and the horizon is 0. The plate publishes block k+1 only once block k was
+      answered, or while it lands after a trip; so a block older than one the node has received is
+      one the plate no longer waits for, and its answer could only be ignored ("repeated or late").
+      The blocks the plate steps while it lands reach a node in order and are answered (the plate,
+      disarmed, ignores the answers); after the re-arm the estimator and the controller drop those
+      still queued (``maglev_control.liftoff.DriverWatch``: the driver's status names the last block
+      before the re-arm).
     - real time: no horizon (None). There a node's queue keeps only the newest blocks
       (``qos.DATA_REALTIME``, 100 blocks: latest wins) and the controller's ``max_age`` marks stale
       estimates; the stamps carry the simulated plate's own lag when its timer falls behind, so a

@@ -86,9 +86,13 @@ class JointStateCodec:
         for k in (1, 2):
             start = 4 + self._offsets[k - 1] + 8 * self.sizes[k - 1]
             spans.append((start, *self._between[k]))
-        # one integer compare per span: (bytes as int) & mask == expected
+        # one integer compare per span: (bytes as int) & mask == expected; first the bytes as this codec writes
+        # them (zero padding), compared in place (bytes.startswith at an offset: no slice)
         self._spans = [(a, a + len(b), int.from_bytes(m, "little"), int.from_bytes(b, "little"))
                        for a, b, m in spans]
+        self._exact = tuple((bytes(b), a) for a, b, _ in spans)
+        self._empty = np.zeros(0, dtype=_F64)
+        self._empty.flags.writeable = False
 
     @classmethod
     def for_spec(cls, spec) -> "JointStateCodec":
@@ -109,17 +113,21 @@ class JointStateCodec:
     def decode(self, data: bytes):
         """(stamp ns, position, velocity, effort) as float64 arrays (read-only views of `data`), or
         None if the message is not exactly this layout (padding bytes may hold anything)."""
-        if len(data) < self.size or data[:4] != _HEAD:
+        if len(data) < self.size or not data.startswith(_HEAD):
             return None
-        for a, b, mask, want in self._spans:
-            if int.from_bytes(data[a:b], "little") & mask != want:
-                return None
+        for want, a in self._exact:
+            if not data.startswith(want, a):  # other padding bytes, or another layout: the masked compare says
+                for a, b, mask, want in self._spans:
+                    if int.from_bytes(data[a:b], "little") & mask != want:
+                        return None
+                break
         sec, nsec = _STAMP.unpack_from(data, 4)
         if nsec >= NS_PER_S:
             return None
         (n0, n1, n2), (o0, o1, o2) = self.sizes, self._offsets
         return (sec * NS_PER_S + nsec, np.frombuffer(data, _F64, n0, 4 + o0),
-                np.frombuffer(data, _F64, n1, 4 + o1), np.frombuffer(data, _F64, n2, 4 + o2))
+                np.frombuffer(data, _F64, n1, 4 + o1) if n1 else self._empty,
+                np.frombuffer(data, _F64, n2, 4 + o2) if n2 else self._empty)
 
 
 class ValuesCodec:
