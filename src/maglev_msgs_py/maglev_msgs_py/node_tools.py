@@ -238,12 +238,12 @@ class BlockClock:
 
     With ``use_sim_time`` (the launcher sets it in lockstep) rclpy's time source subscribes every node to
     /clock, and every /clock message (one per block) then wakes every node: an executor event, a Clock
-    message object and a clock update each, about a third of a container's step at M = 32 (py-spy, see
-    docs/performance.md). A block's stamp is the sim time /clock carries for it, and a node takes each block
-    anyway; so a BlockClock removes the node's /clock subscription and moves the node's ROS clock on to the
-    newest stamp it has received (:meth:`advance`): ``use_sim_time`` stays true, ``get_clock().now()`` is sim
-    time and timers on sim time fire as with /clock. plate_sim still publishes /clock for the tools that
-    subscribe to it (recorders, ``ros2 topic echo /clock``, rqt).
+    message object and a clock update each: a fifth to a quarter of a container's step at M = 32, more at
+    smaller M (``bench/bench_graph.py --baseline``, docs/performance.md). A block's stamp is the sim time /clock
+    carries for it, and a node takes each block anyway; so a BlockClock removes the node's /clock subscription
+    and moves the node's ROS clock on to the newest stamp it has received (:meth:`advance`): ``use_sim_time``
+    stays true, ``get_clock().now()`` is sim time and timers on sim time fire as with /clock. plate_sim still
+    publishes /clock for the tools that subscribe to it (recorders, ``ros2 topic echo /clock``, rqt).
 
     Without ``use_sim_time`` (real time) the node keeps rclpy's clock (wall time) and :meth:`advance` does
     nothing.
