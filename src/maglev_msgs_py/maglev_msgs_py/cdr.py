@@ -86,9 +86,13 @@ class JointStateCodec:
         for k in (1, 2):
             start = 4 + self._offsets[k - 1] + 8 * self.sizes[k - 1]
             spans.append((start, *self._between[k]))
-        # one integer compare per span: (bytes as int) & mask == expected
+        # one integer compare per span: (bytes as int) & mask == expected; first the bytes as this codec writes
+        # them (zero padding), compared in place (bytes.startswith at an offset: no slice)
         self._spans = [(a, a + len(b), int.from_bytes(m, "little"), int.from_bytes(b, "little"))
                        for a, b, m in spans]
+        self._exact = tuple((bytes(b), a) for a, b, _ in spans)
+        self._empty = np.zeros(0, dtype=_F64)
+        self._empty.flags.writeable = False
 
     @classmethod
     def for_spec(cls, spec) -> "JointStateCodec":
@@ -109,17 +113,21 @@ class JointStateCodec:
     def decode(self, data: bytes):
         """(stamp ns, position, velocity, effort) as float64 arrays (read-only views of `data`), or
         None if the message is not exactly this layout (padding bytes may hold anything)."""
-        if len(data) < self.size or data[:4] != _HEAD:
+        if len(data) < self.size or not data.startswith(_HEAD):
             return None
-        for a, b, mask, want in self._spans:
-            if int.from_bytes(data[a:b], "little") & mask != want:
-                return None
+        for want, a in self._exact:
+            if not data.startswith(want, a):  # other padding bytes, or another layout: the masked compare says
+                for a, b, mask, want in self._spans:
+                    if int.from_bytes(data[a:b], "little") & mask != want:
+                        return None
+                break
         sec, nsec = _STAMP.unpack_from(data, 4)
         if nsec >= NS_PER_S:
             return None
         (n0, n1, n2), (o0, o1, o2) = self.sizes, self._offsets
         return (sec * NS_PER_S + nsec, np.frombuffer(data, _F64, n0, 4 + o0),
-                np.frombuffer(data, _F64, n1, 4 + o1), np.frombuffer(data, _F64, n2, 4 + o2))
+                np.frombuffer(data, _F64, n1, 4 + o1) if n1 else self._empty,
+                np.frombuffer(data, _F64, n2, 4 + o2) if n2 else self._empty)
 
 
 class ValuesCodec:
@@ -129,18 +137,22 @@ class ValuesCodec:
         self.spec = dict(spec)
         self.codec = JointStateCodec.for_spec(self.spec)
         self._slices = {k: (s.start if self.spec[k] == 1 else s) for k, s in layout(self.spec).items()}
+        self._items = tuple((k, isinstance(s, int), s) for k, s in self._slices.items())
 
     def encode(self, stamp_ns: int, values) -> bytes:
         """The message's bytes; `values` is the flat float64 array in the layout's order."""
         return self.codec.encode(stamp_ns, values)
 
     def decode(self, data: bytes):
-        """(stamp ns, {key: value or array copy}), or None if the message is not this layout."""
+        """(stamp ns, {key: value or array}), or None if the message is not this layout. The arrays are views
+        of one copy of the message's values (writable, shared with nothing else): one copy per message, not
+        one per key."""
         fast = self.codec.decode(data)
         if fast is None:
             return None
-        x = fast[1]
-        return fast[0], {k: (float(x[s]) if isinstance(s, int) else x[s].copy()) for k, s in self._slices.items()}
+        x = fast[1].copy()
+        values = x.tolist()
+        return fast[0], {k: (values[s] if scalar else x[s]) for k, scalar, s in self._items}
 
 
 def _f64_bytes(values, n: int) -> bytes:
