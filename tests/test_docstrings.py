@@ -72,6 +72,9 @@ DOCUMENTED = [
     "maglev_bringup.analysis.linearise",
     "maglev_bringup.analysis.stability",
     "maglev_bringup.analysis.predict",
+    "maglev_bringup.analysis.tune",
+    "maglev_bringup.analysis.figures",
+    "maglev_bringup.cli.tune",
 ] + STAGE_MODULES
 #: Modules whose public functions (kernels included) with parameters document them in a numpydoc
 #: Parameters section, under a one-line summary.

@@ -13,6 +13,7 @@
     maglev view [--port P] [--rate HZ]    the running graph in Foxglove, live (a WebSocket server)
     maglev sweep fig4|fig6|fig7|fig8      the tuning studies of Sec. 4.1 on Dask, figures and a report
     maglev stability [--law L] [--sweep S] the linearised loop: verdict, dominant poles, margins; a sweep predicted
+    maglev tune --law L [--block M]       gains and filter cutoff chosen from the linearised loop (no simulation)
 
 Layering (as rosbags' ``convert``): this package parses the command line and reports; each
 command module (:data:`COMMANDS`) adds its arguments (``add_parser(sub)``) and turns them into
@@ -32,11 +33,11 @@ from __future__ import annotations
 
 import argparse
 
-from . import analyze, bag, design, experiment, launch, monitor, ros, sim, stability, sweep, view
+from . import analyze, bag, design, experiment, launch, monitor, ros, sim, stability, sweep, tune, view
 from .output import EXIT_ERROR, guard
 
 #: The command modules, in the order of `maglev --help`.
-COMMANDS = (design, sim, launch, ros, experiment, analyze, bag, monitor, view, sweep, stability)
+COMMANDS = (design, sim, launch, ros, experiment, analyze, bag, monitor, view, sweep, stability, tune)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,7 +1,7 @@
 """``maglev stability``: whether a loop is stable before running it (the linearised closed loop).
 
     maglev stability [--law L] [--block M] [--params F] [--set node.param=value ...] [--fault KIND] [--json]
-    maglev stability --sweep NAME [--block M] [--compare DIR] [--json]
+    maglev stability --sweep NAME [--block M] [--compare DIR] [--figure PATH] [--json]
 
 :func:`add_parser` adds the sub-command, :func:`run` turns its arguments into calls on
 :mod:`maglev_bringup.analysis`. ``--set`` is parsed as for ``maglev sim`` and ``maglev launch`` (:func:`parse_sets`, on
@@ -40,6 +40,8 @@ def add_parser(sub) -> None:
     p.add_argument("--no-margins", action="store_true", help="only the verdict and the poles (faster)")
     p.add_argument("--sweep", metavar="NAME", help="predict every point of a shipped sweep (fig6, fig7, fig8, ...)")
     p.add_argument("--compare", metavar="DIR", help="with --sweep: compare with the verdicts in DIR/points.csv")
+    p.add_argument("--figure", metavar="PATH", help="with --sweep: draw each point's dominant pole (frequency, "
+                                                    "damping, verdicts) over the sweep's grid into PATH (PNG)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
     p.set_defaults(func=run)
 
@@ -69,13 +71,23 @@ def parse_sets(items, cfg: dict, source=None) -> dict:
     return configuration.apply_overrides(cfg, configuration.parse_overrides(items), source)
 
 
-def _finite(x):
+def finite(x):
+    """A result made JSON-safe: inf as "inf", nan as null, in dicts and lists.
+
+    Parameters
+    ----------
+    x : object
+
+    Returns
+    -------
+    object
+    """
     if isinstance(x, float) and not math.isfinite(x):
         return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
     if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
+        return {k: finite(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
+        return [finite(v) for v in x]
     return x
 
 
@@ -83,15 +95,18 @@ def run(args) -> int:
     """Run `maglev stability` with its parsed arguments; returns the exit status."""
     # the analysis (numba, scipy, python-control): imported when the command runs (start-up time)
     from ..analysis import linearise, predict, stability
-    if args.compare and not args.sweep:
-        raise ConfigError("--compare needs --sweep NAME")
+    if (args.compare or args.figure) and not args.sweep:
+        raise ConfigError("--compare and --figure need --sweep NAME")
     if args.sweep:
         if args.law or args.set or args.fault:
             raise ConfigError("--sweep takes its points' parameters from the sweep: no --law, --set or --fault")
         result = predict.predict_sweep(args.sweep, block=args.block, params=args.params, compare=args.compare,
                                        progress=lambda text: print(text, file=sys.stderr, flush=True))
+        if args.figure:
+            from ..analysis import figures  # matplotlib: only when a figure is drawn (start-up time)
+            result["figure"] = str(figures.draw(result, args.figure))
         if args.json:
-            print(json.dumps(_finite(result)))
+            print(json.dumps(finite(result)))
         else:
             print(predict.text(result))
         return 0
@@ -105,7 +120,7 @@ def run(args) -> int:
             raise
         raise linearise.AnalysisError(f"the stages refused the parameters: {exc}") from None
     if args.json:
-        print(json.dumps(_finite(result)))
+        print(json.dumps(finite(result)))
     else:
         print(stability.text(result))
     return 0

@@ -1,0 +1,55 @@
+"""``maglev tune``: a law's k_p, k_d, input gain and filter cutoff chosen from the linearised loop, no simulation.
+
+    maglev tune --law L [--block M] [--params F] [--set node.param=value ...] [--json]
+
+:func:`add_parser` adds the sub-command, :func:`run` turns its arguments into a call on
+:func:`maglev_bringup.analysis.tune.tune` (the criterion and the search are described there and printed). stdout
+holds the answer (with ``--json`` one JSON object, the last line: ``gains``, ``margins``, ``paper_margins``,
+...); the search's progress goes to stderr; a user error is one line (``maglev: error: ...``, exit status 2).
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+from .. import config as configuration
+from .stability import finite, parse_sets
+
+
+def add_parser(sub) -> None:
+    """Add `maglev tune` to the subparsers `sub`."""
+    p = sub.add_parser("tune", help="choose a law's gains and filter cutoff from the linearised loop",
+                       description="Choose k_p, k_d, the law's input gain and its filter's cutoff (the "
+                                   "differentiator's omega_c; the MBC: the observer's low-pass) from the linearised "
+                                   "loop, without simulation, by a stated criterion (stable; gain margins >= 2 at "
+                                   "every magnet; least loop damping >= 0.3; then the largest delay margin), and "
+                                   "print the choice and its margins beside the paper's.")
+    p.add_argument("--law", required=True, help="the law to tune (mbc, mfc_v, mfc_F, mfc_u, mfc_i)")
+    p.add_argument("--block", type=int, metavar="M", help="samples per control step (default 1: 32 kHz control)")
+    p.add_argument("--params", metavar="FILE", help="parameters file (default: the package's maglev.yaml); its "
+                                                    "values are the search's centre")
+    p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override one parameter (repeatable), e.g. --set controller.predict_periods=0.5")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """Run `maglev tune` with its parsed arguments; returns the exit status."""
+    # the analysis (numba, scipy, python-control): imported when the command runs (start-up time)
+    from ..analysis import linearise, tune
+    tune.tuned(args.law)  # an unknown law: one line before anything is built
+    cfg = parse_sets(args.set, configuration.load(args.params), args.params)
+    cfg = linearise.analysis_config(cfg, law=args.law, block=args.block if args.block is not None else 1)
+    try:
+        result = tune.tune(cfg, args.law, base=configuration.load(args.params),
+                           progress=lambda text: print(text, file=sys.stderr, flush=True))
+    except ValueError as exc:
+        if isinstance(exc, linearise.AnalysisError):
+            raise
+        raise linearise.AnalysisError(f"the stages refused the parameters: {exc}") from None
+    if args.json:
+        print(json.dumps(finite(result)))
+    else:
+        print(tune.text(result))
+    return 0
