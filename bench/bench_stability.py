@@ -1,12 +1,13 @@
 """Prediction against simulation time: ``maglev stability --sweep NAME`` beside ``maglev sweep NAME`` (issue 23).
 
-    .venv/bin/python bench/bench_stability.py [--sweep fig6] [--block M] [--workers N]
+    .venv/bin/python bench/bench_stability.py [--sweep fig6] [--block M] [--workers N] [--figure PATH]
 
 Both commands run one after the other on the same machine, in fresh processes, each on a fresh output
 directory: the simulation (``maglev sweep NAME --out DIR --workers N``, default one worker per core) and the
 prediction (``maglev stability --sweep NAME --compare DIR``, one process), whose agreement with the
-simulation's verdicts is printed too. Prints the two wall times, their ratio and, as the last line, one JSON
-object (not a test).
+simulation's verdicts is printed too; ``--figure PATH`` has the prediction draw its figure there (both
+verdicts per point). Prints the two wall times, their ratio and, as the last line, one JSON object (not a
+test). ``--smoke``: the same on the first 3 points of Fig. 7 at M = 32 (that it runs, not its numbers).
 """
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ def main() -> int:
     p.add_argument("--sweep", default="fig6")
     p.add_argument("--block", type=int)
     p.add_argument("--workers", type=int)
+    p.add_argument("--figure", metavar="PATH")
     a = p.parse_args()
     block = ["--block", str(a.block)] if a.block else []
     with tempfile.TemporaryDirectory() as tmp:
@@ -39,7 +41,8 @@ def main() -> int:
         if a.workers:
             sim_cmd += ["--workers", str(a.workers)]
         sim_s, _ = _timed(sim_cmd)
-        pred_s, out = _timed([MAGLEV, "stability", "--sweep", a.sweep, "--compare", tmp, "--json", *block])
+        figure = ["--figure", a.figure] if a.figure else []
+        pred_s, out = _timed([MAGLEV, "stability", "--sweep", a.sweep, "--compare", tmp, "--json", *block, *figure])
     result = json.loads(out.strip().splitlines()[-1])
     print(f"{a.sweep} (M = {result['block']}): simulation {sim_s:.1f} s, prediction {pred_s:.1f} s "
           f"(ratio {sim_s / pred_s:.2f}); agreement {result['agree']} of {result['compared']}")

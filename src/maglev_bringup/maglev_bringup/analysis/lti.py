@@ -26,14 +26,39 @@ import scipy.sparse.linalg as spla
 DENSE_LIMIT = 600
 #: How many eigenvalues ARPACK computes (the dominant ones, largest |z|).
 N_DOMINANT = 16
+#: The span of time, s, whose power of A ARPACK iterates on (:func:`power_for`).
+POWER_SPAN = 2e-3
+
+
+def power_for(T: float) -> int:
+    """The power p of A on which ARPACK finds the dominant eigenvalues of a loop of step T: p T ~ POWER_SPAN.
+
+    At M = 1 (T = 31 us) the poles crowd near z = 1 (|z| = 0.9996 against 0.9991), and ARPACK on A needs tens
+    of thousands of products; on A^p (eigenvalues z^p, the same eigenvectors) their moduli are p times as far
+    apart, and it needs a few hundred products of p sparse steps each.
+
+    Parameters
+    ----------
+    T : float
+        The loop's step, s.
+
+    Returns
+    -------
+    int
+        At least 1.
+    """
+    return max(1, int(round(POWER_SPAN / T)))
 
 
 def _csr(A):
     return A.tocsr() if sp.issparse(A) else sp.csr_matrix(np.asarray(A, dtype=float))
 
 
-def dominant(A, k: int = N_DOMINANT, vectors: bool = False, tol: float = 1e-8):
+def dominant(A, k: int = N_DOMINANT, vectors: bool = False, tol: float = 1e-8, power: int = 1):
     """The eigenvalues of largest modulus, largest first.
+
+    With `power` p > 1 (a sparse A above :data:`DENSE_LIMIT`), ARPACK iterates on A^p (p sparse products a
+    step) and each eigenvalue is the Rayleigh quotient v^H A v / v^H v of its Ritz vector v (:func:`power_for`).
 
     Parameters
     ----------
@@ -45,6 +70,8 @@ def dominant(A, k: int = N_DOMINANT, vectors: bool = False, tol: float = 1e-8):
         Also return the eigenvectors.
     tol : float, optional
         ARPACK's relative accuracy (at M = 1 the loop's poles crowd near z = 1 and a tight one is slow).
+    power : int, optional
+        The power of A ARPACK iterates on (1: A itself).
 
     Returns
     -------
@@ -65,23 +92,38 @@ def dominant(A, k: int = N_DOMINANT, vectors: bool = False, tol: float = 1e-8):
     M = _csr(A)
     rng = np.random.default_rng(0)  # ARPACK's start vector: fixed, so the answers repeat
     v0 = rng.standard_normal(n)
-    z, V = spla.eigs(M, k=k, which="LM", v0=v0, tol=tol, maxiter=20 * n, ncv=min(n - 1, max(2 * k + 1, 48)))
+    if power > 1:
+        def steps(v):
+            for _ in range(power):
+                v = M @ v
+            return v
+
+        op = spla.LinearOperator((n, n), matvec=steps, dtype=float)
+        _, V = spla.eigs(op, k=k, which="LM", v0=v0, tol=min(tol, 1e-8), maxiter=20 * n,
+                         ncv=min(n - 1, max(2 * k + 1, 30)))
+        V = V / np.linalg.norm(V, axis=0)
+        z = np.einsum("ij,ij->j", V.conj(), M @ V)
+    else:
+        z, V = spla.eigs(M, k=k, which="LM", v0=v0, tol=tol, maxiter=20 * n, ncv=min(n - 1, max(2 * k + 1, 48)))
     order = np.argsort(-np.abs(z), kind="stable")
     return (z[order], V[:, order]) if vectors else z[order]
 
 
-def spectral_radius(A) -> float:
+def spectral_radius(A, power: int = 1) -> float:
     """max |z| over the eigenvalues of A: the loop is stable when it is below 1.
 
     Parameters
     ----------
     A : ndarray or sparse matrix, shape (n, n)
+    power : int, optional
+        As :func:`dominant`.
 
     Returns
     -------
     float
     """
-    return float(np.max(np.abs(dominant(A, k=6 if A.shape[0] > DENSE_LIMIT else A.shape[0], tol=1e-6))))
+    return float(np.max(np.abs(dominant(A, k=6 if A.shape[0] > DENSE_LIMIT else A.shape[0], tol=1e-6,
+                                        power=power))))
 
 
 def continuous(z, T: float):
@@ -130,7 +172,7 @@ def scale_row(A, j: int, k: float):
     return sp.diags(d) @ _csr(A)
 
 
-def gain_margin(A, j: int, k_max: float = 1e3, iterations: int = 24) -> tuple[float, float]:
+def gain_margin(A, j: int, k_max: float = 1e3, iterations: int = 24, power: int = 1) -> tuple[float, float]:
     """The gains k at entry j between which the loop stays stable: [low, high] around 1.
 
     Bisection on the spectral radius of :func:`scale_row` (stable at k = 1 is required): ``low`` is 0
@@ -145,6 +187,8 @@ def gain_margin(A, j: int, k_max: float = 1e3, iterations: int = 24) -> tuple[fl
         The largest gain tried.
     iterations : int, optional
         Bisection steps on each side (on log k above 1).
+    power : int, optional
+        As :func:`dominant`.
 
     Returns
     -------
@@ -152,7 +196,7 @@ def gain_margin(A, j: int, k_max: float = 1e3, iterations: int = 24) -> tuple[fl
         (nan, nan) when the loop is unstable at k = 1.
     """
     def stable(k):
-        return spectral_radius(scale_row(A, j, k)) < 1.0
+        return spectral_radius(scale_row(A, j, k), power) < 1.0
 
     if not stable(1.0):
         return math.nan, math.nan
@@ -337,7 +381,7 @@ def delayed(A, entries, d: int):
     return sp.bmat(blocks, format="csr")
 
 
-def delay_margin_steps(A, entries, d_max: int = 4096) -> int:
+def delay_margin_steps(A, entries, d_max: int = 4096, power: int = 1) -> int:
     """The largest transport delay, in steps, on all of `entries` at once that keeps the loop stable.
 
     Parameters
@@ -347,6 +391,8 @@ def delay_margin_steps(A, entries, d_max: int = 4096) -> int:
         The plant's inputs.
     d_max : int, optional
         The largest delay tried.
+    power : int, optional
+        As :func:`dominant`.
 
     Returns
     -------
@@ -354,7 +400,7 @@ def delay_margin_steps(A, entries, d_max: int = 4096) -> int:
         -1 when the loop is unstable without delay, d_max when it is stable with d_max.
     """
     def stable(d):
-        return spectral_radius(delayed(A, entries, d)) < 1.0
+        return spectral_radius(delayed(A, entries, d), power) < 1.0
 
     if not stable(0):
         return -1

@@ -70,7 +70,7 @@ def predict_point(point, base: dict, references: dict) -> dict:
             references[key] = None
     try:
         op, kept, A = equilibrium(operating_point(cfg, reference=references[key]))
-        z = lti.dominant(lin.scaled(A, op, kept), k=K_POINT, tol=1e-6)
+        z = lti.dominant(lin.scaled(A, op, kept), k=K_POINT, tol=1e-6, power=lti.power_for(op.T))
     except (AnalysisError, ArithmeticError, np.linalg.LinAlgError, spla.ArpackError) as exc:
         out["reason"] = "error: " + " ".join(str(exc).split())
         return out

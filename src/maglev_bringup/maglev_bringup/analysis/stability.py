@@ -194,10 +194,10 @@ def input_entries(op: lin.OperatingPoint, kept) -> list[int]:
     return [where[j] for j in range(sl.start, sl.stop)]
 
 
-def _gain_interval(A, j: int, omega, G, k_max: float = 1e3) -> tuple[float, float]:
+def _gain_interval(A, j: int, omega, G, k_max: float = 1e3, power: int = 1) -> tuple[float, float]:
     """[low, high] of the gain on input j: candidates 1 / G at the real-axis crossings of G, checked."""
     def stable(k):
-        return lti.spectral_radius(lti.scale_row(A, j, k)) < 1.0
+        return lti.spectral_radius(lti.scale_row(A, j, k), power) < 1.0
 
     cands = [1.0 / G[0].real] if abs(G[0].imag) < 1e-12 * max(abs(G[0]), 1e-300) and G[0].real != 0 else []
     im = G.imag
@@ -221,7 +221,7 @@ def _gain_interval(A, j: int, omega, G, k_max: float = 1e3) -> tuple[float, floa
             break
     else:
         if not stable(0.0):  # the crossings did not bound it (a coarse grid): bisection on the radius
-            low = lti.gain_margin(A, j, k_max=k_max, iterations=16)[0]
+            low = lti.gain_margin(A, j, k_max=k_max, iterations=16, power=power)[0]
     return low, high
 
 
@@ -259,9 +259,10 @@ def analyse(cfg: dict, fault: Fault | None = None, margins: bool = True, referen
     inputs = input_entries(op, kept)
     if is_gain(fault):
         A = lti.scale_row(A, inputs[fault.channel - 1], 1.0 + fault.value)
-    z, V = lti.dominant(A, k=max(n_poles, 4), vectors=True)
-    rho = float(np.max(np.abs(z)))
     T = op.T
+    power = lti.power_for(T)
+    z, V = lti.dominant(A, k=max(n_poles, 4), vectors=True, power=power)
+    rho = float(np.max(np.abs(z)))
     freq, damping = lti.continuous(z, T)
     poles, seen = [], set()
     for i in range(len(z)):
@@ -290,13 +291,13 @@ def analyse(cfg: dict, fault: Fault | None = None, margins: bool = True, referen
         responses = lti.loop_responses(A, inputs, omega, T)
         gm, siso = [], []
         for j, G in zip(inputs, responses):
-            gm.append(list(_gain_interval(A, j, omega, G)))
+            gm.append(list(_gain_interval(A, j, omega, G, power=power)))
             m = lti.margins(G[1:-1], omega[1:-1], T)
             siso.append({"phase_margin_deg": m["phase_margin_deg"], "crossover_rad_s": m["crossover_rad_s"],
                          "delay_margin_s": m["delay_margin_s"]})
         finite = [x["delay_margin_s"] for x in siso if math.isfinite(x["delay_margin_s"]) and x["delay_margin_s"] > 0]
         guess = min(finite) / T if finite else 64  # each input's own margin brackets the joint one
-        d = lti.delay_margin_steps(A, inputs, d_max=int(2 * guess) + 4)
+        d = lti.delay_margin_steps(A, inputs, d_max=int(2 * guess) + 4, power=power)
         out.update(gain_margin=gm, siso=siso, delay_margin_steps=int(d), delay_margin_samples=int(d * M),
                    delay_margin_s=float(d * T))
     elif margins:

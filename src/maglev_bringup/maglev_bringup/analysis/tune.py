@@ -233,7 +233,7 @@ class GainModel:
 def _screen(A, op, kept) -> dict:
     """Conditions 1 and 3 of one candidate: the spectral radius, the least damped loop mode."""
     with np.errstate(all="ignore"):
-        z, V = lti.dominant(A, k=N_POLES, vectors=True, tol=1e-6)
+        z, V = lti.dominant(A, k=N_POLES, vectors=True, tol=1e-6, power=lti.power_for(op.T))
     rho = float(np.max(np.abs(z)))
     out = {"spectral_radius": rho, "stable": rho < 1.0, "damping": math.nan, "gain_ok": -1}
     if not rho < 1.0:
@@ -253,13 +253,13 @@ def _screen(A, op, kept) -> dict:
     return out
 
 
-def _gains(c: dict, A, inputs) -> None:
+def _gains(c: dict, A, inputs, power: int) -> None:
     """Condition 2 of a candidate screened stable: the loop with x2 and x1/2 on each magnet, the upper bounds
     first (the tight ones), to the first failure (``gain_ok``: the checks passed, 8 when all)."""
     ok = 0
     for k in (GAIN_MARGIN, 1.0 / GAIN_MARGIN):
         for j in inputs:
-            if not lti.spectral_radius(lti.scale_row(A, j, k)) < 1.0:
+            if not lti.spectral_radius(lti.scale_row(A, j, k), power) < 1.0:
                 c["gain_ok"] = ok
                 return
             ok += 1
@@ -350,7 +350,7 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None) -> dict:
                 "spectral_radius"]), reverse=True)
             for c, A in cands[:N_GAINS]:
                 if c["stable"]:
-                    _gains(c, A, _inputs)
+                    _gains(c, A, _inputs, lti.power_for(_op.T))
             cands.sort(key=lambda ca: _key(ca[0]), reverse=True)
             for c, A in cands[:N_DELAY]:
                 if c["stable"]:
