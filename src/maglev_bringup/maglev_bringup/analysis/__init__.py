@@ -14,6 +14,10 @@ A = dF/dx is taken by central differences. No formula of the paper is written he
 ``stability``      ``maglev stability``: the verdict, the dominant poles, the margins at the plant input
 ``predict``        ``maglev stability --sweep``: every point of a shipped sweep, and its agreement with a
                    sweep's ``points.csv``
+``tune``           ``maglev tune``: a law's k_p, k_d, input gain and filter cutoff chosen by a stated
+                   criterion on the margins, without simulation (the law's rows of A affine in the gains)
+``figures``        ``maglev stability --sweep --figure``: the dominant pole over a sweep's grid (PNG;
+                   matplotlib imported when a figure is drawn)
 =================  ==========================================================================
 
 Layer: above ``offline/`` (and ``results``, ``config``, ``scenarios``, ``errors``), beside ``sweep/``, whose

@@ -16,9 +16,9 @@ through the differentiator.
 4. among those, the largest delay margin: the smallest over the magnets of each input's phase margin over its
    crossover (python-control on the broken loop, :func:`.lti.margins`), in s.
 
-A candidate that fails a condition is ranked by how many of 1-3 it meets, then by the quantities of 2
-(the smallest gain margin, capped at GAIN_MARGIN), 3 (the damping, capped at DAMPING) and 4: when no candidate
-meets 1-3, the answer says so and gives the best by that order.
+A candidate that fails a condition is ranked by how many of 1-3 it meets, then by the checks of 2 it passes
+(of 8), its damping (capped at DAMPING) and its delay margin: when no candidate meets 1-3, the answer says so
+and gives the best by that order.
 
 **The search.** Per filter cutoff of a coarse grid on a log scale (:data:`WC_FACTORS` times the parameters
 file's), the loop is linearised once at its hover (:func:`.stability.operating_point`,
@@ -28,8 +28,10 @@ are affine in (1 / b, k_p / b, k_d / b) (in (k_p, k_d) for the MBC, whose b is t
 Jacobians of the stages' own step at one operating point (the gains as they are, k_p, k_d and b each doubled)
 give A for every gain (:class:`GainModel`), and the model is checked against a fifth Jacobian
 (``model_error``, relative, reported). On that model a coarse grid on log scales (:data:`GRID`) is screened
-(conditions 1-3: a few eigenvalue problems a candidate), the best few get their delay margin, and a local
-grid of half the step around the best refines it. The choice is then analysed again from scratch at its own
+on conditions 1 and 3 (one sparse eigenvalue problem a candidate), the :data:`N_GAINS` best damped stable
+ones are checked on condition 2 (to the first failing magnet), the :data:`N_DELAY` best by the order get
+their delay margin, and :data:`ROUNDS` rounds of a star search (:data:`STAR`) around the best refine it.
+The choice is then analysed again from scratch at its own
 fixed point (:func:`.stability.analyse`, the margins reported), and so is the paper's choice
 (``maglev_paper.yaml``'s k_p, k_d, gain and cutoff, on the same configuration).
 """
@@ -41,6 +43,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
+import scipy.sparse.linalg as spla
 
 from maglev_control.laws import LAW_SPECS
 
@@ -81,6 +84,8 @@ WC_FACTORS = (0.71, 1.0, 1.41)
 N_GAINS = 8
 #: Candidates of a grid whose delay margin is computed (the best by conditions 1-3).
 N_DELAY = 3
+#: What an eigenvalue problem of a candidate far outside the stable set may raise: that candidate fails.
+NUMERICAL = (spla.ArpackError, ValueError, ArithmeticError, np.linalg.LinAlgError)
 #: Dominant poles looked at for the damping (condition 3).
 N_POLES = 12
 #: Frequencies of the broken loops' responses for the delay margin (log spaced up to Nyquist).
@@ -232,8 +237,11 @@ class GainModel:
 
 def _screen(A, op, kept) -> dict:
     """Conditions 1 and 3 of one candidate: the spectral radius, the least damped loop mode."""
-    with np.errstate(all="ignore"):
-        z, V = lti.dominant(A, k=N_POLES, vectors=True, tol=1e-6, power=lti.power_for(op.T))
+    try:
+        with np.errstate(all="ignore"):
+            z, V = lti.dominant(A, k=N_POLES, vectors=True, tol=1e-6, power=lti.power_for(op.T))
+    except NUMERICAL:  # a candidate far outside the stable set (A^p overflows, ARPACK does not converge)
+        return {"spectral_radius": math.inf, "stable": False, "damping": math.nan, "gain_ok": -1}
     rho = float(np.max(np.abs(z)))
     out = {"spectral_radius": rho, "stable": rho < 1.0, "damping": math.nan, "gain_ok": -1}
     if not rho < 1.0:
@@ -259,7 +267,12 @@ def _gains(c: dict, A, inputs, power: int) -> None:
     ok = 0
     for k in (GAIN_MARGIN, 1.0 / GAIN_MARGIN):
         for j in inputs:
-            if not lti.spectral_radius(lti.scale_row(A, j, k), power) < 1.0:
+            try:
+                with np.errstate(all="ignore"):
+                    rho = lti.spectral_radius(lti.scale_row(A, j, k), power)
+            except NUMERICAL:
+                rho = math.inf
+            if not rho < 1.0:
                 c["gain_ok"] = ok
                 return
             ok += 1
@@ -270,8 +283,11 @@ def _delay(A, op, inputs) -> float:
     """Condition 4: the smallest over the magnets of phase margin / crossover, s (python-control)."""
     T = op.T
     omega = np.logspace(0.0, math.log10(0.999 * math.pi / T), N_FREQ)
-    with np.errstate(all="ignore"):
-        responses = lti.loop_responses(A, inputs, omega, T)
+    try:
+        with np.errstate(all="ignore"):
+            responses = lti.loop_responses(A, inputs, omega, T)
+    except NUMERICAL:
+        return 0.0
     out = math.inf
     for G in responses:
         d = lti.margins(G, omega, T)["delay_margin_s"]
