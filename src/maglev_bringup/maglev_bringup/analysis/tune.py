@@ -308,7 +308,7 @@ def _meets(c: dict) -> bool:
     return bool(c["stable"] and c["gain_ok"] == 8 and c["damping"] >= DAMPING)
 
 
-def tune(cfg: dict, law: str, base: dict | None = None, progress=None) -> dict:
+def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=None) -> dict:
     """Choose k_p, k_d, the law's input gain and its filter's cutoff by :func:`criterion` (no simulation).
 
     Parameters
@@ -322,6 +322,8 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None) -> dict:
         The parameters file the reference hover's defaults come from (default ``config.load()``).
     progress : callable, optional
         ``progress(text)``, a line per stage of the search.
+    cutoffs : sequence of float, optional
+        The filter cutoffs tried, as factors on the configuration's (default :data:`WC_FACTORS`).
 
     Returns
     -------
@@ -343,7 +345,7 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None) -> dict:
     except AnalysisError:
         pass
     best, per_wc, errors, count = None, [], [], 0
-    for fw in WC_FACTORS:
+    for fw in (WC_FACTORS if cutoffs is None else cutoffs):
         wc = centre["wc"] * fw
         point = with_values(cfg, law, {"wc": wc})
         try:

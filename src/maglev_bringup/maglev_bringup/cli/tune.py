@@ -1,6 +1,6 @@
 """``maglev tune``: a law's k_p, k_d, input gain and filter cutoff chosen from the linearised loop, no simulation.
 
-    maglev tune --law L [--block M] [--params F] [--set node.param=value ...] [--json]
+    maglev tune --law L [--block M] [--params F] [--set node.param=value ...] [--cutoffs F,F] [--json]
 
 :func:`add_parser` adds the sub-command, :func:`run` turns its arguments into a call on
 :func:`maglev_bringup.analysis.tune.tune` (the criterion and the search are described there and printed). stdout
@@ -13,6 +13,7 @@ import json
 import sys
 
 from .. import config as configuration
+from ..errors import ConfigError
 from .stability import finite, parse_sets
 
 
@@ -30,6 +31,8 @@ def add_parser(sub) -> None:
                                                     "values are the search's centre")
     p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="override one parameter (repeatable), e.g. --set controller.predict_periods=0.5")
+    p.add_argument("--cutoffs", metavar="F,F,...", help="the filter cutoffs tried, as factors on the parameters "
+                                                        "file's (default 0.71,1,1.41)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
     p.set_defaults(func=run)
 
@@ -39,11 +42,17 @@ def run(args) -> int:
     # the analysis (numba, scipy, python-control): imported when the command runs (start-up time)
     from ..analysis import linearise, tune
     tune.tuned(args.law)  # an unknown law: one line before anything is built
+    try:
+        cutoffs = [float(x) for x in args.cutoffs.split(",")] if args.cutoffs else None
+    except ValueError:
+        raise ConfigError(f"--cutoffs {args.cutoffs!r}: factors separated by commas, e.g. 1,1.41") from None
+    if cutoffs is not None and not all(0 < x < 100 for x in cutoffs):
+        raise ConfigError(f"--cutoffs {args.cutoffs!r}: each factor must be in (0, 100)")
     cfg = parse_sets(args.set, configuration.load(args.params), args.params)
     cfg = linearise.analysis_config(cfg, law=args.law, block=args.block if args.block is not None else 1)
     try:
         result = tune.tune(cfg, args.law, base=configuration.load(args.params),
-                           progress=lambda text: print(text, file=sys.stderr, flush=True))
+                           progress=lambda text: print(text, file=sys.stderr, flush=True), cutoffs=cutoffs)
     except ValueError as exc:
         if isinstance(exc, linearise.AnalysisError):
             raise
