@@ -409,7 +409,13 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
     say("the choice analysed from scratch, and the paper's")
     margins = _summary(analyse(with_values(cfg, law, choice), reference=reference, base=base, n_poles=N_POLES))
     paper = values_of(configuration.load(configuration.paper_path()), law)
-    paper_margins = _summary(analyse(with_values(cfg, law, paper), reference=reference, base=base, n_poles=N_POLES))
+    try:
+        paper_margins = _summary(analyse(with_values(cfg, law, paper), reference=reference, base=base,
+                                         n_poles=N_POLES))
+    except (AnalysisError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # no hover of its own
+        paper_margins = {"stable": False, "spectral_radius": math.nan, "gain_margin": None, "delay_margin_s": None,
+                         "delay_margin_steps": None, "siso": None, "poles": [], "least_damping": math.nan,
+                         "siso_delay_margin_s": None, "error": " ".join(str(exc).split())}
     names = {"gain_name": gain, "wc_name": what["wc"][1]}
     return {"law": law, "block": int(cfg["controller"]["block_size"]), "criterion": criterion(),
             "meets": _meets(best), "gains": choice | names, "margins": margins, "paper_gains": paper | names,
