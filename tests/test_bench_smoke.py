@@ -19,7 +19,7 @@ pytestmark = pytest.mark.graph
 
 ROOT = Path(__file__).resolve().parents[1]
 PARTS = {"estimator", "core", "paper_rate", "late_blocks", "regain", "sweep", "graph", "realtime_hold", "recovery",
-         "soak", "backpressure", "view", "loaded"}
+         "soak", "backpressure", "view", "loaded", "stability"}
 
 
 def test_bench_run_smoke_runs_every_benchmark_and_prints_its_json():
