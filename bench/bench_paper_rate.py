@@ -35,6 +35,7 @@ from maglev_control.sensor import condition_block
 from maglev_control.trajectory import reference_at
 from maglev_plant_sim.plate import plate_block
 
+NO_COMMAND = np.array([-1.0, 0.0, 0.0, 0.0])  # no model prediction (laws.input_of)
 PAPER_US = 15.5  # the MFC on the paper's hardware, per 31.25 us sample (49.7 %)
 FS = 32000.0
 
@@ -86,7 +87,7 @@ def time_controller(t, est, y, law, fallback, gains, g, reference, values, y_hat
     for k in range(t.shape[0]):
         reference_at(*reference, t[k], ref)
         used, kind, why = control_step(law, fallback, True, False, est[k], y[k], ref, gains, g, values, y_hat, f_hat,
-                                       0.0)
+                                       0.0, NO_COMMAND)
         n += kind
     return n
 

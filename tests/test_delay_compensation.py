@@ -1,8 +1,10 @@
 """Control that accounts for its delays: the graph's blocks hold each command for M / f_s, and the laws' prediction
 over a horizon tau (controller.predict_periods, laws.ControllerStage.predict_horizon) takes it into account. Off
 (tau = 0) it is the paper's law, bit for bit."""
+import importlib.util
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +13,7 @@ from maglev_bringup import config as configuration
 from maglev_bringup.offline.simulation import simulate
 from maglev_bringup.scenarios import load
 from maglev_control.laws import ControllerStage, predicted_error
-from maglev_control.layout import EST_SIZE, MFC_Y, MFC_YD, MFC_YDD
+from maglev_control.layout import EST_SIZE, G_S, MBC_ETA, MBC_Y, MBC_YD, MFC_Y, MFC_YD, MFC_YDD
 from maglev_control.stages import make_controller, predict_horizon
 
 
@@ -65,3 +67,72 @@ def test_the_default_configuration_holds_every_law_at_the_graphs_block_size():
         after = log["t"] > 2.0
         assert np.all(np.isfinite(log["e_hat"][after])), law
         assert np.abs(log["e_hat"][after]).max() < 200e-6, (law, np.abs(log["e_hat"][after]).max())
+
+
+def test_the_options_off_give_the_trajectories_recorded_before_them():
+    """predict_model off, the gains and the observer's low-pass of aa0f938: its trajectories, bit for bit."""
+    data = Path(__file__).with_name("data")
+    spec = importlib.util.spec_from_file_location("record_delay_off", data / "record_delay_off.py")
+    recorder = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recorder)
+    recorded = np.load(data / "delay_off.npz")
+    now = recorder.record()
+    assert set(now) == set(recorded.files)
+    for name, e_hat in now.items():
+        np.testing.assert_array_equal(e_hat, recorded[name], err_msg=name)
+
+
+def _hover_estimates():
+    est = np.zeros(EST_SIZE)
+    est[MFC_Y:MFC_Y + 3] = 2.01e-3  # 10 um below the reference
+    est[MFC_YD:MFC_YD + 3] = 1e-3
+    est[MFC_YDD:MFC_YDD + 3] = 9.81
+    est[G_S:G_S + 3] = 0.5  # the differentiators' v, delayed: f_hat = 9.81 - 0.5 for MFC-v (gamma_v = 1)
+    return est
+
+
+def test_the_model_prediction_predicts_with_f_hat_plus_b_times_the_command_already_sent():
+    est, tau, kp, kd = _hover_estimates(), 2e-3, 5000.0, 195.0
+    taylor = _step(ControllerStage(law="mfc_v", predict_horizon=tau), est)
+    stage = ControllerStage(law="mfc_v", predict_horizon=tau, predict_model=True)
+    first = _step(stage, est)  # nothing sent yet: the differentiators' y''_hat, as without the model
+    np.testing.assert_array_equal(first.values, taylor.values)
+    np.testing.assert_array_equal(stage.last_command, [0.0, *first.values])  # v is input choice 0
+    second = _step(stage, est)
+    ydd = (9.81 - 0.5) + 1.0 * first.values  # f_hat + b u with the command held over the horizon
+    e, ed = 10e-6 + 1e-3 * tau + 0.5 * ydd * tau ** 2, 1e-3 + ydd * tau
+    np.testing.assert_allclose(second.values, -kp * e - kd * ed - (9.81 - 0.5), rtol=1e-12)
+    np.testing.assert_array_equal(second.e_hat, first.e_hat)  # the logged error is the estimate's
+    # the MBC's own model (9): y'' = g + eta_hat + v
+    mbc = ControllerStage(law="mbc", predict_horizon=tau, predict_model=True)
+    est[MBC_Y:MBC_Y + 3], est[MBC_YD:MBC_YD + 3], est[MBC_ETA:MBC_ETA + 3] = 2.01e-3, 1e-3, -9.0
+    v1 = _step(mbc, est).values
+    ydd = 9.81 - 9.0 + v1
+    e, ed = 10e-6 + 1e-3 * tau + 0.5 * ydd * tau ** 2, 1e-3 + ydd * tau
+    np.testing.assert_allclose(_step(mbc, est).values, -kp * e - kd * ed - (9.81 - 9.0), rtol=1e-12)
+
+
+def test_a_command_of_another_input_choice_or_the_model_off_predicts_with_the_differentiators():
+    est, tau = _hover_estimates(), 2e-3
+    taylor = _step(ControllerStage(law="mfc_F", predict_horizon=tau), est)
+    stage = ControllerStage(law="mfc_F", predict_horizon=tau, predict_model=True)
+    stage.last_command[:] = (0.0, 1.0, 2.0, 3.0)  # a v (of the MBC before a switch): not the law's F~
+    np.testing.assert_array_equal(_step(stage, est).values, taylor.values)
+    assert stage.last_command[0] == 1.0  # now its own F~
+    stage.predict_model = False  # off: nothing remembered
+    np.testing.assert_array_equal(stage.last_command, [-1.0, 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(_step(stage, est).values, taylor.values)
+    assert stage.last_command[0] == -1.0
+    on = make_controller({"block_size": 32, "predict_periods": 2.0, "predict_model": True})
+    assert on.predict_model and on.predict_horizon == 2e-3
+    assert not make_controller({"block_size": 32}).predict_model
+
+
+def test_the_command_already_sent_is_part_of_the_stages_record():
+    stage = ControllerStage(law="mfc_v", predict_horizon=1e-3, predict_model=True)
+    _step(stage, _hover_estimates())
+    record = stage.checkpoint()
+    other = ControllerStage(law="mfc_v", predict_horizon=1e-3, predict_model=True)
+    other.restore(record)
+    np.testing.assert_array_equal(other.last_command, stage.last_command)
+    assert other.last_command is not record.last

@@ -63,7 +63,7 @@ def test_a_toy_law_is_one_specification():
     values, y_hat, f_hat = np.empty(3), np.empty(3), np.empty(3)
     b0 = table.sign[toy] * gains[table.gain[toy]]
     input_of(table.observer[toy], table.kind[toy], b0, est.vector(), est.y, ref, gains[0], gains[1], 9.81,
-             values, y_hat, f_hat, 0.0)
+             values, y_hat, f_hat, 0.0, np.array([-1.0, 0.0, 0.0, 0.0]))
     kind, v14, y14, f14 = ControllerStage(Gains(gamma_v=0.5)).evaluate("mfc_v", est, ref)
     assert layout.INPUT_KINDS[table.kind[toy]] == kind == "v"
     np.testing.assert_array_equal(values, v14)

@@ -371,7 +371,7 @@ def predicted_error(e, ed, edd, tau):
 
 
 @kernel
-def input_of(observer, kind, b0, est, y, ref, kp, kd, g, values, y_hat, f_hat, tau):
+def input_of(observer, kind, b0, est, y, ref, kp, kd, g, values, y_hat, f_hat, tau, last):
     """Input of one law, given by its row of the table of laws, on the estimates: eq. (25).
 
     Parameters
@@ -398,6 +398,12 @@ def input_of(observer, kind, b0, est, y, ref, kp, kd, g, values, y_hat, f_hat, t
     tau : float
         Prediction horizon, s: the law acts on e and e' predicted tau ahead (:func:`predicted_error`) with the
         differentiators' y''_hat and the reference's y_r''; 0: the paper's law on e and e' as estimated.
+    last : ndarray, shape (4,)
+        The command already sent, for the prediction with the law's own model: ``last[0]`` its input choice
+        (index in layout.INPUT_KINDS; -1: none, or the model prediction off), ``last[1:4]`` its values. When
+        its choice is the law's, the prediction's y'' is the ultra-local model's, f_hat + b u with the input u
+        that is held over the horizon (for the MBC: g + eta_hat + v, model (9)), instead of the
+        differentiators' delayed y''_hat; otherwise the latter.
     """
     for c in range(3):
         if observer:  # mbc (7): f = g + eta_hat, b = 1
@@ -411,14 +417,16 @@ def input_of(observer, kind, b0, est, y, ref, kp, kd, g, values, y_hat, f_hat, t
             f_hat[c] = disturbance_estimate(est[MFC_YDD + c], est[G_S + 3 * kind + c], b0)
             b = b0 * current_scale(y[c]) if kind == KIND_I else b0
         if tau > 0.0:
-            e, ed = predicted_error(y_hat[c] - ref[0, c], yd_hat - ref[1, c], est[MFC_YDD + c] - ref[2, c], tau)
+            # y'' over the horizon: the law's own model with the input held (last), else the differentiators'
+            ydd = f_hat[c] + b * last[1 + c] if last[0] == kind else est[MFC_YDD + c]
+            e, ed = predicted_error(y_hat[c] - ref[0, c], yd_hat - ref[1, c], ydd - ref[2, c], tau)
             values[c] = ultra_local_law(ref[2, c], e, ed, f_hat[c], b, kp, kd)
         else:
             values[c] = ultra_local_law(ref[2, c], y_hat[c] - ref[0, c], yd_hat - ref[1, c], f_hat[c], b, kp, kd)
 
 
 @kernel
-def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat, tau):
+def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat, tau, last):
     """Input of law ``law`` (code, index in LAWS) on the estimates: its row of :data:`TABLE`, eq. (25).
 
     Parameters
@@ -442,6 +450,8 @@ def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat, tau):
         its estimate of f (m/s^2).
     tau : float
         Prediction horizon, s (:func:`input_of`); 0: the paper's law.
+    last : ndarray, shape (4,)
+        The command already sent (:func:`input_of`); ``last[0] = -1``: the differentiators' y''_hat.
 
     Returns
     -------
@@ -450,12 +460,12 @@ def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat, tau):
     """
     kind = _LAW_KIND[law]
     b0 = 1.0 if _LAW_GAIN[law] < 0 else _LAW_SIGN[law] * gains[_LAW_GAIN[law]]  # signed constant part of b
-    input_of(_LAW_OBSERVER[law], kind, b0, est, y, ref, gains[0], gains[1], g, values, y_hat, f_hat, tau)
+    input_of(_LAW_OBSERVER[law], kind, b0, est, y, ref, gains[0], gains[1], g, values, y_hat, f_hat, tau, last)
     return kind
 
 
 @kernel
-def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_hat, f_hat, tau):
+def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_hat, f_hat, tau, last):
     """The controller stage's choice for one step: the active law, else the fallback law, else landing.
 
     The requested law gives the input when the estimates are valid and fresh and its input is
@@ -478,6 +488,9 @@ def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_h
         not finite) and f_hat NaN.
     tau : float
         Prediction horizon of the laws, s (:func:`input_of`); 0: off.
+    last : ndarray, shape (4,)
+        The command already sent (:func:`input_of`); ``last[0] = -1``: the differentiators' y''_hat. The
+        caller stores the step's command in it when the model prediction is on.
 
     Returns
     -------
@@ -492,12 +505,12 @@ def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_h
     elif stale:
         reason = STALE_ESTIMATES
     else:
-        kind = law_input(law, est, y, ref, gains, g, values, y_hat, f_hat, tau)
+        kind = law_input(law, est, y, ref, gains, g, values, y_hat, f_hat, tau, last)
         if np.all(np.isfinite(values)):
             return law, kind, NO_REASON
         reason = NON_FINITE
     if reason == NON_FINITE and fallback != law:
-        kind = law_input(fallback, est, y, ref, gains, g, values, y_hat, f_hat, tau)
+        kind = law_input(fallback, est, y, ref, gains, g, values, y_hat, f_hat, tau, last)
         if np.all(np.isfinite(values)):
             return fallback, kind, reason
     finite = np.all(np.isfinite(est[MFC_Y:MFC_Y + 3]))
@@ -506,6 +519,24 @@ def control_step(law, fallback, valid, stale, est, y, ref, gains, g, values, y_h
         y_hat[c] = est[MFC_Y + c] if finite else np.nan
         f_hat[c] = np.nan
     return LAND_CODE, KIND_I, reason
+
+
+@kernel
+def remember_command(last, kind, values):
+    """Store a step's command as the one already sent (:func:`input_of`'s ``last``).
+
+    Parameters
+    ----------
+    last : ndarray, shape (4,)
+        Filled with the input choice (index in layout.INPUT_KINDS) and the three values.
+    kind : int
+        The command's input choice.
+    values : ndarray, shape (3,)
+        Its values, in the units of `kind`.
+    """
+    last[0] = kind
+    for c in range(3):
+        last[1 + c] = values[c]
 
 
 @dataclass
@@ -558,6 +589,7 @@ class ControllerState(NamedTuple):
     keep_up: KeepUp  #: the watch on late estimates (a copy)
     regain: Regain  #: the taking back after a stretch without control (a copy)
     stale_steps: int  #: steps taken on stale estimates
+    last: np.ndarray  #: the command already sent (kind, 3 values) for the model prediction; kind -1: none
 
 
 class ControllerStage:
@@ -593,6 +625,9 @@ class ControllerStage:
     predict_horizon : float, optional
         Prediction horizon tau of the laws, s: each law acts on its error and rate predicted tau ahead
         (:func:`input_of`); default 0, the paper's laws.
+    predict_model : bool, optional
+        Predict with each law's own ultra-local model y'' = f_hat + b u and the input already sent (held over
+        the horizon) instead of the differentiators' delayed y''_hat (:func:`input_of`); default False.
 
     Raises
     ------
@@ -602,11 +637,15 @@ class ControllerStage:
 
     def __init__(self, gains: Gains | None = None, law: str = "mbc", reference: Trajectory | None = None,
                  reference_delay: bool = False, g: float = 9.81, fallback: str = "mbc", max_age: float = MAX_AGE,
-                 keep_up: KeepUp | None = None, regain: Regain | None = None, predict_horizon: float = 0.0):
+                 keep_up: KeepUp | None = None, regain: Regain | None = None, predict_horizon: float = 0.0,
+                 predict_model: bool = False):
         if not (math.isfinite(predict_horizon) and predict_horizon >= 0.0):
             raise ValueError(f"predict_horizon must be a finite number of seconds >= 0, got {predict_horizon!r}")
         #: prediction horizon of the laws, s (0: the paper's laws on the estimates as they are)
         self.predict_horizon = float(predict_horizon)
+        #: the command already sent: its input choice (-1: none yet, or the model prediction off), its three values
+        self.last_command = np.array([-1.0, 0.0, 0.0, 0.0])
+        self.predict_model = predict_model
         self.gains = gains or Gains()
         self.max_age = float(max_age)  #: estimates older than this (s) at step(est, now) are stale; 0: no check
         self.stale_steps = 0  #: steps taken on stale estimates (each commands the landing)
@@ -619,6 +658,17 @@ class ControllerStage:
         self.reference = reference or Trajectory.hold([2e-3, 2e-3, 2e-3])
         self.reference_delay = bool(reference_delay)
         self.g = float(g)
+
+    @property
+    def predict_model(self) -> bool:
+        """Whether the prediction uses the law's own model and the command already sent (:func:`input_of`)."""
+        return self._predict_model
+
+    @predict_model.setter
+    def predict_model(self, on: bool) -> None:
+        self._predict_model = bool(on)
+        if not self._predict_model:  # off: no command is remembered, the differentiators' y''_hat predicts
+            self.last_command[:] = (-1.0, 0.0, 0.0, 0.0)
 
     @staticmethod
     def _check_law(law: str) -> str:
@@ -713,7 +763,7 @@ class ControllerStage:
         ControllerState
         """
         return ControllerState(self._law, self._fallback, self.gains, self.reference, copy.deepcopy(self.keep_up),
-                               copy.deepcopy(self.regain), self.stale_steps)
+                               copy.deepcopy(self.regain), self.stale_steps, self.last_command.copy())
 
     def restore(self, record: ControllerState) -> None:
         """Return to a :meth:`checkpoint`.
@@ -725,6 +775,7 @@ class ControllerStage:
         self._law, self._fallback = self._check_law(record.law), self._check_law(record.fallback)
         self.gains, self.reference, self.stale_steps = record.gains, record.reference, int(record.stale_steps)
         self.keep_up, self.regain = copy.deepcopy(record.keep_up), copy.deepcopy(record.regain)
+        self.last_command[:] = record.last
 
     def loop_args(self, delay: float) -> tuple:
         """What a compiled loop passes for this stage (``offline.simulation.closed_loop_steps``).
@@ -738,10 +789,13 @@ class ControllerStage:
         -------
         tuple
             ``(law code, fallback code, gain vector, g, the reference's kernel_args(), reference delay,
-            prediction horizon)``, the delay and the horizon in s (the delay 0 without reference_delay).
+            prediction horizon, model prediction, command already sent)``, the delay and the horizon in s (the
+            delay 0 without reference_delay); the loop stores each step's command in the last (the stage's own
+            array) when the model prediction is on, as :meth:`step_vector` does.
         """
         return (LAWS.index(self._law), LAWS.index(self._fallback), self.gain_vector, self.g,
-                self.reference.kernel_args(), delay if self.reference_delay else 0.0, self.predict_horizon)
+                self.reference.kernel_args(), delay if self.reference_delay else 0.0, self.predict_horizon,
+                self.predict_model, self.last_command)
 
     @property
     def gain_vector(self) -> np.ndarray:
@@ -769,7 +823,7 @@ class ControllerStage:
         """
         values, y_hat, f_hat = np.empty(3), np.empty(3), np.empty(3)
         kind = law_input(LAWS.index(law), est.vector(), np.ascontiguousarray(est.y, dtype=float), np.array(ref),
-                         self.gain_vector, self.g, values, y_hat, f_hat, self.predict_horizon)
+                         self.gain_vector, self.g, values, y_hat, f_hat, self.predict_horizon, self.last_command)
         return INPUT_KINDS[kind], values, y_hat, f_hat
 
     def step(self, est, now: float | None = None) -> LawCommand:
@@ -835,7 +889,10 @@ class ControllerStage:
         law, kind, why = control_step(LAWS.index(self._law), LAWS.index(self._fallback),
                                       bool(valid) and not landed and not hold, stale,
                                       np.ascontiguousarray(est, dtype=float), np.ascontiguousarray(y, dtype=float),
-                                      ref, self.gain_vector, self.g, values, y_hat, f_hat, self.predict_horizon)
+                                      ref, self.gain_vector, self.g, values, y_hat, f_hat, self.predict_horizon,
+                                      self.last_command)
+        if self.predict_model:
+            remember_command(self.last_command, kind, values)
         # every cause of this step's landing or fallback, the state's (KeepUp, Regain) before the input's: a new
         # fault is named even while the plate is already held on its screws for another reason
         causes = {}

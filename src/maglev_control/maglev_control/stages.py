@@ -123,7 +123,8 @@ def make_controller(params: dict) -> ControllerStage:
     ----------
     params : dict
         The controller node's parameters: ``law``, ``fallback``, ``max_age`` (s),
-        ``reference_delay``, ``predict_periods`` (:func:`predict_horizon`), the gains of (7)-(21),
+        ``reference_delay``, ``predict_periods`` (:func:`predict_horizon`), ``predict_model`` (predict with each
+        law's own model and the command already sent: laws.input_of), the gains of (7)-(21),
         ``hover_gap`` (m), ``liftoff_time`` (s) of the lift-off (:class:`~maglev_control.liftoff.LiftOff`),
         ``late_periods``, ``landing_time`` (s) of the gentle landing (:func:`keep_up`) and ``regain_error`` (m),
         ``regain_drop_time`` (s), ``regain_give_up`` of the taking back after a stretch without control
@@ -137,7 +138,8 @@ def make_controller(params: dict) -> ControllerStage:
                             reference_delay=bool(params.get("reference_delay", False)),
                             fallback=params.get("fallback", "mbc"), max_age=float(params.get("max_age", MAX_AGE)),
                             keep_up=keep_up(params), regain=regain(params),
-                            predict_horizon=predict_horizon(params))
+                            predict_horizon=predict_horizon(params),
+                            predict_model=bool(params.get("predict_model", False)))
     stage.set_reference(LiftOff.from_params(params).reference())
     return stage
 

@@ -70,6 +70,8 @@
     reference_delay: false # delay y_r by the differentiator delay (the remedy of Fig. 11; off: (14) as written)
     predict_periods: 0.5   # the laws act on e, e' predicted this many control periods M/f_s ahead: 0.5, the
                            # hold's mean delay (paper: 0, (25) as written; not in the paper)
+    predict_model: false   # true: the prediction's y'' is each law's own model f_hat + b u with the command already
+                           # sent, not the differentiators' delayed y''_hat (not in the paper)
 
 /maglev/allocator:
   ros__parameters:

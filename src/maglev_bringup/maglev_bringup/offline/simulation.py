@@ -30,7 +30,7 @@ import numpy as np
 from maglev_control.allocation import Allocator, allocate
 from maglev_control.estimation import EstimatorStage, estimate_block
 from maglev_common.jit import kernel
-from maglev_control.laws import LAW_CODES, ControllerStage, control_step
+from maglev_control.laws import LAW_CODES, ControllerStage, control_step, remember_command
 from maglev_control.sensor import INVALID, SensorConditioning, condition_block
 from maglev_control.stages import make_allocator, make_controller, make_estimator, make_sensor, sample_time, sampling
 from maglev_control.trajectory import reference_at
@@ -217,8 +217,8 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         The estimates vector the estimator's kernel fills (the estimator's ``bank.out``).
     controller : tuple
         ``ControllerStage.loop_args(delay)``: ``(law code, fallback code, gain vector, g,
-        Trajectory.kernel_args(), reference delay, prediction horizon)`` (s; the delay 0 without
-        reference_delay).
+        Trajectory.kernel_args(), reference delay, prediction horizon, model prediction, command already
+        sent)`` (s; the delay 0 without reference_delay; the last updated in place).
     allocator : tuple
         ``Allocator.kernel_args()``.
     currents : ndarray, shape (4,)
@@ -246,7 +246,7 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         Whether the law has acted by then.
     """
     state, substeps, faults, plate_consts, noise_std, quant = plate
-    law, fallback, gains, g, reference, delay, horizon = controller
+    law, fallback, gains, g, reference, delay, horizon, model, last = controller
     t_log, y_log, yhat_log, yr_log, ehat_log, fhat_log, cur_log, coil_log, sat_log, gaps_log, law_log = log
     raw, y, h = np.empty((M, 4)), np.empty((M, 3)), np.empty((M, 4))
     invalid, frozen, failed = np.zeros(4, np.int64), np.zeros(4, np.int64), np.zeros(4, np.int64)
@@ -263,7 +263,9 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         reference_at(*reference, t - delay, ref)
         acting = status != INVALID and finite
         used, kind, _ = control_step(law, fallback, acting, False, est, y[M - 1], ref, gains, g, values, y_hat, f_hat,
-                                     horizon)
+                                     horizon, last)
+        if model:
+            remember_command(last, kind, values)
         allocate(kind, values, h[M - 1], *allocator, currents, saturated, h_c, applied)
         r = row + k
         t_log[r] = t
