@@ -11,14 +11,27 @@
 #   block_size 32   paper: M = 1 (a control step per sample). The graph's steps
 #                   cost messages, not arithmetic (docs/performance.md), so it
 #                   runs a step per block of 32 samples: control at 1 kHz.
-#   gamma_i0 25     paper: 40 (for its M = 1). At M = 32 law (21) loses the plate
-#                   with 40 in every experiment; 25 is Sec. 4.1's procedure at the
-#                   graph's M (`maglev sweep graph_gamma_i0`, docs/sweeps.md).
-#   predict_periods 0.5   paper: none (0). Each command is held over the next block:
-#                   the laws act on e, e' predicted half a period (0.5 ms) ahead,
-#                   the hold's mean delay. With both, 4 of Table 3's 25 cells are
-#                   unstable at M = 32 instead of 11 (docs/results.md, "Control
-#                   that accounts for its delays").
+#   gamma_F 1.1     paper: 1.0. At M = 32 law (17) with 1.0 holds every cell but
+#                   the multiplicative fault (limit cycle on y1); 1.1 is the stable value
+#                   with the lowest RMS over Table 3 (1.1 / 1.2 / 1.3 tried).
+#   gamma_i0 22     paper: 40 (for its M = 1, where this plate needs 30 or less:
+#                   docs/results.md). At M = 32 with the prediction below, 18 loses
+#                   the plate and 20 / 22 / 23 / 25 / 28 hold every cell; 22 has the
+#                   lowest RMS over Table 3 (and is the plate's own gain, 22.9).
+#   predict_periods 2.0   paper: none (0). Each command is held over the next
+#   predict_model true    block and acts on estimates 4 ms old: the laws act on e, e'
+#                   predicted 2 control periods (2 ms) ahead with each law's own
+#                   ultra-local model and the command already sent. The horizon is
+#                   the best of 0.5 / 1 / 1.5 / 2 / 2.5 / 3 / 4.5 periods measured.
+#   observer_lowpass_wc 3000  not a paper value (the paper gives none; 840 before,
+#                   the differentiators' cutoff). Its low-passes delay the MBC's
+#                   estimates by 2-3 ms at 840 rad/s; at M = 32 that loses the
+#                   multiplicative fault (1500: lost, 3000 / 8000: held).
+#   gamma_v, gamma_u are the paper's (1.0; 1.6e-5): 0.9 / 1.2 / 1.5 and 1.4e-5 /
+#                   1.9e-5 / 2.2e-5 tried at M = 32, the paper's have the lowest RMS.
+#   With these, the 25 cells of Table 3 are stable at M = 32 in-process (4 with
+#   the paper's laws and gamma_i0 25, predict_periods 0.5 before); docs/results.md,
+#   "Control that accounts for its delays", gives the tables of every option tried.
 # Values the paper does not give are marked "(not in the paper)" with the reason.
 /**:
   ros__parameters:
@@ -51,8 +64,10 @@
     T: 0.0                 # differentiator window, s (0: from wc)
     method: midpoint
     observer_poles: [-820.0, -840.0, -860.0]  # 1/s, Sec. 4.2
-    observer_lowpass_wc: 840.0  # rad/s (not in the paper, which adds low-pass filters to the observer's
-                                # estimates to match the differentiator's stop-band, Fig. 10a: its wc)
+    observer_lowpass_wc: 3000.0  # rad/s (not in the paper, which adds low-pass filters to the observer's
+                                 # estimates to match the differentiator's stop-band, Fig. 10a, and gives no
+                                 # cutoff). 840 (the differentiators' wc) delays the MBC 2-3 ms: at M = 32 it
+                                 # loses the multiplicative fault; 3000 holds it (head comment)
 
 /maglev/controller:
   ros__parameters:
@@ -62,16 +77,16 @@
     kp: 5000.0             # 1/s^2 (k_p = c_P, Sec. 4.1, 4.2)
     kd: 195.0              # 1/s
     gamma_v: 1.0
-    gamma_F: 1.0           # 1/kg (the paper's choice; its model gives 0.84, unstable on its test bed)
+    gamma_F: 1.1           # 1/kg; paper: 1.0 (its model gives 0.84, unstable on its test bed). At M = 32 the
+                           # multiplicative fault needs more: 1.1 (head comment)
     gamma_u: 1.6e-5        # m^3/(A^2 s^2)
-    gamma_i0: 25.0         # m/(A s^2) at y = 1 mm; paper: 40 at its M = 1. At the graph's block_size 32 law (21)
-                           # needs 25, chosen by Sec. 4.1's procedure: `maglev sweep graph_gamma_i0`
-                           # (sweeps/graph_gamma_i0.yaml, docs/sweeps.md)
+    gamma_i0: 22.0         # m/(A s^2) at y = 1 mm; paper: 40 at its M = 1. At the graph's block_size 32 with the
+                           # prediction below: 22, the lowest RMS of Table 3 of 18-28 (head comment)
     reference_delay: false # delay y_r by the differentiator delay (the remedy of Fig. 11; off: (14) as written)
-    predict_periods: 0.5   # the laws act on e, e' predicted this many control periods M/f_s ahead: 0.5, the
-                           # hold's mean delay (paper: 0, (25) as written; not in the paper)
-    predict_model: false   # true: the prediction's y'' is each law's own model f_hat + b u with the command already
-                           # sent, not the differentiators' delayed y''_hat (not in the paper)
+    predict_periods: 2.0   # the laws act on e, e' predicted this many control periods M/f_s ahead (2 ms at M = 32;
+                           # paper: 0, (25) as written; not in the paper)
+    predict_model: true    # the prediction's y'' is each law's own model f_hat + b u with the command already sent,
+                           # not the differentiators' delayed y''_hat (not in the paper)
 
 /maglev/allocator:
   ros__parameters:
