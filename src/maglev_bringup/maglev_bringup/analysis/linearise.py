@@ -247,9 +247,11 @@ def step_map(op: OperatingPoint):
 
 
 def _step_map(loop: ClosedLoop, record: LoopState):
-    # The controller's and the allocator's records have no continuous part (field_slices): they are
-    # restored once here, and each call restores the stages that hold the state (plate, sensor, estimator)
-    # and what the loop carries; a step at the hover changes nothing of the controller's discrete state.
+    # The allocator's record has no continuous part (field_slices), nor has the controller's but for the
+    # command already sent of its model prediction (laws.ControllerStage.last_command): they are restored
+    # once here, and each call restores the stages that hold the state (plate, sensor, estimator, the
+    # controller's command) and what the loop carries; a step at the hover changes nothing of the
+    # controller's discrete state.
     loop.restore(record)
     s = loop.stages
 
@@ -258,10 +260,11 @@ def _step_map(loop: ClosedLoop, record: LoopState):
         s.plate.restore(rec.plate)
         s.sensor.restore(rec.sensor)
         s.estimator.restore(rec.estimator)
+        s.controller.last_command[:] = rec.controller.last
         loop.k, loop.currents, loop.applied = int(rec.k), rec.currents.copy(), rec.applied.copy()
         loop.steps(1, Log(1))
         return flatten((loop.currents, loop.applied, s.plate.checkpoint(), s.sensor.checkpoint(),
-                        s.estimator.checkpoint()))
+                        s.estimator.checkpoint(), s.controller.checkpoint()))
     return F
 
 
