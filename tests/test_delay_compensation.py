@@ -11,6 +11,7 @@ import pytest
 
 from maglev_bringup import config as configuration
 from maglev_bringup.offline.simulation import simulate
+from maglev_bringup.results.metrics import evaluate_log
 from maglev_bringup.scenarios import load
 from maglev_control.laws import ControllerStage, predicted_error
 from maglev_control.layout import EST_SIZE, G_S, MBC_ETA, MBC_Y, MBC_YD, MFC_Y, MFC_YD, MFC_YDD
@@ -136,3 +137,13 @@ def test_the_command_already_sent_is_part_of_the_stages_record():
     other.restore(record)
     np.testing.assert_array_equal(other.last_command, stage.last_command)
     assert other.last_command is not record.last
+
+
+@pytest.mark.parametrize("law", ["mbc", "mfc_v", "mfc_F", "mfc_u", "mfc_i"])
+def test_the_default_configuration_holds_the_multiplicative_fault_at_the_graphs_block_size(law):
+    """Table 3's multiplicative fault (+40 % on i_1) at the graph's M with the shipped file: stable (the cell that
+    the notch's lag and the graph's delays lost before the prediction with the laws' own models)."""
+    cfg = configuration.load()
+    scenario = load("actuator_multiplicative")
+    metrics = evaluate_log(simulate(scenario, law=law, block=int(cfg["plate_sim"]["block_size"])), scenario)
+    assert metrics.stable, (law, metrics.verdict, metrics.rms_um)
