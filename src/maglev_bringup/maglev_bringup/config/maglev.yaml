@@ -14,10 +14,11 @@
 #   gamma_F 1.1     paper: 1.0. At M = 32 law (17) with 1.0 holds every cell but
 #                   the multiplicative fault (limit cycle on y1); 1.1 is the stable value
 #                   with the lowest RMS over Table 3 (1.1 / 1.2 / 1.3 tried).
-#   gamma_i0 22     paper: 40 (for its M = 1, where this plate needs 30 or less:
+#   gamma_i0 25     paper: 40 (for its M = 1, where this plate needs 30 or less:
 #                   docs/results.md). At M = 32 with the prediction below, 18 loses
-#                   the plate and 20 / 22 / 23 / 25 / 28 hold every cell; 22 has the
-#                   lowest RMS over Table 3 (and is the plate's own gain, 22.9).
+#                   the plate and 20-28 hold every cell (22 with the lowest RMS);
+#                   25 also holds the vertical experiment at M = 1, which 22 loses
+#                   (`maglev sim` runs at M = 1 unless --block).
 #   predict_periods 2.0   paper: none (0). Each command is held over the next
 #   predict_model true    block and acts on estimates 4 ms old: the laws act on e, e'
 #                   predicted 2 control periods (2 ms) ahead with each law's own
@@ -80,8 +81,8 @@
     gamma_F: 1.1           # 1/kg; paper: 1.0 (its model gives 0.84, unstable on its test bed). At M = 32 the
                            # multiplicative fault needs more: 1.1 (head comment)
     gamma_u: 1.6e-5        # m^3/(A^2 s^2)
-    gamma_i0: 22.0         # m/(A s^2) at y = 1 mm; paper: 40 at its M = 1. At the graph's block_size 32 with the
-                           # prediction below: 22, the lowest RMS of Table 3 of 18-28 (head comment)
+    gamma_i0: 25.0         # m/(A s^2) at y = 1 mm; paper: 40 at its M = 1. At the graph's block_size 32 with the
+                           # prediction below 20-28 hold every cell; 25 holds at M = 1 as well (head comment)
     reference_delay: false # delay y_r by the differentiator delay (the remedy of Fig. 11; off: (14) as written)
     predict_periods: 2.0   # the laws act on e, e' predicted this many control periods M/f_s ahead (2 ms at M = 32;
                            # paper: 0, (25) as written; not in the paper)
