@@ -147,3 +147,10 @@ def test_the_default_configuration_holds_the_multiplicative_fault_at_the_graphs_
     scenario = load("actuator_multiplicative")
     metrics = evaluate_log(simulate(scenario, law=law, block=int(cfg["plate_sim"]["block_size"])), scenario)
     assert metrics.stable, (law, metrics.verdict, metrics.rms_um)
+
+
+def test_warming_the_kernels_sends_no_command():
+    """The node warms its stage before the first block: that step's command is not one the plate gets."""
+    stage = ControllerStage(law="mbc", predict_horizon=1e-3, predict_model=True)
+    stage.warm()
+    np.testing.assert_array_equal(stage.last_command, [-1.0, 0.0, 0.0, 0.0])

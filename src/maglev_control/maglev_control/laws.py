@@ -750,10 +750,12 @@ class ControllerStage:
     def warm(self) -> None:
         """Load (or compile) the kernels of :meth:`step` (see SensorConditioning.warm); the stage is unchanged."""
         keep_up, regain, self.keep_up, self.regain = self.keep_up, self.regain, KeepUp(late_age=0.0), Regain(error=0.0)
+        last = self.last_command.copy()  # the warm-up's command is not one sent to the plate
         try:
             self.step_vector(0.0, np.full(3, 5.5e-3), np.zeros(EST_SIZE), 0.0, True, "", now=0.0)
         finally:
             self.keep_up, self.regain = keep_up, regain
+            self.last_command[:] = last
 
     def checkpoint(self) -> ControllerState:
         """The stage's state as one record (copies): :meth:`restore` returns to it.
