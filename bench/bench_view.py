@@ -146,8 +146,9 @@ class BareSubscriber:
 def window(diag: PlateDiagnostics, seconds: float, graph: psutil.Process, view: psutil.Process | None = None) -> dict:
     """plate_sim's step rate over the next `seconds` (from the first diagnostics in the window to the last), and
     the CPU the graph's processes and the view took, % of one core."""
+    diag.spin(0.3)  # what queued while this thread waited (closing a viewer) arrives now, stamped late: not a start
     n0 = len(diag.seen)
-    diag.spin(1.2, lambda: len(diag.seen) > n0)  # a fresh report to start from
+    diag.spin(1.5, lambda: len(diag.seen) > n0)  # a fresh report to start from
     nodes = graph.children(recursive=True) + [graph]
     c0, v0, t0 = _cpu(nodes), _cpu([view] if view else []), time.monotonic()
     start = diag.seen[-1]
