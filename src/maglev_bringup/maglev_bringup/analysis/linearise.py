@@ -25,6 +25,7 @@ product) for the dominant eigenvalues alone.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 
@@ -55,6 +56,17 @@ MAX_RESIDUAL = 1e-4
 
 class AnalysisError(MaglevError, ValueError):
     """A loop that cannot be linearised as asked (no hover to linearise about, a bad option)."""
+
+
+@contextlib.contextmanager
+def refusals():
+    """Turns a stage's ValueError (a parameter it refuses) into one AnalysisError line; an AnalysisError passes."""
+    try:
+        yield
+    except AnalysisError:
+        raise
+    except ValueError as exc:
+        raise AnalysisError(f"the stages refused the parameters: {exc}") from None
 
 
 def analysis_config(cfg: dict | None = None, law: str | None = None, block: int | None = None) -> dict:

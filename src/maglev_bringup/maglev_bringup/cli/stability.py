@@ -113,12 +113,8 @@ def run(args) -> int:
     cfg = parse_sets(args.set, configuration.load(args.params), args.params)
     cfg = linearise.analysis_config(cfg, law=args.law, block=args.block if args.block is not None else 1)
     fault = stability.make_fault(args.fault, args.fault_channel, args.fault_value, as_gain=args.fault_as == "gain")
-    try:
+    with linearise.refusals():
         result = stability.analyse(cfg, fault, margins=not args.no_margins, base=configuration.load(args.params))
-    except ValueError as exc:
-        if isinstance(exc, linearise.AnalysisError):
-            raise
-        raise linearise.AnalysisError(f"the stages refused the parameters: {exc}") from None
     if args.json:
         print(json.dumps(finite(result)))
     else:

@@ -50,13 +50,9 @@ def run(args) -> int:
         raise ConfigError(f"--cutoffs {args.cutoffs!r}: each factor must be in (0, 100)")
     cfg = parse_sets(args.set, configuration.load(args.params), args.params)
     cfg = linearise.analysis_config(cfg, law=args.law, block=args.block if args.block is not None else 1)
-    try:
+    with linearise.refusals():
         result = tune.tune(cfg, args.law, base=configuration.load(args.params),
                            progress=lambda text: print(text, file=sys.stderr, flush=True), cutoffs=cutoffs)
-    except ValueError as exc:
-        if isinstance(exc, linearise.AnalysisError):
-            raise
-        raise linearise.AnalysisError(f"the stages refused the parameters: {exc}") from None
     if args.json:
         print(json.dumps(finite(result)))
     else:
