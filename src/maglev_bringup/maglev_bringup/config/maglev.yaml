@@ -24,6 +24,8 @@
 #                   predicted 2 control periods (2 ms) ahead with each law's own
 #                   ultra-local model and the command already sent. The horizon is
 #                   the best of 0.5 / 1 / 1.5 / 2 / 2.5 / 3 / 4.5 periods measured.
+#                   It is in periods: at block_size 64 it is 4 ms and the MBC loses
+#                   the plate; 1 there (2 ms) holds it (docs/results.md).
 #   observer_lowpass_wc 3000  not a paper value (the paper gives none; 840 before,
 #                   the differentiators' cutoff). Its low-passes delay the MBC's
 #                   estimates by 2-3 ms at 840 rad/s; at M = 32 that loses the
