@@ -67,7 +67,8 @@ def main() -> int:
     errors = [f"{r['case']}: {r['error']}" for r in runs if "error" in r]
     if errors:
         out["error"] = "; ".join(errors)
-    base, hold, idle = med["recorder, no back-pressure"], med["recorder with back-pressure"], med["no recorder"]
+    base, hold, idle = (med.get(k) for k in ("recorder, no back-pressure", "recorder with back-pressure",
+                                             "no recorder"))
     if base and hold:
         out["back_pressure_over_no_back_pressure"] = hold / base
         print(f"median steps/s: no recorder {idle:.0f}, recorder without back-pressure {base:.0f}, with "
