@@ -87,17 +87,16 @@ def run_stage(name: str, out: Path, full: bool, jobs: int, domains: list[int], c
               only=None) -> dict:
     """The runs into out/<name>; their bags, completeness, RMS and wall time."""
     from maglev_bringup.graph.experiment import run_suite
-    lines: list[str] = []
-
     def say(line: str) -> None:
-        lines.append(line)
         print(f"  [{name}] {line}", flush=True)
     t0 = time.monotonic()
-    bags = []
+    bags, failed = [], []
     for experiments, laws in cells(full, only):
-        bags += run_suite(out / name, laws, experiments, jobs=jobs, domain_ids=domains, say=say, container=container)
+        runs = run_suite(out / name, laws, experiments, jobs=jobs, domain_ids=domains, say=say, container=container)
+        bags += runs.bags
+        failed += [f"{e}/{law}: {why}" for e, law, why in runs.failed]
     wall = time.monotonic() - t0
-    res = {"wall_s": wall, "finished": len(bags), "failed": [ln for ln in lines if "failed:" in ln]}
+    res = {"wall_s": wall, "finished": len(bags), "failed": failed}
     res.update(check_bags(bags))
     return res
 

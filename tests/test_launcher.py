@@ -372,6 +372,20 @@ def test_sigterm_stops_cleanly(dummy_env, dummy_params):
 
 
 @pytest.mark.graph
+def test_the_nodes_stop_when_their_launcher_is_killed(dummy_env, dummy_params):
+    """SIGKILL of the launcher (a killed experiment, a test's timeout) leaves no orphan: each node sees its parent
+    gone (contract.PARENT_ENV) and stops as on SIGTERM."""
+    dom = unique_domain_id()
+    with GraphProcess(params=dummy_params, domain_id=dom, env=dummy_env) as graph, TestNode(dom) as t:
+        graph.wait_ready(t, READY_TIMEOUT)
+        nodes = _children(graph.proc.pid)
+        assert len(nodes) == len(DUMMY_EXES)
+        graph.proc.kill()
+        graph.proc.wait(timeout=STOP_BOUND)
+        t.wait_for(lambda: all(_gone(p) for p in nodes), STOP_BOUND, "the orphaned nodes to stop")
+
+
+@pytest.mark.graph
 def test_crashing_node_is_reported_and_the_others_keep_running(dummy_env, dummy_params):
     dom = unique_domain_id()
     with GraphProcess(params=dummy_params, overrides={"alpha.crash_after": 1.0}, domain_id=dom,

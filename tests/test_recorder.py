@@ -224,7 +224,7 @@ def test_a_stalled_recorder_of_the_run_holds_the_plate_back_and_its_bag_is_whole
             TestNode(dom) as t:
         diags = t.subscribe_collect(contract.DIAGNOSTICS, DiagnosticArray, qos.DIAGNOSTICS)
         from std_msgs.msg import Header
-        acks = t.subscribe_collect(contract.RECORDER_ACK, Header, qos.LATCHED)
+        acks = t.subscribe_collect(contract.RECORDER_ACK, Header, qos.ACKS)
 
         def written(recorder: str) -> int:
             return max((a.stamp.sec * NS_PER_S + a.stamp.nanosec for a in list(acks) if a.frame_id == recorder),

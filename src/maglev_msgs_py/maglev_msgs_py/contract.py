@@ -73,8 +73,12 @@ EXPERIMENT = f"{NAMESPACE}/experiment"  #: std_msgs/String (latched JSON): the r
 #: std_msgs/Header (latched), by a recorder that holds a lockstep run back rather than lose a block (its ``hold``
 #: parameter): frame_id its node's full name, stamp the newest block stamp up to which it has written every data
 #: topic it records. plate_sim steps block k only while such a recorder is at most :data:`HOLD_WINDOW_BLOCKS`
-#: behind (maglev_plant_sim.stepper.RecorderHolds).
+#: behind (maglev_plant_sim.stepper.RecorderHolds). Each holder publishes it when it moves and again every
+#: :data:`ACK_REPEAT_S` (node_tools.Acknowledgements); its readers use the deep "acks" profile (qos.ACKS).
 RECORDER_ACK = f"{NAMESPACE}/recorder/written"
+#: Wall seconds after which a holder publishes its unchanged acknowledgement again: a reader that lost the last one
+#: (a queue overrun, a peer that joined late) has it again within this time, and a run never waits for it for good.
+ACK_REPEAT_S = 0.5
 #: The rate of the decimated copies, Hz of stamps (the live view's default rate).
 DECIMATED_RATE_HZ = 250.0
 #: The decimated copy of each data topic a live view plots: topic -> its copy's topic.
@@ -117,6 +121,10 @@ NS_PER_S = 1_000_000_000
 #: 10 s before SIGKILL. s.
 TEARDOWN_LIMIT_S = 4.0
 TEARDOWN_SIGNAL = signal.SIGALRM
+#: The environment variable in which the launcher gives its nodes its own pid: a node whose parent is no longer
+#: that process (the launcher, an experiment or a test was killed, even by SIGKILL) stops as on SIGTERM, closing
+#: its outputs, rather than live on as an orphan that holds a domain and a core (node_tools.run).
+PARENT_ENV = "MAGLEV_PARENT_PID"
 
 # channel names of the messages
 RAW_NAMES = ("s1", "s2", "s3", "s4")
@@ -356,6 +364,10 @@ QOS_PROFILES = {
     # max_age): a node that stalled finds at most that much backlog, not seconds of it
     "data_realtime": ("keep_last", 100, "reliable", "volatile"),
     "latched": ("keep_last", 1, "reliable", "transient_local"),
+    # the readers of RECORDER_ACK: latched, but deep, because several holders (the recorder, the experiment's
+    # runner) write one topic, and a reader of depth 1 keeps only the newest of what arrived between two takes:
+    # one holder's last acknowledgement was lost under another's, and the run waited for it for good
+    "acks": ("keep_last", 100, "reliable", "transient_local"),
     # as deep as "data": a recorder that holds the run back (HOLD_WINDOW_BLOCKS) loses no /clock message either; the
     # nodes' own clock subscriptions (rclpy's time source) are best effort, depth 1, and never hold the writer back
     "clock": ("keep_last", 2000, "reliable", "volatile"),

@@ -22,6 +22,7 @@ from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 
 from . import contract, qos, scheduling
 
@@ -56,13 +57,16 @@ def run(node_factories, args=None) -> int:
     line and exits 2. Once the nodes are built, what they hold is moved out of the garbage
     collector's sight (gc.freeze: no 77 ms full collections while running), SIGUSR1 prints every thread's stack
     (faulthandler: where a node that does not stop is stuck), and MAGLEV_RT_PRIORITY=N
-    (1-99) runs the process's threads under SCHED_FIFO (:mod:`maglev_msgs_py.scheduling`).
+    (1-99) runs the process's threads under SCHED_FIFO (:mod:`maglev_msgs_py.scheduling`). Started by the
+    launcher (:data:`~maglev_msgs_py.contract.PARENT_ENV`), the nodes stop as on SIGTERM once the launcher is
+    gone, however it ended.
     On the way out each node's ``close()`` runs first (its outputs: bags, files), then rclpy's teardown
     under a watchdog: past :data:`~maglev_msgs_py.contract.TEARDOWN_LIMIT_S` seconds the process prints
     every thread's stack and ends by :data:`~maglev_msgs_py.contract.TEARDOWN_SIGNAL` (exit status
     -SIGALRM), so a stop is bounded even when the middleware's teardown is not.
     """
     factories = list(node_factories) if isinstance(node_factories, (list, tuple)) else [node_factories]
+    parent = _launcher_pid()
     try:
         rt_priority = scheduling.from_env()
     except ValueError as exc:
@@ -105,6 +109,9 @@ def run(node_factories, args=None) -> int:
                 checked = now
                 if not rclpy.ok():
                     break
+                if parent is not None and os.getppid() != parent:
+                    nodes[0].get_logger().error(f"the launcher (pid {parent}) is gone: stopping")
+                    break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -128,6 +135,25 @@ def run(node_factories, args=None) -> int:
         finally:
             signal.setitimer(signal.ITIMER_REAL, 0.0)
     return 0
+
+
+def _launcher_pid() -> int | None:
+    """The pid in contract.PARENT_ENV when that launcher started this process, else None (not set, or inherited
+    from a launcher that is alive but is not our parent). Read first thing: a launcher that is already gone (it
+    was killed while we started) still counts, and the loop of :func:`run` then stops at once."""
+    try:
+        pid = int(os.environ.get(contract.PARENT_ENV, ""))
+    except ValueError:
+        return None
+    if pid == os.getppid():
+        return pid
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return pid  # gone already: we are its orphan
+    except PermissionError:
+        pass
+    return None
 
 
 def error_exit(exc: BaseException | str) -> int:
@@ -286,6 +312,53 @@ class BlockClock:
 def wall_timer(node, period: float, callback):
     """A timer on the steady clock: it ticks in wall time even when the node uses sim time."""
     return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+class Acknowledgements:
+    """A holder's acknowledgements on contract.RECORDER_ACK: how far it has everything, for lockstep back-pressure.
+
+    :meth:`advance` publishes when the stamp moved; a wall timer publishes the last one again every
+    :data:`~maglev_msgs_py.contract.ACK_REPEAT_S`, so a reader that lost it (its queue overran under another
+    holder's acknowledgements, or it joined late) has it again soon: neither the plate nor the experiment's runner
+    waits for good for an acknowledgement that was sent once.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The holder; its full name is the frame_id.
+    """
+
+    def __init__(self, node):
+        self.node = node
+        self.name = node.get_fully_qualified_name()
+        self.stamp = -1  #: the newest stamp acknowledged, ns (-1: none yet)
+        self.pub = node.create_publisher(Header, contract.RECORDER_ACK, qos.LATCHED)
+        self.timer = wall_timer(node, contract.ACK_REPEAT_S, self._repeat)
+        self._sent = 0.0
+
+    def advance(self, stamp: int) -> None:
+        """Everything up to `stamp` (ns) is had: publish it if it moved."""
+        if stamp > self.stamp:
+            self.stamp = int(stamp)
+            self._publish()
+
+    def _repeat(self) -> None:
+        if self.stamp >= 0 and time.monotonic() - self._sent >= 0.5 * contract.ACK_REPEAT_S:
+            self._publish()
+
+    def _publish(self) -> None:
+        msg = Header(frame_id=self.name)
+        msg.stamp.sec, msg.stamp.nanosec = divmod(self.stamp, contract.NS_PER_S)
+        self.pub.publish(msg)
+        self._sent = time.monotonic()
+
+    def close(self) -> None:
+        """Stop acknowledging: the plate stops waiting for this holder at once (it sees the publisher go)."""
+        if self.pub is not None:
+            self.timer.cancel()
+            self.node.destroy_timer(self.timer)
+            self.node.destroy_publisher(self.pub)
+            self.pub = None
 
 
 class Diagnostics:

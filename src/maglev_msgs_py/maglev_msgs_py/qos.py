@@ -30,5 +30,7 @@ LATCHED = profile("latched")
 CLOCK = profile("clock")
 #: /diagnostics (as diagnostic_updater publishes it)
 DIAGNOSTICS = profile("diagnostics")
+#: The readers of contract.RECORDER_ACK: latched and deep (several holders write one topic).
+ACKS = profile("acks")
 #: References: latched, so a reference published before the controller starts still arrives.
 REFERENCE = LATCHED

@@ -147,7 +147,7 @@ class PlateSimNode(Node):
         self.create_subscription(JointState, contract.CURRENTS, self.inbox, qos.data_path(self.mode == "lockstep"),
                                  raw=True)
         if self.mode == "lockstep":  # back-pressure: a recorder of the run holds the plate rather than lose a block
-            self.create_subscription(Header, contract.RECORDER_ACK, self._on_recorder_ack, qos.LATCHED)
+            self.create_subscription(Header, contract.RECORDER_ACK, self._on_recorder_ack, qos.ACKS)
         for kind in contract.FAULT_KINDS:
             self.create_service(Trigger, contract.INJECT_SERVICE[kind],
                                 lambda req, res, k=kind: self._inject(k, res))

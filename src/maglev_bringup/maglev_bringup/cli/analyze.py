@@ -27,16 +27,21 @@ def run(args) -> int:
     return analyze_bags(args.bags, args.out, args.json, allow_gaps=args.allow_gaps)
 
 
-def analyze_bags(bags, out=None, as_json: bool = False, allow_gaps: bool = False) -> int:
-    """Metrics of each bag; several bags: Table 3 beside the paper's values (--json: the object
-    `maglev sim table3 --json` prints); out: figures and report. An incomplete bag is refused (BagError naming
-    the topic and the span) unless allow_gaps, which marks it. Returns the exit status."""
+def analyze_bags(bags, out=None, as_json: bool = False, allow_gaps: bool = False, failed=None) -> int:
+    """Metrics of each bag; several bags, or a suite (failed not None): Table 3 beside the paper's values
+    (--json: the object `maglev sim table3 --json` prints, with the suite's "failed" runs); out: figures and
+    report. An incomplete bag is refused (BagError naming the topic and the span) unless allow_gaps, which marks
+    it. failed: the suite's runs that did not finish, (experiment, law, reason). Returns the exit status: 1 if a
+    run of the suite failed."""
     runs = [load_run(path, allow_gaps=allow_gaps) for path in bags]
     results = [(path, run["info"], metrics_of(run)) for path, run in zip(bags, runs)]
     report = str(write_report(runs, out)) if out else None
-    table = metrics_table(group_runs(runs)) if len(results) > 1 else None
+    table = metrics_table(group_runs(runs)) if len(results) > 1 or failed is not None else None
     if as_json:
-        if len(results) == 1:
+        if table is not None and failed is not None:
+            print(json.dumps({**table3_json(table), "failed": [{"experiment": e, "law": law, "reason": why}
+                                                               for e, law, why in failed]}))
+        elif len(results) == 1:
             path, info, m = results[0]
             missing = {"missing": runs[0]["missing"]} if runs[0].get("missing") else {}
             print(json.dumps({"law": info["law"], "experiment": info["experiment"], **m.to_dict(), **missing}))
@@ -50,6 +55,8 @@ def analyze_bags(bags, out=None, as_json: bool = False, allow_gaps: bool = False
         text = table3_text(table) if table else None
         if text:
             print(text)
+        for e, law, why in failed or ():
+            print(f"FAILED RUN {e}/{law}: {why}")
     if report is not None:  # with --json, stdout holds the JSON object alone
         print(f"report: {report}", file=sys.stderr if as_json else sys.stdout)
-    return 0
+    return 1 if failed else 0

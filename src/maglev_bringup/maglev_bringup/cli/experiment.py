@@ -65,13 +65,14 @@ def _suite(args, experiment) -> int:
     print(f"maglev experiment suite: {', '.join(args.experiments or SUITE)} "
           f"for {', '.join(args.laws or ['every law'])} "
           f"through the graph (lockstep), {args.jobs} at a time; bags and report in {out}", file=sys.stderr)
-    bags = experiment.run_suite(out, args.laws, args.experiments or SUITE, jobs=args.jobs, params=args.params,
+    runs = experiment.run_suite(out, args.laws, args.experiments or SUITE, jobs=args.jobs, params=args.params,
                                 domain_ids=args.domain_ids, say=lambda line: print(line, file=sys.stderr, flush=True),
                                 container=args.container)
-    if not bags:
-        raise ExperimentError("no run of the suite finished")
-    code = analyze.analyze_bags(bags, out, as_json=args.json)
-    print(f"suite: {len(bags)} runs in {time.monotonic() - t0:.0f} s wall", file=sys.stderr)
+    if not runs.bags:
+        raise ExperimentError(f"no run of the suite finished (first failure: {runs.failed[0][2]})")
+    code = analyze.analyze_bags(runs.bags, out, as_json=args.json, failed=runs.failed)
+    failed = f"; {len(runs.failed)} FAILED (exit status 1)" if runs.failed else ""
+    print(f"suite: {len(runs.bags)} runs in {time.monotonic() - t0:.0f} s wall{failed}", file=sys.stderr)
     return code
 
 

@@ -35,6 +35,7 @@ import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +46,7 @@ from trajectory_msgs.msg import JointTrajectory
 from maglev_control.allocation import INPUT_KINDS
 from maglev_control.laws import LAWS
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Inbox
+from maglev_msgs_py.node_tools import Acknowledgements, Inbox
 
 from ..errors import ExperimentError, GraphError
 from ..results.completeness import check_blocks
@@ -75,14 +76,14 @@ class Runner(Client):
                               lambda stamp, v: self.saturated.__setitem__(stamp, v["saturated"]), self._bad)]
         self.node.create_subscription(JointState, contract.COMMAND, self.inboxes[0], qos.DATA, raw=True)
         self.node.create_subscription(JointState, contract.CURRENTS, self.inboxes[1], qos.DATA, raw=True)
-        self._ack = self.node.create_publisher(Header, contract.RECORDER_ACK, qos.LATCHED)
-        self._acked = -1
+        self._acks = Acknowledgements(self.node)
         self.written: dict[str, int] = {}  # the other holders (the recorder): how far each has written, ns
-        self.node.create_subscription(Header, contract.RECORDER_ACK, self._on_written, qos.LATCHED)
+        self.node.create_subscription(Header, contract.RECORDER_ACK, self._on_written, qos.ACKS)
 
     def _on_written(self, msg: Header) -> None:
         if msg.frame_id != self.node.get_fully_qualified_name():
-            self.written[msg.frame_id] = msg.stamp.sec * contract.NS_PER_S + msg.stamp.nanosec
+            stamp = msg.stamp.sec * contract.NS_PER_S + msg.stamp.nanosec
+            self.written[msg.frame_id] = max(stamp, self.written.get(msg.frame_id, -1))
 
     def wait_written(self, stamp: int, timeout: float = 120.0) -> None:
         """Until every recorder of the run has written the block `stamp` (ns): then stopping it loses nothing
@@ -97,14 +98,8 @@ class Runner(Client):
 
     def acknowledge(self) -> None:
         """Back-pressure: tell the plate how far the runner has every control step (it waits past the window)."""
-        if not self.commands or not self.saturated:
-            return
-        acked = min(max(self.commands), max(self.saturated))
-        if acked > self._acked:
-            self._acked = acked
-            msg = Header(frame_id=self.node.get_fully_qualified_name())
-            msg.stamp.sec, msg.stamp.nanosec = divmod(acked, contract.NS_PER_S)
-            self._ack.publish(msg)
+        if self.commands and self.saturated:
+            self._acks.advance(min(max(self.commands), max(self.saturated)))
 
     def _fast_command(self, data: bytes):
         for codec in self._command_codecs:
@@ -235,21 +230,28 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
         nodes.append("maglev_bringup/recorder")
         overrides["recorder.bag"] = str(Path(bag).resolve())
         overrides["recorder.hold"] = True  # part of the run: the plate waits for it rather than let it lose a block
-    with Graph(mode=mode, params=params, nodes=nodes, overrides=overrides, output=lambda *_: None,
-               domain_id=domain_id, container=container) as graph:
-        if domain_id is not None:
-            os.environ["ROS_DOMAIN_ID"] = str(domain_id)  # the runner's own node joins the graph's domain
-        client = Runner()
-        try:
-            graph.wait_ready(client.node, timeout=120)
-            if bag is not None:  # the recorder subscribes to every contract topic in its constructor: matched?
-                _wait_recorder(client)
-            run = drive(client, scenario, law, progress)
-            if bag is not None:  # the last block is written before the recorder is stopped
-                client.wait_written(max(client.commands.keys() & client.saturated.keys()))
-                client.spin(0.2)
-        finally:
-            client.close()
+    graph = Graph(mode=mode, params=params, nodes=nodes, overrides=overrides, output=lambda *_: None,
+                  domain_id=domain_id, container=container)
+    try:
+        with graph:
+            if domain_id is not None:
+                os.environ["ROS_DOMAIN_ID"] = str(domain_id)  # the runner's own node joins the graph's domain
+            client = Runner()
+            try:
+                graph.wait_ready(client.node, timeout=120)
+                if bag is not None:  # the recorder subscribes to every contract topic in its constructor: matched?
+                    _wait_recorder(client)
+                run = drive(client, scenario, law, progress)
+                if bag is not None:  # the last block is written before the recorder is stopped
+                    client.wait_written(max(client.commands.keys() & client.saturated.keys()))
+                    client.spin(0.2)
+            finally:
+                client.close()
+    except (ExperimentError, GraphError):  # the nodes' own lines, to the stop, are the evidence of a failed run
+        print(f"maglev: the graph's output ({len(graph.lines)} lines), for the error below:", file=sys.stderr)
+        for line in graph.lines:
+            print(f"  {line}", file=sys.stderr)
+        raise
     if bag is not None:  # the evidence is the bag: whole, and the metrics are its own
         check = check_blocks(bag, until_ns=round(scenario.duration * contract.NS_PER_S))
         if not check.whole:
@@ -258,11 +260,19 @@ def run_experiment(name: str, law: str, mode: str = "lockstep", params=None, pro
     return {"metrics": metrics_of(run), "run": run, "scenario": scenario}
 
 
+@dataclass
+class SuiteRuns:
+    """What :func:`run_suite` ran: the bags of the runs that finished, and each run that did not with its reason."""
+    bags: list = field(default_factory=list)
+    failed: list = field(default_factory=list)  # (experiment, law, reason), in the order they ended
+
+
 def run_suite(out_dir, laws=None, experiments=SUITE, jobs: int = 2, domain_ids=None, params=None,
-              say=print, container: bool = True) -> list:
+              say=print, container: bool = True) -> SuiteRuns:
     """Each (experiment, law) through its own graph into out_dir/<experiment>_<law>, `jobs` at a time (each on
-    its own ROS domain, as a `maglev experiment ... --json` process); returns the bag paths of the runs that
-    finished. One line per finished run through `say`."""
+    its own ROS domain, as a `maglev experiment ... --json` process); returns the bags of the runs that
+    finished and the runs that failed, with the reason (the run's last error line). One line per run through
+    `say`."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cells = [(e, law) for e in experiments if e not in ONCE for law in (laws or LAWS)]
@@ -272,7 +282,8 @@ def run_suite(out_dir, laws=None, experiments=SUITE, jobs: int = 2, domain_ids=N
     free = list(domains[:jobs])
     lock = threading.Lock()
     total_sim = sum(load(e).duration for e, _ in cells)
-    done = {"sim": 0.0, "runs": 0, "bags": []}
+    done = {"sim": 0.0, "runs": 0}
+    runs = SuiteRuns()
     t0 = time.monotonic()
 
     def one(cell):
@@ -288,14 +299,19 @@ def run_suite(out_dir, laws=None, experiments=SUITE, jobs: int = 2, domain_ids=N
                 (["--params", str(params)] if params else [])
             env = {**os.environ, "ROS_DOMAIN_ID": str(dom)}
             proc = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=1200)
-            if proc.returncode != 0:
-                lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("maglev: error")]
-                raise ExperimentError(lines[-1] if lines else proc.stderr.strip().splitlines()[-1:])
+            if proc.returncode != 0:  # its whole output stays beside the bags, for the diagnosis
+                log = out / f"{e}_{law}.failed.log"
+                log.write_text(proc.stderr)
+                lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("maglev: error")] or \
+                    proc.stderr.strip().splitlines()[-1:] or [f"exit status {proc.returncode}, no output"]
+                raise ExperimentError(f"{lines[-1]} (its output: {log})")
             m = json.loads(proc.stdout.strip().splitlines()[-1])
             text = "stable" if m["stable"] else "NOT STABLE"
             rms = " ".join(f"{x:.1f}" for x in m["rms_um"])
         except (ExperimentError, subprocess.TimeoutExpired, ValueError, IndexError) as exc:
             text, rms, bag = f"failed: {exc}", "-", None
+            with lock:
+                runs.failed.append((e, law, str(exc)))
         finally:
             with lock:
                 free.append(dom)
@@ -303,7 +319,7 @@ def run_suite(out_dir, laws=None, experiments=SUITE, jobs: int = 2, domain_ids=N
             done["runs"] += 1
             done["sim"] += load(e).duration
             if bag is not None:
-                done["bags"].append(bag)
+                runs.bags.append(bag)
             wall = time.monotonic() - t0
             eta = wall / done["sim"] * (total_sim - done["sim"])
             say(f"[{done['runs']:2d}/{len(cells)}] {e}/{law}: {text}, RMS e_hat {rms} um "
@@ -311,6 +327,7 @@ def run_suite(out_dir, laws=None, experiments=SUITE, jobs: int = 2, domain_ids=N
 
     with ThreadPoolExecutor(max_workers=jobs) as pool:
         list(pool.map(one, cells))
-    return sorted(done["bags"])
+    runs.bags.sort()
+    return runs
 
 

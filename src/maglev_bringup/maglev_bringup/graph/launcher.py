@@ -61,7 +61,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import yaml
 
 from maglev_msgs_py import scheduling
-from maglev_msgs_py.contract import NAMESPACE, TEARDOWN_LIMIT_S, TEARDOWN_SIGNAL
+from maglev_msgs_py.contract import NAMESPACE, PARENT_ENV, TEARDOWN_LIMIT_S, TEARDOWN_SIGNAL
 
 from ..config import default_path, dds_profiles_path, override_value, read_yaml
 from ..errors import ConfigError
@@ -217,7 +217,8 @@ def child_env(env: Mapping[str, str] | None = None, domain_id: int | None = None
               network: bool = False, rt_priority: int = 0) -> dict[str, str]:
     """The nodes' environment: ROS_DOMAIN_ID as given, discovery LOCALHOST unless set or --network, the graph's
     Fast DDS transport (:func:`transport_env`: LOCALHOST becomes SYSTEM_DEFAULT with a profile that keeps it to
-    127.0.0.1 over UDP), and MAGLEV_RT_PRIORITY when `rt_priority` is 1-99 (0 leaves what `env` says)."""
+    127.0.0.1 over UDP), MAGLEV_RT_PRIORITY when `rt_priority` is 1-99 (0 leaves what `env` says), and
+    contract.PARENT_ENV, this process's pid: the nodes stop when it is gone."""
     out = dict(os.environ if env is None else env)
     if rt_priority:
         out[scheduling.ENV] = str(scheduling.priority(rt_priority))
@@ -229,6 +230,7 @@ def child_env(env: Mapping[str, str] | None = None, domain_id: int | None = None
         out[DISCOVERY_ENV] = "LOCALHOST"
     out.update(transport_env(out))
     out["PYTHONUNBUFFERED"] = "1"  # children's lines arrive when they are written
+    out[PARENT_ENV] = str(os.getpid())  # the nodes stop when this process is gone (node_tools.run)
     return out
 
 

@@ -42,7 +42,8 @@ What it does:
   at most the last ``flush_period``; ``maglev bag recover DIR``
   rebuilds a bag from the rest.
 - Back-pressure (``hold``): every ACK_PERIOD wall seconds it publishes on
-  contract.RECORDER_ACK how far it has written: the newest block stamp
+  contract.RECORDER_ACK how far it has written, when that moved (and again every
+  contract.ACK_REPEAT_S; node_tools.Acknowledgements): the newest block stamp
   written on every data topic it records. plate_sim then steps block k only
   once it has written block k - contract.HOLD_WINDOW_BLOCKS, so a recorder
   stalled for any time (a loaded machine, SIGSTOP) loses no block: the run
@@ -66,10 +67,9 @@ from pathlib import Path
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Header
 
-from maglev_msgs_py import contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, node_main, wall_timer
+from maglev_msgs_py import contract, convert
+from maglev_msgs_py.node_tools import Acknowledgements, Diagnostics, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare
 
 from ..results import bag as bagmod
@@ -141,10 +141,9 @@ class RecorderNode(Node):
                 self._subscribe(topic, msgtype, {"history": h, "depth": self.depth, "reliability": rel,
                                                  "durability": dur})
         self.newest: dict[str, int] = {}     # data topic -> newest stamp written, ns
-        self.acked = -1
-        self.ack_pub = None
+        self.acks = None
         if self.params["hold"]:
-            self.ack_pub = self.create_publisher(Header, contract.RECORDER_ACK, qos.LATCHED)
+            self.acks = Acknowledgements(self)
             self.ack_timer = wall_timer(self, ACK_PERIOD, self._acknowledge)
         self.discovery = wall_timer(self, self.params["discovery_period"], self._discover)
         self.flusher = wall_timer(self, self.params["flush_period"], self._flush)
@@ -237,13 +236,7 @@ class RecorderNode(Node):
         """hold: publish how far every data topic is written (the oldest of their newest stamps), when it moved."""
         if self.closed or not self.newest:
             return
-        acked = min(self.newest.values())
-        if acked <= self.acked:
-            return
-        self.acked = acked
-        msg = Header(frame_id=self.get_fully_qualified_name())
-        msg.stamp.sec, msg.stamp.nanosec = divmod(acked, contract.NS_PER_S)
-        self.ack_pub.publish(msg)
+        self.acks.advance(min(self.newest.values()))
 
     def _on_lost(self, topic: str, n: int) -> None:
         self.lost[topic] = self.lost.get(topic, 0) + int(n)
@@ -290,10 +283,10 @@ class RecorderNode(Node):
         """Called by node_tools.run on SIGINT/SIGTERM: drain, then finalise the bag (idempotent)."""
         if self.closed:
             return
-        if self.ack_pub is not None:  # the plate stops waiting for us at once (it sees the publisher go)
+        if self.acks is not None:  # the plate stops waiting for us at once (it sees the publisher go)
             self.ack_timer.cancel()
-            self.destroy_publisher(self.ack_pub)
-            self.ack_pub = None
+            self.acks.close()
+            self.acks = None
         drained = self._drain(time.time_ns())
         self.closed = True
         self.bag.set_custom(bagmod.BLOCKS_KEY, self.bag.blocks_summary(self.lost))
