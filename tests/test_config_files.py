@@ -104,6 +104,27 @@ def test_a_bad_set_is_one_line(item, names, capsys, monkeypatch, tmp_path):
         config.apply_overrides(config.load(), config.parse_overrides([item]))
 
 
+@pytest.mark.parametrize("item,names", [
+    ("controller.predict_periods=64", ["predict_periods = 64.0 is outside", "controller node refuses it"]),
+    ("controller.law=foo", ["law must be one of", "mfc_v"]),
+    ("controller.kp=-5", ["kp = -5.0 is outside"]),
+])
+def test_sim_refuses_a_set_the_node_refuses_with_its_reason(item, names, capsys, monkeypatch):
+    """The node's own declared range and choices (its PARAMS' Param.check), before anything runs."""
+    from maglev_control.nodes import controller_node
+    monkeypatch.delenv("MAGLEV_DEBUG", raising=False)
+    name, _, value = item.partition("=")
+    spec = {p.name: p for p in controller_node.PARAMS}[name.split(".", 1)[1]]
+    typed = yaml.safe_load(value)
+    assert spec.check(float(typed) if isinstance(typed, int) else typed) is not None, "the node refuses it too"
+    for target in (["--experiment", "vertical"], ["table3"]):
+        rc = cli.main(["sim", *target, "--set", item])
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(lines) == 1, lines
+        for n in names:
+            assert n in lines[0], f"{n!r} not in: {lines[0]}"
+
+
 def test_sim_set_changes_the_run_as_a_parameters_file_does(tmp_path, capsys):
     scenario = tmp_path / "short.yaml"
     scenario.write_text(yaml.safe_dump(SHORT))

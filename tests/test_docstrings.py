@@ -62,6 +62,7 @@ DOCUMENTED = [
     "maglev_bringup.offline.calibration",
     "maglev_bringup.cli",
     "maglev_bringup.cli.output",
+    "maglev_bringup.cli.overrides",
     "maglev_bringup.cli.ros_experiment",
     "maglev_bringup.cli.view",
     "maglev_bringup.view.channels",

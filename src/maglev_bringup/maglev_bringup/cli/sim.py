@@ -15,6 +15,7 @@ from ..results.report import write_report
 from ..results.tables import format_table3, table3_json
 from ..scenarios import available
 from .output import Progress
+from .overrides import apply_sets
 
 
 def add_parser(sub) -> None:
@@ -84,8 +85,7 @@ def _config(args):
     """The parameters file (--params), or with --set the configuration loaded from it with the overrides in."""
     if not args.overrides:
         return args.params
-    overrides = configuration.parse_overrides(args.overrides)
-    return configuration.apply_overrides(configuration.load(args.params), overrides, args.params)
+    return apply_sets(args.overrides, configuration.load(args.params), args.params)
 
 
 def _block(args) -> int:
