@@ -60,8 +60,13 @@ ECHO = textwrap.dedent('''
     pub = n.create_publisher(JointState, "/bench/pong", qos.DATA)
     n.create_subscription(JointState, "/bench/ping", pub.publish, qos.DATA, raw=True)
     ex = EventsExecutor(); ex.add_node(n)
+    from rclpy.clock import Clock, ClockType
+    from rclpy.task import Future
+    rounds = [Future()]  # spun as node_tools.run spins a node: in C++ until a wall timer ends the round
+    n.create_timer(0.05, lambda: rounds[-1].set_result(True), clock=Clock(clock_type=ClockType.STEADY_TIME))
     while not stop:
-        ex.spin_once(timeout_sec=0.1)
+        rounds[-1] = Future()
+        ex.spin_until_future_complete(rounds[-1], timeout_sec=0.2)
 ''')
 
 
@@ -72,6 +77,7 @@ def ping_pong(n: int, in_process: bool = False, M: int = 32) -> float:
     import numpy as np
     import rclpy
     from rclpy.experimental import EventsExecutor
+    from rclpy.task import Future
     from sensor_msgs.msg import JointState
 
     from maglev_msgs_py import cdr, contract, qos
@@ -79,10 +85,13 @@ def ping_pong(n: int, in_process: bool = False, M: int = 32) -> float:
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     nodes = [rclpy.create_node("bench_ping", context=ctx)]
-    got = []
+    got, pong = [], [Future()]
+
+    def on_pong(_data):
+        got.append(time.perf_counter())
+        pong[0].set_result(True)
     pub = nodes[0].create_publisher(JointState, "/bench/ping", qos.DATA)
-    nodes[0].create_subscription(JointState, "/bench/pong", lambda m: got.append(time.perf_counter()), qos.DATA,
-                                 raw=True)
+    nodes[0].create_subscription(JointState, "/bench/pong", on_pong, qos.DATA, raw=True)
     ex = EventsExecutor(context=ctx)
     if in_process:
         nodes.append(rclpy.create_node("bench_echo", context=ctx))
@@ -98,12 +107,12 @@ def ping_pong(n: int, in_process: bool = False, M: int = 32) -> float:
         ex.spin_once(timeout_sec=0.05)
     time.sleep(1.0)
     rtts = []
-    for _ in range(n):
+    for _ in range(n):  # the executor stays in C++ from the ping to the pong, as in a node (node_tools.run)
         k = len(got)
+        pong[0] = Future()
         t0 = time.perf_counter()
         pub.publish(msg)
-        while len(got) == k and time.perf_counter() - t0 < 1.0:
-            ex.spin_once(timeout_sec=0.01)
+        ex.spin_until_future_complete(pong[0], timeout_sec=1.0)
         if len(got) > k:
             rtts.append(got[-1] - t0)
     if echo_proc is not None:

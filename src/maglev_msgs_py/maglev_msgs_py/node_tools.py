@@ -20,6 +20,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -33,6 +34,9 @@ except ImportError:  # pragma: no cover - older rclpy
 
 #: Exit status of a node process that cannot start (a bad parameter or node list).
 EXIT_ERROR = 2
+#: Wall seconds the spin loop of :func:`run` leaves to the executor between its checks (a signal, the context,
+#: the launcher): the longest a stop waits.
+SPIN_S = 0.05
 
 
 def make_executor():
@@ -50,9 +54,9 @@ def run(node_factories, args=None) -> int:
 
     `node_factories`: one node class (a process per node, as `ros2 run` starts it) or a
     list of them (a container: every node in this process on one executor; see
-    maglev_bringup.graph.container). The EventsExecutor's spin() never returns to Python, so
-    neither rclpy's nor Python's signal handling can stop it; the nodes are spun with
-    spin_once in a loop instead, and Python's handlers (rclpy's are switched off) end
+    maglev_bringup.graph.container). The EventsExecutor's spin() without a timeout never returns to
+    Python, so neither rclpy's nor Python's signal handling could stop it; the nodes are spun for
+    :data:`SPIN_S` at a time in a loop instead, and Python's handlers (rclpy's are switched off) end
     the loop. A node that cannot start (bad parameter file, a bad MAGLEV_RT_PRIORITY) prints one
     line and exits 2. Once the nodes are built, what they hold is moved out of the garbage
     collector's sight (gc.freeze: no 77 ms full collections while running), SIGUSR1 prints every thread's stack
@@ -101,11 +105,25 @@ def run(node_factories, args=None) -> int:
             nodes[0].get_logger().info(line)
         elif line:
             nodes[0].get_logger().warning(line)
+        # The EventsExecutor runs every event in C++ until a wall timer completes the round's future, every
+        # SPIN_S, and then returns here (its spin_once leaves C++, checks the context from Python and re-enters at
+        # every callback; its spin(), and a timeout, never return while events keep coming, as in lockstep);
+        # rclpy's own executor one event at a time.
+        if isinstance(executor, SingleThreadedExecutor):
+            def spin():
+                executor.spin_once(timeout_sec=SPIN_S)
+        else:
+            rounds = [Future()]
+            wall_timer(nodes[0], SPIN_S, lambda: rounds[-1].set_result(True))
+
+            def spin():
+                rounds[-1] = Future()
+                executor.spin_until_future_complete(rounds[-1], timeout_sec=4 * SPIN_S)
         checked = time.monotonic()
         while not stop:
-            executor.spin_once(timeout_sec=0.1)
+            spin()
             now = time.monotonic()
-            if now - checked > 0.05:  # rclpy.ok() at every event cost 5 % of a container's time
+            if now - checked > SPIN_S:  # rclpy.ok() at every event cost 5 % of a container's time
                 checked = now
                 if not rclpy.ok():
                     break
