@@ -43,9 +43,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
-
-from maglev_bringup import config
 
 HOVER, BAND = 2.0e-3, 0.1e-3
 #: Seconds in a row within BAND of HOVER that count as hovering again.
@@ -253,13 +250,6 @@ def main() -> int:
         overrides.insert(0, "plate_sim.lockstep_timeout=0.2")
     if args.block:
         overrides += [f"{n}.block_size={args.block}" for n in ("plate_sim",) + NODES]
-        # maglev.yaml's prediction horizon is in control periods, tuned for its own M (2 ms at 32): the same
-        # horizon in seconds at this M (at M = 64 the file's 2 periods, 4 ms, lose the plate: docs/results.md)
-        src = yaml.safe_load(config.default_path().read_text())
-        m0 = src["/**"]["ros__parameters"]["block_size"]
-        p0 = src["/maglev/controller"]["ros__parameters"].get("predict_periods", 0.0)
-        if p0 and not any(o.startswith("controller.predict_periods=") for o in overrides):
-            overrides.append(f"controller.predict_periods={p0 * m0 / args.block:g}")
     argv = [sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", args.mode, "--respawn", "0.5"]
     argv += ["--container"] if args.container else []
     argv += ["--rt-priority", str(args.rt_priority)] if args.rt_priority else []

@@ -1,5 +1,5 @@
 """Control that accounts for its delays: the graph's blocks hold each command for M / f_s, and the laws' prediction
-over a horizon tau (controller.predict_periods, laws.ControllerStage.predict_horizon) takes it into account. Off
+over a horizon tau (controller.predict_horizon, s; laws.ControllerStage.predict_horizon) takes it into account. Off
 (tau = 0) it is the paper's law, bit for bit."""
 import importlib.util
 import math
@@ -46,10 +46,11 @@ def test_a_horizon_moves_the_mfc_input_by_the_predicted_error_and_zero_is_the_pa
     np.testing.assert_array_equal(ahead.e_hat, paper.e_hat)  # the logged error is the estimate's, not predicted
 
 
-def test_the_horizon_is_given_in_control_periods():
-    assert predict_horizon({"fs": 32000.0, "block_size": 32, "predict_periods": 0.5}) == 0.5e-3
+def test_the_horizon_is_given_in_seconds_at_every_block_size():
+    assert predict_horizon({"fs": 32000.0, "block_size": 32, "predict_horizon": 0.5e-3}) == 0.5e-3
     assert predict_horizon({"fs": 32000.0, "block_size": 32}) == 0.0  # absent: the paper's law
-    assert make_controller({"block_size": 16, "predict_periods": 1.0}).predict_horizon == 0.5e-3
+    assert make_controller({"block_size": 16, "predict_horizon": 2e-3}).predict_horizon == 2e-3
+    assert make_controller({"block_size": 64, "predict_horizon": 2e-3}).predict_horizon == 2e-3
 
 
 @pytest.mark.parametrize("bad", [-1e-3, math.inf, math.nan])
@@ -124,7 +125,7 @@ def test_a_command_of_another_input_choice_or_the_model_off_predicts_with_the_di
     np.testing.assert_array_equal(stage.last_command, [-1.0, 0.0, 0.0, 0.0])
     np.testing.assert_array_equal(_step(stage, est).values, taylor.values)
     assert stage.last_command[0] == -1.0
-    on = make_controller({"block_size": 32, "predict_periods": 2.0, "predict_model": True})
+    on = make_controller({"block_size": 32, "predict_horizon": 2e-3, "predict_model": True})
     assert on.predict_model and on.predict_horizon == 2e-3
     assert not make_controller({"block_size": 32}).predict_model
 

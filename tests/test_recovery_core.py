@@ -422,7 +422,7 @@ def test_the_compiled_loop_hands_a_stretch_without_control_to_the_stages_and_agr
     for n in ("plate_sim", "sensor", "estimator", "controller", "allocator"):
         cfg[n]["block_size"] = 64
     # the delay options of maglev.yaml hold the plate through the push below: without them it loses control
-    cfg["controller"].update(predict_model=False, predict_periods=0.5)
+    cfg["controller"].update(predict_model=False, predict_horizon=1e-3)
     cfg["estimator"]["observer_lowpass_wc"] = 840.0
     loops = [ClosedLoop(cfg), ClosedLoop(cfg)]
     n_lift, n_after = int(3.5 * 32000 / 64), int(4.0 * 32000 / 64)

@@ -20,7 +20,7 @@ from maglev_bringup.scenarios import load
 
 LAWS = ("mbc", "mfc_v", "mfc_F", "mfc_u", "mfc_i")
 #: maglev.yaml's values at aa0f938 where they differ from today's (the options off)
-OLD = {"controller": {"gamma_v": 1.0, "gamma_F": 1.0, "gamma_u": 1.6e-5, "gamma_i0": 25.0, "predict_periods": 0.5,
+OLD = {"controller": {"gamma_v": 1.0, "gamma_F": 1.0, "gamma_u": 1.6e-5, "gamma_i0": 25.0, "predict_horizon": 0.5e-3,
                       "predict_model": False},
        "estimator": {"observer_lowpass_wc": 840.0}}
 

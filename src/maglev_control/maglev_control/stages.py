@@ -123,7 +123,7 @@ def make_controller(params: dict) -> ControllerStage:
     ----------
     params : dict
         The controller node's parameters: ``law``, ``fallback``, ``max_age`` (s),
-        ``reference_delay``, ``predict_periods`` (:func:`predict_horizon`), ``predict_model`` (predict with each
+        ``reference_delay``, ``predict_horizon`` (s, :func:`predict_horizon`), ``predict_model`` (predict with each
         law's own model and the command already sent: laws.input_of), the gains of (7)-(21),
         ``hover_gap`` (m), ``liftoff_time`` (s) of the lift-off (:class:`~maglev_control.liftoff.LiftOff`),
         ``late_periods``, ``landing_time`` (s) of the gentle landing (:func:`keep_up`) and ``regain_error`` (m),
@@ -150,17 +150,16 @@ def predict_horizon(params: dict) -> float:
     Parameters
     ----------
     params : dict
-        The controller node's parameters: ``predict_periods`` (control periods M/f_s, default 0: the paper's
-        laws), ``fs`` (Hz) and ``block_size``.
+        The controller node's parameters: ``predict_horizon`` (s, default 0: the paper's laws).
 
     Returns
     -------
     float
-        tau = predict_periods * M / f_s, s. Half a period is the mean delay of the block's hold: a command
-        computed from a block's newest sample acts over the M samples of the next block.
+        tau, s. It is a time, not a number of control periods: the delays it covers (the hold of each command
+        over the next block, the coil's current loop, the notch) add up to about 2 ms at every block size M
+        (docs/results.md, "Control that accounts for its delays").
     """
-    fs, M = sampling(params)
-    return float(params.get("predict_periods", 0.0)) * M / fs
+    return float(params.get("predict_horizon", 0.0))
 
 
 def regain(params: dict) -> Regain:

@@ -30,7 +30,7 @@ def add_parser(sub) -> None:
     p.add_argument("--params", metavar="FILE", help="parameters file (default: the package's maglev.yaml); its "
                                                     "values are the search's centre")
     p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
-                   help="override one parameter (repeatable), e.g. --set controller.predict_periods=0.5")
+                   help="override one parameter (repeatable), e.g. --set controller.predict_horizon=0.0005")
     p.add_argument("--cutoffs", metavar="F,F,...", help="the filter cutoffs tried, as factors on the parameters "
                                                         "file's (default 0.71,1,1.41)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")

@@ -19,13 +19,13 @@
 #                   the plate and 20-28 hold every cell (22 with the lowest RMS);
 #                   25 also holds the vertical experiment at M = 1, which 22 loses
 #                   (`maglev sim` runs at M = 1 unless --block).
-#   predict_periods 2.0   paper: none (0). Each command is held over the next
+#   predict_horizon 2 ms  paper: none (0). Each command is held over the next
 #   predict_model true    block and acts on estimates 4 ms old: the laws act on e, e'
-#                   predicted 2 control periods (2 ms) ahead with each law's own
-#                   ultra-local model and the command already sent. The horizon is
-#                   the best of 0.5 / 1 / 1.5 / 2 / 2.5 / 3 / 4.5 periods measured.
-#                   It is in periods: at block_size 64 it is 4 ms and the MBC loses
-#                   the plate; 1 there (2 ms) holds it (docs/results.md).
+#                   predicted 2 ms ahead with each law's own ultra-local model and
+#                   the command already sent. A time, not a number of periods: 2 ms
+#                   holds every cell at M = 1, 8, 16 and 32 and all but three at 64
+#                   (2 periods: 1, 1, 0, 0 and 11 unstable; docs/results.md). At
+#                   M = 32 it is the best of 0.5-4.5 ms measured.
 #   observer_lowpass_wc 3000  not a paper value (the paper gives none; 840 before,
 #                   the differentiators' cutoff). Its low-passes delay the MBC's
 #                   estimates by 2-3 ms at 840 rad/s; at M = 32 that loses the
@@ -33,7 +33,7 @@
 #   gamma_v, gamma_u are the paper's (1.0; 1.6e-5): 0.9 / 1.2 / 1.5 and 1.4e-5 /
 #                   1.9e-5 / 2.2e-5 tried at M = 32, the paper's have the lowest RMS.
 #   With these, the 25 cells of Table 3 are stable at M = 32 in-process (4 with
-#   the paper's laws and gamma_i0 25, predict_periods 0.5 before); docs/results.md,
+#   the paper's laws and gamma_i0 25, a horizon of 0.5 ms before); docs/results.md,
 #   "Control that accounts for its delays", gives the tables of every option tried.
 # Values the paper does not give are marked "(not in the paper)" with the reason.
 /**:
@@ -86,8 +86,8 @@
     gamma_i0: 25.0         # m/(A s^2) at y = 1 mm; paper: 40 at its M = 1. At the graph's block_size 32 with the
                            # prediction below 20-28 hold every cell; 25 holds at M = 1 as well (head comment)
     reference_delay: false # delay y_r by the differentiator delay (the remedy of Fig. 11; off: (14) as written)
-    predict_periods: 2.0   # the laws act on e, e' predicted this many control periods M/f_s ahead (2 ms at M = 32;
-                           # paper: 0, (25) as written; not in the paper)
+    predict_horizon: 0.002 # s: the laws act on e, e' predicted this far ahead, at every block_size (paper: 0, (25)
+                           # as written; not in the paper)
     predict_model: true    # the prediction's y'' is each law's own model f_hat + b u with the command already sent,
                            # not the differentiators' delayed y''_hat (not in the paper)
 

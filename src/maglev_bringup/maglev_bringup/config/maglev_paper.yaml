@@ -48,8 +48,8 @@
     gamma_u: 1.6e-5        # m^3/(A^2 s^2), lambda * gamma_F
     gamma_i0: 40.0         # m/(A s^2), Fig. 8
     reference_delay: false # (14) as written; Fig. 11 shows the delayed reference apart
-    predict_periods: 0.0   # the laws act on e, e' predicted this many control periods ahead (0: (25) as written)
-    predict_model: false   # no prediction at all (predict_periods 0)
+    predict_horizon: 0.0   # s: the laws act on e, e' predicted this far ahead (0: (25) as written)
+    predict_model: false   # no prediction at all (predict_horizon 0)
 
 /maglev/allocator:
   ros__parameters:

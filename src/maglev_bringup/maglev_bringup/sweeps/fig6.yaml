@@ -10,7 +10,7 @@ scenario: vertical        # lift-off to 2 mm in 2 s, hold, 2 -> 5 -> 2 mm (0.5 s
 block: 1                  # M = 1: the paper's 32 kHz control
 stabilised: {at: 2.5, window: 0.25, max_error_um: 100.0}   # abort if not stabilised after the lift-off
 set:
-  controller.predict_periods: 0.0   # the paper's laws (25), as they were designed (maglev.yaml predicts)
+  controller.predict_horizon: 0.0   # the paper's laws (25), as they were designed (maglev.yaml predicts)
   controller.kp: 5000.0
   controller.kd: 195.0
   controller.gamma_v: 1.0

@@ -10,7 +10,7 @@ scenario: vertical
 block: 1
 stabilised: {at: 2.5, window: 0.25, max_error_um: 100.0}
 set:
-  controller.predict_periods: 0.0   # the paper's laws (25), as they were designed (maglev.yaml predicts)
+  controller.predict_horizon: 0.0   # the paper's laws (25), as they were designed (maglev.yaml predicts)
   controller.kp: 5000.0
   controller.kd: 195.0
   estimator.alpha: 4.0

@@ -73,13 +73,13 @@ PARAMS = sampling_params() + _LAW_PARAMS[:2] + [
           "estimates; s, 0: no check.", (0.0, 10.0)),
 ] + _LAW_PARAMS[2:] + [
     Param("reference_delay", False, "Delay the reference by the differentiator delay (Fig. 11)."),
-    Param("predict_periods", 0.0, "Prediction horizon of the laws in control periods block_size/fs: each law acts on "
-          "its error e and rate e' predicted tau = predict_periods * block_size / fs ahead, to second order (e + e' "
-          "tau + e'' tau^2/2 with the differentiators' y'' and the reference's y_r''); 0.5 is the mean delay of the "
-          "block's hold; 0: the paper's laws (25).", (0.0, 20.0)),
+    Param("predict_horizon", 0.0, "Prediction horizon tau of the laws, s: each law acts on its error e and rate e' "
+          "predicted tau ahead, to second order (e + e' tau + e'' tau^2/2 with the differentiators' y'' and the "
+          "reference's y_r''); a time, the same at every block_size (the hold's mean delay is block_size/(2 fs)); "
+          "0: the paper's laws (25).", (0.0, 0.02)),
     Param("predict_model", False, "Predict with each law's own ultra-local model y'' = f_hat + b u and the command "
           "already sent, held over the horizon (for the MBC: g + eta_hat + v), instead of the differentiators' "
-          "delayed y''; false: the differentiators' y'' (with predict_periods 0 no prediction at all)."),
+          "delayed y''; false: the differentiators' y'' (with predict_horizon 0 no prediction at all)."),
     Param("hover_gap", _L.hover_gap, "Hover gap of the default lift-off reference (and of the lift-off after a "
           "re-arm), m.", (0.8e-3, REST_GAP)),
     Param("liftoff_time", _L.duration, "Duration of the default lift-off from the rest gap (and after a re-arm), s.",
@@ -171,7 +171,7 @@ class ControllerNode(Node):
             self.get_logger().info("gains: " + ", ".join(f"{k}={p[k]:g}" for k in sorted(changed & set(GAINS))))
         if "reference_delay" in changed:
             self.stage.reference_delay = bool(p["reference_delay"])
-        if "predict_periods" in changed:
+        if "predict_horizon" in changed:
             self.stage.predict_horizon = predict_horizon(p)
         if "predict_model" in changed:
             self.stage.predict_model = bool(p["predict_model"])
