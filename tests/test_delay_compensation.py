@@ -155,3 +155,48 @@ def test_warming_the_kernels_sends_no_command():
     stage = ControllerStage(law="mbc", predict_horizon=1e-3, predict_model=True)
     stage.warm()
     np.testing.assert_array_equal(stage.last_command, [-1.0, 0.0, 0.0, 0.0])
+
+
+def test_per_sample_commands_predict_each_sample_with_the_laws_own_model():
+    """Option 2b: M inputs per command; row 0 is the held command at the first sample's horizon, each next row
+    acts on the state one sample further, driven by the row before through y'' = f_hat + b u."""
+    est, tau, M, fs, kp, kd = _hover_estimates(), 2e-3, 8, 32000.0, 5000.0, 195.0
+    stage = ControllerStage(law="mfc_v", predict_horizon=tau, predict_model=True, samples=M, fs=fs)
+    first = tau - 0.5 * (M - 1) / fs  # the block's mean horizon is tau
+    assert stage.first_horizon == first
+    held = ControllerStage(law="mfc_v", predict_horizon=first, predict_model=True)
+    cmd = _step(stage, est)
+    np.testing.assert_array_equal(cmd.samples[0], _step(held, est).values)
+    np.testing.assert_array_equal(cmd.values, cmd.samples[0])
+    np.testing.assert_array_equal(stage.last_command, [0.0, *cmd.samples[-1]])  # the block's last input is kept
+    # rows 1..M-1 by the recurrence, from the state predicted `first` ahead (nothing sent before: y''_hat)
+    f_hat, dt = 9.81 - 0.5, 1.0 / fs
+    e, ed = predicted_error(10e-6, 1e-3, 9.81, first)
+    for j in range(M):
+        u = -kp * e - kd * ed - f_hat
+        np.testing.assert_allclose(cmd.samples[j], u, rtol=1e-12)
+        edd = f_hat + u
+        e, ed = e + ed * dt + 0.5 * edd * dt * dt, ed + edd * dt
+    assert make_controller({"block_size": 16, "per_sample": True}).samples == 16
+    assert make_controller({"block_size": 16}).samples == 1
+    assert ControllerStage(predict_horizon=0.1e-3, samples=32).first_horizon == 0.0  # never negative
+
+
+def test_per_sample_commands_land_with_no_current_on_every_sample():
+    stage = ControllerStage(law="mfc_v", predict_horizon=2e-3, predict_model=True, samples=4)
+    cmd = stage.step_vector(1.0, np.full(3, 2e-3), _hover_estimates(), 0.004, False, "test")
+    assert cmd.law == "land"
+    np.testing.assert_array_equal(cmd.samples, np.zeros((4, 3)))
+
+
+def test_per_sample_commands_hold_every_law_at_the_graphs_block_size():
+    """A short lift-off and hover for each law at the graph's M with the shipped file and per_sample on."""
+    cfg = configuration.load()
+    cfg["controller"]["per_sample"] = True
+    M = int(cfg["plate_sim"]["block_size"])
+    short = replace(load("vertical"), duration=2.5)
+    for law in ("mbc", "mfc_v", "mfc_F", "mfc_u", "mfc_i"):
+        log = simulate(short, law=law, cfg=cfg, block=M).arrays()
+        after = log["t"] > 2.0
+        assert np.all(np.isfinite(log["e_hat"][after])), law
+        assert np.abs(log["e_hat"][after]).max() < 200e-6, (law, np.abs(log["e_hat"][after]).max())

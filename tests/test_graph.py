@@ -12,6 +12,7 @@ from graph_harness import GraphProcess, TestNode, unique_domain_id
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from maglev_bringup import config as configuration
 from maglev_bringup.scenarios import load
 from maglev_bringup.offline.simulation import simulate
 from maglev_msgs_py import contract, convert, qos
@@ -48,13 +49,15 @@ def start_experiment(t, scenario, law, graph_stop_at):
     return cond, currents, command
 
 
-@pytest.mark.parametrize("law,composition", [("mfc_v", "processes"), ("mfc_F", "container")])
-def test_lockstep_graph_equals_the_in_process_simulator(law, composition):
-    """A process per node, or every node in one container process: the same trajectories as `maglev sim`."""
+@pytest.mark.parametrize("law,composition,per_sample", [("mfc_v", "processes", False), ("mfc_F", "container", False),
+                                                         ("mfc_i", "container", True)])
+def test_lockstep_graph_equals_the_in_process_simulator(law, composition, per_sample):
+    """A process per node, or every node in one container process: the same trajectories as `maglev sim`; with
+    per-sample commands too (controller.per_sample: M inputs per command, applied sample by sample)."""
     scenario = load("lift_off")
     stop_at = 1.0
     dom = unique_domain_id()
-    overrides = {"plate_sim.autostart": False, "plate_sim.stop_at": stop_at}
+    overrides = {"plate_sim.autostart": False, "plate_sim.stop_at": stop_at, "controller.per_sample": per_sample}
     args = ["--container"] if composition == "container" else []
     with GraphProcess(mode="lockstep", overrides=overrides, domain_id=dom, args=args) as graph, \
             TestNode(dom) as t:
@@ -75,7 +78,9 @@ def test_lockstep_graph_equals_the_in_process_simulator(law, composition):
                                   f"first stamps {[convert.stamp_ns(m) for m in list(currents)[:3]]}")
         y_graph = blocks(list(cond), contract.CONDITIONED_NAMES)
         i_graph = values(list(currents), contract.CURRENTS_SPEC)
-    log = simulate(scenario, law=law).arrays()
+    cfg = configuration.load()
+    cfg["controller"]["per_sample"] = per_sample
+    log = simulate(scenario, law=law, cfg=cfg).arrays()
     stamps = sorted(y_graph)[:n_expected]
     assert len(stamps) == n_expected
     y_g = np.array([y_graph[s][-1, :3] for s in stamps])

@@ -124,11 +124,15 @@ def test_allocator_kernel_reproduces_the_recorded_currents(rec, run, M):
         assert np.array_equal(alloc.saturated, rec[f"{run}/alloc_saturated"][k] > 0.5)
 
 
-@pytest.mark.parametrize("M,experiment,law", [(1, "switching", None), (32, "actuator_additive", "mfc_F"),
-                                              (8, "sensor_step", "mfc_u")])
-def test_the_compiled_loop_gives_the_bits_of_the_stages_step_by_step(M, experiment, law):
+@pytest.mark.parametrize("M,experiment,law,per_sample", [(1, "switching", None, False),
+                                                         (32, "actuator_additive", "mfc_F", False),
+                                                         (8, "sensor_step", "mfc_u", False),
+                                                         (32, "actuator_multiplicative", "mfc_i", True),
+                                                         (16, "switching", None, True)])
+def test_the_compiled_loop_gives_the_bits_of_the_stages_step_by_step(M, experiment, law, per_sample):
     """ClosedLoop.run (the stages' kernels inside one compiled loop) against ClosedLoop.step (the stages one by
-    one, as the nodes call them): the same bits, through faults and law switches."""
+    one, as the nodes call them): the same bits, through faults and law switches, with one command held over each
+    block and with per-sample commands (controller.per_sample)."""
     scenario = load(experiment)
     short = dataclasses.replace(scenario, duration=min(scenario.duration, 2.7 if M == 1 else 3.6))
     cfg = {k: dict(v) for k, v in configuration.load().items()}
@@ -137,6 +141,7 @@ def test_the_compiled_loop_gives_the_bits_of_the_stages_step_by_step(M, experime
         cfg[node].update(scenario.parameters.get(node, {}))
     if law:
         cfg["controller"]["law"] = law
+    cfg["controller"]["per_sample"] = per_sample
     fused = ClosedLoop(cfg).run(short).arrays()
     loop = ClosedLoop(cfg)
     s = loop.stages

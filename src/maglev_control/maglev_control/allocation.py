@@ -100,6 +100,30 @@ def allocate(kind, values, h, V, a, Minp, d0, d1, limits, currents, saturated, h
     applied_inputs(currents, h_c, Minp, d0, d1, applied)
 
 
+@kernel
+def allocate_block(kind, values, h, V, a, Minp, d0, d1, limits, currents, saturated, h_c, applied):
+    """:func:`allocate` for each input of a command: rows of inputs (R, 3) -> rows of currents (R, 4).
+
+    R = 1 is the command of one input held over the block; R = M per-sample commands (option 2b of issue 22),
+    allocated at the same measured gaps.
+
+    Parameters
+    ----------
+    kind, h, V, a, Minp, d0, d1, limits
+        As :func:`allocate`.
+    values : ndarray, shape (R, 3)
+        The law's inputs, one row per sample (oldest first).
+    currents, saturated : ndarray, shape (R, 4)
+        Filled per row as by :func:`allocate`.
+    h_c : ndarray, shape (4,)
+        Filled with the gaps used, m.
+    applied : ndarray, shape (R, 4, 3)
+        Filled with each row's applied inputs.
+    """
+    for r in range(values.shape[0]):
+        allocate(kind, values[r], h, V, a, Minp, d0, d1, limits, currents[r], saturated[r], h_c, applied[r])
+
+
 @dataclass(frozen=True)
 class AllocatorConfig:
     """Limits and the over-actuation rule; SI units.
@@ -149,12 +173,19 @@ class Allocation:
         Gaps used (after clamping), m.
     applied : ndarray, shape (4, 3)
         Applied inputs, rows in INPUT_KINDS order (:func:`applied_inputs`).
+    currents_samples : ndarray, shape (M, 4), or None
+        Per-sample commands (option 2b): the currents of each sample of the coming block, A (`currents` is the
+        last row, `saturated` any row's, `applied` the last row's); None for one command held over the block.
+    applied_samples : ndarray, shape (M, 4, 3), or None
+        Per-sample commands: each sample's applied inputs; None otherwise.
     """
 
     currents: np.ndarray  #: commanded currents i_1..i_4 after limits, A
     saturated: np.ndarray  #: per magnet: True where a limit changed the command
     h: np.ndarray  #: gaps used (after clamping), m
     applied: np.ndarray = field(default=None)  #: (4, 3) applied inputs, rows in INPUT_KINDS order
+    currents_samples: np.ndarray | None = None  #: (M, 4) per-sample commands' currents, A; None: held
+    applied_samples: np.ndarray | None = None  #: (M, 4, 3) per-sample commands' applied inputs; None: held
 
 
 class AllocatorState(NamedTuple):
@@ -215,22 +246,34 @@ class Allocator:
         ----------
         kind : str
             Input choice, one of INPUT_KINDS.
-        values : array_like, shape (3,)
-            The input for channels 1..3, in the units of `kind`.
+        values : array_like, shape (3,) or (M, 3)
+            The input for channels 1..3, in the units of `kind`; or per-sample commands (option 2b), one row
+            per sample of the coming block (kernel :func:`allocate_block`, all at the gaps `h`).
         h : array_like, shape (4,)
             Measured air gaps, m.
 
         Returns
         -------
         Allocation
+            With per-sample commands, also each sample's currents and applied inputs.
 
         Raises
         ------
         ValueError
-            For an unknown input kind.
+            For an unknown input kind or values of another shape.
         """
         if kind not in INPUT_KINDS:
             raise ValueError(f"allocator: unknown input kind {kind!r}; expected one of {INPUT_KINDS}")
+        values = np.ascontiguousarray(values, dtype=float)
+        if values.ndim == 2 and values.shape[0] >= 1 and values.shape[1] == 3:
+            R = values.shape[0]
+            currents, saturated, h_c, applied = np.empty((R, 4)), np.empty((R, 4)), np.empty(4), np.empty((R, 4, 3))
+            allocate_block(INPUT_KINDS.index(kind), values, np.ascontiguousarray(h, dtype=float), *self.kernel_args(),
+                           currents, saturated, h_c, applied)
+            return Allocation(currents=currents[-1].copy(), saturated=(saturated > 0.5).any(axis=0), h=h_c,
+                              applied=applied[-1].copy(), currents_samples=currents, applied_samples=applied)
+        if values.shape != (3,):
+            raise ValueError(f"allocator: an input of shape {values.shape}, expected (3,) or (M, 3)")
         currents, saturated, h_c, applied = np.empty(4), np.empty(4), np.empty(4), np.empty((4, 3))
         allocate(INPUT_KINDS.index(kind), np.ascontiguousarray(values, dtype=float),
                  np.ascontiguousarray(h, dtype=float), *self.kernel_args(), currents, saturated, h_c, applied)
@@ -240,6 +283,7 @@ class Allocator:
         """Load (or compile) the kernels of :meth:`step` (see SensorConditioning.warm); the stage is unchanged."""
         for kind in INPUT_KINDS:
             self.step(kind, np.zeros(3), np.full(4, self.config.h_max))
+        self.step(INPUT_KINDS[0], np.zeros((2, 3)), np.full(4, self.config.h_max))  # per-sample commands
 
     def applied_inputs(self, currents, h_c) -> np.ndarray:
         """The inputs v, F~, u, i that the currents realise at the gaps (:func:`applied_inputs`).

@@ -45,27 +45,29 @@ from .observer import DisturbanceObserver
 
 @kernel
 def input_signals(applied, y, s):
-    """The input signals of the MFC estimators: the applied inputs held over the samples.
+    """The input signals of the MFC estimators: the applied inputs of the samples.
 
     The current enters (20) through gamma_i(y) i, so its signal is i y_ref / y at each sample
-    (:func:`.laws.current_scale`); v, F~ and u are held as they are.
+    (:func:`.laws.current_scale`); v, F~ and u are taken as they are.
 
     Parameters
     ----------
-    applied : ndarray, shape (4, 3)
-        Inputs applied over the block, rows v (m/s^2), F~ (N), u (A^2/m^2), i (A)
-        (allocation.INPUT_KINDS), one column per channel.
+    applied : ndarray, shape (R, 4, 3)
+        Inputs applied, rows v (m/s^2), F~ (N), u (A^2/m^2), i (A) (allocation.INPUT_KINDS), one column per
+        channel: R = 1, held over the block; R = M, one per sample (per-sample commands, option 2b).
     y : ndarray, shape (M, 3)
         Conditioned measurements, m.
     s : ndarray, shape (M, 4, 3)
         Filled with the input signals s[k, kind, channel].
     """
+    held = applied.shape[0] == 1
     for k in range(y.shape[0]):
+        a = applied[0] if held else applied[k]
         for kind in range(4):
             for c in range(3):
-                s[k, kind, c] = applied[kind, c]
+                s[k, kind, c] = a[kind, c]
         for c in range(3):
-            s[k, 3, c] = applied[3, c] * current_scale(y[k, c])
+            s[k, 3, c] = a[3, c] * current_scale(y[k, c])
 
 
 @kernel
@@ -164,8 +166,9 @@ def estimate_block(y, applied, g, hist, pos, C, oA, oB, oC, oD, ox, out, s, u, x
     ----------
     y : ndarray, shape (M, 3)
         Conditioned measurements, m.
-    applied : ndarray, shape (4, 3)
-        Inputs applied over the block, rows v, F~, u, i (allocation.INPUT_KINDS).
+    applied : ndarray, shape (R, 4, 3)
+        Inputs applied, rows v, F~, u, i (allocation.INPUT_KINDS): R = 1 held over the block, R = M one per
+        sample (:func:`input_signals`).
     g : float
         Gravity of model (9), m/s^2.
     hist, pos, C
@@ -186,10 +189,11 @@ def estimate_block(y, applied, g, hist, pos, C, oA, oB, oC, oD, ox, out, s, u, x
     M = y.shape[0]
     input_signals(applied, y, s)
     push_samples(hist, pos, y, s)
+    held = applied.shape[0] == 1
     for k in range(M):
         for c in range(3):
             u[k, c, 0] = y[k, c]
-            u[k, c, 1] = applied[0, c] + g
+            u[k, c, 1] = (applied[0, 0, c] if held else applied[k, 0, c]) + g
     filter_block(oA, oB, oC, oD, ox, u, x, scratch)
     direct_sums(C, hist, pos[0], out)
     finite = True
@@ -675,10 +679,11 @@ class EstimatorStage:
 
     @staticmethod
     def _signals(applied, y) -> np.ndarray:
-        """Input signals s (M, 4, 3) of the MFC estimators for samples y (M, 3) (:func:`input_signals`)."""
+        """Input signals s (M, 4, 3) of the MFC estimators for samples y (M, 3) under applied (4, 3) or (M, 4, 3)
+        (:func:`input_signals`)."""
         y = np.ascontiguousarray(y, dtype=float)
         s = np.empty((y.shape[0], N_KINDS, 3))
-        input_signals(np.ascontiguousarray(applied, dtype=float), y, s)
+        input_signals(np.ascontiguousarray(applied, dtype=float).reshape(-1, N_KINDS, 3), y, s)
         return s
 
     def reset(self, y0, applied0) -> None:
@@ -786,8 +791,9 @@ class EstimatorStage:
         ----------
         y : array_like, shape (M, 3)
             Conditioned measurements, m.
-        applied : array_like, shape (4, 3)
-            The inputs held over these samples, rows v, F~, u, i (allocation.INPUT_KINDS).
+        applied : array_like, shape (4, 3) or (M, 4, 3)
+            The inputs held over these samples, rows v, F~, u, i (allocation.INPUT_KINDS); or (M, 4, 3), those
+            of each sample (per-sample commands, option 2b).
         t : float
             Time of the newest sample (the control instant), s.
         valid : bool, optional
@@ -800,9 +806,11 @@ class EstimatorStage:
         Estimates
         """
         y = np.ascontiguousarray(y, dtype=float)
-        applied = np.ascontiguousarray(applied, dtype=float)
+        applied = np.ascontiguousarray(applied, dtype=float).reshape(-1, N_KINDS, 3)
+        if applied.shape[0] not in (1, y.shape[0]):
+            raise ValueError(f"applied inputs of {applied.shape[0]} samples for a block of {y.shape[0]}")
         if not self.started:
-            self.reset(np.nan_to_num(y[0], nan=5.5e-3), applied)
+            self.reset(np.nan_to_num(y[0], nan=5.5e-3), applied[0])
         bank = self.bank
         if bank.path is None:
             bank._choose(y.shape[0])
@@ -811,11 +819,11 @@ class EstimatorStage:
             out = bank.out
         else:  # the recursion of recursive_fir on the same history
             bank.push(y, self._signals(applied, y))
-            x_mbc = self.observer.process_block(y, np.broadcast_to(applied[0], y.shape))[-1]
+            x_mbc = self.observer.process_block(y, np.broadcast_to(applied[:, 0], y.shape))[-1]
             out = np.concatenate([np.ravel(a) for a in bank.estimate()] + [x_mbc.T.ravel()])
             finite = bool(np.isfinite(out[MFC_Y:MFC_Y + 3]).all() and np.isfinite(out[MBC_Y:]).all())
         self._y_last = y[-1].copy()
-        self._v_last = applied[0].copy()
+        self._v_last = applied[-1, 0].copy()
         self.n += y.shape[0]
         return self.estimates(t, y[-1], out, valid, reason, finite)
 

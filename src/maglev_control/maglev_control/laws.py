@@ -406,23 +406,80 @@ def input_of(observer, kind, b0, est, y, ref, kp, kd, g, values, y_hat, f_hat, t
         differentiators' delayed y''_hat; otherwise the latter.
     """
     for c in range(3):
-        if observer:  # mbc (7): f = g + eta_hat, b = 1
-            y_hat[c] = est[MBC_Y + c]
-            yd_hat = est[MBC_YD + c]
-            f_hat[c] = g + est[MBC_ETA + c]
-            b = b0
-        else:
-            y_hat[c] = est[MFC_Y + c]
-            yd_hat = est[MFC_YD + c]
-            f_hat[c] = disturbance_estimate(est[MFC_YDD + c], est[G_S + 3 * kind + c], b0)
-            b = b0 * current_scale(y[c]) if kind == KIND_I else b0
-        if tau > 0.0:
-            # y'' over the horizon: the law's own model with the input held (last), else the differentiators'
-            ydd = f_hat[c] + b * last[1 + c] if last[0] == kind else est[MFC_YDD + c]
-            e, ed = predicted_error(y_hat[c] - ref[0, c], yd_hat - ref[1, c], ydd - ref[2, c], tau)
-            values[c] = ultra_local_law(ref[2, c], e, ed, f_hat[c], b, kp, kd)
-        else:
-            values[c] = ultra_local_law(ref[2, c], y_hat[c] - ref[0, c], yd_hat - ref[1, c], f_hat[c], b, kp, kd)
+        y_hat[c], f_hat[c], b, e, ed = channel_state(observer, kind, b0, est, y, ref, g, tau, last, c)
+        values[c] = ultra_local_law(ref[2, c], e, ed, f_hat[c], b, kp, kd)
+
+
+@kernel
+def channel_state(observer, kind, b0, est, y, ref, g, tau, last, c):
+    """What a law's input on channel c is computed from (:func:`input_of`): its estimates and its error.
+
+    Parameters
+    ----------
+    observer, kind, b0, est, y, ref, g, tau, last
+        As :func:`input_of`.
+    c : int
+        The channel, 0..2.
+
+    Returns
+    -------
+    tuple of float
+        (y_hat m, f_hat m/s^2, b the signed input gain, e m, e' m/s): e and e' predicted tau ahead when tau > 0
+        (:func:`predicted_error`, y'' of the law's own model with the command already sent when its input choice
+        is the law's, else the differentiators'), else as estimated.
+    """
+    if observer:  # mbc (7): f = g + eta_hat, b = 1
+        y_hat = est[MBC_Y + c]
+        yd_hat = est[MBC_YD + c]
+        f_hat = g + est[MBC_ETA + c]
+        b = b0
+    else:
+        y_hat = est[MFC_Y + c]
+        yd_hat = est[MFC_YD + c]
+        f_hat = disturbance_estimate(est[MFC_YDD + c], est[G_S + 3 * kind + c], b0)
+        b = b0 * current_scale(y[c]) if kind == KIND_I else b0
+    if tau > 0.0:
+        # y'' over the horizon: the law's own model with the input held (last), else the differentiators'
+        ydd = f_hat + b * last[1 + c] if last[0] == kind else est[MFC_YDD + c]
+        e, ed = predicted_error(y_hat - ref[0, c], yd_hat - ref[1, c], ydd - ref[2, c], tau)
+        return y_hat, f_hat, b, e, ed
+    return y_hat, f_hat, b, y_hat - ref[0, c], yd_hat - ref[1, c]
+
+
+@kernel
+def sample_inputs(law, est, y, ref, gains, g, tau, last, dt, out):
+    """Per-sample inputs of the coming block (option 2b of issue 22): one input per sample, each on its own state.
+
+    Row 0 is the input of :func:`law_input` with horizon `tau` (the state predicted tau ahead with the command
+    already sent). Each next row acts on the state predicted one sample further with the law's own ultra-local
+    model y'' = f_hat + b u driven by the row before: e(j + 1) = e + e' dt + (y'' - y_r'') dt^2 / 2,
+    e'(j + 1) = e' + (y'' - y_r'') dt, y'' = f_hat + b out[j] (the MBC: g + eta_hat + v), eq. (25) at each row.
+
+    Parameters
+    ----------
+    law : int
+        Index in LAWS (the law that gave the step's input).
+    est, y, ref, gains, g
+        As :func:`law_input`.
+    tau : float
+        Horizon of row 0, s.
+    last : ndarray, shape (4,)
+        The command already sent (:func:`input_of`).
+    dt : float
+        The sample period 1/f_s, s.
+    out : ndarray, shape (M, 3)
+        Filled with the inputs of the block's M samples, oldest first (units of the law's input choice).
+    """
+    kind = _LAW_KIND[law]
+    b0 = 1.0 if _LAW_GAIN[law] < 0 else _LAW_SIGN[law] * gains[_LAW_GAIN[law]]
+    kp, kd = gains[0], gains[1]
+    for c in range(3):
+        _, f_hat, b, e, ed = channel_state(_LAW_OBSERVER[law], kind, b0, est, y, ref, g, tau, last, c)
+        for j in range(out.shape[0]):
+            u = ultra_local_law(ref[2, c], e, ed, f_hat, b, kp, kd)
+            out[j, c] = u
+            edd = f_hat + b * u - ref[2, c]
+            e, ed = e + ed * dt + 0.5 * edd * dt * dt, ed + edd * dt
 
 
 @kernel
@@ -539,6 +596,29 @@ def remember_command(last, kind, values):
         last[1 + c] = values[c]
 
 
+@kernel
+def command_samples(used, est, y, ref, gains, g, tau, last, dt, values, out):
+    """A step's per-sample inputs (option 2b): :func:`sample_inputs` of the law that gave it, the landing held.
+
+    Parameters
+    ----------
+    used : int
+        The law that gave the step's input (:func:`control_step`; LAND_CODE for the landing).
+    est, y, ref, gains, g, tau, last, dt
+        As :func:`sample_inputs` (`last` before the step's command is stored in it).
+    values : ndarray, shape (3,)
+        The step's input (:func:`control_step`): row 0 of a law's, every row of the landing's.
+    out : ndarray, shape (M, 3)
+        Filled with the inputs of the block's M samples, oldest first.
+    """
+    if used == LAND_CODE:
+        for j in range(out.shape[0]):
+            for c in range(3):
+                out[j, c] = values[c]
+    else:
+        sample_inputs(used, est, y, ref, gains, g, tau, last, dt, out)
+
+
 @dataclass
 class LawCommand:
     """The controller stage's output for one control step.
@@ -565,6 +645,9 @@ class LawCommand:
         Why it was replaced ("" otherwise): each cause's text, joined by "; ".
     causes : tuple of str
         The causes named in `reason`, in its order (of CAUSES).
+    samples : ndarray, shape (M, 3), or None
+        With per-sample commands (option 2b), the inputs of the coming block's M samples, oldest first (row 0 is
+        `values`); None: `values` is held over the block.
     """
 
     law: str  #: the law that produced `values` (the fallback when it took over)
@@ -577,6 +660,7 @@ class LawCommand:
     fallback: bool = False  #: True when the requested law was replaced this step
     reason: str = ""  #: why the fallback took over
     causes: tuple = ()  #: the causes named in `reason` (of CAUSES), in its order
+    samples: np.ndarray | None = None  #: per-sample commands: (M, 3) inputs of the coming block; None: held
 
 
 class ControllerState(NamedTuple):
@@ -628,19 +712,30 @@ class ControllerStage:
     predict_model : bool, optional
         Predict with each law's own ultra-local model y'' = f_hat + b u and the input already sent (held over
         the horizon) instead of the differentiators' delayed y''_hat (:func:`input_of`); default False.
+    samples : int, optional
+        Inputs per command: 1 (default) one input held over the block; M > 1, per-sample commands (option 2b of
+        issue 22): the M inputs of the coming block, each on the state predicted for its sample
+        (:func:`command_samples`), their horizons centred on `predict_horizon` (:attr:`first_horizon`).
+    fs : float, optional
+        Sample rate f_s, Hz (the samples' spacing with `samples` > 1); default 32 kHz.
 
     Raises
     ------
     ValueError
-        For an unknown law or fallback, or a horizon that is negative or not finite.
+        For an unknown law or fallback, a horizon that is negative or not finite, or samples < 1.
     """
 
     def __init__(self, gains: Gains | None = None, law: str = "mbc", reference: Trajectory | None = None,
                  reference_delay: bool = False, g: float = 9.81, fallback: str = "mbc", max_age: float = MAX_AGE,
                  keep_up: KeepUp | None = None, regain: Regain | None = None, predict_horizon: float = 0.0,
-                 predict_model: bool = False):
+                 predict_model: bool = False, samples: int = 1, fs: float = 32000.0):
         if not (math.isfinite(predict_horizon) and predict_horizon >= 0.0):
             raise ValueError(f"predict_horizon must be a finite number of seconds >= 0, got {predict_horizon!r}")
+        if isinstance(samples, bool) or int(samples) != samples or samples < 1 or not fs > 0:
+            raise ValueError(f"samples must be an integer >= 1 and fs > 0, got {samples!r}, {fs!r}")
+        #: inputs per command: 1, one held over the block; M > 1, per-sample commands (option 2b)
+        self.samples = int(samples)
+        self.fs = float(fs)  #: sample rate, Hz
         #: prediction horizon of the laws, s (0: the paper's laws on the estimates as they are)
         self.predict_horizon = float(predict_horizon)
         #: the command already sent: its input choice (-1: none yet, or the model prediction off), its three values
@@ -669,6 +764,17 @@ class ControllerStage:
         self._predict_model = bool(on)
         if not self._predict_model:  # off: no command is remembered, the differentiators' y''_hat predicts
             self.last_command[:] = (-1.0, 0.0, 0.0, 0.0)
+
+    @property
+    def first_horizon(self) -> float:
+        """The horizon of a command's first input, s.
+
+        One input held over the block: :attr:`predict_horizon`. Per-sample commands: sample j of the coming block
+        (delay j + 1 samples from the newest one) acts on the state predicted predict_horizon + (j - (M - 1)/2)/f_s
+        ahead, so the block's mean horizon is predict_horizon, as for the held input; the first is that for
+        j = 0, no less than 0.
+        """
+        return max(0.0, self.predict_horizon - 0.5 * (self.samples - 1) / self.fs)
 
     @staticmethod
     def _check_law(law: str) -> str:
@@ -791,13 +897,15 @@ class ControllerStage:
         -------
         tuple
             ``(law code, fallback code, gain vector, g, the reference's kernel_args(), reference delay,
-            prediction horizon, model prediction, command already sent)``, the delay and the horizon in s (the
-            delay 0 without reference_delay); the loop stores each step's command in the last (the stage's own
-            array) when the model prediction is on, as :meth:`step_vector` does.
+            prediction horizon of the first input (:attr:`first_horizon`), model prediction, command already sent,
+            inputs per command (:attr:`samples`), sample period)``, the delay, the horizon and the period in s
+            (the delay 0 without reference_delay); the loop stores each step's command (its last input) in the
+            command already sent (the stage's own array) when the model prediction is on, as :meth:`step_vector`
+            does.
         """
         return (LAWS.index(self._law), LAWS.index(self._fallback), self.gain_vector, self.g,
-                self.reference.kernel_args(), delay if self.reference_delay else 0.0, self.predict_horizon,
-                self.predict_model, self.last_command)
+                self.reference.kernel_args(), delay if self.reference_delay else 0.0, self.first_horizon,
+                self.predict_model, self.last_command, self.samples, 1.0 / self.fs)
 
     @property
     def gain_vector(self) -> np.ndarray:
@@ -891,10 +999,16 @@ class ControllerStage:
         law, kind, why = control_step(LAWS.index(self._law), LAWS.index(self._fallback),
                                       bool(valid) and not landed and not hold, stale,
                                       np.ascontiguousarray(est, dtype=float), np.ascontiguousarray(y, dtype=float),
-                                      ref, self.gain_vector, self.g, values, y_hat, f_hat, self.predict_horizon,
+                                      ref, self.gain_vector, self.g, values, y_hat, f_hat, self.first_horizon,
                                       self.last_command)
+        samples = None
+        if self.samples > 1:  # per-sample commands (option 2b), predicted before the command is remembered
+            samples = np.empty((self.samples, 3))
+            command_samples(law, np.ascontiguousarray(est, dtype=float), np.ascontiguousarray(y, dtype=float), ref,
+                            self.gain_vector, self.g, self.first_horizon, self.last_command, 1.0 / self.fs, values,
+                            samples)
         if self.predict_model:
-            remember_command(self.last_command, kind, values)
+            remember_command(self.last_command, kind, values if samples is None else samples[-1])
         # every cause of this step's landing or fallback, the state's (KeepUp, Regain) before the input's: a new
         # fault is named even while the plate is already held on its screws for another reason
         causes = {}
@@ -910,4 +1024,4 @@ class ControllerStage:
             causes[CAUSE_NON_FINITE] = f"law {self._law} gave a non-finite input"
         reason = "; ".join(causes.values())
         return LawCommand(LAW_CODES[law], INPUT_KINDS[kind], values, ref[0], y_hat - ref[0], y_hat, f_hat,
-                          law != LAWS.index(self._law), reason, tuple(causes))
+                          law != LAWS.index(self._law), reason, tuple(causes), samples)

@@ -19,7 +19,8 @@ from .estimation import Estimates
 from .laws import LAWS, LawCommand
 
 __all__ = ["LANDING", "law_code", "law_name", "estimates_values", "estimates_from_values", "command_values",
-           "currents_values", "applied_inputs", "commanded_currents"]
+           "command_sample_values", "currents_values", "currents_sample_values", "sample_currents", "sample_applied",
+           "applied_inputs", "commanded_currents"]
 
 #: The controller's "law" when no law is in charge (the landing command: no current).
 LANDING = "land"
@@ -81,6 +82,31 @@ def command_values(cmd: LawCommand, h) -> np.ndarray:
     """The command message (contract.command_spec(cmd.kind)) of `cmd` and the gaps `h` (4,), m."""
     return np.concatenate([cmd.values, h, cmd.y_r, cmd.y_hat, cmd.e_hat, cmd.f_hat,
                            (law_code(cmd.law), float(cmd.fallback))])
+
+
+def command_sample_values(cmd: LawCommand) -> np.ndarray:
+    """The per-sample block of a command message's velocity (contract.COMMAND_SAMPLE_WIDTH): cmd.samples (M, 3)
+    sample-major, or no values for one input held over the block."""
+    return np.zeros(0) if cmd.samples is None else np.ascontiguousarray(cmd.samples, dtype=float).reshape(-1)
+
+
+def currents_sample_values(alloc: Allocation) -> np.ndarray:
+    """The per-sample block of a currents message's velocity (contract.CURRENTS_SAMPLE_FIELDS): per sample i1..i4
+    and the applied inputs (4 x 3), sample-major; no values for one command held over the block."""
+    if alloc.currents_samples is None:
+        return np.zeros(0)
+    M = alloc.currents_samples.shape[0]
+    return np.concatenate([alloc.currents_samples, alloc.applied_samples.reshape(M, -1)], axis=1).reshape(-1)
+
+
+def sample_currents(rows: np.ndarray) -> np.ndarray:
+    """The commanded currents (M, 4), A, of a currents message's per-sample rows (contract.sample_rows)."""
+    return rows[:, :4].copy()
+
+
+def sample_applied(rows: np.ndarray) -> np.ndarray:
+    """The applied inputs (M, 4, 3) of a currents message's per-sample rows (contract.sample_rows)."""
+    return rows[:, 4:].reshape(-1, 4, 3).copy()
 
 
 def currents_values(alloc: Allocation) -> np.ndarray:

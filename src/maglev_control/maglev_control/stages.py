@@ -21,7 +21,7 @@ from .sensor import SensorConditioning, SensorConfig
 
 __all__ = ["NS_PER_S", "sample_ns", "sample_time", "sampling", "estimator_params", "check_estimator",
            "make_sensor", "make_estimator", "make_controller", "keep_up", "regain", "predict_horizon",
-           "make_allocator"]
+           "command_samples", "make_allocator"]
 
 
 def sample_time(n: int, fs: float) -> float:
@@ -124,7 +124,8 @@ def make_controller(params: dict) -> ControllerStage:
     params : dict
         The controller node's parameters: ``law``, ``fallback``, ``max_age`` (s),
         ``reference_delay``, ``predict_horizon`` (s, :func:`predict_horizon`), ``predict_model`` (predict with each
-        law's own model and the command already sent: laws.input_of), the gains of (7)-(21),
+        law's own model and the command already sent: laws.input_of), ``per_sample`` (:func:`command_samples`),
+        the gains of (7)-(21),
         ``hover_gap`` (m), ``liftoff_time`` (s) of the lift-off (:class:`~maglev_control.liftoff.LiftOff`),
         ``late_periods``, ``landing_time`` (s) of the gentle landing (:func:`keep_up`) and ``regain_error`` (m),
         ``regain_drop_time`` (s), ``regain_give_up`` of the taking back after a stretch without control
@@ -139,7 +140,8 @@ def make_controller(params: dict) -> ControllerStage:
                             fallback=params.get("fallback", "mbc"), max_age=float(params.get("max_age", MAX_AGE)),
                             keep_up=keep_up(params), regain=regain(params),
                             predict_horizon=predict_horizon(params),
-                            predict_model=bool(params.get("predict_model", False)))
+                            predict_model=bool(params.get("predict_model", False)),
+                            samples=command_samples(params), fs=sampling(params)[0])
     stage.set_reference(LiftOff.from_params(params).reference())
     return stage
 
@@ -160,6 +162,23 @@ def predict_horizon(params: dict) -> float:
         (docs/results.md, "Control that accounts for its delays").
     """
     return float(params.get("predict_horizon", 0.0))
+
+
+def command_samples(params: dict) -> int:
+    """Inputs per command of a controller's parameters (laws.ControllerStage, samples).
+
+    Parameters
+    ----------
+    params : dict
+        The controller node's parameters: ``per_sample`` (default false) and ``block_size``.
+
+    Returns
+    -------
+    int
+        M with ``per_sample`` (one input per sample of the coming block, option 2b of issue 22), else 1 (one input
+        held over the block, the paper's command at M = 1).
+    """
+    return sampling(params)[1] if params.get("per_sample", False) else 1
 
 
 def regain(params: dict) -> Regain:

@@ -10,10 +10,12 @@ topic                            type                            content
 /maglev/plate/raw                sensor_msgs/JointState          block of M raw readings of sensors 1..4, m
 /maglev/sensor/conditioned       sensor_msgs/JointState          block of M samples of y1..y3 and h1..h4, m
 /maglev/estimator/estimates      sensor_msgs/JointState          estimates of every law at the control instant
-/maglev/controller/command       sensor_msgs/JointState          the active law's input (names say the kind)
+/maglev/controller/command       sensor_msgs/JointState          the active law's input (names say the kind);
+                                                                 per-sample: M inputs in velocity
 /maglev/controller/active_law    std_msgs/String (latched)       law in charge (or "<fallback> (fallback)")
 /maglev/controller/reference     trajectory_msgs/JointTrajectory reference waypoints y1..y3 (input)
-/maglev/allocator/currents       sensor_msgs/JointState          commanded i1..i4, saturation, applied inputs
+/maglev/allocator/currents       sensor_msgs/JointState          commanded i1..i4, saturation, applied inputs;
+                                                                 per-sample: M rows in velocity
 /maglev/plate/state              sensor_msgs/JointState          truth: coil currents and air gaps
 /maglev/plate/faults             std_msgs/String (latched)       active and scheduled faults, JSON
 /maglev/plate/driver             std_msgs/String (latched)       current driver: armed, ramping or disarmed
@@ -152,6 +154,54 @@ def command_spec(kind: str) -> dict:
         law took over).
     """
     return {kind: 3, "h": 4, "y_r": 3, "y_hat": 3, "e_hat": 3, "f_hat": 3, "law": 1, "fallback": 1}
+
+
+#: Per-sample commands (option 2b of issue 22, the controller's ``per_sample``): the command and currents messages
+#: keep their single-sample layouts (:func:`command_spec`, :data:`CURRENTS_SPEC`; every reader of those keeps
+#: working) and carry the block's M samples in ``JointState.velocity``, sample-major, oldest first, as a block of
+#: the sensor messages does in ``position``: velocity[n * W + j] = value j of sample n of the coming block, W the
+#: width below. A message with an empty velocity is one command held over the block. Command (W = 3): the input of
+#: channels 1..3 (its kind the message's; ``position``'s input is sample 0's). Currents (W = 16): i1..i4 (A), then
+#: the applied inputs v1..3, F1..3, u1..3, i1..3 (``position``'s currents and applied inputs are sample M-1's,
+#: ``saturated`` is 1.0 where any sample's limit acted).
+COMMAND_SAMPLE_WIDTH = 3
+CURRENTS_SAMPLE_FIELDS = {"i": 4, "applied_v": 3, "applied_F": 3, "applied_u": 3, "applied_i": 3}
+CURRENTS_SAMPLE_WIDTH = sum(CURRENTS_SAMPLE_FIELDS.values())
+
+
+def sample_rows(velocity, width: int, samples: int, what: str = "message"):
+    """The per-sample block of a command or currents message (:data:`COMMAND_SAMPLE_WIDTH`), or None.
+
+    Parameters
+    ----------
+    velocity : sequence of float
+        The message's ``JointState.velocity``.
+    width : int
+        Values per sample: :data:`COMMAND_SAMPLE_WIDTH` or :data:`CURRENTS_SAMPLE_WIDTH`.
+    samples : int
+        The graph's block size M.
+    what : str, optional
+        The message's name in the error.
+
+    Returns
+    -------
+    ndarray, shape (M, width), or None
+        The samples, oldest first (a copy); None for an empty velocity (one command held over the block).
+
+    Raises
+    ------
+    ValueError
+        For another number of values than M * width (the reason names both), or a non-finite one.
+    """
+    x = np.asarray(velocity, dtype=float)
+    if x.size == 0:
+        return None
+    if x.size != width * samples:
+        raise ValueError(f"{what} of {x.size / width:g} samples ({x.size} values, {width} per sample), expected "
+                         f"{samples}: per-sample commands carry one per sample of the block (block_size M)")
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{what}: non-finite per-sample values")
+    return x.reshape(samples, width).copy()
 
 
 def flat_names(spec: Mapping[str, int]) -> list[str]:

@@ -236,7 +236,7 @@ class PlateState(NamedTuple):
 @kernel
 def plate_block(state, n0, fs, substeps, command, faults, lo, hi, dt, Eh, Ef, G, w, phi, D0, D1, P, S, noise,
                 noise_std, quant, Y):
-    """Hold the coil command for the M = Y.shape[0] samples n0, n0 + 1, ... and read the sensors.
+    """Apply the coil command to the M = Y.shape[0] samples n0, n0 + 1, ... and read the sensors.
 
     Row k of Y is the raw reading of sample n0 + k at t = (n0 + k) / fs, taken before the state is
     integrated over that sample period: the sensors S h (rigid and bending), plus
@@ -253,8 +253,9 @@ def plate_block(state, n0, fs, substeps, command, faults, lo, hi, dt, Eh, Ef, G,
         Sample rate, Hz.
     substeps : int
         RK4 steps per sample.
-    command : ndarray, shape (4,)
-        The coil command, A, already limited to [lo, hi].
+    command : ndarray, shape (R, 4)
+        The coil command, A, already limited to [lo, hi]: R = 1, one held over the block; R = M, one per
+        sample (row k for sample n0 + k: per-sample commands, option 2b of issue 22).
     faults : ndarray, shape (n_faults, 7)
         The fault table (:attr:`.faults.FaultSchedule.table`); its HELD columns are updated.
     lo, hi, dt, Eh, Ef, G, w, phi, D0, D1, P
@@ -273,13 +274,15 @@ def plate_block(state, n0, fs, substeps, command, faults, lo, hi, dt, Eh, Ef, G,
     M = Y.shape[0]
     work = np.empty((13, 4))
     a, b = work[11], work[12]
+    held = command.shape[0] == 1
     for k in range(M):
         t = (n0 + k) / fs
         for i in range(4):
             Y[k, i] = S[i, 0] * state[0] + S[i, 1] * state[1] + S[i, 2] * state[2] + S[i, 3] * state[3]
         faulted = current_map(faults, t, a, b)
+        row = command[0] if held else command[k]
         for _ in range(substeps):
-            rk4_substep(state, command, a, b, faulted, lo, hi, dt, Eh, Ef, G, w, phi, D0, D1, P, work)
+            rk4_substep(state, row, a, b, faulted, lo, hi, dt, Eh, Ef, G, w, phi, D0, D1, P, work)
     for k in range(M):
         t = (n0 + k) / fs
         for i in range(4):
@@ -749,12 +752,12 @@ class Plate:
 
         Parameters
         ----------
-        i_cmd : array_like, 4 values
-            Commanded currents, A.
+        i_cmd : array_like, 4 values, or shape (R, 4)
+            Commanded currents, A; R rows: one per sample (per-sample commands).
 
         Returns
         -------
-        ndarray, shape (4,)
+        ndarray, shape (4,) or (R, 4)
             The limited command, A.
 
         Raises
@@ -762,22 +765,29 @@ class Plate:
         ValueError
             For a bad shape or non-finite values.
         """
-        ic = np.array(i_cmd, dtype=float).reshape(-1)
-        if ic.size != 4:
-            raise ValueError(f"i_cmd must have 4 entries, got shape {np.shape(i_cmd)}")
-        if not np.all(np.isfinite(ic)):
-            raise ValueError(f"i_cmd must be finite, got {ic.tolist()}")
-        out = np.empty(4)
-        limit_command(ic, self.truth.i_min, self.truth.i_max, out)
-        return out
+        ic = np.array(i_cmd, dtype=float)
+        rows = ic.reshape(-1, 4) if ic.ndim == 2 and ic.shape[1:] == (4,) and ic.shape[0] >= 1 else None
+        if rows is None:
+            ic = ic.reshape(-1)
+            if ic.size != 4:
+                raise ValueError(f"i_cmd must have 4 entries (or one row of 4 per sample), got shape "
+                                 f"{np.shape(i_cmd)}")
+            rows = ic[None]
+        if not np.all(np.isfinite(rows)):
+            raise ValueError(f"i_cmd must be finite, got {rows.tolist()}")
+        out = np.empty(rows.shape)
+        for r in range(rows.shape[0]):
+            limit_command(rows[r], self.truth.i_min, self.truth.i_max, out[r])
+        return out if ic.ndim == 2 else out[0]
 
     def step_block(self, i_cmd, M: int) -> np.ndarray:
-        """Hold the commanded currents for M samples (kernel :func:`plate_block`).
+        """Apply the commanded currents to M samples (kernel :func:`plate_block`).
 
         Parameters
         ----------
-        i_cmd : array_like, 4 values
-            Commanded currents, A (limited by :meth:`command`).
+        i_cmd : array_like, 4 values, or shape (M, 4)
+            Commanded currents, A (limited by :meth:`command`): held over the M samples, or one row per sample
+            (per-sample commands, option 2b of issue 22).
         M : int
             Number of samples, >= 0.
 
@@ -795,7 +805,9 @@ class Plate:
         if isinstance(M, bool) or int(M) != M or M < 0:
             raise ValueError(f"M must be a non-negative integer, got {M!r}")
         M = int(M)
-        command = self.command(i_cmd)
+        command = self.command(i_cmd).reshape(-1, 4)
+        if command.shape[0] not in (1, M):
+            raise ValueError(f"a command of {command.shape[0]} samples for a block of {M}")
         Y = np.empty((M, 4))
         if M == 0:
             return Y

@@ -142,6 +142,10 @@ class PlateSimNode(Node):
         self.raw_codec = cdr.JointStateCodec(contract.RAW_NAMES, self.M * len(contract.RAW_NAMES))
         self.state_codec = cdr.JointStateCodec.for_spec(contract.PLATE_STATE_SPEC)
         self.currents_codec = cdr.JointStateCodec.for_spec(contract.CURRENTS_SPEC)
+        # per-sample commands (the controller's per_sample): each sample's currents in velocity (contract)
+        self.sample_currents_codec = cdr.JointStateCodec(contract.flat_names(contract.CURRENTS_SPEC),
+                                                         sum(contract.CURRENTS_SPEC.values()),
+                                                         contract.CURRENTS_SAMPLE_WIDTH * self.M)
         self.inbox = Inbox("command", self._fast_currents, self._slow_currents, st.command,
                            lambda text: self.report("warn", text))
         self.create_subscription(JointState, contract.CURRENTS, self.inbox, qos.data_path(self.mode == "lockstep"),
@@ -321,15 +325,20 @@ class PlateSimNode(Node):
     def _fast_currents(self, data: bytes):
         got = self.currents_codec.decode(data)
         if got is None:
-            return None
-        cur = got[1][:4]  # i1..i4 come first (contract.CURRENTS_SPEC)
+            got = self.sample_currents_codec.decode(data)
+            if got is None:
+                return None
+            # per-sample commands: the currents of each sample, (M, 4) (contract.CURRENTS_SAMPLE_FIELDS)
+            cur = got[2].reshape(self.M, contract.CURRENTS_SAMPLE_WIDTH)[:, :4]
+        else:
+            cur = got[1][:4]  # i1..i4 come first (contract.CURRENTS_SPEC)
         return (got[0], cur.copy()) if np.isfinite(cur).all() else None  # non-finite: the general path says so
 
-    @staticmethod
-    def _slow_currents(msg: JointState):
+    def _slow_currents(self, msg: JointState):
         stamp = convert.stamp_ns(msg)
         try:
-            return stamp, convert.msg_to_currents(msg)
+            rows = contract.sample_rows(msg.velocity, contract.CURRENTS_SAMPLE_WIDTH, self.M, "currents")
+            return stamp, convert.msg_to_currents(msg) if rows is None else rows[:, :4]
         except ValueError as exc:
             raise ValueError(f"t={format_stamp(stamp)} s: {exc}") from None
 

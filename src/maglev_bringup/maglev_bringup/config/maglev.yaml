@@ -90,6 +90,7 @@
                            # as written; not in the paper)
     predict_model: true    # the prediction's y'' is each law's own model f_hat + b u with the command already sent,
                            # not the differentiators' delayed y''_hat (not in the paper)
+    per_sample: false      # true: one input per sample of the coming block (option 2b; not in the paper)
 
 /maglev/allocator:
   ros__parameters:

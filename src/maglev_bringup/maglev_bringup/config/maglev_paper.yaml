@@ -50,6 +50,7 @@
     reference_delay: false # (14) as written; Fig. 11 shows the delayed reference apart
     predict_horizon: 0.0   # s: the laws act on e, e' predicted this far ahead (0: (25) as written)
     predict_model: false   # no prediction at all (predict_horizon 0)
+    per_sample: false      # one input held over the block (at M = 1 the same)
 
 /maglev/allocator:
   ros__parameters:

@@ -27,10 +27,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from maglev_control.allocation import Allocator, allocate
+from maglev_control.allocation import Allocator, allocate_block
 from maglev_control.estimation import EstimatorStage, estimate_block
 from maglev_common.jit import kernel
-from maglev_control.laws import LAW_CODES, ControllerStage, control_step, remember_command
+from maglev_control.laws import LAW_CODES, ControllerStage, command_samples, control_step, remember_command
 from maglev_control.sensor import INVALID, SensorConditioning, condition_block
 from maglev_control.stages import make_allocator, make_controller, make_estimator, make_sensor, sample_time, sampling
 from maglev_control.trajectory import reference_at
@@ -217,13 +217,15 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         The estimates vector the estimator's kernel fills (the estimator's ``bank.out``).
     controller : tuple
         ``ControllerStage.loop_args(delay)``: ``(law code, fallback code, gain vector, g,
-        Trajectory.kernel_args(), reference delay, prediction horizon, model prediction, command already
-        sent)`` (s; the delay 0 without reference_delay; the last updated in place).
+        Trajectory.kernel_args(), reference delay, prediction horizon of the first input, model prediction,
+        command already sent, inputs per command R, sample period)`` (s; the delay 0 without reference_delay;
+        the command already sent updated in place).
     allocator : tuple
         ``Allocator.kernel_args()``.
-    currents : ndarray, shape (4,)
-        The commanded currents, A; carried from step to step (in: the previous step's).
-    applied : ndarray, shape (4, 3)
+    currents : ndarray, shape (R, 4)
+        The commanded currents, A, one row held over the block (R = 1) or one per sample (R = M, per-sample
+        commands); carried from step to step (in: the previous step's).
+    applied : ndarray, shape (R, 4, 3)
         The applied inputs, carried likewise.
     noise : ndarray, shape (steps M, 4)
         The plate's standard normal sensor noise draws for all samples.
@@ -246,15 +248,17 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         Whether the law has acted by then.
     """
     state, substeps, faults, plate_consts, noise_std, quant = plate
-    law, fallback, gains, g, reference, delay, horizon, model, last = controller
+    law, fallback, gains, g, reference, delay, horizon, model, last, R, dt = controller
     t_log, y_log, yhat_log, yr_log, ehat_log, fhat_log, cur_log, coil_log, sat_log, gaps_log, law_log = log
     raw, y, h = np.empty((M, 4)), np.empty((M, 3)), np.empty((M, 4))
     invalid, frozen, failed = np.zeros(4, np.int64), np.zeros(4, np.int64), np.zeros(4, np.int64)
     ref, values, y_hat, f_hat = np.empty((3, 3)), np.empty(3), np.empty(3), np.empty(3)
-    saturated, h_c, a, b, command = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    saturated, h_c, a, b, command = np.empty((R, 4)), np.empty(4), np.empty(4), np.empty(4), np.empty((R, 4))
+    inputs = np.empty((R, 3))
     for k in range(steps):
         n = n0 + k * M
-        limit_command(currents, plate_consts[0], plate_consts[1], command)  # Plate.command: the driver's limits
+        for r in range(R):  # Plate.command: the driver's limits
+            limit_command(currents[r], plate_consts[0], plate_consts[1], command[r])
         plate_block(state, n, fs, substeps, command, faults, *plate_consts, noise[k * M:(k + 1) * M], noise_std,
                     quant, raw)
         status = condition_block(raw, *sensor, y, h, invalid, frozen, failed)
@@ -264,16 +268,24 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         acting = status != INVALID and finite
         used, kind, _ = control_step(law, fallback, acting, False, est, y[M - 1], ref, gains, g, values, y_hat, f_hat,
                                      horizon, last)
+        if R > 1:  # per-sample commands (ControllerStage.step_vector)
+            command_samples(used, est, y[M - 1], ref, gains, g, horizon, last, dt, values, inputs)
+        else:
+            for c in range(3):
+                inputs[0, c] = values[c]
         if model:
-            remember_command(last, kind, values)
-        allocate(kind, values, h[M - 1], *allocator, currents, saturated, h_c, applied)
+            remember_command(last, kind, inputs[R - 1])
+        allocate_block(kind, inputs, h[M - 1], *allocator, currents, saturated, h_c, applied)
         r = row + k
         t_log[r] = t
         current_map(faults, (n + M) / fs, a, b)
         for j in range(4):
-            cur_log[r, j] = currents[j]
+            cur_log[r, j] = currents[R - 1, j]
             coil_log[r, j] = faulty_current(state[8 + j], a[j], b[j], plate_consts[0], plate_consts[1])
-            sat_log[r, j] = saturated[j]
+            sat = 0.0
+            for q in range(R):
+                sat = max(sat, saturated[q, j])
+            sat_log[r, j] = sat
             gaps_log[r, j] = state[j]
         for c in range(3):
             y_log[r, c] = y[M - 1, c]
@@ -314,10 +326,10 @@ class ClosedLoop:
 
     Attributes
     ----------
-    currents : ndarray, shape (4,)
-        The commanded currents of the last step, A.
-    applied : ndarray, shape (4, 3)
-        The inputs they realise (allocation.INPUT_KINDS rows).
+    currents : ndarray, shape (4,) or (M, 4)
+        The commanded currents of the last step, A (one row per sample with per-sample commands).
+    applied : ndarray, shape (4, 3) or (M, 4, 3)
+        The inputs they realise (allocation.INPUT_KINDS rows), likewise.
     k : int
         Control steps done.
     """
@@ -342,8 +354,11 @@ class ClosedLoop:
         cond = s.sensor.process_block(raw)
         est = s.estimator.process_block(cond.y, self.applied, t, cond.valid, cond.reason)
         cmd = s.controller.step(est)
-        alloc = s.allocator.step(cmd.kind, cmd.values, cond.h[-1])
-        self.currents, self.applied = alloc.currents, alloc.applied
+        alloc = s.allocator.step(cmd.kind, cmd.values if cmd.samples is None else cmd.samples, cond.h[-1])
+        if alloc.currents_samples is None:
+            self.currents, self.applied = alloc.currents, alloc.applied
+        else:  # per-sample commands: the next block gets one command per sample
+            self.currents, self.applied = alloc.currents_samples, alloc.applied_samples
         self.k += 1
         return dict(t=t, y=cond.y[-1], y_hat=cmd.y_hat, y_r=cmd.y_r, e_hat=cmd.e_hat, f_hat=cmd.f_hat,
                     currents=alloc.currents, coil=s.plate.currents, saturated=alloc.saturated,
@@ -420,15 +435,17 @@ class ClosedLoop:
         """Up to n steps in the compiled loop (:func:`closed_loop_steps`); returns the number taken."""
         s = self.stages
         ctl = s.controller
-        self.currents = np.array(self.currents, dtype=float)
-        self.applied = np.array(self.applied, dtype=float)
+        R = ctl.samples  # rows of each step's command: 1 held, M per sample (a held command repeated before)
+        currents = np.array(np.broadcast_to(np.reshape(self.currents, (-1, 4)), (R, 4)), dtype=float)  # copies
+        applied = np.array(np.broadcast_to(np.reshape(self.applied, (-1, 4, 3)), (R, 4, 3)), dtype=float)
         noise_at = s.plate.noise_state()
         done, ctl.regain.acted = closed_loop_steps(
             n, s.plate.n, s.M, s.fs, s.plate.loop_args(), s.sensor.kernel_args(s.M), s.estimator.kernel_args(s.M),
-            s.estimator.bank.out, ctl.loop_args(s.estimator.delay), s.allocator.kernel_args(), self.currents,
-            self.applied, s.plate.noise(n * s.M),
+            s.estimator.bank.out, ctl.loop_args(s.estimator.delay), s.allocator.kernel_args(), currents,
+            applied, s.plate.noise(n * s.M),
             np.array([sample_time((self.k + j) * s.M + s.M - 1, s.fs) for j in range(n)]),
             tuple(log.buffers.values()), log.n, ctl.regain.acted, ctl.regain.error > 0)
+        self.currents, self.applied = (currents[0], applied[0]) if R == 1 else (currents, applied)
         if done < n:  # the draws of the steps not taken are the next steps' again
             s.plate.set_noise_state(noise_at, done * s.M)
         s.plate.advance(done * s.M)

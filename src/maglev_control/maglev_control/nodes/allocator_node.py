@@ -18,7 +18,7 @@ from rclpy.node import Node
 from maglev_common.params import config_from_params
 
 from ..allocation import INPUT_KINDS, AllocatorConfig
-from ..messages import currents_values
+from ..messages import currents_sample_values, currents_values
 from ..stages import make_allocator, sampling
 from .common import BlockClock, StreamCheck, backlog_horizon, inbox, newest, sampling_params
 
@@ -47,6 +47,13 @@ class AllocatorNode(Node):
         # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
         self.in_codecs = {k: cdr.JointStateCodec.for_spec(contract.command_spec(k)) for k in INPUT_KINDS}
         self.out_codec = cdr.JointStateCodec.for_spec(contract.CURRENTS_SPEC)
+        # per-sample commands (the controller's per_sample): the same layouts, the block's samples in velocity
+        self.sample_in_codecs = {k: cdr.JointStateCodec(contract.flat_names(contract.command_spec(k)),
+                                                        sum(contract.command_spec(k).values()),
+                                                        contract.COMMAND_SAMPLE_WIDTH * self.M) for k in INPUT_KINDS}
+        self.sample_out_codec = cdr.JointStateCodec(contract.flat_names(contract.CURRENTS_SPEC),
+                                                    sum(contract.CURRENTS_SPEC.values()),
+                                                    contract.CURRENTS_SAMPLE_WIDTH * self.M)
         self._kind = INPUT_KINDS[0]  # the kind of the last command: tried first
         self.inbox = inbox(self, "command", self._fast, self._slow, self._command)
         self.pub = self.create_publisher(JointState, contract.CURRENTS, qos.DATA)
@@ -68,23 +75,27 @@ class AllocatorNode(Node):
     def _fast(self, data: bytes):
         fast = self.in_codecs[self._kind].decode(data)  # the controller's exact layout, or None
         if fast is None:
-            for kind, codec in self.in_codecs.items():
+            for kind, codec in (*self.in_codecs.items(), *self.sample_in_codecs.items()):
                 fast = codec.decode(data)
                 if fast is not None:
                     self._kind = kind
                     break
             else:
                 return None
-        x = fast[1]
+        x, samples = fast[1], fast[2]
+        if samples.size:  # per-sample commands: the block's inputs (contract.COMMAND_SAMPLE_WIDTH)
+            if not np.isfinite(samples).all():
+                return None  # the general path says why
+            return fast[0], self._kind, samples.reshape(self.M, contract.COMMAND_SAMPLE_WIDTH).copy(), x[3:7].copy()
         return fast[0], self._kind, x[0:3].copy(), x[3:7].copy()  # contract.command_spec order
 
-    @staticmethod
-    def _slow(msg: JointState):
+    def _slow(self, msg: JointState):
         kind = msg.name[0][:-1] if msg.name else ""
         if kind not in INPUT_KINDS:
             raise ValueError(f"unknown input kind {kind!r}")
         v = convert.msg_to_values(msg, contract.command_spec(kind))
-        return convert.stamp_ns(msg), kind, v[kind], v["h"]
+        samples = contract.sample_rows(msg.velocity, contract.COMMAND_SAMPLE_WIDTH, self.M, "command")
+        return convert.stamp_ns(msg), kind, v[kind] if samples is None else samples, v["h"]
 
     def _command(self, stamp: int, kind: str, values: np.ndarray, h: np.ndarray) -> None:
         self.time.advance(stamp)
@@ -92,7 +103,12 @@ class AllocatorNode(Node):
             self.check.resend(stamp, self.pub)
             return
         alloc = self.stage.step(kind, values, h)
-        self.check.publish(stamp, self.pub, self.out_codec.encode(stamp, currents_values(alloc)))
+        if alloc.currents_samples is None:
+            data = self.out_codec.encode(stamp, currents_values(alloc))
+        else:  # per-sample commands: each sample's currents and applied inputs in velocity
+            samples = currents_sample_values(alloc)
+            data = self.sample_out_codec.encode(stamp, currents_values(alloc), samples, samples[:0])
+        self.check.publish(stamp, self.pub, data)
         self.steps += 1
         self.saturated_steps += alloc.saturated
 

@@ -34,8 +34,8 @@ from ..allocation import INPUT_KINDS
 from ..laws import LAW_SPECS, MAX_AGE, Gains, law_table
 from ..liftoff import (BEFORE_REARM, KEEP_UP_WINDOW_S, LATE_PERIODS, REGAIN_WINDOW_S, REST_GAP, RESTART,
                        DriverWatch, KeepUp, LiftOff, Regain)
-from ..messages import command_values, estimates_from_values, law_code
-from ..stages import keep_up, make_controller, predict_horizon, regain, sampling
+from ..messages import command_sample_values, command_values, estimates_from_values, law_code
+from ..stages import command_samples, keep_up, make_controller, predict_horizon, regain, sampling
 from ..trajectory import Trajectory
 from .common import BlockClock, StreamCheck, backlog_horizon, inbox, newest, sampling_params
 
@@ -80,6 +80,10 @@ PARAMS = sampling_params() + _LAW_PARAMS[:2] + [
     Param("predict_model", False, "Predict with each law's own ultra-local model y'' = f_hat + b u and the command "
           "already sent, held over the horizon (for the MBC: g + eta_hat + v), instead of the differentiators' "
           "delayed y''; false: the differentiators' y'' (with predict_horizon 0 no prediction at all)."),
+    Param("per_sample", False, "Per-sample commands (option 2b of issue 22): each command carries block_size "
+          "inputs, one per sample of the coming block, each on the state predicted for its sample with the law's "
+          "own model (the samples' horizons centred on predict_horizon); the allocator and the plate apply them "
+          "sample by sample. False: one input held over the block."),
     Param("hover_gap", _L.hover_gap, "Hover gap of the default lift-off reference (and of the lift-off after a "
           "re-arm), m.", (0.8e-3, REST_GAP)),
     Param("liftoff_time", _L.duration, "Duration of the default lift-off from the rest gap (and after a re-arm), s.",
@@ -124,6 +128,10 @@ class ControllerNode(Node):
         # the data path travels as CDR bytes (maglev_msgs_py.cdr): no message objects on the way
         self.in_codec = cdr.ValuesCodec(contract.ESTIMATES_SPEC)
         self.out_codecs = {k: cdr.JointStateCodec.for_spec(contract.command_spec(k)) for k in INPUT_KINDS}
+        # per-sample commands (per_sample): the same layout and the block's M inputs in velocity (contract)
+        self.sample_codecs = {k: cdr.JointStateCodec(contract.flat_names(contract.command_spec(k)),
+                                                     sum(contract.command_spec(k).values()),
+                                                     contract.COMMAND_SAMPLE_WIDTH * self.M) for k in INPUT_KINDS}
         self.inbox = inbox(self, "estimates", self.in_codec.decode, self._slow, self._estimates)
         self.pub = self.create_publisher(JointState, contract.COMMAND, qos.DATA)
         self.check.copy = DecimatedCopy(self.create_publisher(JointState, contract.DECIMATED[contract.COMMAND],
@@ -175,6 +183,8 @@ class ControllerNode(Node):
             self.stage.predict_horizon = predict_horizon(p)
         if "predict_model" in changed:
             self.stage.predict_model = bool(p["predict_model"])
+        if "per_sample" in changed:
+            self.stage.samples = command_samples(p)
         if "fallback" in changed:
             self.stage.set_fallback(p["fallback"])
         if "max_age" in changed:
@@ -235,13 +245,17 @@ class ControllerNode(Node):
         landing, drops = self.stage.keep_up.state, self.stage.regain.count
         self.t_last, self.y_last = t, v["y"]
         cmd = self.stage.step(estimates_from_values(t, v), now * 1e-9)
-        codec = self.out_codecs.get(cmd.kind)
-        try:  # contract.command_spec order
-            data = codec.encode(stamp, command_values(cmd, v["h"]))
-        except (AttributeError, ValueError):  # an unexpected kind or size: the general path names what it got
+        samples = command_sample_values(cmd)
+        try:  # contract.command_spec order; per-sample commands: the block's inputs in velocity
+            if samples.size:
+                data = self.sample_codecs[cmd.kind].encode(stamp, command_values(cmd, v["h"]), samples, samples[:0])
+            else:
+                data = self.out_codecs[cmd.kind].encode(stamp, command_values(cmd, v["h"]))
+        except (KeyError, ValueError):  # an unexpected kind or size: the general path names what it got
             data = convert.values_to_msg(stamp, {cmd.kind: cmd.values, "h": v["h"], "y_r": cmd.y_r,
                                                  "y_hat": cmd.y_hat, "e_hat": cmd.e_hat, "f_hat": cmd.f_hat,
                                                  "law": law_code(cmd.law), "fallback": float(cmd.fallback)})
+            data.velocity = samples.tolist()
         self.check.publish(stamp, self.pub, data)
         if self.stage.keep_up.state != landing:  # the gentle landing began or ended here
             self.keep_up_reason = self.last_error = self.stage.keep_up.reason

@@ -28,7 +28,7 @@ from maglev_common.params import config_from_params
 
 from ..estimation import EstimatorConfig
 from ..liftoff import BEFORE_REARM, RESTART, DriverWatch
-from ..messages import applied_inputs, estimates_values
+from ..messages import applied_inputs, estimates_values, sample_applied
 from ..pairing import InputPairing
 from ..stages import check_estimator, estimator_params, make_estimator, sampling
 from .common import BlockClock, StreamCheck, backlog_horizon, inbox, newest, sampling_params
@@ -73,6 +73,10 @@ class EstimatorNode(Node):
         self.cond_codec = cdr.JointStateCodec(contract.CONDITIONED_NAMES, self.M * len(contract.CONDITIONED_NAMES),
                                               len(contract.RAW_NAMES), 1)
         self.currents_codec = cdr.JointStateCodec.for_spec(contract.CURRENTS_SPEC)
+        # per-sample commands (the controller's per_sample): each sample's applied inputs in velocity (contract)
+        self.sample_currents_codec = cdr.JointStateCodec(contract.flat_names(contract.CURRENTS_SPEC),
+                                                         sum(contract.CURRENTS_SPEC.values()),
+                                                         contract.CURRENTS_SAMPLE_WIDTH * self.M)
         self.out_codec = cdr.JointStateCodec.for_spec(contract.ESTIMATES_SPEC)
         self.cond_in = inbox(self, "conditioned message", self._fast_conditioned, self._slow_conditioned,
                              self._conditioned)
@@ -148,18 +152,22 @@ class EstimatorNode(Node):
     # -- applied inputs
     def _fast_currents(self, data: bytes):
         got = self.currents_codec.decode(data)  # the allocator's exact layout, or None
-        if got is None:
-            return None
-        applied = applied_inputs(got[1])
+        if got is not None:
+            applied = applied_inputs(got[1])
+        else:  # per-sample commands: the applied inputs of each sample, (M, 4, 3)
+            got = self.sample_currents_codec.decode(data)
+            if got is None:
+                return None
+            applied = sample_applied(got[2].reshape(self.M, contract.CURRENTS_SAMPLE_WIDTH))
         return (got[0], applied.copy()) if np.isfinite(applied).all() else None  # the general path says why
 
-    @staticmethod
-    def _slow_currents(msg: JointState):
+    def _slow_currents(self, msg: JointState):
         v = convert.msg_to_values(msg, contract.CURRENTS_SPEC)
         applied = np.stack([v["applied_v"], v["applied_F"], v["applied_u"], v["applied_i"]])
         if not np.all(np.isfinite(applied)):
             raise ValueError("non-finite applied inputs")
-        return convert.stamp_ns(msg), applied
+        rows = contract.sample_rows(msg.velocity, contract.CURRENTS_SAMPLE_WIDTH, self.M, "currents")
+        return convert.stamp_ns(msg), applied if rows is None else sample_applied(rows)
 
     def _currents(self, stamp: int, applied: np.ndarray) -> None:
         self.time.advance(stamp)
