@@ -62,7 +62,7 @@ def loop_seconds(scenario, law: str, M: int, repeats: int = 3) -> float:
 @numba.njit
 def time_plate(state, fs, command, faults, consts, noise, noise_std, quant, Y):
     for k in range(command.shape[0]):
-        plate_block(state, k, fs, 1, command[k], faults, *consts, noise[k:k + 1], noise_std, quant, Y[k:k + 1])
+        plate_block(state, k, fs, 1, command[k:k + 1], faults, *consts, noise[k:k + 1], noise_std, quant, Y[k:k + 1])
 
 
 @numba.njit
@@ -77,7 +77,7 @@ def time_sensor(raw, args, y, h, invalid, frozen, failed):
 def time_estimator(y, applied, args):
     ok = 0
     for k in range(y.shape[0]):
-        ok += estimate_block(y[k:k + 1], applied[k], *args)
+        ok += estimate_block(y[k:k + 1], applied[k:k + 1], *args)
     return ok
 
 
