@@ -767,13 +767,10 @@ class ControllerStage:
 
     @property
     def first_horizon(self) -> float:
-        """The horizon of a command's first input, s.
-
-        One input held over the block: :attr:`predict_horizon`. Per-sample commands: sample j of the coming block
-        (delay j + 1 samples from the newest one) acts on the state predicted predict_horizon + (j - (M - 1)/2)/f_s
-        ahead, so the block's mean horizon is predict_horizon, as for the held input; the first is that for
-        j = 0, no less than 0.
-        """
+        """The horizon of a command's first input, s: predict_horizon - (samples - 1) / (2 fs), at least 0."""
+        # per-sample commands: sample j of the coming block (j + 1 samples after the newest one) acts on the state
+        # predicted predict_horizon + (j - (M - 1)/2)/f_s ahead, so the block's mean horizon is predict_horizon, as
+        # for the input held over the block (samples = 1: predict_horizon itself)
         return max(0.0, self.predict_horizon - 0.5 * (self.samples - 1) / self.fs)
 
     @staticmethod

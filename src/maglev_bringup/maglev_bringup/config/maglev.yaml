@@ -90,7 +90,8 @@
                            # as written; not in the paper)
     predict_model: true    # the prediction's y'' is each law's own model f_hat + b u with the command already sent,
                            # not the differentiators' delayed y''_hat (not in the paper)
-    per_sample: false      # true: one input per sample of the coming block (option 2b; not in the paper)
+    per_sample: false      # true: one input per sample of the coming block (option 2b; not in the paper). Off: at
+                           # M = 32 it holds every cell with 3 % more RMS (docs/results.md)
 
 /maglev/allocator:
   ros__parameters:
