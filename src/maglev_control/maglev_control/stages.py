@@ -157,9 +157,8 @@ def predict_horizon(params: dict) -> float:
     Returns
     -------
     float
-        tau, s. It is a time, not a number of control periods: the delays it covers (the hold of each command
-        over the next block, the coil's current loop, the notch) add up to about 2 ms at every block size M
-        (docs/results.md, "Control that accounts for its delays").
+        tau, s. A time, not a number of control periods: the same tau serves every block size M (maglev.yaml's
+        2 ms holds Table 3 from M = 1 to 32; docs/results.md, "Control that accounts for its delays").
     """
     return float(params.get("predict_horizon", 0.0))
 
