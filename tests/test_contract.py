@@ -3,13 +3,15 @@ the single-sample layouts stay, and the block's M samples ride in JointState.vel
 a block of another length is refused with the reason."""
 import numpy as np
 import pytest
+from graph_harness import GraphProcess, TestNode, unique_domain_id
+from sensor_msgs.msg import JointState
 
 from maglev_control.allocation import Allocator
 from maglev_control.laws import ControllerStage
 from maglev_control.layout import EST_SIZE, MFC_Y, MFC_YD, MFC_YDD
 from maglev_control.messages import (command_sample_values, command_values, currents_sample_values, currents_values,
                                      sample_applied, sample_currents)
-from maglev_msgs_py import cdr, contract, convert
+from maglev_msgs_py import cdr, contract, convert, qos
 
 M = 4
 
@@ -88,3 +90,21 @@ def test_per_sample_currents_carry_each_samples_currents_and_applied_inputs():
     assert Allocator().step("v", cmd.values, np.full(4, 2e-3)).currents_samples is None
     with pytest.raises(ValueError, match="shape"):
         Allocator().step("v", np.zeros(4), np.full(4, 2e-3))
+
+
+@pytest.mark.graph
+def test_the_allocator_refuses_a_per_sample_command_of_another_length_in_one_line():
+    """Through the graph: a command whose per-sample block is not the graph's M samples is refused by the allocator
+    with one line that names both lengths; nothing is allocated from it."""
+    dom = unique_domain_id()
+    spec = contract.command_spec("v")
+    with GraphProcess(mode="lockstep", overrides={"plate_sim.autostart": False, "controller.per_sample": True},
+                      domain_id=dom) as graph, TestNode(dom) as t:
+        graph.wait_ready(t, timeout=90)
+        pub = t.publisher(contract.COMMAND, JointState, qos.DATA)
+        msg = convert.values_to_msg(31_250, dict(zip(spec, [np.full(n, 2e-3) for n in spec.values()])))
+        msg.velocity = [0.0] * (3 * 16)
+        t.wait_for(lambda: pub.publish(msg) or "command of 16 samples" in "\n".join(graph.lines()), 60,
+                   "the allocator's refusal")
+        line = graph.wait_output("command of 16 samples (48 values, 3 per sample), expected 32", 5)
+    assert "rejected command" in line and "block_size" in line, line
