@@ -105,7 +105,7 @@ def test_a_bad_set_is_one_line(item, names, capsys, monkeypatch, tmp_path):
 
 
 @pytest.mark.parametrize("item,names", [
-    ("controller.predict_periods=64", ["predict_periods = 64.0 is outside", "controller node refuses it"]),
+    ("controller.predict_horizon=0.5", ["predict_horizon = 0.5 is outside", "controller node refuses it"]),
     ("controller.law=foo", ["law must be one of", "mfc_v"]),
     ("controller.kp=-5", ["kp = -5.0 is outside"]),
 ])
