@@ -118,3 +118,21 @@ def test_a_block_of_another_block_size_is_refused_with_both_sizes():
     with pytest.raises(ValueError, match="block of 16 samples, expected 32: the nodes disagree on the graph-wide"):
         convert.msg_to_block(msg, contract.RAW_NAMES, 32)
     assert convert.msg_to_block(msg, contract.RAW_NAMES, 16)[1].shape == (16, len(contract.RAW_NAMES))
+
+
+@pytest.mark.parametrize("spec,width", [(contract.command_spec("v"), contract.COMMAND_SAMPLE_WIDTH),
+                                        (contract.CURRENTS_SPEC, contract.CURRENTS_SAMPLE_WIDTH)])
+@pytest.mark.parametrize("M", [1, 7, 32, 96])
+def test_the_values_of_a_per_sample_message_are_those_of_its_layout_at_any_block_size(spec, width, M):
+    """SampledValuesCodec (the view's and the experiment runner's decoder): held or with M samples in velocity,
+    the named values are rclpy's; a velocity that is not whole samples is not this layout."""
+    n = sum(spec.values())
+    values = np.linspace(-1.0, 1.0, n)
+    codec = cdr.SampledValuesCodec(spec, width)
+    names = convert.flat_names(spec)
+    for n_vel in (0, width * M):  # rclpy's bytes of the message the nodes send
+        got = codec.decode(rclpy_bytes(names, 10 ** 9 + 5, values, np.arange(float(n_vel)), []))
+        assert got is not None and got[0] == 10 ** 9 + 5, n_vel
+        for key, part in contract.layout(spec).items():
+            np.testing.assert_array_equal(np.atleast_1d(got[1][key]), values[part], err_msg=key)
+    assert codec.decode(rclpy_bytes(names, 10 ** 9, values, np.zeros(width * M + 1), [])) is None

@@ -33,6 +33,11 @@ def test_stamp_and_layouts_read_from_the_bytes():
     assert msgs[0]["y"] is None  # no estimates yet: JSON null, not NaN
     assert ch.Decoders().currents_msg(data) is None  # another layout: not decoded
     assert ch.stamp_of(b"\x00\x01") is None
+    # a per-sample command (the controller's per_sample: 32 samples in velocity) shows the same values
+    from maglev_msgs_py.cdr import JointStateCodec
+    block = JointStateCodec(contract.flat_names(spec), values.size, contract.COMMAND_SAMPLE_WIDTH * 32)
+    sampled = block.encode(1_234_000_000, values, np.ones(contract.COMMAND_SAMPLE_WIDTH * 32), np.zeros(0))
+    assert ch.Decoders().sensors(sampled, None) == (stamp, msgs)
 
 
 def test_status_and_diagnostics_messages():

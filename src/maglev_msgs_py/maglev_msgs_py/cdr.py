@@ -131,11 +131,12 @@ class JointStateCodec:
 
 
 class ValuesCodec:
-    """A JointState of named values laid out by a spec {key: length} (convert.values_to_msg's layout)."""
+    """A JointState of named values laid out by a spec {key: length} (convert.values_to_msg's layout); with
+    `n_velocity`, the same with that many doubles in velocity (read past: a per-sample block)."""
 
-    def __init__(self, spec):
+    def __init__(self, spec, n_velocity: int = 0):
         self.spec = dict(spec)
-        self.codec = JointStateCodec.for_spec(self.spec)
+        self.codec = JointStateCodec(flat_names(self.spec), sum(self.spec.values()), n_velocity)
         self._slices = {k: (s.start if self.spec[k] == 1 else s) for k, s in layout(self.spec).items()}
         self._items = tuple((k, isinstance(s, int), s) for k, s in self._slices.items())
 
@@ -153,6 +154,43 @@ class ValuesCodec:
         x = fast[1].copy()
         values = x.tolist()
         return fast[0], {k: (values[s] if scalar else x[s]) for k, scalar, s in self._items}
+
+
+class SampledValuesCodec:
+    """The values of a layout `spec` from its message held (an empty velocity) or with a per-sample block in
+    velocity (contract.sample_rows: a multiple of `width` doubles, per-sample commands), whatever the block size.
+
+    The velocity's length is read from the message (its count follows the position's doubles); the codec of each
+    length met is made once.
+
+    Parameters
+    ----------
+    spec : dict
+        {key: length} of the single-sample layout.
+    width : int
+        Doubles per sample of the velocity block (contract.COMMAND_SAMPLE_WIDTH, CURRENTS_SAMPLE_WIDTH).
+    """
+
+    def __init__(self, spec, width: int):
+        self.spec, self.width = dict(spec), int(width)
+        self.held = ValuesCodec(self.spec)
+        c = self.held.codec
+        self._count_at = 4 + c._offsets[0] + 8 * c.sizes[0]  # the velocity's count (4-aligned after doubles)
+        self._by_count: dict[int, ValuesCodec] = {}
+
+    def decode(self, data: bytes):
+        """(stamp ns, {key: value or array}) as :meth:`ValuesCodec.decode`, or None if the message is not this
+        layout with an empty velocity or a whole number of samples in it."""
+        out = self.held.decode(data)
+        if out is not None or len(data) < self._count_at + 4:
+            return out
+        n = int.from_bytes(data[self._count_at:self._count_at + 4], "little")
+        if n <= 0 or n % self.width or 8 * n > len(data):
+            return None
+        codec = self._by_count.get(n)
+        if codec is None:
+            codec = self._by_count[n] = ValuesCodec(self.spec, n_velocity=n)
+        return codec.decode(data)
 
 
 def _f64_bytes(values, n: int) -> bytes:

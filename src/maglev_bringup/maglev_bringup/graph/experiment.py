@@ -68,8 +68,10 @@ class Runner(Client):
         super().__init__("maglev_experiment", args=args)
         self.commands: dict[int, dict] = {}
         self.saturated: dict[int, np.ndarray] = {}
-        self._command_codecs = [cdr.ValuesCodec(contract.command_spec(k)) for k in INPUT_KINDS]
-        self._currents_codec = cdr.ValuesCodec(contract.CURRENTS_SPEC)
+        # held or per-sample (the controller's per_sample): the same values
+        self._command_codecs = [cdr.SampledValuesCodec(contract.command_spec(k), contract.COMMAND_SAMPLE_WIDTH)
+                                for k in INPUT_KINDS]
+        self._currents_codec = cdr.SampledValuesCodec(contract.CURRENTS_SPEC, contract.CURRENTS_SAMPLE_WIDTH)
         self.inboxes = [Inbox("command", self._fast_command, self._slow_command, self.commands.__setitem__,
                               self._bad),
                         Inbox("currents message", self._currents_codec.decode, self._slow_currents,

@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass
 
 from maglev_msgs_py import contract
-from maglev_msgs_py.cdr import ValuesCodec
+from maglev_msgs_py.cdr import SampledValuesCodec, ValuesCodec
 
 from maglev_control.laws import LAWS
 
@@ -151,10 +151,12 @@ class Decoders:
     """Codecs of the data topics' layouts (maglev_msgs_py.cdr), and their messages as the channels' dicts."""
 
     def __init__(self):
-        self.commands = {kind: ValuesCodec(contract.command_spec(kind)) for kind in COMMAND_KINDS}
+        # commands and currents held or with per-sample blocks (the controller's per_sample): the same values
+        self.commands = {kind: SampledValuesCodec(contract.command_spec(kind), contract.COMMAND_SAMPLE_WIDTH)
+                         for kind in COMMAND_KINDS}
         self._kind = COMMAND_KINDS[0]
         self.estimates = ValuesCodec(contract.ESTIMATES_SPEC)
-        self.currents = ValuesCodec(contract.CURRENTS_SPEC)
+        self.currents = SampledValuesCodec(contract.CURRENTS_SPEC, contract.CURRENTS_SAMPLE_WIDTH)
         self.plate = ValuesCodec(contract.PLATE_STATE_SPEC)
 
     def command(self, data: bytes):
