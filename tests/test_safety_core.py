@@ -38,6 +38,17 @@ def test_driver_holds_a_late_command_then_ramps_to_zero_and_stays_disarmed():
     assert d.state == RAMPING, "watched again from the first command after the re-arm"
 
 
+def test_a_per_sample_command_is_applied_once_and_then_its_last_sample_is_held():
+    """Real time, per-sample commands: a block stepped without a new command holds the last sample's currents
+    (it does not replay the block's ramp); the ramp-down starts from them."""
+    d = CurrentDriver(DriverConfig(timeout=0.05, ramp_time=0.2))
+    rows = np.outer(np.arange(1.0, 5.0), [1.0, 2.0, 3.0, 4.0])  # M = 4 samples
+    assert d.command(rows, 1.0)
+    np.testing.assert_array_equal(d.output(1.001), rows)
+    np.testing.assert_array_equal(d.output(1.002), rows[-1])  # no new command: held, not replayed
+    np.testing.assert_allclose(d.output(1.15), 0.5 * rows[-1])  # the ramp from the held sample
+
+
 def test_driver_never_trips_before_the_first_command_and_rejects_bad_settings():
     d = CurrentDriver()
     np.testing.assert_array_equal(d.output(100.0), np.zeros(4))

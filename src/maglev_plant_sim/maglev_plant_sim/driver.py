@@ -91,8 +91,8 @@ class CurrentDriver:
 
         Parameters
         ----------
-        currents : array_like, shape (4,)
-            Commanded currents, A.
+        currents : array_like, shape (4,) or (M, 4)
+            Commanded currents, A: held, or one row per sample of the coming block (per-sample commands).
         t : float
             Time, s.
 
@@ -135,16 +135,20 @@ class CurrentDriver:
 
         Returns
         -------
-        ndarray, shape (4,)
-            Currents, A: the last command while armed, its ramp-down while ramping, zero when disarmed.
+        ndarray, shape (4,) or (M, 4)
+            Currents, A: the last command while armed, its ramp-down while ramping, zero when disarmed. A
+            per-sample command (M, 4) comes out once, as it came; after it the driver holds its last sample.
         """
         cfg = self.config
+        cur = self.last
+        if cur.ndim == 2:  # a per-sample command (M, 4) is applied once; a block without a new one holds its last
+            self.last = cur[-1].copy()
         if self.state == ARMED:
             if self.t_command is not None and t - self.t_command > cfg.timeout:
                 self.trip(self.t_command + cfg.timeout,
                           f"no current command for {t - self.t_command:.3f} s (timeout {cfg.timeout} s)")
             else:
-                return self.last
+                return cur
         if self.state == RAMPING:
             k = 1.0 - (t - self.t_ramp) / cfg.ramp_time
             if k > 0.0:
