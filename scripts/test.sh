@@ -19,4 +19,4 @@ if ! command -v chromium >/dev/null 2>&1; then
   fi
 fi
 .venv/bin/ruff check .
-exec .venv/bin/python -m pytest -q -p no:cacheprovider --durations=25 "$@" tests
+exec .venv/bin/python -m pytest -q -p no:cacheprovider --durations=50 "$@" tests
