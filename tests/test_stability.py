@@ -80,24 +80,24 @@ def hover32():
 
 def test_the_linearised_loop_answers_a_small_perturbation_as_the_simulator_does(hover32):
     """The small-signal response of the stages (half the difference of two nonlinear runs from x* + delta and
-    x* - delta, delta a 0.2 nm-scale move of the plate's gaps, rates and coil currents) against A^k delta over
-    ten steps, on the entries that reach the loop: within 3e-5 of the response's size. (Measured: 1.3e-5; it
-    does not shrink with a smaller delta or another difference step, so it is neither the plate's curvature
-    nor the differences' truncation; 1e-6 is not reached.)"""
+    x* - delta, so that the even orders cancel; delta 1e-6 of the scale of the plate's gaps, rates and coil
+    currents) against A^k delta over ten steps, on the entries that reach the loop: within 1e-6 of the
+    response's size (measured 1e-7: the round-off of the Jacobian's differences of step 1e-5 and of the
+    response itself; the cubic term is 2e-6 only at delta = 1e-4)."""
     op, kept, A = hover32
     F = lin.step_map(op)
     D = lin.scales(op.record)
     x0 = op.x
     plate = field_slices(op.record)["plate.x"]
     delta = np.zeros_like(x0)
-    delta[plate] = 1e-7 * D[plate] * np.random.default_rng(3).standard_normal(12)
+    delta[plate] = 1e-6 * D[plate] * np.random.default_rng(3).standard_normal(12)
     a, b, lin_x = x0 + delta, x0 - delta, delta[kept]
     for _ in range(10):
         a, b = F(a), F(b)
         lin_x = A @ lin_x
         sim = 0.5 * (a - b)[kept]
         err = np.max(np.abs(sim - lin_x) / D[kept])
-        assert err <= 3e-5 * np.max(np.abs(sim) / D[kept])
+        assert err <= 1e-6 * np.max(np.abs(sim) / D[kept])
 
 
 def test_the_hover_is_a_fixed_point_and_the_paper_loop_at_m32_is_stable_with_its_bending_mode(hover32):

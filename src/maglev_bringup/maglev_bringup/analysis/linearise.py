@@ -44,8 +44,10 @@ from ..scenarios import load as load_scenario
 SETTLE_S = 2.4
 #: The hover's set-point, m.
 HOVER = 2.0e-3
-#: Relative step of the central differences (times each field's scale).
-REL_STEP = 1e-6
+#: Relative step of the central differences (times each field's scale); see :func:`jacobian`.
+REL_STEP = 1e-5
+#: Entries of a column of the scaled Jacobian D^-1 A D below this times its largest are dropped (round-off).
+DROP = 1e-13
 #: The sensor stage's frozen-reading check is off in the analysis (see the module docstring).
 ANALYSIS_SET = {"plate_sim": {"truth.noise_std": 0.0, "truth.quant": 0.0}, "sensor": {"frozen_limit": 0}}
 #: A move of the equilibrium (scaled) above which the Jacobian is taken again at the new point.
@@ -397,7 +399,7 @@ def live(op: OperatingPoint, rel_step: float = 1e-3) -> tuple[np.ndarray, list[s
     return np.nonzero(keep)[0], dropped
 
 
-def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP) -> sp.csr_matrix:
+def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP, drop: float = DROP) -> sp.csr_matrix:
     """A = dF/dx at the operating point, by central differences column by column (2 steps of F a column).
 
     Parameters
@@ -407,17 +409,23 @@ def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP) -> sp.cs
         The entries of the state to linearise (default all; :func:`live` gives those that reach the loop).
         A is then the block of those rows and columns.
     rel_step : float, optional
-        The step, relative to each entry's scale (:func:`scales`).
+        The step, relative to each entry's scale (:func:`scales`). The default 1e-5 is where the two errors
+        meet: round-off grows as 1/step, the truncation as step^2.
+    drop : float, optional
+        Entries whose scaled size (of D^-1 A D, D = :func:`scales`) is below `drop` times the column's largest
+        are left out of the sparse matrix (round-off). Scaled, since a column mixes units: an entry of 1e-4
+        in SI beside one of 6e8 can be as large as the largest once scaled.
 
     Returns
     -------
     scipy.sparse.csr_matrix, shape (n, n)
-        Entries below 1e-13 times the column's largest magnitude are dropped (round-off).
     """
     F = step_map(op)
     x0 = op.x
     kept = np.arange(x0.size) if kept is None else np.asarray(kept)
-    h = rel_step * scales(op.record)
+    D = scales(op.record)
+    h = rel_step * D
+    Dk = D[kept]
     rows, cols, vals = [], [], []
     with np.errstate(all="ignore"):
         for i, j in enumerate(kept):
@@ -427,8 +435,9 @@ def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP) -> sp.cs
             e[j] = x0[j] - h[j]
             down = F(e)[kept]
             col = (up - down) / (2.0 * h[j])
-            big = np.max(np.abs(col)) if col.size else 0.0
-            nz = np.nonzero(np.abs(col) > 1e-13 * big)[0] if big > 0 else np.zeros(0, dtype=int)
+            size = np.abs(col) * (D[j] / Dk)  # the entries of D^-1 A D: the scaled loop's
+            big = np.max(size) if col.size else 0.0
+            nz = np.nonzero(size > drop * big)[0] if big > 0 else np.zeros(0, dtype=int)
             rows.append(nz)
             cols.append(np.full(nz.size, i))
             vals.append(col[nz])
