@@ -140,10 +140,10 @@ def test_set_overrides_are_parsed_and_bad_ones_named():
 
 
 def test_a_few_fig6_points_predicted_as_simulated():
-    """Fig. 6 at M = 32: (alpha, omega_c) = (4, 840) stable and (3, 540) unstable, by the linearised loop and by
-    the sweep's own simulated run; the unstable one oscillates at the predicted frequency (within 10 %)."""
+    """Fig. 6 at M = 32: (alpha, omega_c) = (4, 840) stable, (3, 540) unstable and (2, 940) stable but held
+    40 um off the set-point (above the metrics' 10 um settle band), by the linearised loop and by the sweep's
+    own simulated run; the unstable one oscillates at the predicted frequency (within 10 %)."""
     from maglev_bringup.analysis import predict
-    from maglev_bringup.offline import simulation
     from maglev_bringup.sweep import points as sweep_points
     from maglev_bringup.sweep import spec as specs
 
@@ -151,17 +151,14 @@ def test_a_few_fig6_points_predicted_as_simulated():
     pts = {(p.values["estimator.alpha"], p.values["estimator.wc"]): p
            for p in sweep_points.make_points(specs.load("fig6"), base, block=32)}
     refs = {}
-    for key, expected in (((4.0, 840.0), True), ((3.0, 540.0), False)):
+    for key, expected, verdict in (((4.0, 840.0), True, "stable"), ((3.0, 540.0), False, "unstable"),
+                                   ((2.0, 940.0), False, "offset")):
         p = pts[key]
         pred = predict.predict_point(p, base, refs)
-        assert pred["stable"] is expected, key
+        assert pred["verdict"] == verdict and pred["stable"] is expected, key
         assert sweep_points.run_point(p)["stable"] is expected, key
-        if not expected:
-            with np.errstate(all="ignore"):
-                a = simulation.simulate(p.scenario, law=p.law, cfg=p.cfg, block=p.block).arrays()
-            t, e = a["t"], a["e_hat"][:, 0]
-            w = (t >= 3.75) & (t <= 3.9)
-            x = (e[w] - e[w].mean()) * np.hanning(w.sum())
-            f = np.fft.rfftfreq(8 * x.size, np.median(np.diff(t)))
-            peak = 2 * np.pi * f[1 + np.argmax(np.abs(np.fft.rfft(x, 8 * x.size))[1:])]
-            assert peak == pytest.approx(pred["freq_rad_s"], rel=0.1)
+        if verdict == "offset":
+            assert pred["linear_stable"] and pred["offset_um"] == pytest.approx(40.1, abs=1.0)
+        if verdict == "unstable":
+            f = predict.simulated_frequency(p, pred["freq_rad_s"])
+            assert f["simulated_rad_s"] == pytest.approx(pred["freq_rad_s"], rel=predict.FREQ_TOLERANCE)

@@ -34,6 +34,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from maglev_common.state import field_slices, flatten, unflatten
+from maglev_control.trajectory import Trajectory
 
 from .. import config as configuration
 from ..errors import MaglevError
@@ -110,11 +111,14 @@ class OperatingPoint:
         Its checkpoint at the equilibrium.
     residual : float
         max |F(x) - x| / scale over the state (dimensionless).
+    gap : float, optional
+        The hover's gap (the reference's set-point), m.
     """
 
     loop: ClosedLoop
     record: LoopState
     residual: float
+    gap: float = HOVER
 
     @property
     def T(self) -> float:
@@ -127,12 +131,16 @@ class OperatingPoint:
         return flatten(self.record)
 
 
-def _reference():
-    return load_scenario("lift_off").trajectory()
+def _reference(gap: float = HOVER):
+    """The ``lift_off`` scenario's reference, its target `gap` (m) instead of 2 mm (same start, same 2 s)."""
+    sc = load_scenario("lift_off")
+    if gap == HOVER:
+        return sc.trajectory()
+    return Trajectory.from_segments(sc.initial, [[(t0, d, gap) for t0, d, _ in seg] for seg in sc.segments])
 
 
-def hover(cfg: dict, faults=(), settle_s: float = SETTLE_S) -> OperatingPoint:
-    """The loop of `cfg` lifted to 2 mm and held there: its own simulated hover.
+def hover(cfg: dict, faults=(), settle_s: float = SETTLE_S, gap: float = HOVER) -> OperatingPoint:
+    """The loop of `cfg` lifted to `gap` (default 2 mm) and held there: its own simulated hover.
 
     Parameters
     ----------
@@ -142,6 +150,8 @@ def hover(cfg: dict, faults=(), settle_s: float = SETTLE_S) -> OperatingPoint:
         Faults added to the plate's schedule (an additive fault: a new operating point).
     settle_s : float, optional
         When the hover is taken, s.
+    gap : float, optional
+        The hover's gap, m (the ``lift_off`` reference with this target, reached at 2 s).
 
     Returns
     -------
@@ -150,10 +160,10 @@ def hover(cfg: dict, faults=(), settle_s: float = SETTLE_S) -> OperatingPoint:
     Raises
     ------
     AnalysisError
-        If the plate is not within 10 um of 2 mm and steady at `settle_s` (the loop did not lift or hold).
+        If the plate is not within 10 um of `gap` and steady at `settle_s` (the loop did not lift or hold).
     """
     loop = ClosedLoop(cfg)
-    loop.stages.controller.set_reference(_reference())
+    loop.stages.controller.set_reference(_reference(gap))
     for fault in faults:
         loop.stages.plate.faults.add(fault)
     n = int(round(settle_s * loop.stages.fs / loop.stages.M))
@@ -161,11 +171,11 @@ def hover(cfg: dict, faults=(), settle_s: float = SETTLE_S) -> OperatingPoint:
         loop.step()
         loop.steps(n - 1, Log(n - 1))
     y = loop.stages.plate.gaps
-    if not np.all(np.isfinite(y)) or np.max(np.abs(loop.checkpoint().estimator.window[-1, :3] - HOVER)) > 1e-5:
-        raise AnalysisError(f"the loop did not hover at 2 mm by t = {settle_s:g} s (gaps {np.round(y * 1e3, 3)} mm): "
-                            "nothing to linearise about")
+    if not np.all(np.isfinite(y)) or np.max(np.abs(loop.checkpoint().estimator.window[-1, :3] - gap)) > 1e-5:
+        raise AnalysisError(f"the loop did not hover at {gap * 1e3:g} mm by t = {settle_s:g} s (gaps "
+                            f"{np.round(y * 1e3, 3)} mm): nothing to linearise about")
     record = loop.checkpoint()
-    return OperatingPoint(loop, record, fixed_point_residual(loop, record))
+    return OperatingPoint(loop, record, fixed_point_residual(loop, record), gap)
 
 
 def transfer(cfg: dict, reference: OperatingPoint, hold_steps: int | None = None, faults=()) -> OperatingPoint:
@@ -193,7 +203,7 @@ def transfer(cfg: dict, reference: OperatingPoint, hold_steps: int | None = None
     OperatingPoint
     """
     loop = ClosedLoop(cfg)
-    loop.stages.controller.set_reference(_reference())
+    loop.stages.controller.set_reference(_reference(reference.gap))
     with np.errstate(all="ignore"):
         loop.step()  # starts every stage
     rec = reference.record
@@ -210,7 +220,33 @@ def transfer(cfg: dict, reference: OperatingPoint, hold_steps: int | None = None
     with np.errstate(all="ignore"):
         loop.steps(hold_steps, Log(hold_steps))
     record = loop.checkpoint()
-    return OperatingPoint(loop, record, fixed_point_residual(loop, record))
+    return OperatingPoint(loop, record, fixed_point_residual(loop, record), reference.gap)
+
+
+def tracking_error(op: OperatingPoint) -> np.ndarray:
+    """The estimated tracking error e_hat = y_hat - y_r that the loop holds at its equilibrium, m.
+
+    A law without integral action settles where its terms balance: an MFC law where k_p e_hat cancels the
+    differentiator's estimate of y'' at rest, which its discretised weights make proportional to y (a few
+    percent of the gap for some designs); the equilibrium is then off the set-point by that much. It is read
+    from one step of the loop at the fixed point (the step's own e_hat).
+
+    Parameters
+    ----------
+    op : OperatingPoint
+        At its fixed point (:func:`linearised`).
+
+    Returns
+    -------
+    ndarray, shape (3,)
+    """
+    loop = op.loop
+    loop.restore(op.record)
+    log = Log(1)
+    with np.errstate(all="ignore"):
+        loop.steps(1, log)
+    loop.restore(op.record)
+    return np.asarray(log.e_hat[0], dtype=float).copy()
 
 
 def scales(record: LoopState) -> np.ndarray:
@@ -494,7 +530,7 @@ def linearised(op: OperatingPoint, tol: float = 1e-7, iterations: int = 16):
         moved = max(moved, float(np.max(np.abs(dx) / D)))
     if moved > 0:
         record = unflatten(op.record, x)
-        op = OperatingPoint(op.loop, record, fixed_point_residual(op.loop, record))
+        op = OperatingPoint(op.loop, record, fixed_point_residual(op.loop, record), op.gap)
     if moved > RELINEARISE:
         kept, _ = live(op)
         A = jacobian(op, kept)

@@ -26,6 +26,8 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from ..errors import SweepError
+from ..offline import simulation
+from ..results import metrics
 from ..sweep import points as sweep_points
 from ..sweep import spec as specs
 from . import linearise as lin
@@ -35,10 +37,29 @@ from .stability import equilibrium, operating_point, reference_config
 
 #: Eigenvalues ARPACK computes per point (the dominant ones).
 K_POINT = 6
+#: The time the ``vertical`` scenario holds the plate at 2 mm after the lift-off (2.0-2.5 s, 3.7-3.9 s), s.
+HOVER_HOLD_S = 0.7
+#: The simulated oscillation's window ends where some |e_hat_k| first exceeds this, m: the growth is still
+#: small-signal there (a tenth of the 2 mm hover gap), before the loss's large moves.
+GROWN = 0.2e-3
+#: The window's length: this many periods of the predicted frequency, at least :data:`WINDOW_MIN_S`, s.
+WINDOW_PERIODS = 12
+WINDOW_MIN_S = 0.05
+#: A predicted frequency within this fraction of the simulated one agrees (the issue's 10 %).
+FREQ_TOLERANCE = 0.10
 
 
 def predict_point(point, base: dict, references: dict) -> dict:
     """One point's predicted verdict.
+
+    The sweep's verdict asks two things of a run (``results.metrics``): that the loop is stable and that its
+    error settles into the band :data:`metrics.SETTLE_RMS` by the end of the evaluation window. The linearised
+    loop answers the first (spectral radius below 1); its equilibrium the second: a law without integral
+    action holds the error e_hat* at which its terms balance (:func:`.linearise.tracking_error`), and when
+    that offset exceeds the band the run cannot settle, however stable the loop ("offset"). The offset grows
+    with the gap (the differentiator's estimate of y'' at rest is proportional to y), so the window's RMS,
+    which includes the 5 mm hold, is no more than twice the final 2 mm hold's: the metrics' "dying out"
+    alternative does not rescue it.
 
     Parameters
     ----------
@@ -51,11 +72,14 @@ def predict_point(point, base: dict, references: dict) -> dict:
     Returns
     -------
     dict
-        ``stable``, ``spectral_radius``, ``freq_rad_s``, ``damping`` (of the dominant pole), ``reason``
-        ("invalid: ..." for a design the stages refuse), ``config_hash``, ``values``.
+        ``stable`` (the predicted sweep verdict: linearly stable and settled), ``linear_stable``
+        (spectral radius < 1), ``verdict`` ("stable", "unstable", "offset" or "invalid"/"error"),
+        ``spectral_radius``, ``freq_rad_s``, ``damping`` (of the dominant pole), ``offset_um`` (max |e_hat*|),
+        ``reason`` ("invalid: ..." for a design the stages refuse), ``config_hash``, ``values``.
     """
-    out = {"values": point.values, "config_hash": point.config_hash, "stable": False, "spectral_radius": math.nan,
-           "freq_rad_s": math.nan, "damping": math.nan, "reason": ""}
+    out = {"values": point.values, "config_hash": point.config_hash, "stable": False, "linear_stable": False,
+           "verdict": "invalid", "spectral_radius": math.nan, "freq_rad_s": math.nan, "damping": math.nan,
+           "offset_um": math.nan, "reason": ""}
     try:
         sweep_points.validate(point.cfg)
     except (ValueError, TypeError, ArithmeticError) as exc:
@@ -71,13 +95,74 @@ def predict_point(point, base: dict, references: dict) -> dict:
     try:
         op, kept, A = equilibrium(operating_point(cfg, reference=references[key]))
         z = lti.dominant(lin.scaled(A, op, kept), k=K_POINT, tol=1e-6, power=lti.power_for(op.T))
+        offset = float(np.max(np.abs(lin.tracking_error(op))))
     except (AnalysisError, ArithmeticError, np.linalg.LinAlgError, spla.ArpackError) as exc:
         out["reason"] = "error: " + " ".join(str(exc).split())
+        out["verdict"] = "error"
         return out
     freq, damping = lti.continuous(z[:1], op.T)
     rho = float(abs(z[0]))
-    out.update(stable=rho < 1.0, spectral_radius=rho, freq_rad_s=float(freq[0]), damping=float(damping[0]),
-               T=op.T)
+    settled = offset <= metrics.SETTLE_RMS
+    verdict = "unstable" if rho >= 1.0 else ("stable" if settled else "offset")
+    out.update(stable=verdict == "stable", linear_stable=rho < 1.0, verdict=verdict, spectral_radius=rho,
+               freq_rad_s=float(freq[0]), damping=float(damping[0]), offset_um=offset * 1e6, T=op.T)
+    return out
+
+
+def simulated_frequency(point, predicted_rad_s: float) -> dict:
+    """The frequency of a point's simulated oscillation, rad/s: the spectral peak of e_hat as it grows.
+
+    The point's scenario is simulated in-process (the sweep's run, without the check after the lift-off, up to
+    the plate's loss: |e_hat| > metrics.LOST_BOUND). The window ends where some |e_hat_k| first exceeds
+    :data:`GROWN` after the loop has taken over (at the end of the run when it never does: a bounded
+    oscillation), and is :data:`WINDOW_PERIODS` periods of the predicted frequency long (at least
+    :data:`WINDOW_MIN_S`); in it, each channel less its linear trend, under a Hann window and padded to 8
+    times its length, gives its spectrum, and the peak of the channels' summed power above a fifth of the
+    predicted frequency is the simulated one.
+
+    Parameters
+    ----------
+    point : maglev_bringup.sweep.points.Point
+    predicted_rad_s : float
+        The linearised loop's dominant frequency (sets the window's length), rad/s.
+
+    Returns
+    -------
+    dict
+        ``simulated_rad_s`` (nan when the run gave no window), ``window_s`` ([start, end], s), ``ratio``
+        (predicted / simulated).
+    """
+    routine = sweep_points.SafetyRoutine(point.law, specs.Stabilised(at=math.inf), switches=point.scenario.switches)
+    with np.errstate(all="ignore"):
+        log = simulation.simulate(point.scenario, law=point.law, cfg=point.cfg, block=point.block, abort=routine)
+    a = log.arrays()
+    t, e = a["t"], np.asarray(a["e_hat"], dtype=float).reshape(-1, 3)
+    out = {"simulated_rad_s": math.nan, "window_s": [math.nan, math.nan], "ratio": math.nan}
+    ok = np.all(np.isfinite(e), axis=1) & np.all(np.abs(e) <= metrics.LOST_BOUND, axis=1)
+    if not ok.all():
+        t, e = t[: int(np.argmin(ok))], e[: int(np.argmin(ok))]
+    if t.size < 16 or not predicted_rad_s > 0:
+        return out
+    length = max(WINDOW_MIN_S, WINDOW_PERIODS * 2 * math.pi / predicted_rad_s)
+    acting = np.nonzero(np.asarray(a["law"][: t.size]) == point.law)[0]
+    start = t[acting[0]] if acting.size else t[0]
+    grown = np.nonzero((np.max(np.abs(e), axis=1) > GROWN) & (t >= start + length))[0]
+    end = t[grown[0]] if grown.size else t[-1]
+    w = (t > end - length) & (t <= end)
+    if w.sum() < 16:
+        return out
+    tw, ew = t[w], e[w]
+    dt = float(np.median(np.diff(tw)))
+    coef = np.polyfit(tw - tw[0], ew, 1)
+    x = (ew - (np.outer(tw - tw[0], coef[0]) + coef[1])) * np.hanning(tw.size)[:, None]
+    n = 8 * tw.size
+    power = np.sum(np.abs(np.fft.rfft(x, n, axis=0)) ** 2, axis=1)
+    f = 2 * math.pi * np.fft.rfftfreq(n, dt)
+    band = f > 0.2 * predicted_rad_s
+    if not band.any():
+        return out
+    peak = float(f[band][np.argmax(power[band])])
+    out.update(simulated_rad_s=peak, window_s=[float(tw[0]), float(tw[-1])], ratio=predicted_rad_s / peak)
     return out
 
 
@@ -90,6 +175,9 @@ def _simulated(compare: str) -> dict:
 
 
 def _why(pred: dict, sim: dict, window_s: float) -> str:
+    if pred["verdict"] == "offset" and sim["stable"] == "true":
+        return (f"the equilibrium's offset |e_hat*| = {pred['offset_um']:.1f} um is above the settle band "
+                f"{metrics.SETTLE_RMS * 1e6:g} um, yet the run settled (RMS {sim.get('rms_um_1', '?')} um)")
     if pred["stable"] and sim["stable"] != "true" and not sim.get("reason"):
         return (f"the simulation ran to its end with RMS {sim.get('rms_um_1', '?')} um and failed the metrics' "
                 "settle test (the RMS of its last 100 ms above 10 um and above half the window's): an error that "
@@ -107,13 +195,14 @@ def _why(pred: dict, sim: dict, window_s: float) -> str:
         rho, T = pred["spectral_radius"], pred.get("T", math.nan)
         grow = T / math.log(rho) if rho > 1 else math.inf
         where = "longer than" if grow > window_s else "within"
-        return (f"slow mode: |z| = {rho:.6f} at {pred['freq_rad_s']:.0f} rad/s grows by e in {grow:.3f} s, "
-                f"{where} the run's {window_s:g} s")
+        return (f"slow mode: |z| = {rho:.6f} at {pred['freq_rad_s']:.0f} rad/s grows by e in {grow:.3f} s "
+                f"({where} the run's {window_s:g} s) at the 2 mm hover; the run holds 2 mm for "
+                f"{HOVER_HOLD_S:g} s of it and moves to 5 mm in between")
     return ""
 
 
 def predict_sweep(name: str, block: int | None = None, params: str | None = None, compare: str | None = None,
-                  progress=None) -> dict:
+                  progress=None, frequency: bool = False) -> dict:
     """Predict every point of a sweep; with `compare`, the agreement with a sweep's table.
 
     Parameters
@@ -128,13 +217,19 @@ def predict_sweep(name: str, block: int | None = None, params: str | None = None
         A ``maglev sweep --out`` directory.
     progress : callable, optional
         ``progress(text)``, a line per point.
+    frequency : bool, optional
+        With `compare`: simulate every point that both call unstable with an oscillating dominant mode again
+        and compare its oscillation's frequency with the predicted one (:func:`simulated_frequency`).
 
     Returns
     -------
     dict
-        ``sweep``, ``block``, ``points`` (the predictions), ``predicted_stable``, ``seconds``; with `compare`
-        also ``agree``, ``agreement`` (a fraction of the points in both), ``disagree`` (the points with both
-        verdicts and the reason).
+        ``sweep``, ``block``, ``points`` (the predictions), ``predicted_stable``, ``verdicts`` (count per
+        predicted verdict), ``seconds``; with `compare` also ``agree``, ``agreement`` (a fraction of the
+        points in both), ``linear_agreement`` (the spectral radius alone against the simulation, the offset
+        left out), ``disagree`` (the points with both verdicts and the reason); with `frequency` also
+        ``frequency`` (``compared``, ``within`` (the predicted frequency within :data:`FREQ_TOLERANCE` of the
+        simulated), ``fraction``, ``points``).
     """
     t0 = time.perf_counter()
     spec = specs.load(name)
@@ -148,31 +243,47 @@ def predict_sweep(name: str, block: int | None = None, params: str | None = None
             pred = predict_point(p, base, references)
         preds.append(pred)
         if progress is not None:
-            verdict = "stable" if pred["stable"] else ("invalid" if pred["reason"].startswith("invalid") else
-                                                       "unstable")
-            progress(f"{spec.name} {i + 1}/{len(pts)} {p.values}: {verdict} (rho {pred['spectral_radius']:.6f}, "
-                     f"{pred['freq_rad_s']:.0f} rad/s)")
+            progress(f"{spec.name} {i + 1}/{len(pts)} {p.values}: {pred['verdict']} (rho "
+                     f"{pred['spectral_radius']:.6f}, {pred['freq_rad_s']:.0f} rad/s, "
+                     f"offset {pred['offset_um']:.1f} um)")
     blocks = sorted({p.block for p in pts})
+    verdicts: dict = {}
+    for pred in preds:
+        verdicts[pred["verdict"]] = verdicts.get(pred["verdict"], 0) + 1
     out = {"sweep": spec.name, "block": blocks[0] if len(blocks) == 1 else blocks, "points": preds,
-           "predicted_stable": sum(p["stable"] for p in preds)}
+           "predicted_stable": sum(p["stable"] for p in preds), "verdicts": verdicts}
     if sim is not None:
         scenario = pts[0].scenario if pts else None
         window = scenario.duration if scenario is not None else math.nan
-        agree, disagree, both = 0, [], 0
-        for pred in preds:
+        agree, linear_agree, disagree, both, freqs = 0, 0, [], 0, []
+        for p, pred in zip(pts, preds):
             row = sim.get(pred["config_hash"])
             if row is None:
                 continue
             both += 1
             sim_stable = row["stable"] == "true"
+            linear_agree += sim_stable == pred["linear_stable"]
             if sim_stable == pred["stable"]:
                 agree += 1
             else:
-                disagree.append({"values": pred["values"], "predicted": "stable" if pred["stable"] else "unstable",
+                disagree.append({"values": pred["values"], "predicted": pred["verdict"],
                                  "simulated": "stable" if sim_stable else "unstable",
                                  "spectral_radius": pred["spectral_radius"], "freq_rad_s": pred["freq_rad_s"],
-                                 "simulated_reason": row.get("reason", ""), "reason": _why(pred, row, window)})
-        out.update(compared=both, agree=agree, agreement=agree / both if both else math.nan, disagree=disagree)
+                                 "offset_um": pred["offset_um"], "simulated_reason": row.get("reason", ""),
+                                 "reason": _why(pred, row, window)})
+            if frequency and pred["verdict"] == "unstable" and not sim_stable and pred["freq_rad_s"] > 0:
+                f = simulated_frequency(p, pred["freq_rad_s"])
+                freqs.append({"values": pred["values"], "predicted_rad_s": pred["freq_rad_s"], **f,
+                              "within": bool(abs(f["ratio"] - 1.0) <= FREQ_TOLERANCE)})
+                if progress is not None:
+                    progress(f"  frequency {pred['values']}: predicted {pred['freq_rad_s']:.0f}, simulated "
+                             f"{f['simulated_rad_s']:.0f} rad/s")
+        out.update(compared=both, agree=agree, agreement=agree / both if both else math.nan,
+                   linear_agreement=linear_agree / both if both else math.nan, disagree=disagree)
+        if frequency:
+            within = sum(f["within"] for f in freqs)
+            out["frequency"] = {"compared": len(freqs), "within": within, "tolerance": FREQ_TOLERANCE,
+                                "fraction": within / len(freqs) if freqs else math.nan, "points": freqs}
     out["seconds"] = time.perf_counter() - t0
     return out
 
@@ -195,6 +306,16 @@ def text(result: dict) -> str:
     if "agree" in r:
         lines.append(f"agreement with the simulation: {r['agree']} of {r['compared']} "
                      f"({100 * r['agreement']:.1f} %)")
+        lines.append(f"  (the spectral radius alone: {100 * r['linear_agreement']:.1f} %)")
         for d in r["disagree"]:
             lines.append(f"  {d['values']}: predicted {d['predicted']}, simulated {d['simulated']}: {d['reason']}")
+    if "frequency" in r:
+        fr = r["frequency"]
+        lines.append(f"oscillation frequency of the points both call unstable: {fr['within']} of {fr['compared']} "
+                     f"within {100 * fr['tolerance']:g} % of the simulated")
+        for f in fr["points"]:
+            if not f["within"]:
+                lines.append(f"  {f['values']}: predicted {f['predicted_rad_s']:.0f}, simulated "
+                             f"{f['simulated_rad_s']:.0f} rad/s (window {f['window_s'][0]:.3f}-"
+                             f"{f['window_s'][1]:.3f} s)")
     return "\n".join(lines)

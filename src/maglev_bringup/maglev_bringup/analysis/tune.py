@@ -212,7 +212,7 @@ class GainModel:
         """
         rec = self.op.record
         ctl = rec.controller._replace(gains=replace(rec.controller.gains, **gains))
-        op = lin.OperatingPoint(self.op.loop, rec._replace(controller=ctl), self.op.residual)
+        op = lin.OperatingPoint(self.op.loop, rec._replace(controller=ctl), self.op.residual, self.op.gap)
         A = lin.scaled(lin.jacobian(op, self.kept), op, self.kept)
         self.op.loop.restore(self.op.record)
         return A

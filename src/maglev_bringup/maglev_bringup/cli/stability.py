@@ -1,7 +1,7 @@
 """``maglev stability``: whether a loop is stable before running it (the linearised closed loop).
 
     maglev stability [--law L] [--block M] [--params F] [--set node.param=value ...] [--fault KIND] [--json]
-    maglev stability --sweep NAME [--block M] [--compare DIR] [--figure PATH] [--json]
+    maglev stability --sweep NAME [--block M] [--compare DIR [--frequency]] [--figure PATH] [--json]
 
 :func:`add_parser` adds the sub-command, :func:`run` turns its arguments into calls on
 :mod:`maglev_bringup.analysis`. ``--set`` is parsed as for ``maglev sim`` and ``maglev launch`` (:func:`parse_sets`, on
@@ -40,6 +40,9 @@ def add_parser(sub) -> None:
     p.add_argument("--no-margins", action="store_true", help="only the verdict and the poles (faster)")
     p.add_argument("--sweep", metavar="NAME", help="predict every point of a shipped sweep (fig6, fig7, fig8, ...)")
     p.add_argument("--compare", metavar="DIR", help="with --sweep: compare with the verdicts in DIR/points.csv")
+    p.add_argument("--frequency", action="store_true",
+                   help="with --compare: simulate the points both call unstable again and compare the oscillation's "
+                        "frequency with the predicted one (within 10 %%)")
     p.add_argument("--figure", metavar="PATH", help="with --sweep: draw each point's dominant pole (frequency, "
                                                     "damping, verdicts) over the sweep's grid into PATH (PNG)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
@@ -97,11 +100,14 @@ def run(args) -> int:
     from ..analysis import linearise, predict, stability
     if (args.compare or args.figure) and not args.sweep:
         raise ConfigError("--compare and --figure need --sweep NAME")
+    if args.frequency and not args.compare:
+        raise ConfigError("--frequency needs --sweep NAME --compare DIR")
     if args.sweep:
         if args.law or args.set or args.fault:
             raise ConfigError("--sweep takes its points' parameters from the sweep: no --law, --set or --fault")
         result = predict.predict_sweep(args.sweep, block=args.block, params=args.params, compare=args.compare,
-                                       progress=lambda text: print(text, file=sys.stderr, flush=True))
+                                       progress=lambda text: print(text, file=sys.stderr, flush=True),
+                                       frequency=args.frequency)
         if args.figure:
             from ..analysis import figures  # matplotlib: only when a figure is drawn (start-up time)
             result["figure"] = str(figures.draw(result, args.figure))
