@@ -46,7 +46,9 @@ def _simulated(result: dict) -> dict:
 
 
 def _letter(p: dict) -> str:
-    return "x" if p.get("reason", "").startswith("invalid") else ("S" if p["stable"] else "U")
+    if p.get("reason", "").startswith("invalid"):
+        return "x"
+    return "S" if p["stable"] else ("O" if p.get("verdict") == "offset" else "U")
 
 
 def draw(result: dict, path: str | Path) -> Path:
@@ -111,8 +113,9 @@ def draw(result: dict, path: str | Path) -> Path:
             ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys], fontsize=8)
             ax.set_xlabel(xcol.replace("estimator.wc", "omega_c, rad/s").replace("controller.", ""))
             ax.set_ylabel(ycol.replace("estimator.alpha", "alpha = beta").replace("controller.", ""))
-        fig.suptitle(title + ("\ncell: predicted and simulated verdict (S stable, U unstable, x invalid), value"
-                              if sim else "\ncell: predicted verdict (S stable, U unstable, x invalid), value"),
+        letters = "S stable, U unstable, O stable but off the set-point by more than the settle band, x invalid"
+        fig.suptitle(title + (f"\ncell: predicted and simulated verdict ({letters}), value"
+                              if sim else f"\ncell: predicted verdict ({letters}), value"),
                      fontsize=9)
     elif laws:
         fig = Figure(figsize=(13, 3.6), layout="constrained")

@@ -9,9 +9,13 @@ accuracy 1e-6: the largest |z| is what converges first), hence the verdict (spec
 dominant pole. (ARPACK on the matrix-free operator, :func:`.linearise.operator`, needs thousands of products
 at M = 1, where the poles crowd near z = 1: the Jacobian's 2 n steps are cheaper.)
 
-With a sweep's output directory, the verdicts are compared with its ``points.csv`` (rows matched by their
-configuration hash). A disagreement gets a measured reason: for a point predicted unstable that the
-simulation found stable, the dominant mode's growth time against the evaluation window; for a point predicted
+The predicted verdict is the sweep's (:func:`predict_point`, :func:`classify`): "stable"; "unstable";
+"offset" (stable, but its equilibrium holds the error above the metrics' settle band: the run cannot
+settle); "slow" (unstable, but the mode grows by less than e in the time the scenario holds the hover: the
+run cannot show it, so it predicts a stable run). With a sweep's output directory, the verdicts are compared
+with its ``points.csv`` (rows matched by their configuration hash), and also the spectral radius alone
+(``linear_agreement``). A disagreement gets a measured reason: for a point predicted unstable that the
+simulation found stable, the dominant mode's growth over the run's time at the hover; for a point predicted
 stable that the simulation lost, the simulation's own reason with its largest current and its time in
 saturation (the lift-off's saturation is outside a linearisation about the hover).
 """
@@ -37,8 +41,6 @@ from .stability import equilibrium, operating_point, reference_config
 
 #: Eigenvalues ARPACK computes per point (the dominant ones).
 K_POINT = 6
-#: The time the ``vertical`` scenario holds the plate at 2 mm after the lift-off (2.0-2.5 s, 3.7-3.9 s), s.
-HOVER_HOLD_S = 0.7
 #: The simulated oscillation's window ends where some |e_hat_k| first exceeds this, m: the growth is still
 #: small-signal there (a tenth of the 2 mm hover gap), before the loss's large moves.
 GROWN = 0.2e-3
@@ -166,6 +168,49 @@ def simulated_frequency(point, predicted_rad_s: float) -> dict:
     return out
 
 
+def hover_time(scenario) -> float:
+    """The time a scenario's reference holds the plate at the analysed hover, s: where every channel's y_r is
+    within the settle band (metrics.SETTLE_RMS) of :data:`.linearise.HOVER` (``vertical``: 0.91 s, around
+    the holds 2.0-2.5 and 3.7-3.9 s; the rest is the lift-off from 5.5 mm and the 5 mm excursion).
+
+    Parameters
+    ----------
+    scenario : maglev_bringup.scenarios.Scenario
+
+    Returns
+    -------
+    float
+    """
+    t = np.arange(0.0, scenario.duration, 1e-3)
+    y = scenario.trajectory()(t)[0]
+    return float(np.sum(np.all(np.abs(y - lin.HOVER) <= metrics.SETTLE_RMS, axis=1)) * 1e-3)
+
+
+def classify(pred: dict, hold_s: float) -> dict:
+    """A predicted point's verdict for a run that holds the hover `hold_s` seconds: a mode that grows by less
+    than a factor e in that time is "slow" (unstable at the hover, diverging after the run's window: the
+    run cannot show it), which predicts the run's verdict "stable". Other verdicts are kept.
+
+    Parameters
+    ----------
+    pred : dict
+        :func:`predict_point`'s (``verdict``, ``spectral_radius``, ``T``).
+    hold_s : float
+        :func:`hover_time` of the point's scenario, s.
+
+    Returns
+    -------
+    dict
+        `pred` with ``verdict``, ``stable`` and ``growth_s`` (the e-folding time, s; inf when decaying).
+    """
+    out = dict(pred)
+    rho, T = pred.get("spectral_radius", math.nan), pred.get("T", math.nan)
+    out["growth_s"] = T / math.log(rho) if rho > 1 else math.inf
+    if pred.get("verdict") == "unstable" and out["growth_s"] > hold_s:
+        out.update(verdict="slow", stable=True)
+    return out
+
+
 def _simulated(compare: str) -> dict:
     path = Path(compare) / "points.csv"
     if not path.is_file():
@@ -174,10 +219,14 @@ def _simulated(compare: str) -> dict:
         return {row["config_hash"]: row for row in csv.DictReader(f)}
 
 
-def _why(pred: dict, sim: dict, window_s: float) -> str:
+def _why(pred: dict, sim: dict, hold_s: float) -> str:
     if pred["verdict"] == "offset" and sim["stable"] == "true":
         return (f"the equilibrium's offset |e_hat*| = {pred['offset_um']:.1f} um is above the settle band "
                 f"{metrics.SETTLE_RMS * 1e6:g} um, yet the run settled (RMS {sim.get('rms_um_1', '?')} um)")
+    if pred["verdict"] == "slow" and sim["stable"] != "true":
+        return (f"|z| = {pred['spectral_radius']:.6f} at {pred['freq_rad_s']:.0f} rad/s grows by e in "
+                f"{pred['growth_s']:.3f} s, longer than the run's {hold_s:g} s at the 2 mm hover, yet the run "
+                f"failed: {sim.get('reason') or 'its metrics (RMS ' + sim.get('rms_um_1', '?') + ' um)'}")
     if pred["stable"] and sim["stable"] != "true" and not sim.get("reason"):
         return (f"the simulation ran to its end with RMS {sim.get('rms_um_1', '?')} um and failed the metrics' "
                 "settle test (the RMS of its last 100 ms above 10 um and above half the window's): an error that "
@@ -192,12 +241,10 @@ def _why(pred: dict, sim: dict, window_s: float) -> str:
     if not pred["stable"] and sim["stable"] == "true":
         if pred["reason"]:
             return f"no prediction: {pred['reason']}"
-        rho, T = pred["spectral_radius"], pred.get("T", math.nan)
-        grow = T / math.log(rho) if rho > 1 else math.inf
-        where = "longer than" if grow > window_s else "within"
-        return (f"slow mode: |z| = {rho:.6f} at {pred['freq_rad_s']:.0f} rad/s grows by e in {grow:.3f} s "
-                f"({where} the run's {window_s:g} s) at the 2 mm hover; the run holds 2 mm for "
-                f"{HOVER_HOLD_S:g} s of it and moves to 5 mm in between")
+        rho, grow = pred["spectral_radius"], pred.get("growth_s", math.nan)
+        return (f"|z| = {rho:.6f} at {pred['freq_rad_s']:.0f} rad/s grows by e in {grow:.3f} s at the 2 mm hover, "
+                f"which the run holds for {hold_s:g} s (a factor {math.exp(hold_s / grow):.1f}; the rest is the "
+                "lift-off and the 5 mm excursion)")
     return ""
 
 
@@ -238,9 +285,12 @@ def predict_sweep(name: str, block: int | None = None, params: str | None = None
     sim = _simulated(compare) if compare else None
     references: dict = {}
     preds = []
+    hold = {}
     for i, p in enumerate(pts):
+        if p.scenario.name not in hold:
+            hold[p.scenario.name] = hover_time(p.scenario)
         with np.errstate(all="ignore"):
-            pred = predict_point(p, base, references)
+            pred = classify(predict_point(p, base, references), hold[p.scenario.name])
         preds.append(pred)
         if progress is not None:
             progress(f"{spec.name} {i + 1}/{len(pts)} {p.values}: {pred['verdict']} (rho "
@@ -253,8 +303,6 @@ def predict_sweep(name: str, block: int | None = None, params: str | None = None
     out = {"sweep": spec.name, "block": blocks[0] if len(blocks) == 1 else blocks, "points": preds,
            "predicted_stable": sum(p["stable"] for p in preds), "verdicts": verdicts}
     if sim is not None:
-        scenario = pts[0].scenario if pts else None
-        window = scenario.duration if scenario is not None else math.nan
         agree, linear_agree, disagree, both, freqs = 0, 0, [], 0, []
         for p, pred in zip(pts, preds):
             row = sim.get(pred["config_hash"])
@@ -270,7 +318,7 @@ def predict_sweep(name: str, block: int | None = None, params: str | None = None
                                  "simulated": "stable" if sim_stable else "unstable",
                                  "spectral_radius": pred["spectral_radius"], "freq_rad_s": pred["freq_rad_s"],
                                  "offset_um": pred["offset_um"], "simulated_reason": row.get("reason", ""),
-                                 "reason": _why(pred, row, window)})
+                                 "reason": _why(pred, row, hold[p.scenario.name])})
             if frequency and pred["verdict"] == "unstable" and not sim_stable and pred["freq_rad_s"] > 0:
                 f = simulated_frequency(p, pred["freq_rad_s"])
                 freqs.append({"values": pred["values"], "predicted_rad_s": pred["freq_rad_s"], **f,
