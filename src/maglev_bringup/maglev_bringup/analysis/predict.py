@@ -111,61 +111,10 @@ def predict_point(point, base: dict, references: dict) -> dict:
     return out
 
 
-def simulated_frequency(point, predicted_rad_s: float) -> dict:
-    """The frequency of a point's simulated oscillation, rad/s: the spectral peak of e_hat as it grows.
-
-    The point's scenario is simulated in-process (the sweep's run, without the check after the lift-off, up to
-    the plate's loss: |e_hat| > metrics.LOST_BOUND). The window ends where some |e_hat_k| first exceeds
-    :data:`GROWN` after the loop has taken over (at the end of the run when it never does: a bounded
-    oscillation), and is :data:`WINDOW_PERIODS` periods of the predicted frequency long (at least
-    :data:`WINDOW_MIN_S`); in it, each channel less its linear trend, under a Hann window and padded to 8
-    times its length, gives its spectrum, and the peak of the channels' summed power above a fifth of the
-    predicted frequency is the simulated one.
-
-    Parameters
-    ----------
-    point : maglev_bringup.sweep.points.Point
-    predicted_rad_s : float
-        The linearised loop's dominant frequency (sets the window's length), rad/s.
-
-    Returns
-    -------
-    dict
-        ``simulated_rad_s`` (nan when the run gave no window), ``window_s`` ([start, end], s), ``ratio``
-        (predicted / simulated).
-    """
-    routine = sweep_points.SafetyRoutine(point.law, specs.Stabilised(at=math.inf), switches=point.scenario.switches)
-    with np.errstate(all="ignore"):
-        log = simulation.simulate(point.scenario, law=point.law, cfg=point.cfg, block=point.block, abort=routine)
-    a = log.arrays()
-    t, e = a["t"], np.asarray(a["e_hat"], dtype=float).reshape(-1, 3)
-    out = {"simulated_rad_s": math.nan, "window_s": [math.nan, math.nan], "ratio": math.nan}
-    ok = np.all(np.isfinite(e), axis=1) & np.all(np.abs(e) <= metrics.LOST_BOUND, axis=1)
-    if not ok.all():
-        t, e = t[: int(np.argmin(ok))], e[: int(np.argmin(ok))]
-    if t.size < 16 or not predicted_rad_s > 0:
-        return out
-    length = max(WINDOW_MIN_S, WINDOW_PERIODS * 2 * math.pi / predicted_rad_s)
-    acting = np.nonzero(np.asarray(a["law"][: t.size]) == point.law)[0]
-    start = t[acting[0]] if acting.size else t[0]
-    grown = np.nonzero((np.max(np.abs(e), axis=1) > GROWN) & (t >= start + length))[0]
-    end = t[grown[0]] if grown.size else t[-1]
-    w = (t > end - length) & (t <= end)
-    if w.sum() < 16:
-        return out
-    tw, ew = t[w], e[w]
-    dt = float(np.median(np.diff(tw)))
-    coef = np.polyfit(tw - tw[0], ew, 1)
-    x = (ew - (np.outer(tw - tw[0], coef[0]) + coef[1])) * np.hanning(tw.size)[:, None]
-    n = 8 * tw.size
-    power = np.sum(np.abs(np.fft.rfft(x, n, axis=0)) ** 2, axis=1)
-    f = 2 * math.pi * np.fft.rfftfreq(n, dt)
-    band = f > 0.2 * predicted_rad_s
-    if not band.any():
-        return out
-    peak = float(f[band][np.argmax(power[band])])
-    out.update(simulated_rad_s=peak, window_s=[float(tw[0]), float(tw[-1])], ratio=predicted_rad_s / peak)
-    return out
+def _at_hover(scenario, t: np.ndarray) -> np.ndarray:
+    """Whether the scenario's reference holds every channel within the settle band of the hover at times t."""
+    y = scenario.trajectory()(np.asarray(t, dtype=float))[0]
+    return np.all(np.abs(y - lin.HOVER) <= metrics.SETTLE_RMS, axis=1)
 
 
 def hover_time(scenario) -> float:
@@ -181,9 +130,82 @@ def hover_time(scenario) -> float:
     -------
     float
     """
-    t = np.arange(0.0, scenario.duration, 1e-3)
-    y = scenario.trajectory()(t)[0]
-    return float(np.sum(np.all(np.abs(y - lin.HOVER) <= metrics.SETTLE_RMS, axis=1)) * 1e-3)
+    return float(np.sum(_at_hover(scenario, np.arange(0.0, scenario.duration, 1e-3))) * 1e-3)
+
+
+def simulated_frequency(point, predicted_rad_s: float) -> dict:
+    """The frequency of a point's simulated oscillation at the hover, rad/s: the spectral peak of e_hat.
+
+    The point's scenario is simulated in-process (the sweep's run, without the check after the lift-off, up to
+    the plate's loss: |e_hat| > metrics.LOST_BOUND). The window lies where the reference first holds the
+    hover the loop is linearised at (:func:`hover_time`'s band; ``vertical``: from about 1.9 s until the move
+    to 5 mm at 2.5 s) and ends earlier where some |e_hat_k| first exceeds :data:`GROWN` (the growth still
+    small-signal: ``amplitude`` "small"); when the error came to the hover already that large (grown during
+    the lift-off), the stretch to the loss is taken instead (``amplitude`` "large": a large-signal
+    oscillation, reported apart). The window is the last :data:`WINDOW_PERIODS` periods of the predicted
+    frequency of that stretch (at least :data:`WINDOW_MIN_S`, at most the stretch). In it, each channel less
+    its linear trend, under a Hann window and padded to 8 times its length, gives its spectrum; the peak of
+    the channels' summed power above a fifth of the predicted frequency is the simulated one. A run lost
+    before the reference reaches the hover (during the lift-off from 5.5 mm) has no oscillation at the hover
+    to compare.
+
+    Parameters
+    ----------
+    point : maglev_bringup.sweep.points.Point
+    predicted_rad_s : float
+        The linearised loop's dominant frequency (sets the window's length), rad/s.
+
+    Returns
+    -------
+    dict
+        ``simulated_rad_s`` (nan without a window), ``window_s`` ([start, end], s), ``ratio`` (predicted /
+        simulated), ``amplitude`` ("small" or "large", above), ``note`` (why there is no window, else "").
+    """
+    routine = sweep_points.SafetyRoutine(point.law, specs.Stabilised(at=math.inf), switches=point.scenario.switches)
+    with np.errstate(all="ignore"):
+        log = simulation.simulate(point.scenario, law=point.law, cfg=point.cfg, block=point.block, abort=routine)
+    a = log.arrays()
+    t, e = a["t"], np.asarray(a["e_hat"], dtype=float).reshape(-1, 3)
+    out = {"simulated_rad_s": math.nan, "window_s": [math.nan, math.nan], "ratio": math.nan, "amplitude": "",
+           "note": ""}
+    ok = np.all(np.isfinite(e), axis=1) & np.all(np.abs(e) <= metrics.LOST_BOUND, axis=1)
+    if not ok.all():
+        t, e = t[: int(np.argmin(ok))], e[: int(np.argmin(ok))]
+    if not predicted_rad_s > 0:
+        out["note"] = "no oscillation predicted"
+        return out
+    hold = _at_hover(point.scenario, t) if t.size else np.zeros(0, dtype=bool)
+    if not hold.any():
+        out["note"] = (f"lost at t = {t[-1] if t.size else 0:.3f} s, before the reference reached the hover "
+                       "(the lift-off's large moves)")
+        return out
+    first = int(np.argmax(hold))
+    stretch = first + (int(np.argmin(hold[first:])) if not hold[first:].all() else t.size - first)
+    grown = np.nonzero(np.max(np.abs(e[first:stretch]), axis=1) > GROWN)[0]
+    end = first + (int(grown[0]) if grown.size else stretch - first)
+    out["amplitude"] = "small"
+    if end - first < 16 or t[end - 1] - t[first] < 3 * 2 * math.pi / predicted_rad_s:
+        end, out["amplitude"] = stretch, "large"  # grown during the lift-off: the whole stretch, to the loss
+    length = max(WINDOW_MIN_S, WINDOW_PERIODS * 2 * math.pi / predicted_rad_s)
+    span = float(t[end - 1] - t[first]) if end > first else 0.0
+    w = np.zeros(t.size, dtype=bool)
+    w[first:end] = True
+    w &= t > t[max(end - 1, 0)] - length
+    if w.sum() < 16 or span < 3 * 2 * math.pi / predicted_rad_s:
+        out["note"] = (f"the plate was lost {span:.3f} s after the reference reached the hover: fewer than three "
+                       "predicted periods")
+        return out
+    tw, ew = t[w], e[w]
+    dt = float(np.median(np.diff(tw)))
+    coef = np.polyfit(tw - tw[0], ew, 1)
+    x = (ew - (np.outer(tw - tw[0], coef[0]) + coef[1])) * np.hanning(tw.size)[:, None]
+    n = 8 * tw.size
+    power = np.sum(np.abs(np.fft.rfft(x, n, axis=0)) ** 2, axis=1)
+    f = 2 * math.pi * np.fft.rfftfreq(n, dt)
+    band = f > 0.2 * predicted_rad_s
+    peak = float(f[band][np.argmax(power[band])])
+    out.update(simulated_rad_s=peak, window_s=[float(tw[0]), float(tw[-1])], ratio=predicted_rad_s / peak)
+    return out
 
 
 def classify(pred: dict, hold_s: float) -> dict:
@@ -322,16 +344,20 @@ def predict_sweep(name: str, block: int | None = None, params: str | None = None
             if frequency and pred["verdict"] == "unstable" and not sim_stable and pred["freq_rad_s"] > 0:
                 f = simulated_frequency(p, pred["freq_rad_s"])
                 freqs.append({"values": pred["values"], "predicted_rad_s": pred["freq_rad_s"], **f,
-                              "within": bool(abs(f["ratio"] - 1.0) <= FREQ_TOLERANCE)})
+                              "within": bool(abs(f["ratio"] - 1.0) <= FREQ_TOLERANCE) if not f["note"] else None})
                 if progress is not None:
                     progress(f"  frequency {pred['values']}: predicted {pred['freq_rad_s']:.0f}, simulated "
                              f"{f['simulated_rad_s']:.0f} rad/s")
         out.update(compared=both, agree=agree, agreement=agree / both if both else math.nan,
                    linear_agreement=linear_agree / both if both else math.nan, disagree=disagree)
         if frequency:
-            within = sum(f["within"] for f in freqs)
-            out["frequency"] = {"compared": len(freqs), "within": within, "tolerance": FREQ_TOLERANCE,
-                                "fraction": within / len(freqs) if freqs else math.nan, "points": freqs}
+            measured = [f for f in freqs if not f["note"] and f["amplitude"] == "small"]
+            large = [f for f in freqs if not f["note"] and f["amplitude"] == "large"]
+            within = sum(bool(f["within"]) for f in measured)
+            out["frequency"] = {"compared": len(measured), "within": within, "tolerance": FREQ_TOLERANCE,
+                                "fraction": within / len(measured) if measured else math.nan,
+                                "large_compared": len(large), "large_within": sum(bool(f["within"]) for f in large),
+                                "no_window": len(freqs) - len(measured) - len(large), "points": freqs}
     out["seconds"] = time.perf_counter() - t0
     return out
 
@@ -360,9 +386,12 @@ def text(result: dict) -> str:
     if "frequency" in r:
         fr = r["frequency"]
         lines.append(f"oscillation frequency of the points both call unstable: {fr['within']} of {fr['compared']} "
-                     f"within {100 * fr['tolerance']:g} % of the simulated")
+                     f"within {100 * fr['tolerance']:g} % of the simulated as the oscillation grows at the hover; "
+                     f"{fr['large_within']} of {fr['large_compared']} where it came to the hover already large")
+        if fr["no_window"]:
+            lines.append(f"  {fr['no_window']} without an oscillation at the hover to measure (lost in the lift-off)")
         for f in fr["points"]:
-            if not f["within"]:
+            if f["within"] is False:
                 lines.append(f"  {f['values']}: predicted {f['predicted_rad_s']:.0f}, simulated "
                              f"{f['simulated_rad_s']:.0f} rad/s (window {f['window_s'][0]:.3f}-"
                              f"{f['window_s'][1]:.3f} s)")
