@@ -181,3 +181,20 @@ def test_a_mode_slower_than_the_runs_time_at_the_hover_predicts_a_stable_run():
     assert fast["verdict"] == "unstable" and not fast["stable"]
     kept = predict.classify({"verdict": "offset", "stable": False, "spectral_radius": 0.99, "T": T}, hold)
     assert kept["verdict"] == "offset" and kept["growth_s"] == math.inf
+
+
+def test_a_loop_unstable_at_2mm_decays_at_the_5mm_hover():
+    """Fig. 6's (4, 740) at M = 32: its loop mode near 242 rad/s grows at the 2 mm hover and decays at 5 mm
+    (the reason the vertical run, which moves to 5 mm at 2.5 s, does not show it)."""
+    from maglev_bringup.sweep import points as sweep_points
+    from maglev_bringup.sweep import spec as specs
+
+    base = sweep_points.load_config(None)
+    p = next(p for p in sweep_points.make_points(specs.load("fig6"), base, block=32)
+             if (p.values["estimator.alpha"], p.values["estimator.wc"]) == (4.0, 740.0))
+    cfg = lin.analysis_config(p.cfg, law=p.law)
+    at2 = stability.analyse(cfg, margins=False, base=base)
+    at5 = stability.analyse(cfg, margins=False, base=base, gap=5e-3)
+    assert at5["gap_m"] == 5e-3 and at2["gap_m"] == lin.HOVER
+    assert not at2["stable"] and at5["stable"]
+    assert at2["poles"][0]["freq_rad_s"] == pytest.approx(242, rel=0.05)

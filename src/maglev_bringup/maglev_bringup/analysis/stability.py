@@ -119,8 +119,8 @@ def is_gain(fault: Fault | None) -> bool:
     return fault is not None and fault.t_start < 0
 
 
-def operating_point(cfg: dict, fault: Fault | None = None, reference=None, base: dict | None = None
-                    ) -> lin.OperatingPoint:
+def operating_point(cfg: dict, fault: Fault | None = None, reference=None, base: dict | None = None,
+                    gap: float = lin.HOVER) -> lin.OperatingPoint:
     """The hover to linearise about (see the module docstring).
 
     Parameters
@@ -133,6 +133,8 @@ def operating_point(cfg: dict, fault: Fault | None = None, reference=None, base:
         A reference hover already at hand (the sweep's: one for all its points).
     base : dict, optional
         As :func:`reference_config`.
+    gap : float, optional
+        The hover's gap, m, when no `reference` is given (default 2 mm).
 
     Returns
     -------
@@ -146,9 +148,9 @@ def operating_point(cfg: dict, fault: Fault | None = None, reference=None, base:
     faults = [fault] if fault is not None and not is_gain(fault) else []
     if reference is None:
         try:
-            reference = lin.hover(reference_config(cfg, base))
+            reference = lin.hover(reference_config(cfg, base), gap=gap)
         except AnalysisError:
-            reference = lin.hover(cfg)
+            reference = lin.hover(cfg, gap=gap)
     return lin.transfer(cfg, reference, faults=faults)
 
 
@@ -226,7 +228,7 @@ def _gain_interval(A, j: int, omega, G, k_max: float = 1e3, power: int = 1) -> t
 
 
 def analyse(cfg: dict, fault: Fault | None = None, margins: bool = True, reference=None,
-            n_poles: int = N_POLES, base: dict | None = None) -> dict:
+            n_poles: int = N_POLES, base: dict | None = None, gap: float = lin.HOVER) -> dict:
     """The verdict, the dominant poles and the margins of one configuration.
 
     Parameters
@@ -243,17 +245,21 @@ def analyse(cfg: dict, fault: Fault | None = None, margins: bool = True, referen
         Dominant poles reported.
     base : dict, optional
         As :func:`reference_config`.
+    gap : float, optional
+        The hover's gap, m (default 2 mm).
 
     Returns
     -------
     dict
+        ``gap_m``, ``offset_um`` (the equilibrium's max |e_hat*|, :func:`.linearise.tracking_error`),
         ``stable``, ``spectral_radius``, ``poles`` (``freq_rad_s``, ``damping``, ``part``, ``z_abs``),
         ``gain_margin`` (four [low, high]), ``delay_margin_s`` (all four inputs at once, whole steps),
         ``delay_margin_steps``, ``delay_margin_samples``, ``siso`` (per magnet: phase margin, deg, crossover,
         rad/s, delay margin, s), ``states`` (full, reduced), ``residual``, ``block``, ``law``, ``seconds``.
     """
     t0 = time.perf_counter()
-    op, kept, A = equilibrium(operating_point(cfg, fault, reference, base))
+    op, kept, A = equilibrium(operating_point(cfg, fault, reference, base, gap))
+    offset = float(np.max(np.abs(lin.tracking_error(op))))
     A = lin.scaled(A, op, kept)
     D = lin.scales(op.record)[kept]
     inputs = input_entries(op, kept)
@@ -282,7 +288,7 @@ def analyse(cfg: dict, fault: Fault | None = None, margins: bool = True, referen
     out = {"stable": bool(stable), "spectral_radius": rho, "poles": poles, "gain_margin": None,
            "delay_margin_s": None, "delay_margin_steps": None, "delay_margin_samples": None, "siso": None,
            "states": [int(op.x.size), int(kept.size)], "residual": op.residual, "block": int(M),
-           "law": op.loop.stages.controller.law, "fault": None}
+           "law": op.loop.stages.controller.law, "fault": None, "gap_m": op.gap, "offset_um": offset * 1e6}
     if fault is not None:
         out["fault"] = {"kind": fault.kind, "channel": fault.channel, "value": fault.value,
                         "as": "gain" if is_gain(fault) else "operating point"}
@@ -321,7 +327,8 @@ def text(result: dict) -> str:
     r = result
     lines = [f"law {r['law']}, M = {r['block']}: {'STABLE' if r['stable'] else 'UNSTABLE'} "
              f"(spectral radius {r['spectral_radius']:.6f}; {r['states'][1]} of {r['states'][0]} states reach "
-             f"the loop; equilibrium residual {r['residual']:.1e})"]
+             f"the loop; equilibrium residual {r['residual']:.1e})",
+             f"hover at {r['gap_m'] * 1e3:g} mm; the equilibrium holds |e_hat*| = {r['offset_um']:.2f} um"]
     if r["fault"]:
         f = r["fault"]
         lines.append(f"fault: {f['kind']} on {f['channel']}, value {f['value']:g} (as a {f['as']})")

@@ -37,6 +37,8 @@ def add_parser(sub) -> None:
     p.add_argument("--fault-as", choices=("point", "gain"), default="point",
                    help="point: the fault in the plate, linearised at the faulty loop's own equilibrium (default); "
                         "gain: current_multiplicative as the gain 1 + value on the healthy loop's input")
+    p.add_argument("--gap", type=float, default=2.0, metavar="MM",
+                   help="the hover's gap to linearise about, mm (default 2; the reference lifts to it in 2 s)")
     p.add_argument("--no-margins", action="store_true", help="only the verdict and the poles (faster)")
     p.add_argument("--sweep", metavar="NAME", help="predict every point of a shipped sweep (fig6, fig7, fig8, ...)")
     p.add_argument("--compare", metavar="DIR", help="with --sweep: compare with the verdicts in DIR/points.csv")
@@ -116,11 +118,14 @@ def run(args) -> int:
         else:
             print(predict.text(result))
         return 0
+    if not 0.5 <= args.gap <= 5.5:
+        raise ConfigError(f"--gap {args.gap:g}: the hover's gap must be within 0.5..5.5 mm (the screws at 5.5 mm)")
     cfg = parse_sets(args.set, configuration.load(args.params), args.params)
     cfg = linearise.analysis_config(cfg, law=args.law, block=args.block if args.block is not None else 1)
     fault = stability.make_fault(args.fault, args.fault_channel, args.fault_value, as_gain=args.fault_as == "gain")
     with linearise.refusals():
-        result = stability.analyse(cfg, fault, margins=not args.no_margins, base=configuration.load(args.params))
+        result = stability.analyse(cfg, fault, margins=not args.no_margins, base=configuration.load(args.params),
+                                   gap=args.gap * 1e-3)
     if args.json:
         print(json.dumps(finite(result)))
     else:
