@@ -80,24 +80,24 @@ def hover32():
 
 def test_the_linearised_loop_answers_a_small_perturbation_as_the_simulator_does(hover32):
     """The small-signal response of the stages (half the difference of two nonlinear runs from x* + delta and
-    x* - delta, delta a 0.2 nm-scale move of the plate's gaps, rates and coil currents) against A^k delta over
-    ten steps, on the entries that reach the loop: within 3e-5 of the response's size. (Measured: 1.3e-5; it
-    does not shrink with a smaller delta or another difference step, so it is neither the plate's curvature
-    nor the differences' truncation; 1e-6 is not reached.)"""
+    x* - delta, so that the even orders cancel; delta 1e-6 of the scale of the plate's gaps, rates and coil
+    currents) against A^k delta over ten steps, on the entries that reach the loop: within 1e-6 of the
+    response's size (measured 1e-7: the round-off of the Jacobian's differences of step 1e-5 and of the
+    response itself; the cubic term is 2e-6 only at delta = 1e-4)."""
     op, kept, A = hover32
     F = lin.step_map(op)
     D = lin.scales(op.record)
     x0 = op.x
     plate = field_slices(op.record)["plate.x"]
     delta = np.zeros_like(x0)
-    delta[plate] = 1e-7 * D[plate] * np.random.default_rng(3).standard_normal(12)
+    delta[plate] = 1e-6 * D[plate] * np.random.default_rng(3).standard_normal(12)
     a, b, lin_x = x0 + delta, x0 - delta, delta[kept]
     for _ in range(10):
         a, b = F(a), F(b)
         lin_x = A @ lin_x
         sim = 0.5 * (a - b)[kept]
         err = np.max(np.abs(sim - lin_x) / D[kept])
-        assert err <= 3e-5 * np.max(np.abs(sim) / D[kept])
+        assert err <= 1e-6 * np.max(np.abs(sim) / D[kept])
 
 
 def test_the_hover_is_a_fixed_point_and_the_paper_loop_at_m32_is_stable_with_its_bending_mode(hover32):
@@ -140,10 +140,10 @@ def test_set_overrides_are_parsed_and_bad_ones_named():
 
 
 def test_a_few_fig6_points_predicted_as_simulated():
-    """Fig. 6 at M = 32: (alpha, omega_c) = (4, 840) stable and (3, 540) unstable, by the linearised loop and by
-    the sweep's own simulated run; the unstable one oscillates at the predicted frequency (within 10 %)."""
+    """Fig. 6 at M = 32: (alpha, omega_c) = (4, 840) stable, (3, 540) unstable and (2, 940) stable but held
+    40 um off the set-point (above the metrics' 10 um settle band), by the linearised loop and by the sweep's
+    own simulated run; the unstable one oscillates at the predicted frequency (within 10 %)."""
     from maglev_bringup.analysis import predict
-    from maglev_bringup.offline import simulation
     from maglev_bringup.sweep import points as sweep_points
     from maglev_bringup.sweep import spec as specs
 
@@ -151,17 +151,50 @@ def test_a_few_fig6_points_predicted_as_simulated():
     pts = {(p.values["estimator.alpha"], p.values["estimator.wc"]): p
            for p in sweep_points.make_points(specs.load("fig6"), base, block=32)}
     refs = {}
-    for key, expected in (((4.0, 840.0), True), ((3.0, 540.0), False)):
+    for key, expected, verdict in (((4.0, 840.0), True, "stable"), ((3.0, 540.0), False, "unstable"),
+                                   ((2.0, 940.0), False, "offset")):
         p = pts[key]
         pred = predict.predict_point(p, base, refs)
-        assert pred["stable"] is expected, key
+        assert pred["verdict"] == verdict and pred["stable"] is expected, key
         assert sweep_points.run_point(p)["stable"] is expected, key
-        if not expected:
-            with np.errstate(all="ignore"):
-                a = simulation.simulate(p.scenario, law=p.law, cfg=p.cfg, block=p.block).arrays()
-            t, e = a["t"], a["e_hat"][:, 0]
-            w = (t >= 3.75) & (t <= 3.9)
-            x = (e[w] - e[w].mean()) * np.hanning(w.sum())
-            f = np.fft.rfftfreq(8 * x.size, np.median(np.diff(t)))
-            peak = 2 * np.pi * f[1 + np.argmax(np.abs(np.fft.rfft(x, 8 * x.size))[1:])]
-            assert peak == pytest.approx(pred["freq_rad_s"], rel=0.1)
+        if verdict == "offset":
+            assert pred["linear_stable"] and pred["offset_um"] == pytest.approx(40.1, abs=1.0)
+        if verdict == "unstable":
+            f = predict.simulated_frequency(p, pred["freq_rad_s"])
+            assert f["simulated_rad_s"] == pytest.approx(pred["freq_rad_s"], rel=predict.FREQ_TOLERANCE)
+
+
+def test_a_mode_slower_than_the_runs_time_at_the_hover_predicts_a_stable_run():
+    """vertical holds 2 mm (within the 10 um band) for 0.91 s; a mode growing by e in 10 s there is "slow"
+    (the run cannot show it: a stable run), one growing by e in 0.1 s is unstable; others keep their verdict."""
+    from maglev_bringup.analysis import predict
+    from maglev_bringup.scenarios import load
+
+    hold = predict.hover_time(load("vertical"))
+    assert hold == pytest.approx(0.907, abs=0.01)
+    T = 1e-3
+    slow = predict.classify({"verdict": "unstable", "stable": False, "spectral_radius": math.exp(T / 10), "T": T},
+                            hold)
+    assert slow["verdict"] == "slow" and slow["stable"] and slow["growth_s"] == pytest.approx(10)
+    fast = predict.classify({"verdict": "unstable", "stable": False, "spectral_radius": math.exp(T / 0.1), "T": T},
+                            hold)
+    assert fast["verdict"] == "unstable" and not fast["stable"]
+    kept = predict.classify({"verdict": "offset", "stable": False, "spectral_radius": 0.99, "T": T}, hold)
+    assert kept["verdict"] == "offset" and kept["growth_s"] == math.inf
+
+
+def test_a_loop_unstable_at_2mm_decays_at_the_5mm_hover():
+    """Fig. 6's (4, 740) at M = 32: its loop mode near 242 rad/s grows at the 2 mm hover and decays at 5 mm
+    (the reason the vertical run, which moves to 5 mm at 2.5 s, does not show it)."""
+    from maglev_bringup.sweep import points as sweep_points
+    from maglev_bringup.sweep import spec as specs
+
+    base = sweep_points.load_config(None)
+    p = next(p for p in sweep_points.make_points(specs.load("fig6"), base, block=32)
+             if (p.values["estimator.alpha"], p.values["estimator.wc"]) == (4.0, 740.0))
+    cfg = lin.analysis_config(p.cfg, law=p.law)
+    at2 = stability.analyse(cfg, margins=False, base=base)
+    at5 = stability.analyse(cfg, margins=False, base=base, gap=5e-3)
+    assert at5["gap_m"] == 5e-3 and at2["gap_m"] == lin.HOVER
+    assert not at2["stable"] and at5["stable"]
+    assert at2["poles"][0]["freq_rad_s"] == pytest.approx(242, rel=0.05)

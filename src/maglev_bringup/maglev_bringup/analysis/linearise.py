@@ -34,6 +34,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from maglev_common.state import field_slices, flatten, unflatten
+from maglev_control.trajectory import Trajectory
 
 from .. import config as configuration
 from ..errors import MaglevError
@@ -44,8 +45,10 @@ from ..scenarios import load as load_scenario
 SETTLE_S = 2.4
 #: The hover's set-point, m.
 HOVER = 2.0e-3
-#: Relative step of the central differences (times each field's scale).
-REL_STEP = 1e-6
+#: Relative step of the central differences (times each field's scale); see :func:`jacobian`.
+REL_STEP = 1e-5
+#: Entries of a column of the scaled Jacobian D^-1 A D below this times its largest are dropped (round-off).
+DROP = 1e-13
 #: The sensor stage's frozen-reading check is off in the analysis (see the module docstring).
 ANALYSIS_SET = {"plate_sim": {"truth.noise_std": 0.0, "truth.quant": 0.0}, "sensor": {"frozen_limit": 0}}
 #: A move of the equilibrium (scaled) above which the Jacobian is taken again at the new point.
@@ -108,11 +111,14 @@ class OperatingPoint:
         Its checkpoint at the equilibrium.
     residual : float
         max |F(x) - x| / scale over the state (dimensionless).
+    gap : float, optional
+        The hover's gap (the reference's set-point), m.
     """
 
     loop: ClosedLoop
     record: LoopState
     residual: float
+    gap: float = HOVER
 
     @property
     def T(self) -> float:
@@ -125,12 +131,16 @@ class OperatingPoint:
         return flatten(self.record)
 
 
-def _reference():
-    return load_scenario("lift_off").trajectory()
+def _reference(gap: float = HOVER):
+    """The ``lift_off`` scenario's reference, its target `gap` (m) instead of 2 mm (same start, same 2 s)."""
+    sc = load_scenario("lift_off")
+    if gap == HOVER:
+        return sc.trajectory()
+    return Trajectory.from_segments(sc.initial, [[(t0, d, gap) for t0, d, _ in seg] for seg in sc.segments])
 
 
-def hover(cfg: dict, faults=(), settle_s: float = SETTLE_S) -> OperatingPoint:
-    """The loop of `cfg` lifted to 2 mm and held there: its own simulated hover.
+def hover(cfg: dict, faults=(), settle_s: float = SETTLE_S, gap: float = HOVER) -> OperatingPoint:
+    """The loop of `cfg` lifted to `gap` (default 2 mm) and held there: its own simulated hover.
 
     Parameters
     ----------
@@ -140,6 +150,8 @@ def hover(cfg: dict, faults=(), settle_s: float = SETTLE_S) -> OperatingPoint:
         Faults added to the plate's schedule (an additive fault: a new operating point).
     settle_s : float, optional
         When the hover is taken, s.
+    gap : float, optional
+        The hover's gap, m (the ``lift_off`` reference with this target, reached at 2 s).
 
     Returns
     -------
@@ -148,10 +160,10 @@ def hover(cfg: dict, faults=(), settle_s: float = SETTLE_S) -> OperatingPoint:
     Raises
     ------
     AnalysisError
-        If the plate is not within 10 um of 2 mm and steady at `settle_s` (the loop did not lift or hold).
+        If the plate is not within 10 um of `gap` and steady at `settle_s` (the loop did not lift or hold).
     """
     loop = ClosedLoop(cfg)
-    loop.stages.controller.set_reference(_reference())
+    loop.stages.controller.set_reference(_reference(gap))
     for fault in faults:
         loop.stages.plate.faults.add(fault)
     n = int(round(settle_s * loop.stages.fs / loop.stages.M))
@@ -159,11 +171,11 @@ def hover(cfg: dict, faults=(), settle_s: float = SETTLE_S) -> OperatingPoint:
         loop.step()
         loop.steps(n - 1, Log(n - 1))
     y = loop.stages.plate.gaps
-    if not np.all(np.isfinite(y)) or np.max(np.abs(loop.checkpoint().estimator.window[-1, :3] - HOVER)) > 1e-5:
-        raise AnalysisError(f"the loop did not hover at 2 mm by t = {settle_s:g} s (gaps {np.round(y * 1e3, 3)} mm): "
-                            "nothing to linearise about")
+    if not np.all(np.isfinite(y)) or np.max(np.abs(loop.checkpoint().estimator.window[-1, :3] - gap)) > 1e-5:
+        raise AnalysisError(f"the loop did not hover at {gap * 1e3:g} mm by t = {settle_s:g} s (gaps "
+                            f"{np.round(y * 1e3, 3)} mm): nothing to linearise about")
     record = loop.checkpoint()
-    return OperatingPoint(loop, record, fixed_point_residual(loop, record))
+    return OperatingPoint(loop, record, fixed_point_residual(loop, record), gap)
 
 
 def transfer(cfg: dict, reference: OperatingPoint, hold_steps: int | None = None, faults=()) -> OperatingPoint:
@@ -191,7 +203,7 @@ def transfer(cfg: dict, reference: OperatingPoint, hold_steps: int | None = None
     OperatingPoint
     """
     loop = ClosedLoop(cfg)
-    loop.stages.controller.set_reference(_reference())
+    loop.stages.controller.set_reference(_reference(reference.gap))
     with np.errstate(all="ignore"):
         loop.step()  # starts every stage
     rec = reference.record
@@ -208,7 +220,33 @@ def transfer(cfg: dict, reference: OperatingPoint, hold_steps: int | None = None
     with np.errstate(all="ignore"):
         loop.steps(hold_steps, Log(hold_steps))
     record = loop.checkpoint()
-    return OperatingPoint(loop, record, fixed_point_residual(loop, record))
+    return OperatingPoint(loop, record, fixed_point_residual(loop, record), reference.gap)
+
+
+def tracking_error(op: OperatingPoint) -> np.ndarray:
+    """The estimated tracking error e_hat = y_hat - y_r that the loop holds at its equilibrium, m.
+
+    A law without integral action settles where its terms balance: an MFC law where k_p e_hat cancels the
+    differentiator's estimate of y'' at rest, which its discretised weights make proportional to y (a few
+    percent of the gap for some designs); the equilibrium is then off the set-point by that much. It is read
+    from one step of the loop at the fixed point (the step's own e_hat).
+
+    Parameters
+    ----------
+    op : OperatingPoint
+        At its fixed point (:func:`linearised`).
+
+    Returns
+    -------
+    ndarray, shape (3,)
+    """
+    loop = op.loop
+    loop.restore(op.record)
+    log = Log(1)
+    with np.errstate(all="ignore"):
+        loop.steps(1, log)
+    loop.restore(op.record)
+    return np.asarray(log.e_hat[0], dtype=float).copy()
 
 
 def scales(record: LoopState) -> np.ndarray:
@@ -397,7 +435,7 @@ def live(op: OperatingPoint, rel_step: float = 1e-3) -> tuple[np.ndarray, list[s
     return np.nonzero(keep)[0], dropped
 
 
-def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP) -> sp.csr_matrix:
+def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP, drop: float = DROP) -> sp.csr_matrix:
     """A = dF/dx at the operating point, by central differences column by column (2 steps of F a column).
 
     Parameters
@@ -407,17 +445,23 @@ def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP) -> sp.cs
         The entries of the state to linearise (default all; :func:`live` gives those that reach the loop).
         A is then the block of those rows and columns.
     rel_step : float, optional
-        The step, relative to each entry's scale (:func:`scales`).
+        The step, relative to each entry's scale (:func:`scales`). The default 1e-5 is where the two errors
+        meet: round-off grows as 1/step, the truncation as step^2.
+    drop : float, optional
+        Entries whose scaled size (of D^-1 A D, D = :func:`scales`) is below `drop` times the column's largest
+        are left out of the sparse matrix (round-off). Scaled, since a column mixes units: an entry of 1e-4
+        in SI beside one of 6e8 can be as large as the largest once scaled.
 
     Returns
     -------
     scipy.sparse.csr_matrix, shape (n, n)
-        Entries below 1e-13 times the column's largest magnitude are dropped (round-off).
     """
     F = step_map(op)
     x0 = op.x
     kept = np.arange(x0.size) if kept is None else np.asarray(kept)
-    h = rel_step * scales(op.record)
+    D = scales(op.record)
+    h = rel_step * D
+    Dk = D[kept]
     rows, cols, vals = [], [], []
     with np.errstate(all="ignore"):
         for i, j in enumerate(kept):
@@ -427,8 +471,9 @@ def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP) -> sp.cs
             e[j] = x0[j] - h[j]
             down = F(e)[kept]
             col = (up - down) / (2.0 * h[j])
-            big = np.max(np.abs(col)) if col.size else 0.0
-            nz = np.nonzero(np.abs(col) > 1e-13 * big)[0] if big > 0 else np.zeros(0, dtype=int)
+            size = np.abs(col) * (D[j] / Dk)  # the entries of D^-1 A D: the scaled loop's
+            big = np.max(size) if col.size else 0.0
+            nz = np.nonzero(size > drop * big)[0] if big > 0 else np.zeros(0, dtype=int)
             rows.append(nz)
             cols.append(np.full(nz.size, i))
             vals.append(col[nz])
@@ -485,7 +530,7 @@ def linearised(op: OperatingPoint, tol: float = 1e-7, iterations: int = 16):
         moved = max(moved, float(np.max(np.abs(dx) / D)))
     if moved > 0:
         record = unflatten(op.record, x)
-        op = OperatingPoint(op.loop, record, fixed_point_residual(op.loop, record))
+        op = OperatingPoint(op.loop, record, fixed_point_residual(op.loop, record), op.gap)
     if moved > RELINEARISE:
         kept, _ = live(op)
         A = jacobian(op, kept)

@@ -9,9 +9,13 @@ accuracy 1e-6: the largest |z| is what converges first), hence the verdict (spec
 dominant pole. (ARPACK on the matrix-free operator, :func:`.linearise.operator`, needs thousands of products
 at M = 1, where the poles crowd near z = 1: the Jacobian's 2 n steps are cheaper.)
 
-With a sweep's output directory, the verdicts are compared with its ``points.csv`` (rows matched by their
-configuration hash). A disagreement gets a measured reason: for a point predicted unstable that the
-simulation found stable, the dominant mode's growth time against the evaluation window; for a point predicted
+The predicted verdict is the sweep's (:func:`predict_point`, :func:`classify`): "stable"; "unstable";
+"offset" (stable, but its equilibrium holds the error above the metrics' settle band: the run cannot
+settle); "slow" (unstable, but the mode grows by less than e in the time the scenario holds the hover: the
+run cannot show it, so it predicts a stable run). With a sweep's output directory, the verdicts are compared
+with its ``points.csv`` (rows matched by their configuration hash), and also the spectral radius alone
+(``linear_agreement``). A disagreement gets a measured reason: for a point predicted unstable that the
+simulation found stable, the dominant mode's growth over the run's time at the hover; for a point predicted
 stable that the simulation lost, the simulation's own reason with its largest current and its time in
 saturation (the lift-off's saturation is outside a linearisation about the hover).
 """
@@ -26,6 +30,8 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from ..errors import SweepError
+from ..offline import simulation
+from ..results import metrics
 from ..sweep import points as sweep_points
 from ..sweep import spec as specs
 from . import linearise as lin
@@ -35,10 +41,27 @@ from .stability import equilibrium, operating_point, reference_config
 
 #: Eigenvalues ARPACK computes per point (the dominant ones).
 K_POINT = 6
+#: The simulated oscillation's window ends where some |e_hat_k| first exceeds this, m: the growth is still
+#: small-signal there (a tenth of the 2 mm hover gap), before the loss's large moves.
+GROWN = 0.2e-3
+#: The window's length: this many periods of the predicted frequency, at least :data:`WINDOW_MIN_S`, s.
+WINDOW_PERIODS = 12
+WINDOW_MIN_S = 0.05
+#: A predicted frequency within this fraction of the simulated one agrees (the issue's 10 %).
+FREQ_TOLERANCE = 0.10
 
 
 def predict_point(point, base: dict, references: dict) -> dict:
     """One point's predicted verdict.
+
+    The sweep's verdict asks two things of a run (``results.metrics``): that the loop is stable and that its
+    error settles into the band :data:`metrics.SETTLE_RMS` by the end of the evaluation window. The linearised
+    loop answers the first (spectral radius below 1); its equilibrium the second: a law without integral
+    action holds the error e_hat* at which its terms balance (:func:`.linearise.tracking_error`), and when
+    that offset exceeds the band the run cannot settle, however stable the loop ("offset"). The offset grows
+    with the gap (the differentiator's estimate of y'' at rest is proportional to y), so the window's RMS,
+    which includes the 5 mm hold, is no more than twice the final 2 mm hold's: the metrics' "dying out"
+    alternative does not rescue it.
 
     Parameters
     ----------
@@ -51,11 +74,14 @@ def predict_point(point, base: dict, references: dict) -> dict:
     Returns
     -------
     dict
-        ``stable``, ``spectral_radius``, ``freq_rad_s``, ``damping`` (of the dominant pole), ``reason``
-        ("invalid: ..." for a design the stages refuse), ``config_hash``, ``values``.
+        ``stable`` (the predicted sweep verdict: linearly stable and settled), ``linear_stable``
+        (spectral radius < 1), ``verdict`` ("stable", "unstable", "offset" or "invalid"/"error"),
+        ``spectral_radius``, ``freq_rad_s``, ``damping`` (of the dominant pole), ``offset_um`` (max |e_hat*|),
+        ``reason`` ("invalid: ..." for a design the stages refuse), ``config_hash``, ``values``.
     """
-    out = {"values": point.values, "config_hash": point.config_hash, "stable": False, "spectral_radius": math.nan,
-           "freq_rad_s": math.nan, "damping": math.nan, "reason": ""}
+    out = {"values": point.values, "config_hash": point.config_hash, "stable": False, "linear_stable": False,
+           "verdict": "invalid", "spectral_radius": math.nan, "freq_rad_s": math.nan, "damping": math.nan,
+           "offset_um": math.nan, "reason": ""}
     try:
         sweep_points.validate(point.cfg)
     except (ValueError, TypeError, ArithmeticError) as exc:
@@ -71,13 +97,139 @@ def predict_point(point, base: dict, references: dict) -> dict:
     try:
         op, kept, A = equilibrium(operating_point(cfg, reference=references[key]))
         z = lti.dominant(lin.scaled(A, op, kept), k=K_POINT, tol=1e-6, power=lti.power_for(op.T))
+        offset = float(np.max(np.abs(lin.tracking_error(op))))
     except (AnalysisError, ArithmeticError, np.linalg.LinAlgError, spla.ArpackError) as exc:
         out["reason"] = "error: " + " ".join(str(exc).split())
+        out["verdict"] = "error"
         return out
     freq, damping = lti.continuous(z[:1], op.T)
     rho = float(abs(z[0]))
-    out.update(stable=rho < 1.0, spectral_radius=rho, freq_rad_s=float(freq[0]), damping=float(damping[0]),
-               T=op.T)
+    settled = offset <= metrics.SETTLE_RMS
+    verdict = "unstable" if rho >= 1.0 else ("stable" if settled else "offset")
+    out.update(stable=verdict == "stable", linear_stable=rho < 1.0, verdict=verdict, spectral_radius=rho,
+               freq_rad_s=float(freq[0]), damping=float(damping[0]), offset_um=offset * 1e6, T=op.T)
+    return out
+
+
+def _at_hover(scenario, t: np.ndarray) -> np.ndarray:
+    """Whether the scenario's reference holds every channel within the settle band of the hover at times t."""
+    y = scenario.trajectory()(np.asarray(t, dtype=float))[0]
+    return np.all(np.abs(y - lin.HOVER) <= metrics.SETTLE_RMS, axis=1)
+
+
+def hover_time(scenario) -> float:
+    """The time a scenario's reference holds the plate at the analysed hover, s: where every channel's y_r is
+    within the settle band (metrics.SETTLE_RMS) of :data:`.linearise.HOVER` (``vertical``: 0.91 s, around
+    the holds 2.0-2.5 and 3.7-3.9 s; the rest is the lift-off from 5.5 mm and the 5 mm excursion).
+
+    Parameters
+    ----------
+    scenario : maglev_bringup.scenarios.Scenario
+
+    Returns
+    -------
+    float
+    """
+    return float(np.sum(_at_hover(scenario, np.arange(0.0, scenario.duration, 1e-3))) * 1e-3)
+
+
+def simulated_frequency(point, predicted_rad_s: float) -> dict:
+    """The frequency of a point's simulated oscillation at the hover, rad/s: the spectral peak of e_hat.
+
+    The point's scenario is simulated in-process (the sweep's run, without the check after the lift-off, up to
+    the plate's loss: |e_hat| > metrics.LOST_BOUND). The window lies where the reference first holds the
+    hover the loop is linearised at (:func:`hover_time`'s band; ``vertical``: from about 1.9 s until the move
+    to 5 mm at 2.5 s) and ends earlier where some |e_hat_k| first exceeds :data:`GROWN` (the growth still
+    small-signal: ``amplitude`` "small"); when the error came to the hover already that large (grown during
+    the lift-off), the stretch to the loss is taken instead (``amplitude`` "large": a large-signal
+    oscillation, reported apart). The window is the last :data:`WINDOW_PERIODS` periods of the predicted
+    frequency of that stretch (at least :data:`WINDOW_MIN_S`, at most the stretch). In it, each channel less
+    its linear trend, under a Hann window and padded to 8 times its length, gives its spectrum; the peak of
+    the channels' summed power above a fifth of the predicted frequency is the simulated one. A run lost
+    before the reference reaches the hover (during the lift-off from 5.5 mm) has no oscillation at the hover
+    to compare.
+
+    Parameters
+    ----------
+    point : maglev_bringup.sweep.points.Point
+    predicted_rad_s : float
+        The linearised loop's dominant frequency (sets the window's length), rad/s.
+
+    Returns
+    -------
+    dict
+        ``simulated_rad_s`` (nan without a window), ``window_s`` ([start, end], s), ``ratio`` (predicted /
+        simulated), ``amplitude`` ("small" or "large", above), ``note`` (why there is no window, else "").
+    """
+    routine = sweep_points.SafetyRoutine(point.law, specs.Stabilised(at=math.inf), switches=point.scenario.switches)
+    with np.errstate(all="ignore"):
+        log = simulation.simulate(point.scenario, law=point.law, cfg=point.cfg, block=point.block, abort=routine)
+    a = log.arrays()
+    t, e = a["t"], np.asarray(a["e_hat"], dtype=float).reshape(-1, 3)
+    out = {"simulated_rad_s": math.nan, "window_s": [math.nan, math.nan], "ratio": math.nan, "amplitude": "",
+           "note": ""}
+    ok = np.all(np.isfinite(e), axis=1) & np.all(np.abs(e) <= metrics.LOST_BOUND, axis=1)
+    if not ok.all():
+        t, e = t[: int(np.argmin(ok))], e[: int(np.argmin(ok))]
+    if not predicted_rad_s > 0:
+        out["note"] = "no oscillation predicted"
+        return out
+    hold = _at_hover(point.scenario, t) if t.size else np.zeros(0, dtype=bool)
+    if not hold.any():
+        out["note"] = (f"lost at t = {t[-1] if t.size else 0:.3f} s, before the reference reached the hover "
+                       "(the lift-off's large moves)")
+        return out
+    first = int(np.argmax(hold))
+    stretch = first + (int(np.argmin(hold[first:])) if not hold[first:].all() else t.size - first)
+    grown = np.nonzero(np.max(np.abs(e[first:stretch]), axis=1) > GROWN)[0]
+    end = first + (int(grown[0]) if grown.size else stretch - first)
+    out["amplitude"] = "small"
+    if end - first < 16 or t[end - 1] - t[first] < 3 * 2 * math.pi / predicted_rad_s:
+        end, out["amplitude"] = stretch, "large"  # grown during the lift-off: the whole stretch, to the loss
+    length = max(WINDOW_MIN_S, WINDOW_PERIODS * 2 * math.pi / predicted_rad_s)
+    span = float(t[end - 1] - t[first]) if end > first else 0.0
+    w = np.zeros(t.size, dtype=bool)
+    w[first:end] = True
+    w &= t > t[max(end - 1, 0)] - length
+    if w.sum() < 16 or span < 3 * 2 * math.pi / predicted_rad_s:
+        out["note"] = (f"the plate was lost {span:.3f} s after the reference reached the hover: fewer than three "
+                       "predicted periods")
+        return out
+    tw, ew = t[w], e[w]
+    dt = float(np.median(np.diff(tw)))
+    coef = np.polyfit(tw - tw[0], ew, 1)
+    x = (ew - (np.outer(tw - tw[0], coef[0]) + coef[1])) * np.hanning(tw.size)[:, None]
+    n = 8 * tw.size
+    power = np.sum(np.abs(np.fft.rfft(x, n, axis=0)) ** 2, axis=1)
+    f = 2 * math.pi * np.fft.rfftfreq(n, dt)
+    band = f > 0.2 * predicted_rad_s
+    peak = float(f[band][np.argmax(power[band])])
+    out.update(simulated_rad_s=peak, window_s=[float(tw[0]), float(tw[-1])], ratio=predicted_rad_s / peak)
+    return out
+
+
+def classify(pred: dict, hold_s: float) -> dict:
+    """A predicted point's verdict for a run that holds the hover `hold_s` seconds: a mode that grows by less
+    than a factor e in that time is "slow" (unstable at the hover, diverging after the run's window: the
+    run cannot show it), which predicts the run's verdict "stable". Other verdicts are kept.
+
+    Parameters
+    ----------
+    pred : dict
+        :func:`predict_point`'s (``verdict``, ``spectral_radius``, ``T``).
+    hold_s : float
+        :func:`hover_time` of the point's scenario, s.
+
+    Returns
+    -------
+    dict
+        `pred` with ``verdict``, ``stable`` and ``growth_s`` (the e-folding time, s; inf when decaying).
+    """
+    out = dict(pred)
+    rho, T = pred.get("spectral_radius", math.nan), pred.get("T", math.nan)
+    out["growth_s"] = T / math.log(rho) if rho > 1 else math.inf
+    if pred.get("verdict") == "unstable" and out["growth_s"] > hold_s:
+        out.update(verdict="slow", stable=True)
     return out
 
 
@@ -89,7 +241,14 @@ def _simulated(compare: str) -> dict:
         return {row["config_hash"]: row for row in csv.DictReader(f)}
 
 
-def _why(pred: dict, sim: dict, window_s: float) -> str:
+def _why(pred: dict, sim: dict, hold_s: float) -> str:
+    if pred["verdict"] == "offset" and sim["stable"] == "true":
+        return (f"the equilibrium's offset |e_hat*| = {pred['offset_um']:.1f} um is above the settle band "
+                f"{metrics.SETTLE_RMS * 1e6:g} um, yet the run settled (RMS {sim.get('rms_um_1', '?')} um)")
+    if pred["verdict"] == "slow" and sim["stable"] != "true":
+        return (f"|z| = {pred['spectral_radius']:.6f} at {pred['freq_rad_s']:.0f} rad/s grows by e in "
+                f"{pred['growth_s']:.3f} s, longer than the run's {hold_s:g} s at the 2 mm hover, yet the run "
+                f"failed: {sim.get('reason') or 'its metrics (RMS ' + sim.get('rms_um_1', '?') + ' um)'}")
     if pred["stable"] and sim["stable"] != "true" and not sim.get("reason"):
         return (f"the simulation ran to its end with RMS {sim.get('rms_um_1', '?')} um and failed the metrics' "
                 "settle test (the RMS of its last 100 ms above 10 um and above half the window's): an error that "
@@ -104,16 +263,15 @@ def _why(pred: dict, sim: dict, window_s: float) -> str:
     if not pred["stable"] and sim["stable"] == "true":
         if pred["reason"]:
             return f"no prediction: {pred['reason']}"
-        rho, T = pred["spectral_radius"], pred.get("T", math.nan)
-        grow = T / math.log(rho) if rho > 1 else math.inf
-        where = "longer than" if grow > window_s else "within"
-        return (f"slow mode: |z| = {rho:.6f} at {pred['freq_rad_s']:.0f} rad/s grows by e in {grow:.3f} s, "
-                f"{where} the run's {window_s:g} s")
+        rho, grow = pred["spectral_radius"], pred.get("growth_s", math.nan)
+        return (f"|z| = {rho:.6f} at {pred['freq_rad_s']:.0f} rad/s grows by e in {grow:.3f} s at the 2 mm hover, "
+                f"which the run holds for {hold_s:g} s (a factor {math.exp(hold_s / grow):.1f}; the rest is the "
+                "lift-off and the 5 mm excursion)")
     return ""
 
 
 def predict_sweep(name: str, block: int | None = None, params: str | None = None, compare: str | None = None,
-                  progress=None) -> dict:
+                  progress=None, frequency: bool = False) -> dict:
     """Predict every point of a sweep; with `compare`, the agreement with a sweep's table.
 
     Parameters
@@ -128,13 +286,19 @@ def predict_sweep(name: str, block: int | None = None, params: str | None = None
         A ``maglev sweep --out`` directory.
     progress : callable, optional
         ``progress(text)``, a line per point.
+    frequency : bool, optional
+        With `compare`: simulate every point that both call unstable with an oscillating dominant mode again
+        and compare its oscillation's frequency with the predicted one (:func:`simulated_frequency`).
 
     Returns
     -------
     dict
-        ``sweep``, ``block``, ``points`` (the predictions), ``predicted_stable``, ``seconds``; with `compare`
-        also ``agree``, ``agreement`` (a fraction of the points in both), ``disagree`` (the points with both
-        verdicts and the reason).
+        ``sweep``, ``block``, ``points`` (the predictions), ``predicted_stable``, ``verdicts`` (count per
+        predicted verdict), ``seconds``; with `compare` also ``agree``, ``agreement`` (a fraction of the
+        points in both), ``linear_agreement`` (the spectral radius alone against the simulation, the offset
+        left out), ``disagree`` (the points with both verdicts and the reason); with `frequency` also
+        ``frequency`` (``compared``, ``within`` (the predicted frequency within :data:`FREQ_TOLERANCE` of the
+        simulated), ``fraction``, ``points``).
     """
     t0 = time.perf_counter()
     spec = specs.load(name)
@@ -143,36 +307,57 @@ def predict_sweep(name: str, block: int | None = None, params: str | None = None
     sim = _simulated(compare) if compare else None
     references: dict = {}
     preds = []
+    hold = {}
     for i, p in enumerate(pts):
+        if p.scenario.name not in hold:
+            hold[p.scenario.name] = hover_time(p.scenario)
         with np.errstate(all="ignore"):
-            pred = predict_point(p, base, references)
+            pred = classify(predict_point(p, base, references), hold[p.scenario.name])
         preds.append(pred)
         if progress is not None:
-            verdict = "stable" if pred["stable"] else ("invalid" if pred["reason"].startswith("invalid") else
-                                                       "unstable")
-            progress(f"{spec.name} {i + 1}/{len(pts)} {p.values}: {verdict} (rho {pred['spectral_radius']:.6f}, "
-                     f"{pred['freq_rad_s']:.0f} rad/s)")
+            progress(f"{spec.name} {i + 1}/{len(pts)} {p.values}: {pred['verdict']} (rho "
+                     f"{pred['spectral_radius']:.6f}, {pred['freq_rad_s']:.0f} rad/s, "
+                     f"offset {pred['offset_um']:.1f} um)")
     blocks = sorted({p.block for p in pts})
+    verdicts: dict = {}
+    for pred in preds:
+        verdicts[pred["verdict"]] = verdicts.get(pred["verdict"], 0) + 1
     out = {"sweep": spec.name, "block": blocks[0] if len(blocks) == 1 else blocks, "points": preds,
-           "predicted_stable": sum(p["stable"] for p in preds)}
+           "predicted_stable": sum(p["stable"] for p in preds), "verdicts": verdicts}
     if sim is not None:
-        scenario = pts[0].scenario if pts else None
-        window = scenario.duration if scenario is not None else math.nan
-        agree, disagree, both = 0, [], 0
-        for pred in preds:
+        agree, linear_agree, disagree, both, freqs = 0, 0, [], 0, []
+        for p, pred in zip(pts, preds):
             row = sim.get(pred["config_hash"])
             if row is None:
                 continue
             both += 1
             sim_stable = row["stable"] == "true"
+            linear_agree += sim_stable == pred["linear_stable"]
             if sim_stable == pred["stable"]:
                 agree += 1
             else:
-                disagree.append({"values": pred["values"], "predicted": "stable" if pred["stable"] else "unstable",
+                disagree.append({"values": pred["values"], "predicted": pred["verdict"],
                                  "simulated": "stable" if sim_stable else "unstable",
                                  "spectral_radius": pred["spectral_radius"], "freq_rad_s": pred["freq_rad_s"],
-                                 "simulated_reason": row.get("reason", ""), "reason": _why(pred, row, window)})
-        out.update(compared=both, agree=agree, agreement=agree / both if both else math.nan, disagree=disagree)
+                                 "offset_um": pred["offset_um"], "simulated_reason": row.get("reason", ""),
+                                 "reason": _why(pred, row, hold[p.scenario.name])})
+            if frequency and pred["verdict"] == "unstable" and not sim_stable and pred["freq_rad_s"] > 0:
+                f = simulated_frequency(p, pred["freq_rad_s"])
+                freqs.append({"values": pred["values"], "predicted_rad_s": pred["freq_rad_s"], **f,
+                              "within": bool(abs(f["ratio"] - 1.0) <= FREQ_TOLERANCE) if not f["note"] else None})
+                if progress is not None:
+                    progress(f"  frequency {pred['values']}: predicted {pred['freq_rad_s']:.0f}, simulated "
+                             f"{f['simulated_rad_s']:.0f} rad/s")
+        out.update(compared=both, agree=agree, agreement=agree / both if both else math.nan,
+                   linear_agreement=linear_agree / both if both else math.nan, disagree=disagree)
+        if frequency:
+            measured = [f for f in freqs if not f["note"] and f["amplitude"] == "small"]
+            large = [f for f in freqs if not f["note"] and f["amplitude"] == "large"]
+            within = sum(bool(f["within"]) for f in measured)
+            out["frequency"] = {"compared": len(measured), "within": within, "tolerance": FREQ_TOLERANCE,
+                                "fraction": within / len(measured) if measured else math.nan,
+                                "large_compared": len(large), "large_within": sum(bool(f["within"]) for f in large),
+                                "no_window": len(freqs) - len(measured) - len(large), "points": freqs}
     out["seconds"] = time.perf_counter() - t0
     return out
 
@@ -195,6 +380,19 @@ def text(result: dict) -> str:
     if "agree" in r:
         lines.append(f"agreement with the simulation: {r['agree']} of {r['compared']} "
                      f"({100 * r['agreement']:.1f} %)")
+        lines.append(f"  (the spectral radius alone: {100 * r['linear_agreement']:.1f} %)")
         for d in r["disagree"]:
             lines.append(f"  {d['values']}: predicted {d['predicted']}, simulated {d['simulated']}: {d['reason']}")
+    if "frequency" in r:
+        fr = r["frequency"]
+        lines.append(f"oscillation frequency of the points both call unstable: {fr['within']} of {fr['compared']} "
+                     f"within {100 * fr['tolerance']:g} % of the simulated as the oscillation grows at the hover; "
+                     f"{fr['large_within']} of {fr['large_compared']} where it came to the hover already large")
+        if fr["no_window"]:
+            lines.append(f"  {fr['no_window']} without an oscillation at the hover to measure (lost in the lift-off)")
+        for f in fr["points"]:
+            if f["within"] is False:
+                lines.append(f"  {f['values']}: predicted {f['predicted_rad_s']:.0f}, simulated "
+                             f"{f['simulated_rad_s']:.0f} rad/s (window {f['window_s'][0]:.3f}-"
+                             f"{f['window_s'][1]:.3f} s)")
     return "\n".join(lines)
