@@ -8,7 +8,7 @@ import scipy.linalg
 
 from maglev_bringup.analysis import linearise as lin
 from maglev_bringup.analysis import lti, stability
-from maglev_bringup.cli.stability import parse_sets
+from maglev_bringup.cli.overrides import apply_sets
 from maglev_bringup.errors import ConfigError
 from maglev_bringup import config as configuration
 from maglev_common.state import field_slices
@@ -126,15 +126,15 @@ def test_the_analysis_reports_the_json_keys_and_a_gain_fault_beyond_the_margin_i
 
 def test_set_overrides_are_parsed_and_bad_ones_named():
     cfg = configuration.load()
-    out = parse_sets(["controller.kp=4000", "estimator.alpha=3"], cfg)
+    out = apply_sets(["controller.kp=4000", "estimator.alpha=3"], cfg)
     assert out["controller"]["kp"] == 4000.0 and out["estimator"]["alpha"] == 3  # (the stages take ints as floats)
     assert cfg["controller"]["kp"] == 5000.0
     with pytest.raises(ConfigError, match="NODE.PARAM=VALUE"):
-        parse_sets(["kp4000"], cfg)
+        apply_sets(["kp4000"], cfg)
     with pytest.raises(ConfigError, match="no node 'plate'"):
-        parse_sets(["plate.kp=1"], cfg)
+        apply_sets(["plate.kp=1"], cfg)
     with pytest.raises(ConfigError, match="no parameter 'kq'"):
-        parse_sets(["controller.kq=1"], cfg)
+        apply_sets(["controller.kq=1"], cfg)
     with pytest.raises(stability.AnalysisError, match="cannot be linearised"):
         stability.make_fault("sensor_nan")
 

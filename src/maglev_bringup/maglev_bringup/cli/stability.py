@@ -4,8 +4,8 @@
     maglev stability --sweep NAME [--block M] [--compare DIR [--frequency]] [--figure PATH] [--json]
 
 :func:`add_parser` adds the sub-command, :func:`run` turns its arguments into calls on
-:mod:`maglev_bringup.analysis`. ``--set`` is parsed as for ``maglev sim`` and ``maglev launch`` (:func:`parse_sets`, on
-:func:`maglev_bringup.config.apply_overrides`). stdout holds the answer (with
+:mod:`maglev_bringup.analysis`. ``--set`` is read and checked as for ``maglev sim``
+(:func:`maglev_bringup.cli.overrides.apply_sets`: as the node would check it). stdout holds the answer (with
 ``--json`` one JSON object, the last line); a user error is one line (``maglev: error: ...``, exit status 2).
 """
 from __future__ import annotations
@@ -16,6 +16,7 @@ import sys
 
 from .. import config as configuration
 from ..errors import ConfigError
+from .overrides import apply_sets
 
 
 def add_parser(sub) -> None:
@@ -49,31 +50,6 @@ def add_parser(sub) -> None:
                                                     "damping, verdicts) over the sweep's grid into PATH (PNG)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
     p.set_defaults(func=run)
-
-
-def parse_sets(items, cfg: dict, source=None) -> dict:
-    """Apply ``node.param=value`` overrides to a copy of a configuration, as ``maglev sim`` and ``maglev launch``.
-
-    Parameters
-    ----------
-    items : list of str
-        The ``--set`` arguments (:func:`maglev_bringup.config.parse_overrides`).
-    cfg : dict
-        Parameters per node.
-    source : str or Path, optional
-        The parameters file, for the error line.
-
-    Returns
-    -------
-    dict
-        A new configuration (:func:`maglev_bringup.config.apply_overrides`).
-
-    Raises
-    ------
-    ConfigError
-        One line for a malformed item, an unknown node or parameter, or a value of another kind.
-    """
-    return configuration.apply_overrides(cfg, configuration.parse_overrides(items), source)
 
 
 def finite(x):
@@ -120,7 +96,7 @@ def run(args) -> int:
         return 0
     if not 0.5 <= args.gap <= 5.5:
         raise ConfigError(f"--gap {args.gap:g}: the hover's gap must be within 0.5..5.5 mm (the screws at 5.5 mm)")
-    cfg = parse_sets(args.set, configuration.load(args.params), args.params)
+    cfg = apply_sets(args.set, configuration.load(args.params), args.params)
     cfg = linearise.analysis_config(cfg, law=args.law, block=args.block if args.block is not None else 1)
     fault = stability.make_fault(args.fault, args.fault_channel, args.fault_value, as_gain=args.fault_as == "gain")
     with linearise.refusals():

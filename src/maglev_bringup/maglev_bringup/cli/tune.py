@@ -14,7 +14,8 @@ import sys
 
 from .. import config as configuration
 from ..errors import ConfigError
-from .stability import finite, parse_sets
+from .overrides import apply_sets
+from .stability import finite
 
 
 def add_parser(sub) -> None:
@@ -48,7 +49,7 @@ def run(args) -> int:
         raise ConfigError(f"--cutoffs {args.cutoffs!r}: factors separated by commas, e.g. 1,1.41") from None
     if cutoffs is not None and not all(0 < x < 100 for x in cutoffs):
         raise ConfigError(f"--cutoffs {args.cutoffs!r}: each factor must be in (0, 100)")
-    cfg = parse_sets(args.set, configuration.load(args.params), args.params)
+    cfg = apply_sets(args.set, configuration.load(args.params), args.params)
     cfg = linearise.analysis_config(cfg, law=args.law, block=args.block if args.block is not None else 1)
     with linearise.refusals():
         result = tune.tune(cfg, args.law, base=configuration.load(args.params),
