@@ -19,4 +19,6 @@ if ! command -v chromium >/dev/null 2>&1; then
   fi
 fi
 .venv/bin/ruff check .
-exec .venv/bin/python -m pytest -q -p no:cacheprovider --durations=50 "$@" tests
+# two workers, a test file each at a time (its module fixtures computed once): every graph test has its own domain
+# id (tests/graph_harness.py) and free ports, so two run side by side as on a busy machine
+exec .venv/bin/python -m pytest -q -p no:cacheprovider -n 2 --dist loadfile --durations=50 "$@" tests
