@@ -32,14 +32,11 @@ __all__ = ["MESSAGES_PER_BLOCK", "NODE_OVERHEAD", "NODE_OVERHEAD_PROCESSES", "Ca
 
 #: Data-path messages per block: raw, conditioned, estimates, command, currents (taken twice): 5 publishes, 6 takes.
 MESSAGES_PER_BLOCK = 5.5
-#: The graph's CPU per block against stages + codecs + messages as measured here: 1.6 with a process per node
-#: (2.04 ms against 1.27 ms) and 1.67 in one container (1.30 against 0.78), M = 32, 2026-12-18, the shared 2-core VM
-#: (`maglev launch --mode realtime [--container]`, CPU of the node processes over 10 s of steps).
+#: The graph's CPU per block against stages + codecs + messages, in one container process (measured: its figures,
+#: date and command are in docs/performance.md, "The launcher's start-up line").
 NODE_OVERHEAD = 1.6
-#: The same with a process per node under SCHED_FIFO at M = 96: 2.1 (3.06 ms of the node processes' CPU per block
-#: against 1.44 ms of stages + messages; 2.5 in a slower half hour), 2026-12-18, the shared 2-core VM
-#: (`maglev launch --mode realtime --rt-priority 20`, block_size 96, CPU over 10 s of steps). The five executors
-#: and their DDS threads each wake per block.
+#: The same with a process per node (under SCHED_FIFO at M = 96; docs/performance.md): the five executors and their
+#: DDS threads each wake per block.
 NODE_OVERHEAD_PROCESSES = 2.1
 
 
