@@ -98,3 +98,26 @@ def test_limits_are_applied_and_reported():
 def test_allocator_config_validation():
     with pytest.raises(ValueError, match="sum"):
         AllocatorConfig(a=(0.5, 0.5, 0.5))
+
+
+def test_weighted_allocation_realises_v_with_the_least_weighted_force():
+    """(11) with a weight per magnet: P^-1 B V = I still; of all F with B F = P v it is the one with the least
+    sum of F_j^2 / w_j (no part along B's null space (1, -1, -1, 1) in the W^-1 metric); all weights equal is
+    the paper's B^+ P, bit for bit; a smaller w_4 gives magnet 4 a smaller share of the plate's weight."""
+    w = np.array([1.0, 1.0, 1.0, 0.5])
+    V = plate.weighted_V(w)
+    np.testing.assert_allclose(plate.input_matrix @ V, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(np.array([1.0, -1.0, -1.0, 1.0]) @ (V / w[:, None]), 0.0, atol=1e-12)
+    assert np.array_equal(plate.weighted_V((2.0, 2.0, 2.0, 2.0)), plate.V)
+    h = np.full(4, 2e-3)
+    for weights, share in (((1.0, 1.0, 1.0, 1.0), 0.25), (tuple(w), None)):
+        alloc = Allocator(config=AllocatorConfig(w=weights))
+        F = alloc.model.magnets.force(alloc.step("v", np.full(3, -plate.g), h).currents, h)
+        assert F.sum() == pytest.approx(plate.m * plate.g, rel=1e-12)
+        if share:
+            np.testing.assert_allclose(F / F.sum(), share, rtol=1e-12)
+        else:
+            assert F[3] < F[:3].min()
+    for bad in ((1.0, 1.0, 1.0), (1.0, 1.0, 1.0, 0.0), (1.0, -1.0, 1.0, 1.0), (1.0, 1.0, 1.0, np.nan)):
+        with pytest.raises(ValueError, match="w must be 4 positive"):
+            AllocatorConfig(w=bad)

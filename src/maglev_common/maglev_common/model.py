@@ -85,7 +85,29 @@ class PlateModel:
     @property
     def V(self) -> np.ndarray:
         """Pseudo-inverse allocation V = B^+ P of eq. (11), 4x3 (kg)."""
-        return np.linalg.pinv(self.B) @ self.P
+        return self.weighted_V((1.0, 1.0, 1.0, 1.0))
+
+    def weighted_V(self, w) -> np.ndarray:
+        """The allocation (11) with a weight per magnet: V = W B^T (B W B^T)^-1 P, W = diag(w), 4x3 (kg).
+
+        Of all forces F with B F = P v it gives the one with the least sum of F_j^2 / w_j, so a magnet with a
+        smaller weight takes a smaller share of every input (and of the plate's weight); all weights equal give
+        the paper's B^+ P.
+
+        Parameters
+        ----------
+        w : sequence of 4 float
+            Positive weights w_1..w_4.
+
+        Returns
+        -------
+        ndarray, shape (4, 3)
+        """
+        w = np.asarray(w, dtype=float)
+        if np.all(w == w[0]):
+            return np.linalg.pinv(self.B) @ self.P  # (11) as the paper writes it
+        B = self.B
+        return (w[:, None] * B.T) @ np.linalg.solve((B * w) @ B.T, self.P)
 
     @property
     def rho(self) -> float:

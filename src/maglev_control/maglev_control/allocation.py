@@ -1,6 +1,7 @@
 """Current allocation: from a law's input to the four coil currents, and back.
 
-Forward (Sec. 3.1, 3.2): v -> forces by the pseudo-inverse V = B^+ P (11);
+Forward (Sec. 3.1, 3.2): v -> forces by the pseudo-inverse V = B^+ P (11) (or its weighted form, a weight per
+magnet: ``AllocatorConfig.w``);
 F~ -> forces by F_d,k = F~_k and the F_d4 rule (18); u and i likewise with (18)
 applied to u and i. Forces -> currents by the inverse of (2),
 i_j = d_j(h_j) sqrt(F_j) (12); u -> currents by i_j = sqrt(u_j) h_j (Sec. 3.2.3).
@@ -137,6 +138,9 @@ class AllocatorConfig:
     a : tuple of 3 float
         Weights a_k of the F_d4 rule (18), a_k >= 0, sum 1; default (0, 0.5, 0.5): F_d4 =
         (F_2 + F_3) / 2 (Sec. 4.1).
+    w : tuple of 4 float
+        Weights w_j of the magnets in the allocation (11) of the input v (the MBC and MFC-v):
+        V = W B^T (B W B^T)^-1 P (``PlateModel.weighted_V``); all equal (the default): V = B^+ P, the paper's.
 
     Raises
     ------
@@ -148,11 +152,15 @@ class AllocatorConfig:
     h_max: float = 5.5e-3  #: largest air gap used for allocation, m
     i_max: float = 8.0  #: largest coil current, A
     a: tuple = (0.0, 0.5, 0.5)  #: weights a_k of the F_d4 rule (18), sum 1, a_k >= 0
+    w: tuple = (1.0, 1.0, 1.0, 1.0)  #: weights w_j of the magnets in (11); all equal: B^+ P
 
     def __post_init__(self):
         a = np.asarray(self.a, dtype=float)
         if a.shape != (3,) or np.any(a < 0) or not np.isclose(a.sum(), 1.0):
             raise ValueError(f"allocator: a must be 3 non-negative weights summing to 1, got {self.a}")
+        w = np.asarray(self.w, dtype=float)
+        if w.shape != (4,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
+            raise ValueError(f"allocator: w must be 4 positive finite weights, got {self.w}")
         if not (0 < self.h_min < self.h_max):
             raise ValueError("allocator: need 0 < h_min < h_max")
         if not self.i_max > 0:
@@ -206,7 +214,7 @@ class Allocator:
     def __init__(self, model: ControllerModel | None = None, config: AllocatorConfig | None = None):
         self.model = model or ControllerModel()
         self.config = config or AllocatorConfig()
-        self.V = np.ascontiguousarray(self.model.plate.V)
+        self.V = np.ascontiguousarray(self.model.plate.weighted_V(self.config.w))  # (11)
         self.Minp = np.ascontiguousarray(self.model.plate.input_matrix)  # P^-1 B of (5)
         self.d0, self.d1 = (np.array(x, dtype=float) for x in (self.model.magnets.d0, self.model.magnets.d1))
 

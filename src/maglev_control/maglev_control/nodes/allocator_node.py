@@ -28,6 +28,8 @@ PARAMS = sampling_params() + [
     Param("h_max", _D.h_max, "Largest air gap used for allocation, m.", (0.5e-3, 10e-3)),
     Param("i_max", _D.i_max, "Largest coil current, A (hardware limit 8 A).", (0.0, 8.0)),
     Param("a", list(_D.a), "Weights a_1..a_3 of the F_d4 rule (18): three non-negative numbers summing to 1."),
+    Param("w", list(_D.w), "Weights w_1..w_4 of the magnets in the allocation (11) of the input v (MBC, MFC-v): "
+          "V = W B^T (B W B^T)^-1 P, W = diag(w); four positive numbers, all equal: B^+ P (the paper's)."),
 ]
 
 
@@ -115,7 +117,8 @@ class AllocatorNode(Node):
     def _status(self):
         values = {"steps": self.steps, "rejected_messages": self.inbox.rejected, **self.check.values(),
                   **{f"saturated_steps_i{j + 1}": int(n) for j, n in enumerate(self.saturated_steps)},
-                  "i_max": self.params["i_max"], "a": list(self.params["a"])}
+                  "i_max": self.params["i_max"], "a": list(self.params["a"]),
+                  "w": list(self.params["w"])}
         level = "warn" if self.inbox.rejected or self.check.dropped else "ok"
         msg = self.last_error or (self.check.last_problem if self.check.dropped else
                                   "saturating" if self.saturated_steps.any() else "allocating")
