@@ -50,10 +50,11 @@ def start_experiment(t, scenario, law, graph_stop_at):
 
 
 @pytest.mark.parametrize("law,composition,per_sample", [("mfc_v", "processes", False), ("mfc_F", "container", False),
-                                                         ("mfc_i", "container", True)])
+                                                         ("mfc_i", "container", True), ("mbc", "container", False)])
 def test_lockstep_graph_equals_the_in_process_simulator(law, composition, per_sample):
     """A process per node, or every node in one container process: the same trajectories as `maglev sim`; with
-    per-sample commands too (controller.per_sample: M inputs per command, applied sample by sample)."""
+    per-sample commands too (controller.per_sample: M inputs per command, applied sample by sample), and the MBC's
+    own allocation weights (allocator.w_mbc: the allocator takes the law from the command)."""
     scenario = load("lift_off")
     stop_at = 1.0
     dom = unique_domain_id()

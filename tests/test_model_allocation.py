@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from maglev_control.allocation import INPUT_KINDS, Allocator, AllocatorConfig
+from maglev_control.laws import LAWS
 from maglev_common.model import MagnetModel, PlateModel
 from maglev_control.sensor import plane_maps
 
@@ -111,13 +112,25 @@ def test_weighted_allocation_realises_v_with_the_least_weighted_force():
     assert np.array_equal(plate.weighted_V((2.0, 2.0, 2.0, 2.0)), plate.V)
     h = np.full(4, 2e-3)
     for weights, share in (((1.0, 1.0, 1.0, 1.0), 0.25), (tuple(w), None)):
-        alloc = Allocator(config=AllocatorConfig(w=weights))
-        F = alloc.model.magnets.force(alloc.step("v", np.full(3, -plate.g), h).currents, h)
+        alloc = Allocator(config=AllocatorConfig(w_mbc=weights))
+        F = alloc.model.magnets.force(alloc.step("v", np.full(3, -plate.g), h, LAWS.index("mbc")).currents, h)
         assert F.sum() == pytest.approx(plate.m * plate.g, rel=1e-12)
         if share:
             np.testing.assert_allclose(F / F.sum(), share, rtol=1e-12)
         else:
             assert F[3] < F[:3].min()
     for bad in ((1.0, 1.0, 1.0), (1.0, 1.0, 1.0, 0.0), (1.0, -1.0, 1.0, 1.0), (1.0, 1.0, 1.0, np.nan)):
-        with pytest.raises(ValueError, match="w must be 4 positive"):
-            AllocatorConfig(w=bad)
+        with pytest.raises(ValueError, match="w_mfc_v must be 4 positive"):
+            AllocatorConfig(w_mfc_v=bad)
+
+
+def test_each_law_that_commands_v_gets_its_own_weights():
+    """The command names its law: the MBC's weights apply to the MBC's v only; MFC-v, a landing (-1) or a law of
+    another input keep B^+ P."""
+    alloc = Allocator(config=AllocatorConfig(w_mbc=(1.0, 1.0, 1.0, 0.5)))
+    h, v = np.full(4, 2e-3), np.full(3, -plate.g)
+    weighted = alloc.step("v", v, h, LAWS.index("mbc")).currents
+    for law in (LAWS.index("mfc_v"), -1, len(LAWS)):
+        np.testing.assert_array_equal(alloc.step("v", v, h, law).currents, Allocator().step("v", v, h).currents)
+    assert weighted[3] < weighted[:3].min()
+    np.testing.assert_array_equal(alloc.V_law[LAWS.index("mbc")], plate.weighted_V((1.0, 1.0, 1.0, 0.5)))

@@ -22,11 +22,12 @@ LAWS = ("mbc", "mfc_v", "mfc_F", "mfc_u", "mfc_i")
 #: maglev.yaml's values at aa0f938 where they differ from today's (the options off)
 OLD = {"controller": {"gamma_v": 1.0, "gamma_F": 1.0, "gamma_u": 1.6e-5, "gamma_i0": 25.0, "predict_horizon": 0.5e-3,
                       "predict_model": False},
-       "estimator": {"observer_lowpass_wc": 840.0}}
+       "estimator": {"observer_lowpass_wc": 840.0},
+       "allocator": {"w_mbc": [1.0, 1.0, 1.0, 1.0]}}
 
 
 def old_default() -> dict:
-    """maglev.yaml with the values of aa0f938 (OLD)."""
+    """maglev.yaml with the values of aa0f938 (OLD; the allocation's weights, which came later, all 1: off)."""
     cfg = configuration.load()
     for node, values in OLD.items():
         cfg[node].update(values)

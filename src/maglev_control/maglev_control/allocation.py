@@ -1,7 +1,7 @@
 """Current allocation: from a law's input to the four coil currents, and back.
 
 Forward (Sec. 3.1, 3.2): v -> forces by the pseudo-inverse V = B^+ P (11) (or its weighted form, a weight per
-magnet: ``AllocatorConfig.w``);
+magnet for each law that commands v: ``AllocatorConfig.w_mbc``, ``w_mfc_v``);
 F~ -> forces by F_d,k = F~_k and the F_d4 rule (18); u and i likewise with (18)
 applied to u and i. Forces -> currents by the inverse of (2),
 i_j = d_j(h_j) sqrt(F_j) (12); u -> currents by i_j = sqrt(u_j) h_j (Sec. 3.2.3).
@@ -24,6 +24,7 @@ import numpy as np
 from maglev_common.jit import kernel
 from maglev_common.model import ControllerModel, magnet_current, magnet_force
 
+from .laws import LAWS  # the law codes (a command names the law that made it)
 from .layout import INPUT_KINDS  # the four input choices of Sec. 3, in the order of every array below
 
 
@@ -138,9 +139,10 @@ class AllocatorConfig:
     a : tuple of 3 float
         Weights a_k of the F_d4 rule (18), a_k >= 0, sum 1; default (0, 0.5, 0.5): F_d4 =
         (F_2 + F_3) / 2 (Sec. 4.1).
-    w : tuple of 4 float
-        Weights w_j of the magnets in the allocation (11) of the input v (the MBC and MFC-v):
+    w_mbc, w_mfc_v : tuple of 4 float
+        Weights w_j of the magnets in the allocation (11) of the input v when the MBC, or MFC-v, commands it:
         V = W B^T (B W B^T)^-1 P (``PlateModel.weighted_V``); all equal (the default): V = B^+ P, the paper's.
+        The command names its law (``law``), so each law that commands v gets its own weights.
 
     Raises
     ------
@@ -152,15 +154,32 @@ class AllocatorConfig:
     h_max: float = 5.5e-3  #: largest air gap used for allocation, m
     i_max: float = 8.0  #: largest coil current, A
     a: tuple = (0.0, 0.5, 0.5)  #: weights a_k of the F_d4 rule (18), sum 1, a_k >= 0
-    w: tuple = (1.0, 1.0, 1.0, 1.0)  #: weights w_j of the magnets in (11); all equal: B^+ P
+    w_mbc: tuple = (1.0, 1.0, 1.0, 1.0)  #: weights w_j of the magnets in (11) for the MBC; all equal: B^+ P
+    w_mfc_v: tuple = (1.0, 1.0, 1.0, 1.0)  #: the same for MFC-v
 
     def __post_init__(self):
         a = np.asarray(self.a, dtype=float)
         if a.shape != (3,) or np.any(a < 0) or not np.isclose(a.sum(), 1.0):
             raise ValueError(f"allocator: a must be 3 non-negative weights summing to 1, got {self.a}")
-        w = np.asarray(self.w, dtype=float)
-        if w.shape != (4,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
-            raise ValueError(f"allocator: w must be 4 positive finite weights, got {self.w}")
+        for name in ("w_mbc", "w_mfc_v"):
+            w = np.asarray(getattr(self, name), dtype=float)
+            if w.shape != (4,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
+                raise ValueError(f"allocator: {name} must be 4 positive finite weights, got {getattr(self, name)}")
+
+    def weights(self, law: str) -> tuple:
+        """The magnets' weights in (11) when `law` commands v.
+
+        Parameters
+        ----------
+        law : str
+            A law's name (laws.LAWS).
+
+        Returns
+        -------
+        tuple of 4 float
+            ``w_<law>``; all 1 for a law without weights of its own.
+        """
+        return getattr(self, f"w_{law}", (1.0, 1.0, 1.0, 1.0))
         if not (0 < self.h_min < self.h_max):
             raise ValueError("allocator: need 0 < h_min < h_max")
         if not self.i_max > 0:
@@ -208,13 +227,16 @@ class Allocator:
     model : ControllerModel, optional
         The controllers' model (V, P^-1 B, the force law); default ``ControllerModel()``.
     config : AllocatorConfig, optional
-        Limits and the F_d4 rule; default ``AllocatorConfig()``.
+        Limits, the F_d4 rule and the weights of (11); default ``AllocatorConfig()``.
     """
 
     def __init__(self, model: ControllerModel | None = None, config: AllocatorConfig | None = None):
         self.model = model or ControllerModel()
         self.config = config or AllocatorConfig()
-        self.V = np.ascontiguousarray(self.model.plate.weighted_V(self.config.w))  # (11)
+        #: (11) per law code (laws.LAW_CODES: each law, then the landing's, which is B^+ P), (L + 1, 4, 3), kg
+        self.V_law = np.ascontiguousarray(np.stack([self.model.plate.weighted_V(self.config.weights(law))
+                                                    for law in LAWS] + [self.model.plate.V]))
+        self.V = self.V_law[-1]  #: the paper's B^+ P
         self.Minp = np.ascontiguousarray(self.model.plate.input_matrix)  # P^-1 B of (5)
         self.d0, self.d1 = (np.array(x, dtype=float) for x in (self.model.magnets.d0, self.model.magnets.d1))
 
@@ -235,19 +257,34 @@ class Allocator:
         record : AllocatorState
         """
 
-    def kernel_args(self) -> tuple:
-        """The constants :func:`allocate` takes after (kind, values, h) (for the compiled loop).
+    def kernel_args(self, law: int = -1) -> tuple:
+        """The constants :func:`allocate` takes after (kind, values, h) for a command of law code `law`.
+
+        Parameters
+        ----------
+        law : int
+            The law's code (laws.LAW_CODES; -1 or the landing's: B^+ P).
 
         Returns
         -------
         tuple
             ``(V, a, Minp, d0, d1, limits)``.
         """
+        return (self.V_law[law], *self.loop_args()[1:])
+
+    def loop_args(self) -> tuple:
+        """The constants of the compiled loop, which takes V by each step's law code.
+
+        Returns
+        -------
+        tuple
+            ``(V_law, a, Minp, d0, d1, limits)``, V_law of shape (L + 1, 4, 3): row c for law code c.
+        """
         cfg = self.config
-        return (self.V, np.array(cfg.a, dtype=float), self.Minp, self.d0, self.d1,
+        return (self.V_law, np.array(cfg.a, dtype=float), self.Minp, self.d0, self.d1,
                 np.array([cfg.h_min, cfg.h_max, cfg.i_max]))
 
-    def step(self, kind: str, values, h) -> Allocation:
+    def step(self, kind: str, values, h, law: int = -1) -> Allocation:
         """Allocate a law's input (kernel :func:`allocate`).
 
         Parameters
@@ -259,6 +296,9 @@ class Allocator:
             per sample of the coming block (kernel :func:`allocate_block`, all at the gaps `h`).
         h : array_like, shape (4,)
             Measured air gaps, m.
+        law : int
+            The code of the law that commanded it (laws.LAW_CODES; the command's ``law``), which picks the
+            weights of (11) for v; -1: B^+ P.
 
         Returns
         -------
@@ -276,15 +316,15 @@ class Allocator:
         if values.ndim == 2 and values.shape[0] >= 1 and values.shape[1] == 3:
             R = values.shape[0]
             currents, saturated, h_c, applied = np.empty((R, 4)), np.empty((R, 4)), np.empty(4), np.empty((R, 4, 3))
-            allocate_block(INPUT_KINDS.index(kind), values, np.ascontiguousarray(h, dtype=float), *self.kernel_args(),
-                           currents, saturated, h_c, applied)
+            allocate_block(INPUT_KINDS.index(kind), values, np.ascontiguousarray(h, dtype=float),
+                           *self.kernel_args(law), currents, saturated, h_c, applied)
             return Allocation(currents=currents[-1].copy(), saturated=(saturated > 0.5).any(axis=0), h=h_c,
                               applied=applied[-1].copy(), currents_samples=currents, applied_samples=applied)
         if values.shape != (3,):
             raise ValueError(f"allocator: an input of shape {values.shape}, expected (3,) or (M, 3)")
         currents, saturated, h_c, applied = np.empty(4), np.empty(4), np.empty(4), np.empty((4, 3))
         allocate(INPUT_KINDS.index(kind), np.ascontiguousarray(values, dtype=float),
-                 np.ascontiguousarray(h, dtype=float), *self.kernel_args(), currents, saturated, h_c, applied)
+                 np.ascontiguousarray(h, dtype=float), *self.kernel_args(law), currents, saturated, h_c, applied)
         return Allocation(currents=currents, saturated=saturated > 0.5, h=h_c, applied=applied)
 
     def warm(self) -> None:

@@ -30,6 +30,12 @@
 #                   the differentiators' cutoff). Its low-passes delay the MBC's
 #                   estimates by 2-3 ms at 840 rad/s; at M = 32 that loses the
 #                   multiplicative fault (1500: lost, 3000 / 8000: held).
+#   w_mbc [1, 1, 1, 0.5]  paper: B^+ P (11), every magnet alike. The MBC's v is
+#                   allocated with magnet 4 at half weight (V = W B^T (B W B^T)^-1 P):
+#                   its gain margin rises from 1.46 to 2.0, and a +40 % current on
+#                   magnet 4 is held at M = 32 (lost with B^+ P), the other magnets'
+#                   too, with Table 3's MBC cells within issue 22's bound; MFC-v keeps
+#                   B^+ P (w_mfc_v), whose margins fall with any weighting tried.
 #   gamma_v, gamma_u are the paper's (1.0; 1.6e-5): 0.9 / 1.2 / 1.5 and 1.4e-5 /
 #                   1.9e-5 / 2.2e-5 tried at M = 32, the paper's have the lowest RMS.
 #   With these, the 25 cells of Table 3 are stable at M = 32 in-process (4 with
@@ -99,7 +105,11 @@
     h_max: 0.0055
     i_max: 8.0
     a: [0.0, 0.5, 0.5]     # F_d4 rule (18): F_d4 = (F_2 + F_3) / 2 (Sec. 4.1)
-    w: [1.0, 1.0, 1.0, 1.0]  # allocation (11): V = B^+ P, every magnet weighted alike (the paper's)
+    # allocation (11) of the MBC's v with a weight per magnet, V = W B^T (B W B^T)^-1 P (paper: all 1, B^+ P):
+    # magnet 4 takes half a share, which raises its gain margin from 1.46 to 2.0 and holds a +40 %
+    # current on any magnet at M = 32 (docs/results.md, the faults on the other magnets)
+    w_mbc: [1.0, 1.0, 1.0, 0.5]
+    w_mfc_v: [1.0, 1.0, 1.0, 1.0]  # MFC-v: B^+ P (its margins fall with any other weighting)
 
 /maglev/launcher:
   ros__parameters:

@@ -58,7 +58,8 @@
     h_max: 0.0055
     i_max: 8.0
     a: [0.0, 0.5, 0.5]     # F_d4 = (F_2 + F_3) / 2 (Sec. 4.1)
-    w: [1.0, 1.0, 1.0, 1.0]  # allocation (11): V = B^+ P, every magnet weighted alike (the paper's)
+    w_mbc: [1.0, 1.0, 1.0, 1.0]    # allocation (11): V = B^+ P, every magnet alike
+    w_mfc_v: [1.0, 1.0, 1.0, 1.0]
 
 /maglev/launcher:
   ros__parameters:

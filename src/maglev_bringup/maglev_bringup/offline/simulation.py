@@ -221,7 +221,7 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
         command already sent, inputs per command R, sample period)`` (s; the delay 0 without reference_delay;
         the command already sent updated in place).
     allocator : tuple
-        ``Allocator.kernel_args()``.
+        ``Allocator.loop_args()`` (the allocation (11) by law code: each step takes its law's).
     currents : ndarray, shape (R, 4)
         The commanded currents, A, one row held over the block (R = 1) or one per sample (R = M, per-sample
         commands); carried from step to step (in: the previous step's).
@@ -275,7 +275,8 @@ def closed_loop_steps(steps, n0, M, fs, plate, sensor, estimator, est, controlle
                 inputs[0, c] = values[c]
         if model:
             remember_command(last, kind, inputs[R - 1])
-        allocate_block(kind, inputs, h[M - 1], *allocator, currents, saturated, h_c, applied)
+        allocate_block(kind, inputs, h[M - 1], allocator[0][used], allocator[1], allocator[2], allocator[3],
+                       allocator[4], allocator[5], currents, saturated, h_c, applied)  # V by the law's code
         r = row + k
         t_log[r] = t
         current_map(faults, (n + M) / fs, a, b)
@@ -354,7 +355,8 @@ class ClosedLoop:
         cond = s.sensor.process_block(raw)
         est = s.estimator.process_block(cond.y, self.applied, t, cond.valid, cond.reason)
         cmd = s.controller.step(est)
-        alloc = s.allocator.step(cmd.kind, cmd.values if cmd.samples is None else cmd.samples, cond.h[-1])
+        alloc = s.allocator.step(cmd.kind, cmd.values if cmd.samples is None else cmd.samples, cond.h[-1],
+                                 LAW_CODES.index(cmd.law))
         if alloc.currents_samples is None:
             self.currents, self.applied = alloc.currents, alloc.applied
         else:  # per-sample commands: the next block gets one command per sample
@@ -441,7 +443,7 @@ class ClosedLoop:
         noise_at = s.plate.noise_state()
         done, ctl.regain.acted = closed_loop_steps(
             n, s.plate.n, s.M, s.fs, s.plate.loop_args(), s.sensor.kernel_args(s.M), s.estimator.kernel_args(s.M),
-            s.estimator.bank.out, ctl.loop_args(s.estimator.delay), s.allocator.kernel_args(), currents,
+            s.estimator.bank.out, ctl.loop_args(s.estimator.delay), s.allocator.loop_args(), currents,
             applied, s.plate.noise(n * s.M),
             np.array([sample_time((self.k + j) * s.M + s.M - 1, s.fs) for j in range(n)]),
             tuple(log.buffers.values()), log.n, ctl.regain.acted, ctl.regain.error > 0)

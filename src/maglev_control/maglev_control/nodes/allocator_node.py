@@ -18,18 +18,22 @@ from rclpy.node import Node
 from maglev_common.params import config_from_params
 
 from ..allocation import INPUT_KINDS, AllocatorConfig
+from ..laws import LAWS
 from ..messages import currents_sample_values, currents_values
 from ..stages import make_allocator, sampling
 from .common import BlockClock, StreamCheck, backlog_horizon, inbox, newest, sampling_params
 
 _D = AllocatorConfig()
+#: where a command's ``law`` sits among its values (contract.command_spec, the same for every input kind)
+_LAW_AT = sum(n for key, n in list(contract.command_spec("v").items())[:list(contract.command_spec("v")).index("law")])
 PARAMS = sampling_params() + [
     Param("h_min", _D.h_min, "Smallest air gap used for allocation, m (safety limit 0.8 mm).", (0.1e-3, 5.5e-3)),
     Param("h_max", _D.h_max, "Largest air gap used for allocation, m.", (0.5e-3, 10e-3)),
     Param("i_max", _D.i_max, "Largest coil current, A (hardware limit 8 A).", (0.0, 8.0)),
     Param("a", list(_D.a), "Weights a_1..a_3 of the F_d4 rule (18): three non-negative numbers summing to 1."),
-    Param("w", list(_D.w), "Weights w_1..w_4 of the magnets in the allocation (11) of the input v (MBC, MFC-v): "
+    Param("w_mbc", list(_D.w_mbc), "Weights w_1..w_4 of the magnets in the allocation (11) of the MBC's input v: "
           "V = W B^T (B W B^T)^-1 P, W = diag(w); four positive numbers, all equal: B^+ P (the paper's)."),
+    Param("w_mfc_v", list(_D.w_mfc_v), "The same weights for MFC-v's input v (14); all equal: B^+ P."),
 ]
 
 
@@ -88,8 +92,9 @@ class AllocatorNode(Node):
         if samples.size:  # per-sample commands: the block's inputs (contract.COMMAND_SAMPLE_WIDTH)
             if not np.isfinite(samples).all():
                 return None  # the general path says why
-            return fast[0], self._kind, samples.reshape(self.M, contract.COMMAND_SAMPLE_WIDTH).copy(), x[3:7].copy()
-        return fast[0], self._kind, x[0:3].copy(), x[3:7].copy()  # contract.command_spec order
+            return (fast[0], self._kind, samples.reshape(self.M, contract.COMMAND_SAMPLE_WIDTH).copy(), x[3:7].copy(),
+                    x[_LAW_AT])
+        return fast[0], self._kind, x[0:3].copy(), x[3:7].copy(), x[_LAW_AT]  # contract.command_spec order
 
     def _slow(self, msg: JointState):
         kind = msg.name[0][:-1] if msg.name else ""
@@ -97,14 +102,15 @@ class AllocatorNode(Node):
             raise ValueError(f"unknown input kind {kind!r}")
         v = convert.msg_to_values(msg, contract.command_spec(kind))
         samples = contract.sample_rows(msg.velocity, contract.COMMAND_SAMPLE_WIDTH, self.M, "command")
-        return convert.stamp_ns(msg), kind, v[kind] if samples is None else samples, v["h"]
+        return convert.stamp_ns(msg), kind, v[kind] if samples is None else samples, v["h"], v["law"][0]
 
-    def _command(self, stamp: int, kind: str, values: np.ndarray, h: np.ndarray) -> None:
+    def _command(self, stamp: int, kind: str, values: np.ndarray, h: np.ndarray, law: float) -> None:
         self.time.advance(stamp)
         if not self.check.accept(stamp, newest(self)):
             self.check.resend(stamp, self.pub)
             return
-        alloc = self.stage.step(kind, values, h)
+        code = int(law) if np.isfinite(law) and 0 <= law < len(LAWS) else -1  # messages.law_code; -1: B^+ P
+        alloc = self.stage.step(kind, values, h, code)
         if alloc.currents_samples is None:
             data = self.out_codec.encode(stamp, currents_values(alloc))
         else:  # per-sample commands: each sample's currents and applied inputs in velocity
@@ -118,7 +124,7 @@ class AllocatorNode(Node):
         values = {"steps": self.steps, "rejected_messages": self.inbox.rejected, **self.check.values(),
                   **{f"saturated_steps_i{j + 1}": int(n) for j, n in enumerate(self.saturated_steps)},
                   "i_max": self.params["i_max"], "a": list(self.params["a"]),
-                  "w": list(self.params["w"])}
+                  "w_mbc": list(self.params["w_mbc"]), "w_mfc_v": list(self.params["w_mfc_v"])}
         level = "warn" if self.inbox.rejected or self.check.dropped else "ok"
         msg = self.last_error or (self.check.last_problem if self.check.dropped else
                                   "saturating" if self.saturated_steps.any() else "allocating")
