@@ -104,21 +104,23 @@ def test_allocator_config_validation():
 def test_weighted_allocation_realises_v_with_the_least_weighted_force():
     """(11) with a weight per magnet: P^-1 B V = I still; of all F with B F = P v it is the one with the least
     sum of F_j^2 / w_j (no part along B's null space (1, -1, -1, 1) in the W^-1 metric); all weights equal is
-    the paper's B^+ P, bit for bit; a smaller w_4 gives magnet 4 a smaller share of the plate's weight."""
+    the paper's B^+ P, bit for bit. The allocator shares the hover as B^+ P does (a quarter of the plate's
+    weight each, whatever the weights) and the deviation from it by the weighted V, so a smaller w_4 gives
+    magnet 4 a smaller share of every correction."""
     w = np.array([1.0, 1.0, 1.0, 0.5])
     V = plate.weighted_V(w)
     np.testing.assert_allclose(plate.input_matrix @ V, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(np.array([1.0, -1.0, -1.0, 1.0]) @ (V / w[:, None]), 0.0, atol=1e-12)
     assert np.array_equal(plate.weighted_V((2.0, 2.0, 2.0, 2.0)), plate.V)
-    h = np.full(4, 2e-3)
-    for weights, share in (((1.0, 1.0, 1.0, 1.0), 0.25), (tuple(w), None)):
-        alloc = Allocator(config=AllocatorConfig(w_mbc=weights))
-        F = alloc.model.magnets.force(alloc.step("v", np.full(3, -plate.g), h, LAWS.index("mbc")).currents, h)
-        assert F.sum() == pytest.approx(plate.m * plate.g, rel=1e-12)
-        if share:
-            np.testing.assert_allclose(F / F.sum(), share, rtol=1e-12)
-        else:
-            assert F[3] < F[:3].min()
+    h, v0, dv = np.full(4, 2e-3), np.full(3, -plate.g), np.array([0.5, 0.3, -0.2])
+    alloc = Allocator(config=AllocatorConfig(w_mbc=tuple(w)))
+    force = alloc.model.magnets.force
+    F0 = force(alloc.step("v", v0, h, LAWS.index("mbc")).currents, h)
+    assert F0.sum() == pytest.approx(plate.m * plate.g, rel=1e-12)
+    np.testing.assert_allclose(F0 / F0.sum(), 0.25, rtol=1e-12)
+    dF = force(alloc.step("v", v0 + dv, h, LAWS.index("mbc")).currents, h) - F0
+    np.testing.assert_allclose(dF, V @ dv, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(plate.input_matrix @ dF, dv, atol=1e-9)
     for bad in ((1.0, 1.0, 1.0), (1.0, 1.0, 1.0, 0.0), (1.0, -1.0, 1.0, 1.0), (1.0, 1.0, 1.0, np.nan)):
         with pytest.raises(ValueError, match="w_mfc_v must be 4 positive"):
             AllocatorConfig(w_mfc_v=bad)
@@ -126,11 +128,17 @@ def test_weighted_allocation_realises_v_with_the_least_weighted_force():
 
 def test_each_law_that_commands_v_gets_its_own_weights():
     """The command names its law: the MBC's weights apply to the MBC's v only; MFC-v, a landing (-1) or a law of
-    another input keep B^+ P."""
+    another input keep B^+ P; at the hover all laws command the same currents, so a switch between them is
+    bumpless."""
     alloc = Allocator(config=AllocatorConfig(w_mbc=(1.0, 1.0, 1.0, 0.5)))
-    h, v = np.full(4, 2e-3), np.full(3, -plate.g)
+    h, v0 = np.full(4, 2e-3), np.full(3, -plate.g)
+    v = v0 + np.array([0.5, 0.5, 0.5])
     weighted = alloc.step("v", v, h, LAWS.index("mbc")).currents
     for law in (LAWS.index("mfc_v"), -1, len(LAWS)):
         np.testing.assert_array_equal(alloc.step("v", v, h, law).currents, Allocator().step("v", v, h).currents)
-    assert weighted[3] < weighted[:3].min()
-    np.testing.assert_array_equal(alloc.V_law[LAWS.index("mbc")], plate.weighted_V((1.0, 1.0, 1.0, 0.5)))
+    np.testing.assert_allclose(alloc.step("v", v0, h, LAWS.index("mbc")).currents,
+                               Allocator().step("v", v0, h).currents, rtol=1e-12)
+    hover, paper = (Allocator().step("v", x, h).currents for x in (v0, v))
+    assert abs(weighted[3] - hover[3]) < abs(paper[3] - hover[3])  # magnet 4 takes less of the correction
+    np.testing.assert_array_equal(alloc.V_law[LAWS.index("mbc")][:, :3], plate.weighted_V((1.0, 1.0, 1.0, 0.5)))
+    np.testing.assert_array_equal(alloc.V_law[LAWS.index("mfc_v")], np.column_stack([plate.V, np.zeros(4)]))

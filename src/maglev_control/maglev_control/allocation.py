@@ -1,7 +1,7 @@
 """Current allocation: from a law's input to the four coil currents, and back.
 
 Forward (Sec. 3.1, 3.2): v -> forces by the pseudo-inverse V = B^+ P (11) (or its weighted form, a weight per
-magnet for each law that commands v: ``AllocatorConfig.w_mbc``, ``w_mfc_v``);
+magnet for each law that commands v, on v's deviation from the hover: ``AllocatorConfig.w_mbc``, ``w_mfc_v``);
 F~ -> forces by F_d,k = F~_k and the F_d4 rule (18); u and i likewise with (18)
 applied to u and i. Forces -> currents by the inverse of (2),
 i_j = d_j(h_j) sqrt(F_j) (12); u -> currents by i_j = sqrt(u_j) h_j (Sec. 3.2.3).
@@ -71,7 +71,9 @@ def allocate(kind, values, h, V, a, Minp, d0, d1, limits, currents, saturated, h
     h : ndarray, shape (4,)
         Measured gaps, m; non-finite ones count as h_max, all are clamped to [h_min, h_max].
     V, a, Minp : ndarray
-        V = B^+ P (4, 3) of (11), kg; the weights a_k (3,) of (18); P^-1 B (3, 4) of (5), 1/kg.
+        The allocation (11) of v, (4, 4): F = V[:, :3] v + V[:, 3] (B^+ P in kg and no offset; with weights per
+        magnet, :class:`Allocator`, their V and the offset in N that keeps the hover's share B^+ P's); the
+        weights a_k (3,) of (18); P^-1 B (3, 4) of (5), 1/kg.
     d0, d1 : ndarray, shape (4,)
         The identified force law (2), A/sqrt(N) and A/(sqrt(N) m).
     limits : ndarray, shape (3,)
@@ -87,7 +89,7 @@ def allocate(kind, values, h, V, a, Minp, d0, d1, limits, currents, saturated, h
         x = h[j] if np.isfinite(h[j]) else h_max
         h_c[j] = min(max(x, h_min), h_max)
         if kind == 0:  # (11)
-            raw = V[j, 0] * values[0] + V[j, 1] * values[1] + V[j, 2] * values[2]
+            raw = V[j, 0] * values[0] + V[j, 1] * values[1] + V[j, 2] * values[2] + V[j, 3]
         else:  # (18): x_4 = sum_k a_k x_k
             raw = values[j] if j < 3 else a[0] * values[0] + a[1] * values[1] + a[2] * values[2]
         if kind <= 1:
@@ -141,8 +143,11 @@ class AllocatorConfig:
         (F_2 + F_3) / 2 (Sec. 4.1).
     w_mbc, w_mfc_v : tuple of 4 float
         Weights w_j of the magnets in the allocation (11) of the input v when the MBC, or MFC-v, commands it:
-        V = W B^T (B W B^T)^-1 P (``PlateModel.weighted_V``); all equal (the default): V = B^+ P, the paper's.
-        The command names its law (``law``), so each law that commands v gets its own weights.
+        the hover's v_0 = -g (1, 1, 1) is shared as B^+ P shares it, its deviation v - v_0 by V_w = W B^T
+        (B W B^T)^-1 P (``PlateModel.weighted_V``), so a magnet with a smaller weight takes a smaller share of
+        every correction while the plate's weight (and a switch between laws) stays as the paper's; all equal
+        (the default): V = B^+ P, the paper's. The command names its law (``law``), so each law that commands v
+        gets its own weights.
 
     Raises
     ------
@@ -233,10 +238,17 @@ class Allocator:
     def __init__(self, model: ControllerModel | None = None, config: AllocatorConfig | None = None):
         self.model = model or ControllerModel()
         self.config = config or AllocatorConfig()
-        #: (11) per law code (laws.LAW_CODES: each law, then the landing's, which is B^+ P), (L + 1, 4, 3), kg
-        self.V_law = np.ascontiguousarray(np.stack([self.model.plate.weighted_V(self.config.weights(law))
-                                                    for law in LAWS] + [self.model.plate.V]))
-        self.V = self.V_law[-1]  #: the paper's B^+ P
+        plate = self.model.plate
+        self.V = plate.V  #: the paper's B^+ P of (11), kg
+        v0 = np.full(3, -plate.g)  # the hover's v in (5)
+
+        def law_V(w):  # F = V_w v + (B^+ P - V_w) v_0: the hover shared as B^+ P shares it, v - v_0 by V_w
+            V_w = plate.weighted_V(w)
+            return np.column_stack([V_w, (self.V - V_w) @ v0])
+        #: (11) per law code (laws.LAW_CODES: each law, then the landing's, B^+ P), (L + 1, 4, 4): the columns of
+        #: V (kg) and the offset (N) of :func:`allocate`
+        self.V_law = np.ascontiguousarray(np.stack([law_V(self.config.weights(law)) for law in LAWS]
+                                                   + [law_V((1.0, 1.0, 1.0, 1.0))]))
         self.Minp = np.ascontiguousarray(self.model.plate.input_matrix)  # P^-1 B of (5)
         self.d0, self.d1 = (np.array(x, dtype=float) for x in (self.model.magnets.d0, self.model.magnets.d1))
 
@@ -278,7 +290,7 @@ class Allocator:
         Returns
         -------
         tuple
-            ``(V_law, a, Minp, d0, d1, limits)``, V_law of shape (L + 1, 4, 3): row c for law code c.
+            ``(V_law, a, Minp, d0, d1, limits)``, V_law of shape (L + 1, 4, 4): row c for law code c.
         """
         cfg = self.config
         return (self.V_law, np.array(cfg.a, dtype=float), self.Minp, self.d0, self.d1,

@@ -30,9 +30,10 @@
 #                   the differentiators' cutoff). Its low-passes delay the MBC's
 #                   estimates by 2-3 ms at 840 rad/s; at M = 32 that loses the
 #                   multiplicative fault (1500: lost, 3000 / 8000: held).
-#   w_mbc [1, 1, 1, 0.5]  paper: B^+ P (11), every magnet alike. The MBC's v is
-#                   allocated with magnet 4 at half weight (V = W B^T (B W B^T)^-1 P):
-#                   its gain margin rises from 1.46 to 2.0, and a +40 % current on
+#   w_mbc [1, 1, 1, 0.5]  paper: B^+ P (11), every magnet alike. The MBC's v - v_0
+#                   (its deviation from the hover's, whose weight B^+ P still shares)
+#                   is allocated with magnet 4 at half weight (W B^T (B W B^T)^-1 P):
+#                   its gain margin rises from 1.46 to 1.95, and a +40 % current on
 #                   magnet 4 is held at M = 32 (lost with B^+ P), the other magnets'
 #                   too, with Table 3's MBC cells within issue 22's bound; MFC-v keeps
 #                   B^+ P (w_mfc_v), whose margins fall with any weighting tried.

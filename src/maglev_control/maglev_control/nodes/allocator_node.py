@@ -32,7 +32,8 @@ PARAMS = sampling_params() + [
     Param("i_max", _D.i_max, "Largest coil current, A (hardware limit 8 A).", (0.0, 8.0)),
     Param("a", list(_D.a), "Weights a_1..a_3 of the F_d4 rule (18): three non-negative numbers summing to 1."),
     Param("w_mbc", list(_D.w_mbc), "Weights w_1..w_4 of the magnets in the allocation (11) of the MBC's input v: "
-          "V = W B^T (B W B^T)^-1 P, W = diag(w); four positive numbers, all equal: B^+ P (the paper's)."),
+          "F = B^+ P v_0 + W B^T (B W B^T)^-1 P (v - v_0), W = diag(w), v_0 = -g (1, 1, 1) the hover's "
+          "(m/s^2); four positive numbers, all equal: B^+ P (the paper's)."),
     Param("w_mfc_v", list(_D.w_mfc_v), "The same weights for MFC-v's input v (14); all equal: B^+ P."),
 ]
 
