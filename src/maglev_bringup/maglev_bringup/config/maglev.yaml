@@ -106,9 +106,9 @@
     h_max: 0.0055
     i_max: 8.0
     a: [0.0, 0.5, 0.5]     # F_d4 rule (18): F_d4 = (F_2 + F_3) / 2 (Sec. 4.1)
-    # allocation (11) of the MBC's v with a weight per magnet, V = W B^T (B W B^T)^-1 P (paper: all 1, B^+ P):
-    # magnet 4 takes half a share, which raises its gain margin from 1.46 to 2.0 and holds a +40 %
-    # current on any magnet at M = 32 (docs/results.md, the faults on the other magnets)
+    # allocation (11) of the MBC's v with a weight per magnet, W B^T (B W B^T)^-1 P on v's deviation from the
+    # hover (paper: all 1, B^+ P): magnet 4 takes half a share of every correction, which raises its gain
+    # margin from 1.46 to 1.95 and holds a +40 % current on any magnet at M = 32 (docs/results.md)
     w_mbc: [1.0, 1.0, 1.0, 0.5]
     w_mfc_v: [1.0, 1.0, 1.0, 1.0]  # MFC-v: B^+ P (its margins fall with any other weighting)
 
