@@ -99,6 +99,9 @@ def test_limits_are_applied_and_reported():
 def test_allocator_config_validation():
     with pytest.raises(ValueError, match="sum"):
         AllocatorConfig(a=(0.5, 0.5, 0.5))
+    for bad, match in (({"i_max": 0.0}, "i_max"), ({"h_min": 5.5e-3}, "h_min"), ({"h_min": 0.0}, "h_min")):
+        with pytest.raises(ValueError, match=match):
+            AllocatorConfig(**bad)
 
 
 def test_weighted_allocation_realises_v_with_the_least_weighted_force():

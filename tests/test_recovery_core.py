@@ -424,6 +424,7 @@ def test_the_compiled_loop_hands_a_stretch_without_control_to_the_stages_and_agr
     # the delay options of maglev.yaml hold the plate through the push below: without them it loses control
     cfg["controller"].update(predict_model=False, predict_horizon=1e-3)
     cfg["estimator"]["observer_lowpass_wc"] = 840.0
+    cfg["allocator"]["w_mbc"] = [1.0, 1.0, 1.0, 1.0]  # B^+ P: with maglev.yaml's weights the MBC holds the push
     loops = [ClosedLoop(cfg), ClosedLoop(cfg)]
     n_lift, n_after = int(3.5 * 32000 / 64), int(4.0 * 32000 / 64)
     logs = [Log(n_lift + n_after), Log(n_lift + n_after)]

@@ -170,6 +170,10 @@ class AllocatorConfig:
             w = np.asarray(getattr(self, name), dtype=float)
             if w.shape != (4,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
                 raise ValueError(f"allocator: {name} must be 4 positive finite weights, got {getattr(self, name)}")
+        if not (0 < self.h_min < self.h_max):
+            raise ValueError("allocator: need 0 < h_min < h_max")
+        if not self.i_max > 0:
+            raise ValueError("allocator: i_max must be positive")
 
     def weights(self, law: str) -> tuple:
         """The magnets' weights in (11) when `law` commands v.
@@ -185,10 +189,6 @@ class AllocatorConfig:
             ``w_<law>``; all 1 for a law without weights of its own.
         """
         return getattr(self, f"w_{law}", (1.0, 1.0, 1.0, 1.0))
-        if not (0 < self.h_min < self.h_max):
-            raise ValueError("allocator: need 0 < h_min < h_max")
-        if not self.i_max > 0:
-            raise ValueError("allocator: i_max must be positive")
 
 
 @dataclass
