@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -435,8 +436,16 @@ def live(op: OperatingPoint, rel_step: float = 1e-3) -> tuple[np.ndarray, list[s
     return np.nonzero(keep)[0], dropped
 
 
-def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP, drop: float = DROP) -> sp.csr_matrix:
-    """A = dF/dx at the operating point, by central differences column by column (2 steps of F a column).
+def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP, drop: float = DROP,
+             compress: bool = True) -> sp.csr_matrix:
+    """A = dF/dx at the operating point, by central differences (2 steps of F a column, or fewer compressed).
+
+    With `compress` (the default) the columns of the estimator's window, most of the state, are not taken one
+    by one (:func:`_window_columns`): the window is a shift register, so each of its entries moves to one
+    other entry of it, and otherwise reaches the loop only through the estimator's sums, a few numbers; the
+    other columns (plate, sensor, carried inputs) are taken one by one as without it. The compressed columns
+    are checked against F along a random direction; if they miss it (a loop whose window acts otherwise),
+    they are taken one by one instead.
 
     Parameters
     ----------
@@ -451,6 +460,8 @@ def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP, drop: fl
         Entries whose scaled size (of D^-1 A D, D = :func:`scales`) is below `drop` times the column's largest
         are left out of the sparse matrix (round-off). Scaled, since a column mixes units: an entry of 1e-4
         in SI beside one of 6e8 can be as large as the largest once scaled.
+    compress : bool, optional
+        Take the window's columns together (above); False: every column by itself.
 
     Returns
     -------
@@ -462,24 +473,217 @@ def jacobian(op: OperatingPoint, kept=None, rel_step: float = REL_STEP, drop: fl
     D = scales(op.record)
     h = rel_step * D
     Dk = D[kept]
-    rows, cols, vals = [], [], []
+    window = field_slices(op.record)["estimator.window"]
+    in_window = (kept >= window.start) & (kept < window.stop)
+    rows, cols, vals = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
+    single = np.ones(kept.size, dtype=bool)  # the columns taken one by one
     with np.errstate(all="ignore"):
-        for i, j in enumerate(kept):
+        if compress and np.count_nonzero(in_window) > 1:
+            together = _window_columns(op, F, kept, np.nonzero(in_window)[0], rel_step)
+            if together is not None:
+                rows[0], cols[0], vals[0] = together
+                single[in_window] = False
+        for i in np.nonzero(single)[0]:
+            j = kept[i]
             e = x0.copy()
             e[j] += h[j]
             up = F(e)[kept]
             e[j] = x0[j] - h[j]
             down = F(e)[kept]
             col = (up - down) / (2.0 * h[j])
-            size = np.abs(col) * (D[j] / Dk)  # the entries of D^-1 A D: the scaled loop's
-            big = np.max(size) if col.size else 0.0
-            nz = np.nonzero(size > drop * big)[0] if big > 0 else np.zeros(0, dtype=int)
+            nz = np.nonzero(col)[0]
             rows.append(nz)
             cols.append(np.full(nz.size, i))
             vals.append(col[nz])
     op.loop.restore(op.record)
+    r, c, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    size = np.abs(v) * (Dk[c] / Dk[r])  # the entries of D^-1 A D: the scaled loop's
+    big = np.zeros(kept.size)
+    np.maximum.at(big, c, size)
+    keep = size > drop * big[c]
     n = kept.size
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+    return sp.csr_matrix((v[keep], (r[keep], c[keep])), shape=(n, n))
+
+
+#: The compressed window columns must give F's central difference along a random direction to this
+#: (relative, on the scaled entries); else they are taken one by one (:func:`_window_columns`).
+COMPRESS_CHECK = 1e-5
+
+
+def _central(F, x0, kept, delta):
+    """(F(x0 + delta) - F(x0 - delta)) / 2 on the kept entries: F's change along delta, to second order."""
+    return 0.5 * (F(x0 + delta)[kept] - F(x0 - delta)[kept])
+
+
+def sums_sensitivity(op: OperatingPoint, entries, moves_to: dict) -> np.ndarray:
+    """How the estimator's next estimates move with each window entry, from the estimator stage's own blocks.
+
+    The sums are linear in the window and time-invariant, and the window is a shift register: an entry put
+    into the window of a checkpoint whose other continuous entries are zero (no new samples: y = 0, no
+    inputs) gives, block after block, the estimates' sensitivity to each entry it moves through. So one run of
+    blocks per chain of moves (`moves_to`) gives all of them, and the window's columns whose estimates do not
+    overlap (found by a block with each column's entries all set) run their chains together. The same run
+    without an entry is taken off (the observer's part). Entries no chain reaches get a block each.
+
+    Parameters
+    ----------
+    op : OperatingPoint
+    entries : array_like of int
+        Flat indices of window entries (:func:`maglev_common.state.field_slices`'s ``estimator.window``).
+    moves_to : dict of int to int
+        The shift register's step between flat indices of window entries: where F copies each entry.
+
+    Returns
+    -------
+    ndarray, shape (30, len(entries))
+        d(estimates vector, ``Estimates.vector``) / d(entry), in the estimates' units per the entry's.
+    """
+    rec = op.record
+    est = op.loop.stages.estimator
+    sl = field_slices(rec)
+    first = min(f.start for name, f in sl.items() if name.startswith("estimator."))  # where the estimator's
+    zero = np.zeros(flatten(rec.estimator).size)  # own flat vector begins in the loop's
+    M = op.loop.stages.M
+    y, applied = np.zeros((M, 3)), np.zeros((1, 4, 3))
+    t = float(op.loop.k * M / op.loop.stages.fs)
+    D = scales(rec)
+    entries = [int(e) for e in entries]
+    where = {e: i for i, e in enumerate(entries)}
+
+    def run(set_to: dict, blocks: int) -> np.ndarray:
+        v = zero.copy()
+        for e, value in set_to.items():
+            v[e - first] = value
+        est.restore(unflatten(rec.estimator, v))
+        return np.array([est.process_block(y, applied, t).vector() for _ in range(blocks)])
+
+    ncols = rec.estimator.window.shape[1]
+    column = {e: (e - sl["estimator.window"].start) % ncols for e in entries}
+    targets = set(moves_to.values())
+    chains: dict = {}  # window column -> its chains (lists of entries), by their newest entry
+    for e in sorted(entries, reverse=True):
+        if e in targets:
+            continue
+        chain = [e]
+        while chain[-1] in moves_to and moves_to[chain[-1]] in where and len(chain) <= len(entries):
+            chain.append(moves_to[chain[-1]])
+        chains.setdefault(column[e], []).append(chain)
+    longest = max((len(c) for cs in chains.values() for c in cs), default=1)
+    base = run({}, longest)
+    support = {}
+    for c in chains:
+        probe = run({e: D[e] for e in entries if column[e] == c}, 1)[0] - base[0]
+        support[c] = np.nonzero(probe != 0.0)[0]
+    colours: list = []  # columns whose estimates do not overlap run together
+    for c in chains:
+        for colour in colours:
+            if not np.intersect1d(colour["out"], support[c]).size:
+                colour["columns"].append(c)
+                colour["out"] = np.union1d(colour["out"], support[c])
+                break
+        else:
+            colours.append({"columns": [c], "out": support[c]})
+    H = np.zeros((base.shape[1], len(entries)))
+    done = np.zeros(len(entries), dtype=bool)
+    for colour in colours:
+        for m in range(max(len(chains[c]) for c in colour["columns"])):
+            runs = [(c, chains[c][m]) for c in colour["columns"] if m < len(chains[c])]
+            blocks = max(len(chain) for _, chain in runs)
+            outs = run({chain[0]: D[chain[0]] for _, chain in runs}, blocks) - base[:blocks]
+            for c, chain in runs:
+                for k, e in enumerate(chain):
+                    H[support[c], where[e]] = outs[k, support[c]] / D[chain[0]]
+                    done[where[e]] = True
+    out0 = base[0]
+    for i in np.nonzero(~done)[0]:
+        H[:, i] = (run({entries[i]: D[entries[i]]}, 1)[0] - out0) / D[entries[i]]
+    est.restore(rec.estimator)
+    return H
+
+
+def _window_columns(op: OperatingPoint, F, kept, w, rel_step: float):
+    """The columns of A of the window's entries `w` (positions in `kept`), from a few steps of F.
+
+    Two parts, both central differences of F:
+
+    * the rows that depend on one window entry alone (the shift register: each entry moves to one other),
+      found with the entries perturbed in groups by the bits of their number (ceil(log2(n + 1)) pairs of
+      steps): such a row changes in exactly the groups of its entry, by the same amount in each; that amount
+      over the entry's step is its entry of A;
+    * the other rows (those the law and the allocation write: the commanded currents and applied inputs),
+      which depend on the window only through the estimator's sums: their block is G H, H the sums'
+      sensitivity (:func:`sums_sensitivity`) and G their response along the directions of H's row space
+      (one pair of steps each, the scaled singular vectors of H).
+
+    Returns
+    -------
+    tuple of ndarray, or None
+        (rows, columns, values) of those columns' entries of A (positions in `kept`, SI); None when the
+        check along a random direction (:data:`COMPRESS_CHECK`) fails.
+    """
+    x0 = op.x
+    D = scales(op.record)
+    Dk = D[kept]
+    j = kept[w]
+    n = w.size
+    code = np.arange(1, n + 1)
+    bits = max(1, int(np.ceil(np.log2(n + 1))))
+    changes = np.empty((bits, kept.size))
+    for b in range(bits):
+        delta = np.zeros(x0.size)
+        member = ((code >> b) & 1) == 1
+        delta[j[member]] = rel_step * D[j[member]]
+        changes[b] = _central(F, x0, kept, delta)
+    # the rows that change in exactly the groups of one entry, by the same amount in each
+    moved = changes != 0.0
+    source = np.sum(moved.astype(np.int64) << np.arange(bits, dtype=np.int64)[:, None], axis=0) - 1
+    value = np.max(np.where(moved, changes, -np.inf), axis=0)
+    same = np.all(~moved | (changes == value), axis=0)
+    single = (source >= 0) & (source < n) & same
+    multi = np.nonzero((source >= 0) & ~single)[0]
+    # the shift register's moves (a row that copies one window entry), for the estimator's sums
+    copies = np.nonzero(single & in_set(kept, j))[0]
+    copies = copies[np.abs(value[copies] / (rel_step * D[j[source[copies]]]) - 1.0) < 1e-6]
+    moves_to = dict(zip(j[source[copies]].tolist(), kept[copies].tolist()))
+    # the multi-source rows through the estimator's sums: their block is G H (scaled coordinates), so it is
+    # the block's columns at a few entries whose H columns span H's (pivoted QR), times the coefficients
+    # that give every H column from those
+    H = sums_sensitivity(op, j, moves_to) * D[j]  # per unit of each entry's scale
+    H = H[np.any(H != 0.0, axis=1)]
+    dense = np.zeros((multi.size, n))
+    if H.size and multi.size:
+        R, piv = scipy.linalg.qr(H, mode="r", pivoting=True)  # H[:, piv] = Q R
+        d = np.abs(np.diag(R))
+        k = int(np.sum(d > d[0] * 1e-12)) if d.size and d[0] > 0 else 0
+        chosen = piv[:k]
+        X = np.empty((k, n))  # H = H[:, chosen] X (on H's rank)
+        X[:, piv] = scipy.linalg.solve_triangular(R[:k, :k], R[:k, :])
+        cols = np.empty((multi.size, chosen.size))
+        for q, i in enumerate(chosen):
+            delta = np.zeros(x0.size)
+            delta[j[i]] = rel_step * D[j[i]]
+            cols[:, q] = _central(F, x0, kept, delta)[multi] / Dk[multi] / rel_step  # scaled
+        dense = (cols @ X) * Dk[multi][:, None] / D[j][None, :]  # (multi, n), SI
+    srow = np.nonzero(single)[0]
+    r = np.concatenate([srow, np.repeat(multi, n)])
+    c = np.concatenate([w[source[srow]], np.tile(w, multi.size)])
+    v = np.concatenate([value[srow] / (rel_step * D[j[source[srow]]]), dense.reshape(-1)])
+    # the check: F along a random direction of the window's entries against these columns
+    u = np.random.default_rng(2).uniform(-1.0, 1.0, n)
+    delta = np.zeros(x0.size)
+    delta[j] = rel_step * u * D[j]
+    got = _central(F, x0, kept, delta) / Dk
+    step = np.zeros(kept.size)
+    step[w] = rel_step * u * D[j]
+    want = np.bincount(r, weights=v * step[c], minlength=kept.size) / Dk
+    if not np.max(np.abs(got - want)) <= COMPRESS_CHECK * max(np.max(np.abs(got)), 1e-300):
+        return None
+    return r, c, v
+
+
+def in_set(a, b) -> np.ndarray:
+    """Whether each entry of `a` is in `b` (integer arrays)."""
+    return np.isin(np.asarray(a), np.asarray(b))
 
 
 def linearised(op: OperatingPoint, tol: float = 1e-7, iterations: int = 16):

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse.linalg as spla
+from threadpoolctl import threadpool_limits
 
 from ..errors import SweepError
 from ..offline import simulation
@@ -311,7 +312,8 @@ def predict_sweep(name: str, block: int | None = None, params: str | None = None
     for i, p in enumerate(pts):
         if p.scenario.name not in hold:
             hold[p.scenario.name] = hover_time(p.scenario)
-        with np.errstate(all="ignore"):
+        # one BLAS thread: the matrices are small, and BLAS's spinning threads cost more than they give
+        with np.errstate(all="ignore"), threadpool_limits(limits=1):
             pred = classify(predict_point(p, base, references), hold[p.scenario.name])
         preds.append(pred)
         if progress is not None:
