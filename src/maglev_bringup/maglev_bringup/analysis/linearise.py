@@ -18,10 +18,13 @@ still has that equilibrium: :func:`transfer` puts a loop of other controller or 
 reference loop's hover (the plate, sensor and carried inputs of the hover, the estimator reset to that
 steady state by its own ``reset``) and checks that it is a fixed point of its own F.
 
-The Jacobian (:func:`jacobian`) is taken by central differences, column by column, with a step per field
-scaled to the field's size (:func:`scales`), as a sparse matrix: the window is a shift register, so most
-columns have a few entries. :func:`operator` gives A as a matrix-free LinearOperator (two steps of F per
-product) for the dominant eigenvalues alone.
+The Jacobian (:func:`jacobian`) is taken by central differences with a step per field scaled to the field's
+size (:func:`scales`), as a sparse matrix. The plate's, the sensor's and the carried inputs' columns are taken
+one by one; the estimator's window, most of the state, is a shift register that reaches the rest of the loop
+only through the estimator's sums, so its columns come from a few steps of F (each entry's move from groups
+of entries perturbed at once, the law's rows from a few true columns and the sums' sensitivity: a few hundred
+steps of F instead of 2 n, 3000-9000 at M = 1), checked along a random direction. :func:`operator` gives A as a
+matrix-free LinearOperator (two steps of F per product) for the dominant eigenvalues alone.
 """
 from __future__ import annotations
 

@@ -29,6 +29,7 @@ import math
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from maglev_common.state import field_slices
 from maglev_plant_sim.faults import KIND_SPEC, Fault
@@ -257,6 +258,12 @@ def analyse(cfg: dict, fault: Fault | None = None, margins: bool = True, referen
         ``delay_margin_steps``, ``delay_margin_samples``, ``siso`` (per magnet: phase margin, deg, crossover,
         rad/s, delay margin, s), ``states`` (full, reduced), ``residual``, ``block``, ``law``, ``seconds``.
     """
+    # one BLAS thread: the matrices are small, and BLAS's spinning threads cost more than they give
+    with threadpool_limits(limits=1):
+        return _analyse(cfg, fault, margins, reference, n_poles, base, gap)
+
+
+def _analyse(cfg, fault, margins, reference, n_poles, base, gap) -> dict:
     t0 = time.perf_counter()
     op, kept, A = equilibrium(operating_point(cfg, fault, reference, base, gap))
     offset = float(np.max(np.abs(lin.tracking_error(op))))
