@@ -6,7 +6,7 @@ import pytest
 
 from maglev_bringup.analysis import linearise as lin
 from maglev_bringup.analysis import stability
-from maglev_common.state import field_slices
+from maglev_common.state import field_slices, flatten, unflatten
 
 
 @pytest.fixture(scope="module")
@@ -35,20 +35,32 @@ def test_the_compressed_jacobian_is_the_column_by_column_one(hover):
     assert n_window > 1000 and len(calls) < 0.1 * 2 * kept.size
 
 
-def test_the_sums_sensitivity_along_the_shift_register_is_the_entry_by_entry_one(hover):
-    """One chain of the estimator's blocks per shift-register chain gives each entry's column of H as a block
-    from that entry alone does."""
+def test_the_sums_sensitivity_from_one_sample_runs_is_that_of_a_block_from_each_entry(hover):
+    """The estimates after one block of M samples from a checkpoint with one window entry set (the rest zero)
+    against lin.sums_sensitivity's runs of one-sample blocks from the newest row, for entries of every row of
+    a y and an input column."""
     op, kept, _ = hover
     record = op.record
     window = field_slices(record)["estimator.window"]
+    first = min(f.start for name, f in field_slices(record).items() if name.startswith("estimator."))
     rows, cols = record.estimator.window.shape
     M = op.loop.stages.M
-    entries = [window.start + r * cols + c for r in range(rows) for c in (0, 3)]
-    moves = {e: e - M * cols for e in entries if e - M * cols >= window.start}
-    chained = lin.sums_sensitivity(op, entries, moves)
-    alone = lin.sums_sensitivity(op, entries, {})
-    np.testing.assert_allclose(chained, alone, rtol=1e-12, atol=1e-12 * np.max(np.abs(alone)))
-    assert np.count_nonzero(np.any(alone != 0, axis=0)) > 0.8 * len(entries) * (rows - M) / rows
+    entries = [window.start + r * cols + c for r in range(0, rows, 7) for c in (0, 3)]
+    H = lin.sums_sensitivity(op, entries)
+    est = op.loop.stages.estimator
+    zero = np.zeros(flatten(record.estimator).size)
+
+    def block(v):
+        est.restore(unflatten(record.estimator, v))
+        return est.process_block(np.zeros((M, 3)), np.zeros((1, 4, 3)), 0.0).vector()
+
+    base = block(zero)
+    for i, e in enumerate(entries):
+        v = zero.copy()
+        v[e - first] = 1e-3
+        np.testing.assert_allclose(H[:, i], (block(v) - base) / 1e-3, rtol=1e-9, atol=1e-9 * np.max(np.abs(H)))
+    est.restore(record.estimator)
+    assert np.count_nonzero(np.any(H != 0, axis=0)) >= 0.8 * len(entries) * (rows - M) / rows
 
 
 def test_a_failed_check_takes_every_column_by_itself(hover, monkeypatch):

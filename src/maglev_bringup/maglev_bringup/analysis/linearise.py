@@ -518,23 +518,23 @@ def _central(F, x0, kept, delta):
     return 0.5 * (F(x0 + delta)[kept] - F(x0 - delta)[kept])
 
 
-def sums_sensitivity(op: OperatingPoint, entries, moves_to: dict) -> np.ndarray:
-    """How the estimator's next estimates move with each window entry, from the estimator stage's own blocks.
+def sums_sensitivity(op: OperatingPoint, entries) -> np.ndarray:
+    """How the estimator's estimates after the next block move with each window entry, from the estimator
+    stage's own blocks.
 
-    The sums are linear in the window and time-invariant, and the window is a shift register: an entry put
-    into the window of a checkpoint whose other continuous entries are zero (no new samples: y = 0, no
-    inputs) gives, block after block, the estimates' sensitivity to each entry it moves through. So one run of
-    blocks per chain of moves (`moves_to`) gives all of them, and the window's columns whose estimates do not
-    overlap (found by a block with each column's entries all set) run their chains together. The same run
-    without an entry is taken off (the observer's part). Entries no chain reaches get a block each.
+    The sums are linear in the window and time-invariant, the window's rows are samples (newest last) and an
+    estimate is the same function of the samples whatever the blocks they came in: an entry put into the
+    newest row of a checkpoint whose other continuous entries are zero, then blocks of one sample with no new
+    samples (y = 0, no inputs), moves one row a sample, so the estimates after M + (newest - r) samples are
+    their sensitivity to the entry at row r after a block of M. One run per window column, and the columns
+    whose estimates do not overlap (found by a block with each column's entries all set) together; the same
+    run without an entry is taken off (the observer's part).
 
     Parameters
     ----------
     op : OperatingPoint
     entries : array_like of int
         Flat indices of window entries (:func:`maglev_common.state.field_slices`'s ``estimator.window``).
-    moves_to : dict of int to int
-        The shift register's step between flat indices of window entries: where F copies each entry.
 
     Returns
     -------
@@ -547,38 +547,29 @@ def sums_sensitivity(op: OperatingPoint, entries, moves_to: dict) -> np.ndarray:
     first = min(f.start for name, f in sl.items() if name.startswith("estimator."))  # where the estimator's
     zero = np.zeros(flatten(rec.estimator).size)  # own flat vector begins in the loop's
     M = op.loop.stages.M
-    y, applied = np.zeros((M, 3)), np.zeros((1, 4, 3))
+    y, applied = np.zeros((1, 3)), np.zeros((1, 4, 3))
     t = float(op.loop.k * M / op.loop.stages.fs)
     D = scales(rec)
-    entries = [int(e) for e in entries]
-    where = {e: i for i, e in enumerate(entries)}
+    rows, ncols = rec.estimator.window.shape
+    start = sl["estimator.window"].start
+    entries = np.asarray(entries, dtype=np.int64)
+    row, column = np.divmod(entries - start, ncols)
 
-    def run(set_to: dict, blocks: int) -> np.ndarray:
+    def run(set_to: dict, samples: int) -> np.ndarray:
         v = zero.copy()
         for e, value in set_to.items():
             v[e - first] = value
         est.restore(unflatten(rec.estimator, v))
-        return np.array([est.process_block(y, applied, t).vector() for _ in range(blocks)])
+        return np.array([est.process_block(y, applied, t).vector() for _ in range(samples)])
 
-    ncols = rec.estimator.window.shape[1]
-    column = {e: (e - sl["estimator.window"].start) % ncols for e in entries}
-    targets = set(moves_to.values())
-    chains: dict = {}  # window column -> its chains (lists of entries), by their newest entry
-    for e in sorted(entries, reverse=True):
-        if e in targets:
-            continue
-        chain = [e]
-        while chain[-1] in moves_to and moves_to[chain[-1]] in where and len(chain) <= len(entries):
-            chain.append(moves_to[chain[-1]])
-        chains.setdefault(column[e], []).append(chain)
-    longest = max((len(c) for cs in chains.values() for c in cs), default=1)
-    base = run({}, longest)
+    samples = rows - 1 + M
+    base = run({}, samples)
     support = {}
-    for c in chains:
-        probe = run({e: D[e] for e in entries if column[e] == c}, 1)[0] - base[0]
+    for c in np.unique(column).tolist():
+        probe = run({int(e): D[e] for e in entries[column == c]}, M)[-1] - base[M - 1]
         support[c] = np.nonzero(probe != 0.0)[0]
-    colours: list = []  # columns whose estimates do not overlap run together
-    for c in chains:
+    colours: list = []  # window columns whose estimates do not overlap run together
+    for c in support:
         for colour in colours:
             if not np.intersect1d(colour["out"], support[c]).size:
                 colour["columns"].append(c)
@@ -586,20 +577,14 @@ def sums_sensitivity(op: OperatingPoint, entries, moves_to: dict) -> np.ndarray:
                 break
         else:
             colours.append({"columns": [c], "out": support[c]})
-    H = np.zeros((base.shape[1], len(entries)))
-    done = np.zeros(len(entries), dtype=bool)
+    H = np.zeros((base.shape[1], entries.size))
     for colour in colours:
-        for m in range(max(len(chains[c]) for c in colour["columns"])):
-            runs = [(c, chains[c][m]) for c in colour["columns"] if m < len(chains[c])]
-            blocks = max(len(chain) for _, chain in runs)
-            outs = run({chain[0]: D[chain[0]] for _, chain in runs}, blocks) - base[:blocks]
-            for c, chain in runs:
-                for k, e in enumerate(chain):
-                    H[support[c], where[e]] = outs[k, support[c]] / D[chain[0]]
-                    done[where[e]] = True
-    out0 = base[0]
-    for i in np.nonzero(~done)[0]:
-        H[:, i] = (run({entries[i]: D[entries[i]]}, 1)[0] - out0) / D[entries[i]]
+        newest = {c: start + (rows - 1) * ncols + c for c in colour["columns"]}
+        outs = run({e: D[e] for e in newest.values()}, samples) - base
+        for c in colour["columns"]:
+            here = np.nonzero(column == c)[0]
+            after = M + (rows - 1 - row[here]) - 1  # the run's index after those samples
+            H[np.ix_(support[c], here)] = outs[np.ix_(after, support[c])].T / D[newest[c]]
     est.restore(rec.estimator)
     return H
 
@@ -644,14 +629,10 @@ def _window_columns(op: OperatingPoint, F, kept, w, rel_step: float):
     same = np.all(~moved | (changes == value), axis=0)
     single = (source >= 0) & (source < n) & same
     multi = np.nonzero((source >= 0) & ~single)[0]
-    # the shift register's moves (a row that copies one window entry), for the estimator's sums
-    copies = np.nonzero(single & in_set(kept, j))[0]
-    copies = copies[np.abs(value[copies] / (rel_step * D[j[source[copies]]]) - 1.0) < 1e-6]
-    moves_to = dict(zip(j[source[copies]].tolist(), kept[copies].tolist()))
     # the multi-source rows through the estimator's sums: their block is G H (scaled coordinates), so it is
     # the block's columns at a few entries whose H columns span H's (pivoted QR), times the coefficients
     # that give every H column from those
-    H = sums_sensitivity(op, j, moves_to) * D[j]  # per unit of each entry's scale
+    H = sums_sensitivity(op, j) * D[j]  # per unit of each entry's scale
     H = H[np.any(H != 0.0, axis=1)]
     dense = np.zeros((multi.size, n))
     if H.size and multi.size:
@@ -682,11 +663,6 @@ def _window_columns(op: OperatingPoint, F, kept, w, rel_step: float):
     if not np.max(np.abs(got - want)) <= COMPRESS_CHECK * max(np.max(np.abs(got)), 1e-300):
         return None
     return r, c, v
-
-
-def in_set(a, b) -> np.ndarray:
-    """Whether each entry of `a` is in `b` (integer arrays)."""
-    return np.isin(np.asarray(a), np.asarray(b))
 
 
 def linearised(op: OperatingPoint, tol: float = 1e-7, iterations: int = 16):
