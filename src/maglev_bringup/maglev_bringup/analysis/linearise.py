@@ -598,10 +598,13 @@ def _window_columns(op: OperatingPoint, F, kept, w, rel_step: float):
       found with the entries perturbed in groups by the bits of their number (ceil(log2(n + 1)) pairs of
       steps): such a row changes in exactly the groups of its entry, by the same amount in each; that amount
       over the entry's step is its entry of A;
-    * the other rows (those the law and the allocation write: the commanded currents and applied inputs),
-      which depend on the window only through the estimator's sums: their block is G H, H the sums'
-      sensitivity (:func:`sums_sensitivity`) and G their response along the directions of H's row space
-      (one pair of steps each, the scaled singular vectors of H).
+    * the other rows (those the law and the allocation write: the commanded currents, the applied inputs, the
+      command already sent), which depend on the window only through the estimator's sums: their block is
+      G H, H the sums' sensitivity (:func:`sums_sensitivity`), so it is the block's true columns (one pair of
+      steps each) at the k entries that H's pivoted QR chooses (k = H's rank, 12 for law (14)) times the
+      coefficients that give every column of H from theirs. (Probing G along an orthonormal basis of H's row
+      space instead moves many entries at once, and no one step suits both the large y'' sums' directions,
+      truncated, and the small y-hat sums', rounded off: 7e-6 against the simulator at M = 32, not 6e-8.)
 
     Returns
     -------
