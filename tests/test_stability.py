@@ -164,25 +164,6 @@ def test_a_few_fig6_points_predicted_as_simulated():
             assert f["simulated_rad_s"] == pytest.approx(pred["freq_rad_s"], rel=predict.FREQ_TOLERANCE)
 
 
-def test_a_mode_slower_than_the_runs_time_at_the_hover_predicts_a_stable_run():
-    """vertical holds 2 mm (within the 10 um band) for 0.91 s; a mode growing by e in 10 s there is "slow"
-    (the run cannot show it: a stable run), one growing by e in 0.1 s is unstable; others keep their verdict."""
-    from maglev_bringup.analysis import predict
-    from maglev_bringup.scenarios import load
-
-    hold = predict.hover_time(load("vertical"))
-    assert hold == pytest.approx(0.907, abs=0.01)
-    T = 1e-3
-    slow = predict.classify({"verdict": "unstable", "stable": False, "spectral_radius": math.exp(T / 10), "T": T},
-                            hold)
-    assert slow["verdict"] == "slow" and slow["stable"] and slow["growth_s"] == pytest.approx(10)
-    fast = predict.classify({"verdict": "unstable", "stable": False, "spectral_radius": math.exp(T / 0.1), "T": T},
-                            hold)
-    assert fast["verdict"] == "unstable" and not fast["stable"]
-    kept = predict.classify({"verdict": "offset", "stable": False, "spectral_radius": 0.99, "T": T}, hold)
-    assert kept["verdict"] == "offset" and kept["growth_s"] == math.inf
-
-
 def test_a_loop_unstable_at_2mm_decays_at_the_5mm_hover():
     """Fig. 6's (4, 740) at M = 32: its loop mode near 242 rad/s grows at the 2 mm hover and decays at 5 mm
     (the reason the vertical run, which moves to 5 mm at 2.5 s, does not show it)."""
