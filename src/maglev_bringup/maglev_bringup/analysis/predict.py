@@ -17,7 +17,7 @@ reference from the sensor noise, stays below the simulation's own thresholds to 
 :func:`profile_verdict`; it predicts a stable run). With a sweep's output directory, the verdicts are compared
 with its ``points.csv`` (rows matched by their configuration hash), and also the spectral radius alone
 (``linear_agreement``). A disagreement gets a measured reason: for a point predicted unstable that the
-simulation found stable, the dominant mode's growth over the run's time at the hover; for a point predicted
+simulation found stable, the dominant mode's growth at the hover and along the reference; for a point predicted
 stable that the simulation lost, the simulation's own reason with its largest current and its time in
 saturation (the lift-off's saturation is outside a linearisation about the hover).
 """
