@@ -483,7 +483,7 @@ def _why(pred: dict, sim: dict, hold_s: float) -> str:
             return f"no prediction: {pred['reason']}"
         rho, grow = pred["spectral_radius"], pred.get("growth_s", math.nan)
         text = (f"|z| = {rho:.6f} at {pred['freq_rad_s']:.0f} rad/s grows by e in {grow:.3f} s at the 2 mm "
-                f"hover, which the run holds for {hold_s:g} s (a factor {math.exp(hold_s / grow):.1f})")
+                f"hover, which the run holds for {hold_s:g} s (a factor {math.exp(hold_s / grow):.3g})")
         if prof is None:
             return text
         if prof["note"]:
@@ -491,8 +491,8 @@ def _why(pred: dict, sim: dict, hold_s: float) -> str:
         rates = ", ".join(f"{s:+.2f}" for s in prof["sigma_per_s"])
         gaps = ", ".join(f"{g:g}" for g in prof["gaps_mm"])
         return (f"{text}; summed along the reference (growth {rates} 1/s at {gaps} mm) from {prof['a0_um']:g} um "
-                f"it is '{prof['check']}' (at the lift-off check {prof['at_check_um']:.1f} um, bound "
-                f"{prof['check_bound_um']:g} um; RMS at the window's end {prof['end_rms_um']:.1f} um), yet the "
+                f"it is '{prof['check']}' (at the lift-off check {prof['at_check_um']:.3g} um, bound "
+                f"{prof['check_bound_um']:g} um; RMS at the window's end {prof['end_rms_um']:.3g} um), yet the "
                 "run held")
     return ""
 
