@@ -89,3 +89,30 @@ def test_a_fig8_point_unstable_at_2mm_grows_after_the_window_and_its_run_holds()
 def test_vertical_holds_the_2mm_hover_for_0_91_s():
     """The reference within the 10 um band of 2 mm: around the holds 2.0-2.5 and 3.7-3.9 s."""
     assert predict.hover_time(load("vertical")) == pytest.approx(0.907, abs=0.01)
+
+
+def test_stability_sweep_compare_json_has_the_issues_keys(tmp_path, capsys):
+    """`maglev sweep --spec F --out DIR` then `maglev stability --sweep F --compare DIR --json` in-process, on
+    two points of Fig. 7's plane at M = 32: the JSON's points, agree, agreement and disagree, against the
+    sweep's own points.csv."""
+    import json
+
+    import yaml
+
+    from maglev_bringup import cli
+    from maglev_bringup.sweep import spec as specs
+
+    spec = yaml.safe_load(specs.resolve("fig7").read_text())
+    spec.update(name="fig7_two", grid={"controller.kp": {"from": 4000, "to": 5000, "step": 1000},
+                                       "controller.kd": {"from": 195, "to": 195, "step": 25}})
+    path, out = tmp_path / "fig7_two.yaml", tmp_path / "sweep"
+    path.write_text(yaml.safe_dump(spec))
+    assert cli.main(["sweep", "--spec", str(path), "--out", str(out), "--no-report", "--workers", "1",
+                     "--block", "32"]) == 0
+    capsys.readouterr()
+    assert cli.main(["stability", "--sweep", str(path), "--block", "32", "--compare", str(out), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert len(r["points"]) == 2 and r["compared"] == 2
+    assert {"verdict", "stable", "spectral_radius", "freq_rad_s", "profile"} <= set(r["points"][0])
+    assert r["agreement"] == r["agree"] / 2 and len(r["disagree"]) == 2 - r["agree"]
+    assert all({"values", "predicted", "simulated", "reason"} <= set(d) for d in r["disagree"])
