@@ -71,6 +71,8 @@ def test_the_figure_of_a_two_parameter_sweep_and_of_a_gain_sweep_is_drawn(tmp_pa
               "disagree": [{"values": pts[0]["values"], "predicted": "stable", "simulated": "unstable"}]}
     path = figures.draw(result, tmp_path / "fig6.png")
     assert path.is_file() and path.stat().st_size > 10_000
+    assert [figures._letter({"stable": s, "verdict": v}) for s, v in (
+        (True, "stable"), (False, "unstable"), (False, "offset"), (True, "grows after the window"))] == list("SUOL")
     gains = [_point({"controller.gamma_v": g, "controller.gamma_F": 1.0, "controller.law": law}, g > 0.5, 250.0,
                     0.02 if g > 0.5 else -0.02, f"{law}{g}") for law in ("mfc_v", "mfc_F") for g in (0.4, 0.6, 1.0)]
     result = {"sweep": "fig8", "block": 1, "points": gains, "predicted_stable": 4}

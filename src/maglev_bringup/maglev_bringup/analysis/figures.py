@@ -6,7 +6,8 @@ predicted verdict and, when the prediction was compared with a sweep's table, th
 
 * A sweep over two parameters (Fig. 6: alpha = beta x omega_c; Fig. 7: k_p x k_d): two heat maps over the
   grid, the frequency and the damping; each cell says the predicted and the simulated verdict (S stable,
-  U unstable, - not simulated, x invalid design) and the value.
+  U unstable, O stable but off the set-point, L unstable at 2 mm but growing after the run's window, - not
+  simulated, x invalid design) and the value.
 * A sweep of one parameter per law (Fig. 8): per law the damping over the gain, the points coloured by the
   dominant pole's frequency, the unstable ones (damping < 0) below the zero line.
 
@@ -18,6 +19,8 @@ import math
 from pathlib import Path
 
 import numpy as np
+
+from .predict import LATE
 
 #: Swept columns that only repeat another (Fig. 6's beta = alpha) or name the law (Fig. 8).
 REPEATS = ("estimator.beta", "controller.law")
@@ -48,6 +51,8 @@ def _simulated(result: dict) -> dict:
 def _letter(p: dict) -> str:
     if p.get("reason", "").startswith("invalid"):
         return "x"
+    if p.get("verdict") == LATE:
+        return "L"
     return "S" if p["stable"] else ("O" if p.get("verdict") == "offset" else "U")
 
 
@@ -113,7 +118,8 @@ def draw(result: dict, path: str | Path) -> Path:
             ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys], fontsize=8)
             ax.set_xlabel(xcol.replace("estimator.wc", "omega_c, rad/s").replace("controller.", ""))
             ax.set_ylabel(ycol.replace("estimator.alpha", "alpha = beta").replace("controller.", ""))
-        letters = "S stable, U unstable, O stable but off the set-point by more than the settle band, x invalid"
+        letters = ("S stable, U unstable, O stable but off the set-point by more than the settle band, L unstable "
+                   "at 2 mm but growing after the window, x invalid")
         fig.suptitle(title + (f"\ncell: predicted and simulated verdict ({letters}), value"
                               if sim else f"\ncell: predicted verdict ({letters}), value"),
                      fontsize=9)
@@ -131,7 +137,7 @@ def draw(result: dict, path: str | Path) -> Path:
             sc = ax.scatter(x, d, c=f, cmap="viridis", vmin=0.0, vmax=1000.0, s=24)
             for p, xi, di in zip(group, x, d):
                 s = sim.get(p["config_hash"])
-                if s is not None and s != _letter(p):
+                if s is not None and s != ("S" if p["stable"] else "U"):  # the simulated verdict differs
                     ax.annotate(f"sim {s}", (xi, di), fontsize=6, xytext=(2, 4), textcoords="offset points")
             ax.axhline(0.0, color="grey", lw=0.8)
             ax.set_xlabel(col.replace("controller.", ""))
