@@ -16,6 +16,22 @@ def _paper(law, block=32):
     return lin.analysis_config(base, law=law, block=block), base
 
 
+def test_the_ranking_takes_the_criterion_in_its_order():
+    """A candidate that passes more gain checks ranks above a better damped one (a fault on a magnet is a gain
+    on its input); among equal gain checks the damping up to DAMPING (to 0.01), then the delay margin, decide;
+    any stable candidate ranks above an unstable one, and one that meets the criterion above all."""
+    def cand(gain_ok, damping, delay=1e-3, rho=0.99):
+        return {"stable": rho < 1.0, "spectral_radius": rho, "gain_ok": gain_ok, "damping": damping,
+                "delay_s": delay}
+    margins, damped = cand(4, 0.17), cand(0, 0.31)  # every upper bound >= 2, the lower ones not; no bound
+    assert tune._key(margins) > tune._key(damped)
+    assert tune._key(cand(4, 0.25)) > tune._key(cand(4, 0.2))
+    assert tune._key(cand(4, 0.4, delay=2e-3)) > tune._key(cand(4, 0.35, delay=1e-3))
+    assert tune._key(cand(0, 0.0)) > tune._key(cand(8, 0.5, rho=1.001))
+    assert tune._key(cand(8, 0.3, delay=1e-4)) > tune._key(cand(8, 0.29, delay=5e-3))
+    assert tune._key(cand(8, 0.2501, delay=3e-3)) > tune._key(cand(8, 0.2504, delay=2e-3))  # the same damping
+
+
 def test_the_law_rows_are_affine_in_the_gains_as_the_model_says():
     """A(k_p, k_d, b) = R + (S + (k_p - k_p0) P + (k_d - k_d0) Q) / b from four Jacobians of the stages' step
     equals the stages' Jacobian at a fifth set of gains (law (14) at M = 32) to round-off."""

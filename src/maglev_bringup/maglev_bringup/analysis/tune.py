@@ -16,9 +16,12 @@ through the differentiator.
 4. among those, the largest delay margin: the smallest over the magnets of each input's phase margin over its
    crossover (python-control on the broken loop, :func:`.lti.margins`), in s.
 
-A candidate that fails a condition is ranked by how many of 1-3 it meets, then by the checks of 2 it passes
-(of 8), its damping (capped at DAMPING) and its delay margin: when no candidate meets 1-3, the answer says so
-and gives the best by that order.
+A candidate that fails a condition is ranked in the same order: stable, then the checks of 2 it passes (of 8,
+the upper bounds first), its damping (capped at DAMPING, to 0.01), its delay margin. So a loop that holds a larger
+current on every magnet ranks above a better damped one: a fault of a magnet is a gain on its input (the
+multiplicative fault of +40 % raises the loop gain in its direction by about 1.72), and the upper gain margins
+are what predict which fault a loop holds. When no candidate meets 1-3, the answer says so and gives the best
+by that order.
 
 **The search.** Per filter cutoff of a coarse grid on a log scale (:data:`WC_FACTORS` times the parameters
 file's), the loop is linearised once at its hover (:func:`.stability.operating_point`,
@@ -57,6 +60,9 @@ from .stability import analyse, equilibrium, input_entries, operating_point, ref
 GAIN_MARGIN = 2.0
 #: The damping the least damped loop mode must have (condition 3).
 DAMPING = 0.3
+#: Decimals of the damping the ranking compares: candidates whose least damping agrees to 0.01 (often the same
+#: mode, which the gains barely move) are told apart by their delay margin, not by a difference of 1e-4.
+DAMPING_DIGITS = 2
 
 
 def criterion() -> str:
@@ -296,12 +302,13 @@ def _delay(A, op, inputs) -> float:
 
 
 def _key(c: dict) -> tuple:
-    """The criterion's order: conditions met, then the gain checks passed, the damping, the delay margin."""
-    met = (c["stable"], c["stable"] and c["gain_ok"] == 8, c["stable"] and c["damping"] >= DAMPING)
-    meets = all(met)
-    return (meets, sum(met), c["gain_ok"] if c["stable"] else -1,
-            min(c["damping"], DAMPING) if c["stable"] else -math.inf,
-            c.get("delay_s", 0.0) if c["stable"] else 0.0, -c["spectral_radius"])
+    """The criterion's order, lexicographic: stable, then the gain checks passed (the upper bounds first, so a
+    candidate that holds a larger current on every magnet ranks above one that is better damped), the damping
+    up to :data:`DAMPING` (to :data:`DAMPING_DIGITS` decimals), the delay margin."""
+    if not c["stable"]:
+        return (False, False, -1, -math.inf, 0.0, -c["spectral_radius"])
+    return (_meets(c), True, c["gain_ok"], round(min(c["damping"], DAMPING), DAMPING_DIGITS), c.get("delay_s", 0.0),
+            -c["spectral_radius"])
 
 
 def _meets(c: dict) -> bool:
