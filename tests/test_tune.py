@@ -51,9 +51,8 @@ def test_tune_on_a_cheap_configuration_returns_gains_that_meet_its_criterion(mon
     monkeypatch.setattr(tune, "GRID", {"kp": (0.25, 0.5), "kd": (0.35, 0.5), "gain": (1.0,)})
     monkeypatch.setattr(tune, "WC_FACTORS", (1.0,))
     monkeypatch.setattr(tune, "ROUNDS", 1)
-    monkeypatch.setattr(tune, "GAIN_MARGIN", 1.5)
     cfg, base = _paper("mbc")
-    r = tune.tune(cfg, "mbc", base=base)
+    r = tune.tune(cfg, "mbc", base=base, gain_margin=1.5)
     assert r["meets"], r["search"]
     m = r["margins"]
     assert m["stable"] and m["spectral_radius"] < 1
@@ -72,6 +71,23 @@ def test_an_unknown_law_is_one_line(capsys):
     assert main(["tune", "--law", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown law 'nope'" in err[0]
+
+
+@pytest.mark.parametrize("args, what", [(["--gain-margin", "1"], "--gain-margin 1: it must be in (1, 100)"),
+                                        (["--gain-margin", "nan"], "--gain-margin nan"),
+                                        (["--damping", "1.2"], "--damping 1.2: it must be in [0, 1)"),
+                                        (["--damping", "-0.1"], "--damping -0.1")])
+def test_a_bad_criterion_bound_is_one_line(capsys, args, what):
+    assert main(["tune", "--law", "mbc", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and what in err[0]
+
+
+def test_the_stated_criterion_names_its_bounds():
+    assert "gain margin >= 2 both ways (gain x0.5 and x2" in tune.criterion()
+    assert "damping >= 0.3;" in tune.criterion()
+    text = tune.criterion(1.8, 0.15)
+    assert "gain margin >= 1.8 both ways (gain x0.556 and x1.8" in text and "damping >= 0.15;" in text
 
 
 def _point(values, stable, freq, damping, h):

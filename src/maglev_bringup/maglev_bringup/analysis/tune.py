@@ -9,15 +9,16 @@ through the differentiator.
 **The criterion** (:func:`criterion`), in this order:
 
 1. the loop is stable (spectral radius < 1);
-2. every magnet's gain margin is at least :data:`GAIN_MARGIN` both ways: the loop stays stable with the gain
-   on that magnet's commanded current scaled by 1 / GAIN_MARGIN and by GAIN_MARGIN (four magnets, each alone);
+2. every magnet's gain margin is at least ``gain_margin`` (default :data:`GAIN_MARGIN`) both ways: the loop
+   stays stable with the gain on that magnet's commanded current scaled by 1 / gain_margin and by gain_margin
+   (four magnets, each alone);
 3. the least damped loop mode (the dominant poles' but the plate's own bending mode, whose damping the loop
-   barely moves) has a damping of at least :data:`DAMPING`;
+   barely moves) has a damping of at least ``damping`` (default :data:`DAMPING`);
 4. among those, the largest delay margin: the smallest over the magnets of each input's phase margin over its
    crossover (python-control on the broken loop, :func:`.lti.margins`), in s.
 
 A candidate that fails a condition is ranked in the same order: stable, then the checks of 2 it passes (of 8,
-the upper bounds first), its damping (capped at DAMPING, to 0.01), its delay margin. So a loop that holds a larger
+the upper bounds first), its damping (capped at ``damping``, to 0.01), its delay margin. So a loop that holds a larger
 current on every magnet ranks above a better damped one: a fault of a magnet is a gain on its input (the
 multiplicative fault of +40 % raises the loop gain in its direction by about 1.72), and the upper gain margins
 are what predict which fault a loop holds. When no candidate meets 1-3, the answer says so and gives the best
@@ -65,16 +66,25 @@ DAMPING = 0.3
 DAMPING_DIGITS = 2
 
 
-def criterion() -> str:
-    """The criterion, as the answer states it (from :data:`GAIN_MARGIN` and :data:`DAMPING`).
+def criterion(gain_margin: float | None = None, damping: float | None = None) -> str:
+    """The criterion, as the answer states it.
+
+    Parameters
+    ----------
+    gain_margin : float, optional
+        Condition 2's margin, > 1 (default :data:`GAIN_MARGIN`).
+    damping : float, optional
+        Condition 3's damping, in [0, 1) (default :data:`DAMPING`).
 
     Returns
     -------
     str
     """
-    return (f"stable; every magnet's gain margin >= {GAIN_MARGIN:g} both ways (gain x{1 / GAIN_MARGIN:g} and "
-            f"x{GAIN_MARGIN:g} on that magnet alone); least damped loop mode (the bending mode aside) damping >= "
-            f"{DAMPING:g}; then the largest delay margin (the smallest over the magnets of phase margin / "
+    gm = GAIN_MARGIN if gain_margin is None else gain_margin
+    zeta = DAMPING if damping is None else damping
+    return (f"stable; every magnet's gain margin >= {gm:g} both ways (gain x{1 / gm:.3g} and "
+            f"x{gm:g} on that magnet alone); least damped loop mode (the bending mode aside) damping >= "
+            f"{zeta:g}; then the largest delay margin (the smallest over the magnets of phase margin / "
             "crossover)")
 
 #: The coarse grid: factors on the parameters file's k_p, k_d and input gain (log scale, base 2). It holds the
@@ -267,11 +277,11 @@ def _screen(A, op, kept) -> dict:
     return out
 
 
-def _gains(c: dict, A, inputs, power: int) -> None:
+def _gains(c: dict, A, inputs, power: int, gain_margin: float) -> None:
     """Condition 2 of a candidate screened stable: the loop with x2 and x1/2 on each magnet, the upper bounds
     first (the tight ones), to the first failure (``gain_ok``: the checks passed, 8 when all)."""
     ok = 0
-    for k in (GAIN_MARGIN, 1.0 / GAIN_MARGIN):
+    for k in (gain_margin, 1.0 / gain_margin):
         for j in inputs:
             try:
                 with np.errstate(all="ignore"):
@@ -301,21 +311,22 @@ def _delay(A, op, inputs) -> float:
     return out
 
 
-def _key(c: dict) -> tuple:
+def _key(c: dict, damping: float = DAMPING) -> tuple:
     """The criterion's order, lexicographic: stable, then the gain checks passed (the upper bounds first, so a
     candidate that holds a larger current on every magnet ranks above one that is better damped), the damping
-    up to :data:`DAMPING` (to :data:`DAMPING_DIGITS` decimals), the delay margin."""
+    up to ``damping`` (to :data:`DAMPING_DIGITS` decimals), the delay margin."""
     if not c["stable"]:
         return (False, False, -1, -math.inf, 0.0, -c["spectral_radius"])
-    return (_meets(c), True, c["gain_ok"], round(min(c["damping"], DAMPING), DAMPING_DIGITS), c.get("delay_s", 0.0),
-            -c["spectral_radius"])
+    return (_meets(c, damping), True, c["gain_ok"], round(min(c["damping"], damping), DAMPING_DIGITS),
+            c.get("delay_s", 0.0), -c["spectral_radius"])
 
 
-def _meets(c: dict) -> bool:
-    return bool(c["stable"] and c["gain_ok"] == 8 and c["damping"] >= DAMPING)
+def _meets(c: dict, damping: float = DAMPING) -> bool:
+    return bool(c["stable"] and c["gain_ok"] == 8 and c["damping"] >= damping)
 
 
-def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=None) -> dict:
+def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=None,
+         gain_margin: float | None = None, damping: float | None = None) -> dict:
     """Choose k_p, k_d, the law's input gain and its filter's cutoff by :func:`criterion` (no simulation).
 
     Parameters
@@ -331,6 +342,10 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
         ``progress(text)``, a line per stage of the search.
     cutoffs : sequence of float, optional
         The filter cutoffs tried, as factors on the configuration's (default :data:`WC_FACTORS`).
+    gain_margin : float, optional
+        Condition 2's gain margin, > 1 (default :data:`GAIN_MARGIN`).
+    damping : float, optional
+        Condition 3's least damping, in [0, 1) (default :data:`DAMPING`).
 
     Returns
     -------
@@ -343,6 +358,19 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
     """
     t0 = time.perf_counter()
     say = progress or (lambda text: None)
+    gain_margin = GAIN_MARGIN if gain_margin is None else float(gain_margin)
+    damping = DAMPING if damping is None else float(damping)
+    if not gain_margin > 1.0:
+        raise AnalysisError(f"gain margin {gain_margin:g}: it must be > 1 (the loop scaled by it and by its inverse)")
+    if not 0.0 <= damping < 1.0:
+        raise AnalysisError(f"damping {damping:g}: it must be in [0, 1)")
+
+    def key(c):
+        return _key(c, damping)
+
+    def meets(c):
+        return _meets(c, damping)
+
     what = tuned(law)
     centre = values_of(cfg, law)
     gain = what["gain"][1] if what["gain"] else None
@@ -375,12 +403,12 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
                 "spectral_radius"]), reverse=True)
             for c, A in cands[:N_GAINS]:
                 if c["stable"]:
-                    _gains(c, A, _inputs, lti.power_for(_op.T))
-            cands.sort(key=lambda ca: _key(ca[0]), reverse=True)
+                    _gains(c, A, _inputs, lti.power_for(_op.T), gain_margin)
+            cands.sort(key=lambda ca: key(ca[0]), reverse=True)
             for c, A in cands[:N_DELAY]:
                 if c["stable"]:
                     c["delay_s"] = _delay(A, _op, _inputs)
-            return max((ca[0] for ca in cands[:N_DELAY]), key=_key)
+            return max((ca[0] for ca in cands[:N_DELAY]), key=key)
 
         grid = [(centre["kp"] * a, centre["kd"] * d, centre["gain"] * g if gain else None)
                 for a, d, g in itertools.product(GRID["kp"], GRID["kd"], GRID["gain"] if gain else (1.0,))]
@@ -398,17 +426,17 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
                     star.append((x["kp"], x["kd"], x["gain"]))
             count += len(star)
             best_star = rank([evaluate(*x) for x in star])
-            if _key(best_star) <= _key(top):
+            if key(best_star) <= key(top):
                 break
             top = best_star
         per_wc.append({k: top.get(k) for k in ("wc", "kp", "kd", "gain", "spectral_radius", "damping", "gain_ok",
-                                                "delay_s")} | {"meets": _meets(top), "model_error": model.error})
+                                                "delay_s")} | {"meets": meets(top), "model_error": model.error})
         say(f"wc {wc:.0f} rad/s: best kp {top['kp']:.0f}, kd {top['kd']:.1f}"
             + (f", {gain} {top['gain']:.4g}" if gain else "")
             + f": rho {top['spectral_radius']:.5f}, damping {top['damping']:.3f}, gain margins "
               f"{top['gain_ok']}/8 checks, delay {1e3 * top.get('delay_s', 0.0):.3f} ms"
-              f"{' (meets the criterion)' if _meets(top) else ''}; model error {model.error:.1e}")
-        if best is None or _key(top) > _key(best):
+              f"{' (meets the criterion)' if meets(top) else ''}; model error {model.error:.1e}")
+        if best is None or key(top) > key(best):
             best = top
     if best is None:
         raise AnalysisError(f"no cutoff of the grid could be linearised for {law}")
@@ -424,8 +452,8 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
                          "delay_margin_steps": None, "siso": None, "poles": [], "least_damping": math.nan,
                          "siso_delay_margin_s": None, "error": " ".join(str(exc).split())}
     names = {"gain_name": gain, "wc_name": what["wc"][1]}
-    return {"law": law, "block": int(cfg["controller"]["block_size"]), "criterion": criterion(),
-            "meets": _meets(best), "gains": choice | names, "margins": margins, "paper_gains": paper | names,
+    return {"law": law, "block": int(cfg["controller"]["block_size"]), "criterion": criterion(gain_margin, damping),
+            "meets": meets(best), "gains": choice | names, "margins": margins, "paper_gains": paper | names,
             "paper_margins": paper_margins,
             "search": {"candidates": count, "per_wc": per_wc, "model_error_max": max(errors)},
             "seconds": time.perf_counter() - t0}

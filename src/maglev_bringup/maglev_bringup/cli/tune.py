@@ -1,6 +1,7 @@
 """``maglev tune``: a law's k_p, k_d, input gain and filter cutoff chosen from the linearised loop, no simulation.
 
-    maglev tune --law L [--block M] [--params F] [--set node.param=value ...] [--cutoffs F,F] [--json]
+    maglev tune --law L [--block M] [--params F] [--set node.param=value ...] [--cutoffs F,F]
+                [--gain-margin G] [--damping Z] [--json]
 
 :func:`add_parser` adds the sub-command, :func:`run` turns its arguments into a call on
 :func:`maglev_bringup.analysis.tune.tune` (the criterion and the search are described there and printed). stdout
@@ -24,7 +25,8 @@ def add_parser(sub) -> None:
                        description="Choose k_p, k_d, the law's input gain and its filter's cutoff (the "
                                    "differentiator's omega_c; the MBC: the observer's low-pass) from the linearised "
                                    "loop, without simulation, by a stated criterion (stable; gain margins >= 2 at "
-                                   "every magnet; least loop damping >= 0.3; then the largest delay margin), and "
+                                   "every magnet; least loop damping >= 0.3; then the largest delay margin; "
+                                   "--gain-margin and --damping set the two bounds), and "
                                    "print the choice and its margins beside the paper's.")
     p.add_argument("--law", required=True, help="the law to tune (mbc, mfc_v, mfc_F, mfc_u, mfc_i)")
     p.add_argument("--block", type=int, metavar="M", help="samples per control step (default 1: 32 kHz control)")
@@ -34,6 +36,11 @@ def add_parser(sub) -> None:
                    help="override one parameter (repeatable), e.g. --set controller.predict_horizon=0.0005")
     p.add_argument("--cutoffs", metavar="F,F,...", help="the filter cutoffs tried, as factors on the parameters "
                                                         "file's (default 0.71,1,1.41)")
+    p.add_argument("--gain-margin", type=float, metavar="G",
+                   help="the criterion's gain margin at every magnet, both ways, > 1 (default 2; +40 %% on a "
+                        "magnet's current raises the loop gain in its direction by about 1.72)")
+    p.add_argument("--damping", type=float, metavar="Z",
+                   help="the criterion's least damping of a loop mode, in [0, 1) (default 0.3)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
     p.set_defaults(func=run)
 
@@ -49,11 +56,16 @@ def run(args) -> int:
         raise ConfigError(f"--cutoffs {args.cutoffs!r}: factors separated by commas, e.g. 1,1.41") from None
     if cutoffs is not None and not all(0 < x < 100 for x in cutoffs):
         raise ConfigError(f"--cutoffs {args.cutoffs!r}: each factor must be in (0, 100)")
+    if args.gain_margin is not None and not 1.0 < args.gain_margin < 100.0:
+        raise ConfigError(f"--gain-margin {args.gain_margin:g}: it must be in (1, 100), e.g. 2")
+    if args.damping is not None and not 0.0 <= args.damping < 1.0:
+        raise ConfigError(f"--damping {args.damping:g}: it must be in [0, 1), e.g. 0.3")
     cfg = apply_sets(args.set, configuration.load(args.params), args.params)
     cfg = linearise.analysis_config(cfg, law=args.law, block=args.block if args.block is not None else 1)
     with linearise.refusals():
         result = tune.tune(cfg, args.law, base=configuration.load(args.params),
-                           progress=lambda text: print(text, file=sys.stderr, flush=True), cutoffs=cutoffs)
+                           progress=lambda text: print(text, file=sys.stderr, flush=True), cutoffs=cutoffs,
+                           gain_margin=args.gain_margin, damping=args.damping)
     if args.json:
         print(json.dumps(finite(result)))
     else:
