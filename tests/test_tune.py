@@ -22,7 +22,7 @@ def test_the_ranking_takes_the_criterion_in_its_order():
     any stable candidate ranks above an unstable one, and one that meets the criterion above all."""
     def cand(gain_ok, damping, delay=1e-3, rho=0.99):
         return {"stable": rho < 1.0, "spectral_radius": rho, "gain_ok": gain_ok, "damping": damping,
-                "delay_s": delay}
+                "delay_s": delay, "kp": 5000.0}
     margins, damped = cand(4, 0.17), cand(0, 0.31)  # every upper bound >= 2, the lower ones not; no bound
     assert tune._key(margins) > tune._key(damped)
     assert tune._key(cand(4, 0.25)) > tune._key(cand(4, 0.2))
@@ -30,6 +30,9 @@ def test_the_ranking_takes_the_criterion_in_its_order():
     assert tune._key(cand(0, 0.0)) > tune._key(cand(8, 0.5, rho=1.001))
     assert tune._key(cand(8, 0.3, delay=1e-4)) > tune._key(cand(8, 0.29, delay=5e-3))
     assert tune._key(cand(8, 0.2501, delay=3e-3)) > tune._key(cand(8, 0.2504, delay=2e-3))  # the same damping
+    fast, slow = cand(8, 0.3, delay=1e-3) | {"kp": 2000.0}, cand(8, 0.3, delay=3e-3) | {"kp": 1000.0}
+    assert tune._key(slow) > tune._key(fast) and tune._key(fast, objective="speed") > tune._key(slow, objective="speed")
+    assert tune._key(fast | {"gain_ok": 4}, objective="speed") < tune._key(slow, objective="speed")  # bounds first
 
 
 def test_the_law_rows_are_affine_in_the_gains_as_the_model_says():
@@ -83,11 +86,20 @@ def test_a_bad_criterion_bound_is_one_line(capsys, args, what):
     assert len(err) == 1 and what in err[0]
 
 
+def test_an_unknown_objective_is_argparse_s_one_line(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["tune", "--law", "mbc", "--objective", "fast"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "invalid choice: 'fast'" in err[-1]
+
+
 def test_the_stated_criterion_names_its_bounds():
     assert "gain margin >= 2 both ways (gain x0.5 and x2" in tune.criterion()
     assert "damping >= 0.3;" in tune.criterion()
     text = tune.criterion(1.8, 0.15)
     assert "gain margin >= 1.8 both ways (gain x0.556 and x1.8" in text and "damping >= 0.15;" in text
+    assert "then the largest k_p" in tune.criterion(objective="speed") and "k_p" not in tune.criterion()
 
 
 def _point(values, stable, freq, damping, h):

@@ -15,7 +15,9 @@ through the differentiator.
 3. the least damped loop mode (the dominant poles' but the plate's own bending mode, whose damping the loop
    barely moves) has a damping of at least ``damping`` (default :data:`DAMPING`);
 4. among those, the largest delay margin: the smallest over the magnets of each input's phase margin over its
-   crossover (python-control on the broken loop, :func:`.lti.margins`), in s.
+   crossover (python-control on the broken loop, :func:`.lti.margins`), in s; or, with ``objective="speed"``,
+   the largest k_p (the error dynamics (25) the law is designed for, e'' + k_d e' + k_p e = 0, have the natural
+   frequency sqrt(k_p) rad/s, and a disturbance's deviation goes as 1 / k_p), then the delay margin.
 
 A candidate that fails a condition is ranked in the same order: stable, then the checks of 2 it passes (of 8,
 the upper bounds first), its damping (capped at ``damping``, to 0.01), its delay margin. So a loop that holds a larger
@@ -61,12 +63,14 @@ from .stability import analyse, equilibrium, input_entries, operating_point, ref
 GAIN_MARGIN = 2.0
 #: The damping the least damped loop mode must have (condition 3).
 DAMPING = 0.3
+#: What condition 4 maximises: the delay margin, or the speed of the designed error dynamics (k_p).
+OBJECTIVES = ("delay", "speed")
 #: Decimals of the damping the ranking compares: candidates whose least damping agrees to 0.01 (often the same
 #: mode, which the gains barely move) are told apart by their delay margin, not by a difference of 1e-4.
 DAMPING_DIGITS = 2
 
 
-def criterion(gain_margin: float | None = None, damping: float | None = None) -> str:
+def criterion(gain_margin: float | None = None, damping: float | None = None, objective: str = "delay") -> str:
     """The criterion, as the answer states it.
 
     Parameters
@@ -75,6 +79,8 @@ def criterion(gain_margin: float | None = None, damping: float | None = None) ->
         Condition 2's margin, > 1 (default :data:`GAIN_MARGIN`).
     damping : float, optional
         Condition 3's damping, in [0, 1) (default :data:`DAMPING`).
+    objective : str
+        Condition 4, one of :data:`OBJECTIVES`.
 
     Returns
     -------
@@ -84,8 +90,9 @@ def criterion(gain_margin: float | None = None, damping: float | None = None) ->
     zeta = DAMPING if damping is None else damping
     return (f"stable; every magnet's gain margin >= {gm:g} both ways (gain x{1 / gm:.3g} and "
             f"x{gm:g} on that magnet alone); least damped loop mode (the bending mode aside) damping >= "
-            f"{zeta:g}; then the largest delay margin (the smallest over the magnets of phase margin / "
-            "crossover)")
+            f"{zeta:g}; then " + ("the largest k_p (the designed error dynamics' speed), then " if objective == "speed"
+                                  else "") + "the largest delay margin (the smallest over the magnets of phase "
+            "margin / crossover)")
 
 #: The coarse grid: factors on the parameters file's k_p, k_d and input gain (log scale, base 2). It holds the
 #: file's values and lower loop gains: the margins are bounded by the loop's delays, which a higher bandwidth
@@ -311,14 +318,15 @@ def _delay(A, op, inputs) -> float:
     return out
 
 
-def _key(c: dict, damping: float = DAMPING) -> tuple:
+def _key(c: dict, damping: float = DAMPING, objective: str = "delay") -> tuple:
     """The criterion's order, lexicographic: stable, then the gain checks passed (the upper bounds first, so a
     candidate that holds a larger current on every magnet ranks above one that is better damped), the damping
-    up to ``damping`` (to :data:`DAMPING_DIGITS` decimals), the delay margin."""
+    up to ``damping`` (to :data:`DAMPING_DIGITS` decimals), the delay margin (``objective`` "speed": k_p, then the
+    delay margin)."""
     if not c["stable"]:
-        return (False, False, -1, -math.inf, 0.0, -c["spectral_radius"])
+        return (False, False, -1, -math.inf, 0.0, 0.0, -c["spectral_radius"])
     return (_meets(c, damping), True, c["gain_ok"], round(min(c["damping"], damping), DAMPING_DIGITS),
-            c.get("delay_s", 0.0), -c["spectral_radius"])
+            c["kp"] if objective == "speed" else 0.0, c.get("delay_s", 0.0), -c["spectral_radius"])
 
 
 def _meets(c: dict, damping: float = DAMPING) -> bool:
@@ -326,7 +334,7 @@ def _meets(c: dict, damping: float = DAMPING) -> bool:
 
 
 def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=None,
-         gain_margin: float | None = None, damping: float | None = None) -> dict:
+         gain_margin: float | None = None, damping: float | None = None, objective: str = "delay") -> dict:
     """Choose k_p, k_d, the law's input gain and its filter's cutoff by :func:`criterion` (no simulation).
 
     Parameters
@@ -346,6 +354,8 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
         Condition 2's gain margin, > 1 (default :data:`GAIN_MARGIN`).
     damping : float, optional
         Condition 3's least damping, in [0, 1) (default :data:`DAMPING`).
+    objective : str
+        Condition 4 (:data:`OBJECTIVES`): "delay", the largest delay margin, or "speed", the largest k_p.
 
     Returns
     -------
@@ -364,9 +374,11 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
         raise AnalysisError(f"gain margin {gain_margin:g}: it must be > 1 (the loop scaled by it and by its inverse)")
     if not 0.0 <= damping < 1.0:
         raise AnalysisError(f"damping {damping:g}: it must be in [0, 1)")
+    if objective not in OBJECTIVES:
+        raise AnalysisError(f"objective {objective!r}: one of {', '.join(OBJECTIVES)}")
 
     def key(c):
-        return _key(c, damping)
+        return _key(c, damping, objective)
 
     def meets(c):
         return _meets(c, damping)
@@ -452,7 +464,8 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
                          "delay_margin_steps": None, "siso": None, "poles": [], "least_damping": math.nan,
                          "siso_delay_margin_s": None, "error": " ".join(str(exc).split())}
     names = {"gain_name": gain, "wc_name": what["wc"][1]}
-    return {"law": law, "block": int(cfg["controller"]["block_size"]), "criterion": criterion(gain_margin, damping),
+    return {"law": law, "block": int(cfg["controller"]["block_size"]),
+            "criterion": criterion(gain_margin, damping, objective),
             "meets": meets(best), "gains": choice | names, "margins": margins, "paper_gains": paper | names,
             "paper_margins": paper_margins,
             "search": {"candidates": count, "per_wc": per_wc, "model_error_max": max(errors)},

@@ -1,7 +1,7 @@
 """``maglev tune``: a law's k_p, k_d, input gain and filter cutoff chosen from the linearised loop, no simulation.
 
     maglev tune --law L [--block M] [--params F] [--set node.param=value ...] [--cutoffs F,F]
-                [--gain-margin G] [--damping Z] [--json]
+                [--gain-margin G] [--damping Z] [--objective delay|speed] [--json]
 
 :func:`add_parser` adds the sub-command, :func:`run` turns its arguments into a call on
 :func:`maglev_bringup.analysis.tune.tune` (the criterion and the search are described there and printed). stdout
@@ -26,8 +26,8 @@ def add_parser(sub) -> None:
                                    "differentiator's omega_c; the MBC: the observer's low-pass) from the linearised "
                                    "loop, without simulation, by a stated criterion (stable; gain margins >= 2 at "
                                    "every magnet; least loop damping >= 0.3; then the largest delay margin; "
-                                   "--gain-margin and --damping set the two bounds), and "
-                                   "print the choice and its margins beside the paper's.")
+                                   "--gain-margin and --damping set the two bounds, --objective what it maximises), "
+                                   "and print the choice and its margins beside the paper's.")
     p.add_argument("--law", required=True, help="the law to tune (mbc, mfc_v, mfc_F, mfc_u, mfc_i)")
     p.add_argument("--block", type=int, metavar="M", help="samples per control step (default 1: 32 kHz control)")
     p.add_argument("--params", metavar="FILE", help="parameters file (default: the package's maglev.yaml); its "
@@ -41,6 +41,9 @@ def add_parser(sub) -> None:
                         "magnet's current raises the loop gain in its direction by about 1.72)")
     p.add_argument("--damping", type=float, metavar="Z",
                    help="the criterion's least damping of a loop mode, in [0, 1) (default 0.3)")
+    p.add_argument("--objective", choices=("delay", "speed"), default="delay",
+                   help="what the criterion maximises among the loops within its bounds: the delay margin "
+                        "(default) or the speed of the designed error dynamics, k_p (then the delay margin)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
     p.set_defaults(func=run)
 
@@ -65,7 +68,7 @@ def run(args) -> int:
     with linearise.refusals():
         result = tune.tune(cfg, args.law, base=configuration.load(args.params),
                            progress=lambda text: print(text, file=sys.stderr, flush=True), cutoffs=cutoffs,
-                           gain_margin=args.gain_margin, damping=args.damping)
+                           gain_margin=args.gain_margin, damping=args.damping, objective=args.objective)
     if args.json:
         print(json.dumps(finite(result)))
     else:
