@@ -70,6 +70,22 @@ def test_tune_on_a_cheap_configuration_returns_gains_that_meet_its_criterion(mon
     assert "criterion" in r and "1.5" in r["criterion"]
 
 
+def test_the_speed_objective_takes_the_fastest_loop_within_the_bounds(monkeypatch):
+    """On the cheap configuration, --objective speed chooses a k_p at least the default's, within the same
+    bounds, and says so in its criterion."""
+    monkeypatch.setattr(tune, "GRID", {"kp": (0.25, 0.5), "kd": (0.35, 0.5), "gain": (1.0,)})
+    monkeypatch.setattr(tune, "WC_FACTORS", (1.0,))
+    monkeypatch.setattr(tune, "ROUNDS", 1)
+    cfg, base = _paper("mbc")
+    delay = tune.tune(cfg, "mbc", base=base, gain_margin=1.5)
+    speed = tune.tune(cfg, "mbc", base=base, gain_margin=1.5, objective="speed")
+    assert speed["meets"] and speed["gains"]["kp"] >= delay["gains"]["kp"]
+    assert speed["gains"]["kp"] > delay["gains"]["kp"] or speed["gains"] == delay["gains"]
+    assert "the largest k_p" in speed["criterion"]
+    for low, high in speed["margins"]["gain_margin"]:
+        assert low <= 1 / 1.5 and high >= 1.5
+
+
 def test_an_unknown_law_is_one_line(capsys):
     assert main(["tune", "--law", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
