@@ -23,16 +23,17 @@ def test_the_ranking_takes_the_criterion_in_its_order():
     def cand(gain_ok, damping, delay=1e-3, rho=0.99):
         return {"stable": rho < 1.0, "spectral_radius": rho, "gain_ok": gain_ok, "damping": damping,
                 "delay_s": delay, "kp": 5000.0}
+    key, speed = tune.Criterion().key, tune.Criterion(objective="speed").key
     margins, damped = cand(4, 0.17), cand(0, 0.31)  # every upper bound >= 2, the lower ones not; no bound
-    assert tune._key(margins) > tune._key(damped)
-    assert tune._key(cand(4, 0.25)) > tune._key(cand(4, 0.2))
-    assert tune._key(cand(4, 0.4, delay=2e-3)) > tune._key(cand(4, 0.35, delay=1e-3))
-    assert tune._key(cand(0, 0.0)) > tune._key(cand(8, 0.5, rho=1.001))
-    assert tune._key(cand(8, 0.3, delay=1e-4)) > tune._key(cand(8, 0.29, delay=5e-3))
-    assert tune._key(cand(8, 0.2501, delay=3e-3)) > tune._key(cand(8, 0.2504, delay=2e-3))  # the same damping
+    assert key(margins) > key(damped)
+    assert key(cand(4, 0.25)) > key(cand(4, 0.2))
+    assert key(cand(4, 0.4, delay=2e-3)) > key(cand(4, 0.35, delay=1e-3))
+    assert key(cand(0, 0.0)) > key(cand(8, 0.5, rho=1.001))
+    assert key(cand(8, 0.3, delay=1e-4)) > key(cand(8, 0.29, delay=5e-3))
+    assert key(cand(8, 0.2501, delay=3e-3)) > key(cand(8, 0.2504, delay=2e-3))  # the same damping
     fast, slow = cand(8, 0.3, delay=1e-3) | {"kp": 2000.0}, cand(8, 0.3, delay=3e-3) | {"kp": 1000.0}
-    assert tune._key(slow) > tune._key(fast) and tune._key(fast, objective="speed") > tune._key(slow, objective="speed")
-    assert tune._key(fast | {"gain_ok": 4}, objective="speed") < tune._key(slow, objective="speed")  # bounds first
+    assert key(slow) > key(fast) and speed(fast) > speed(slow)
+    assert speed(fast | {"gain_ok": 4}) < speed(slow)  # the bounds first
 
 
 def test_the_law_rows_are_affine_in_the_gains_as_the_model_says():
@@ -55,7 +56,7 @@ def test_tune_on_a_cheap_configuration_returns_gains_that_meet_its_criterion(mon
     monkeypatch.setattr(tune, "WC_FACTORS", (1.0,))
     monkeypatch.setattr(tune, "ROUNDS", 1)
     cfg, base = _paper("mbc")
-    r = tune.tune(cfg, "mbc", base=base, gain_margin=1.5)
+    r = tune.tune(cfg, "mbc", base=base, criterion=tune.Criterion(gain_margin=1.5))
     assert r["meets"], r["search"]
     m = r["margins"]
     assert m["stable"] and m["spectral_radius"] < 1
@@ -77,8 +78,8 @@ def test_the_speed_objective_takes_the_fastest_loop_within_the_bounds(monkeypatc
     monkeypatch.setattr(tune, "WC_FACTORS", (1.0,))
     monkeypatch.setattr(tune, "ROUNDS", 1)
     cfg, base = _paper("mbc")
-    delay = tune.tune(cfg, "mbc", base=base, gain_margin=1.5)
-    speed = tune.tune(cfg, "mbc", base=base, gain_margin=1.5, objective="speed")
+    delay = tune.tune(cfg, "mbc", base=base, criterion=tune.Criterion(gain_margin=1.5))
+    speed = tune.tune(cfg, "mbc", base=base, criterion=tune.Criterion(gain_margin=1.5, objective="speed"))
     assert speed["meets"] and speed["gains"]["kp"] >= delay["gains"]["kp"]
     assert speed["gains"]["kp"] > delay["gains"]["kp"] or speed["gains"] == delay["gains"]
     assert "the largest k_p" in speed["criterion"]
@@ -92,10 +93,10 @@ def test_an_unknown_law_is_one_line(capsys):
     assert len(err) == 1 and "unknown law 'nope'" in err[0]
 
 
-@pytest.mark.parametrize("args, what", [(["--gain-margin", "1"], "--gain-margin 1: it must be in (1, 100)"),
-                                        (["--gain-margin", "nan"], "--gain-margin nan"),
-                                        (["--damping", "1.2"], "--damping 1.2: it must be in [0, 1)"),
-                                        (["--damping", "-0.1"], "--damping -0.1")])
+@pytest.mark.parametrize("args, what", [(["--gain-margin", "1"], "gain margin 1: it must be in (1, 100)"),
+                                        (["--gain-margin", "nan"], "gain margin nan: it must be in (1, 100)"),
+                                        (["--damping", "1.2"], "damping 1.2: it must be in [0, 1)"),
+                                        (["--damping", "-0.1"], "damping -0.1: it must be in [0, 1)")])
 def test_a_bad_criterion_bound_is_one_line(capsys, args, what):
     assert main(["tune", "--law", "mbc", *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -111,11 +112,13 @@ def test_an_unknown_objective_is_argparse_s_one_line(capsys):
 
 
 def test_the_stated_criterion_names_its_bounds():
-    assert "gain margin >= 2 both ways (gain x0.5 and x2" in tune.criterion()
-    assert "damping >= 0.3;" in tune.criterion()
-    text = tune.criterion(1.8, 0.15)
+    default = tune.Criterion().text()
+    assert "gain margin >= 2 both ways (gain x0.5 and x2" in default and "damping >= 0.3;" in default
+    text = tune.Criterion(1.8, 0.15).text()
     assert "gain margin >= 1.8 both ways (gain x0.556 and x1.8" in text and "damping >= 0.15;" in text
-    assert "then the largest k_p" in tune.criterion(objective="speed") and "k_p" not in tune.criterion()
+    assert "then the largest k_p" in tune.Criterion(objective="speed").text() and "k_p" not in default
+    with pytest.raises(tune.AnalysisError, match="objective 'fast': one of delay, speed"):
+        tune.Criterion(objective="fast")
 
 
 def _point(values, stable, freq, damping, h):

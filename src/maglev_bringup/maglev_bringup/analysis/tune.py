@@ -6,7 +6,7 @@ estimates go through: the algebraic differentiator's omega_c (``estimator.wc``, 
 the observer's low-pass (``estimator.observer_lowpass_wc``, Fig. 10a) for the MBC, whose estimates do not pass
 through the differentiator.
 
-**The criterion** (:func:`criterion`), in this order:
+**The criterion** (:class:`Criterion`: its bounds, objective, ranking and statement), in this order:
 
 1. the loop is stable (spectral radius < 1);
 2. every magnet's gain margin is at least ``gain_margin`` (default :data:`GAIN_MARGIN`) both ways: the loop
@@ -46,7 +46,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse.linalg as spla
@@ -70,29 +70,61 @@ OBJECTIVES = ("delay", "speed")
 DAMPING_DIGITS = 2
 
 
-def criterion(gain_margin: float | None = None, damping: float | None = None, objective: str = "delay") -> str:
-    """The criterion, as the answer states it.
+@dataclass(frozen=True)
+class Criterion:
+    """The criterion (module docstring): its bounds, its objective, its ranking and its statement, in one place.
 
     Parameters
     ----------
-    gain_margin : float, optional
-        Condition 2's margin, > 1 (default :data:`GAIN_MARGIN`).
-    damping : float, optional
-        Condition 3's damping, in [0, 1) (default :data:`DAMPING`).
+    gain_margin : float
+        Condition 2's gain margin at every magnet, both ways, in (1, 100) (default :data:`GAIN_MARGIN`).
+    damping : float
+        Condition 3's least damping of a loop mode, in [0, 1) (default :data:`DAMPING`).
     objective : str
-        Condition 4, one of :data:`OBJECTIVES`.
+        Condition 4, one of :data:`OBJECTIVES`: "delay", the largest delay margin, or "speed", the largest k_p
+        (then the delay margin).
 
-    Returns
-    -------
-    str
+    Raises
+    ------
+    AnalysisError
+        For a value out of its range, with the reason.
     """
-    gm = GAIN_MARGIN if gain_margin is None else gain_margin
-    zeta = DAMPING if damping is None else damping
-    return (f"stable; every magnet's gain margin >= {gm:g} both ways (gain x{1 / gm:.3g} and "
-            f"x{gm:g} on that magnet alone); least damped loop mode (the bending mode aside) damping >= "
-            f"{zeta:g}; then " + ("the largest k_p (the designed error dynamics' speed), then " if objective == "speed"
-                                  else "") + "the largest delay margin (the smallest over the magnets of phase "
-            "margin / crossover)")
+
+    gain_margin: float = GAIN_MARGIN
+    damping: float = DAMPING
+    objective: str = "delay"
+
+    def __post_init__(self):
+        if not 1.0 < self.gain_margin < 100.0:
+            raise AnalysisError(f"gain margin {self.gain_margin:g}: it must be in (1, 100), e.g. 2 (the loop is "
+                                "scaled by it and by its inverse)")
+        if not 0.0 <= self.damping < 1.0:
+            raise AnalysisError(f"damping {self.damping:g}: it must be in [0, 1), e.g. 0.3")
+        if self.objective not in OBJECTIVES:
+            raise AnalysisError(f"objective {self.objective!r}: one of {', '.join(OBJECTIVES)}")
+
+    def text(self) -> str:
+        """The criterion, as the answer states it."""
+        gm = self.gain_margin
+        return (f"stable; every magnet's gain margin >= {gm:g} both ways (gain x{1 / gm:.3g} and x{gm:g} on "
+                f"that magnet alone); least damped loop mode (the bending mode aside) damping >= {self.damping:g}; "
+                "then " + ("the largest k_p (the designed error dynamics' speed), then "
+                           if self.objective == "speed" else "")
+                + "the largest delay margin (the smallest over the magnets of phase margin / crossover)")
+
+    def meets(self, c: dict) -> bool:
+        """Whether a candidate meets conditions 1-3."""
+        return bool(c["stable"] and c["gain_ok"] == 8 and c["damping"] >= self.damping)
+
+    def key(self, c: dict) -> tuple:
+        """The ranking, lexicographic in the criterion's order: stable, then the gain checks passed (the upper
+        bounds first, so a candidate that holds a larger current on every magnet ranks above one that is better
+        damped), the damping up to ``damping`` (to :data:`DAMPING_DIGITS` decimals), then the objective."""
+        if not c["stable"]:
+            return (False, False, -1, -math.inf, 0.0, 0.0, -c["spectral_radius"])
+        return (self.meets(c), True, c["gain_ok"], round(min(c["damping"], self.damping), DAMPING_DIGITS),
+                c["kp"] if self.objective == "speed" else 0.0, c.get("delay_s", 0.0), -c["spectral_radius"])
+
 
 #: The coarse grid: factors on the parameters file's k_p, k_d and input gain (log scale, base 2). It holds the
 #: file's values and lower loop gains: the margins are bounded by the loop's delays, which a higher bandwidth
@@ -318,24 +350,9 @@ def _delay(A, op, inputs) -> float:
     return out
 
 
-def _key(c: dict, damping: float = DAMPING, objective: str = "delay") -> tuple:
-    """The criterion's order, lexicographic: stable, then the gain checks passed (the upper bounds first, so a
-    candidate that holds a larger current on every magnet ranks above one that is better damped), the damping
-    up to ``damping`` (to :data:`DAMPING_DIGITS` decimals), the delay margin (``objective`` "speed": k_p, then the
-    delay margin)."""
-    if not c["stable"]:
-        return (False, False, -1, -math.inf, 0.0, 0.0, -c["spectral_radius"])
-    return (_meets(c, damping), True, c["gain_ok"], round(min(c["damping"], damping), DAMPING_DIGITS),
-            c["kp"] if objective == "speed" else 0.0, c.get("delay_s", 0.0), -c["spectral_radius"])
-
-
-def _meets(c: dict, damping: float = DAMPING) -> bool:
-    return bool(c["stable"] and c["gain_ok"] == 8 and c["damping"] >= damping)
-
-
 def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=None,
-         gain_margin: float | None = None, damping: float | None = None, objective: str = "delay") -> dict:
-    """Choose k_p, k_d, the law's input gain and its filter's cutoff by :func:`criterion` (no simulation).
+         criterion: Criterion | None = None) -> dict:
+    """Choose k_p, k_d, the law's input gain and its filter's cutoff by a :class:`Criterion` (no simulation).
 
     Parameters
     ----------
@@ -350,12 +367,8 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
         ``progress(text)``, a line per stage of the search.
     cutoffs : sequence of float, optional
         The filter cutoffs tried, as factors on the configuration's (default :data:`WC_FACTORS`).
-    gain_margin : float, optional
-        Condition 2's gain margin, > 1 (default :data:`GAIN_MARGIN`).
-    damping : float, optional
-        Condition 3's least damping, in [0, 1) (default :data:`DAMPING`).
-    objective : str
-        Condition 4 (:data:`OBJECTIVES`): "delay", the largest delay margin, or "speed", the largest k_p.
+    criterion : Criterion, optional
+        The bounds and the objective (default ``Criterion()``: gain margins 2, damping 0.3, the delay margin).
 
     Returns
     -------
@@ -368,20 +381,8 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
     """
     t0 = time.perf_counter()
     say = progress or (lambda text: None)
-    gain_margin = GAIN_MARGIN if gain_margin is None else float(gain_margin)
-    damping = DAMPING if damping is None else float(damping)
-    if not gain_margin > 1.0:
-        raise AnalysisError(f"gain margin {gain_margin:g}: it must be > 1 (the loop scaled by it and by its inverse)")
-    if not 0.0 <= damping < 1.0:
-        raise AnalysisError(f"damping {damping:g}: it must be in [0, 1)")
-    if objective not in OBJECTIVES:
-        raise AnalysisError(f"objective {objective!r}: one of {', '.join(OBJECTIVES)}")
-
-    def key(c):
-        return _key(c, damping, objective)
-
-    def meets(c):
-        return _meets(c, damping)
+    crit = Criterion() if criterion is None else criterion
+    key, meets = crit.key, crit.meets
 
     what = tuned(law)
     centre = values_of(cfg, law)
@@ -415,7 +416,7 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
                 "spectral_radius"]), reverse=True)
             for c, A in cands[:N_GAINS]:
                 if c["stable"]:
-                    _gains(c, A, _inputs, lti.power_for(_op.T), gain_margin)
+                    _gains(c, A, _inputs, lti.power_for(_op.T), crit.gain_margin)
             cands.sort(key=lambda ca: key(ca[0]), reverse=True)
             for c, A in cands[:N_DELAY]:
                 if c["stable"]:
@@ -465,7 +466,7 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
                          "siso_delay_margin_s": None, "error": " ".join(str(exc).split())}
     names = {"gain_name": gain, "wc_name": what["wc"][1]}
     return {"law": law, "block": int(cfg["controller"]["block_size"]),
-            "criterion": criterion(gain_margin, damping, objective),
+            "criterion": crit.text(),
             "meets": meets(best), "gains": choice | names, "margins": margins, "paper_gains": paper | names,
             "paper_margins": paper_margins,
             "search": {"candidates": count, "per_wc": per_wc, "model_error_max": max(errors)},

@@ -41,7 +41,7 @@ def add_parser(sub) -> None:
                         "magnet's current raises the loop gain in its direction by about 1.72)")
     p.add_argument("--damping", type=float, metavar="Z",
                    help="the criterion's least damping of a loop mode, in [0, 1) (default 0.3)")
-    p.add_argument("--objective", choices=("delay", "speed"), default="delay",
+    p.add_argument("--objective", choices=("delay", "speed"),
                    help="what the criterion maximises among the loops within its bounds: the delay margin "
                         "(default) or the speed of the designed error dynamics, k_p (then the delay margin)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
@@ -52,23 +52,21 @@ def run(args) -> int:
     """Run `maglev tune` with its parsed arguments; returns the exit status."""
     # the analysis (numba, scipy, python-control): imported when the command runs (start-up time)
     from ..analysis import linearise, tune
-    tune.tuned(args.law)  # an unknown law: one line before anything is built
+    tune.tuned(args.law)  # an unknown law, a bound out of range: one line before anything is built
+    criterion = tune.Criterion(**{k: v for k, v in (("gain_margin", args.gain_margin), ("damping", args.damping),
+                                                    ("objective", args.objective)) if v is not None})
     try:
         cutoffs = [float(x) for x in args.cutoffs.split(",")] if args.cutoffs else None
     except ValueError:
         raise ConfigError(f"--cutoffs {args.cutoffs!r}: factors separated by commas, e.g. 1,1.41") from None
     if cutoffs is not None and not all(0 < x < 100 for x in cutoffs):
         raise ConfigError(f"--cutoffs {args.cutoffs!r}: each factor must be in (0, 100)")
-    if args.gain_margin is not None and not 1.0 < args.gain_margin < 100.0:
-        raise ConfigError(f"--gain-margin {args.gain_margin:g}: it must be in (1, 100), e.g. 2")
-    if args.damping is not None and not 0.0 <= args.damping < 1.0:
-        raise ConfigError(f"--damping {args.damping:g}: it must be in [0, 1), e.g. 0.3")
     cfg = apply_sets(args.set, configuration.load(args.params), args.params)
     cfg = linearise.analysis_config(cfg, law=args.law, block=args.block if args.block is not None else 1)
     with linearise.refusals():
         result = tune.tune(cfg, args.law, base=configuration.load(args.params),
                            progress=lambda text: print(text, file=sys.stderr, flush=True), cutoffs=cutoffs,
-                           gain_margin=args.gain_margin, damping=args.damping, objective=args.objective)
+                           criterion=criterion)
     if args.json:
         print(json.dumps(finite(result)))
     else:
