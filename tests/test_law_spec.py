@@ -49,7 +49,8 @@ def test_the_table_gives_the_laws_their_inputs_gains_parameters_and_labels():
 def test_a_toy_law_is_one_specification():
     table = law_table(SPECS)
     toy = table.names.index("mfc_toy")
-    assert toy == len(LAW_SPECS) and table.gains[-1] == TOY.gain and table.gain[toy] == len(table.gains) - 1
+    assert toy == len(LAW_SPECS) and table.gains[table.gain[toy]] == TOY.gain
+    assert [table.gains[i].name for i in table.own[toy]] == ["kp_mfc_toy", "kd_mfc_toy"]
     # the controller node: a choice of `law` and `fallback`, and its gain as a parameter with unit and range
     params = {p.name: p for p in controller_node.law_params(SPECS)}
     assert params["law"].check("mfc_toy") is None and "mfc_toy (14')" in params["law"].description
@@ -59,7 +60,8 @@ def test_a_toy_law_is_one_specification():
     # the kernel: its row of the table gives law (14) with gamma_v = 0.5, to the bit
     rng = np.random.default_rng(25)
     est, ref = _estimates(rng), np.array([[2e-3] * 3, [1e-3] * 3, [0.1] * 3])
-    gains = np.append(Gains().vector(), TOY.gain.default)
+    gains = np.array([(g.default if g.name == "gamma_toy" else getattr(Gains(), g.name, g.default))
+                      for g in table.gains])
     values, y_hat, f_hat = np.empty(3), np.empty(3), np.empty(3)
     b0 = table.sign[toy] * gains[table.gain[toy]]
     input_of(table.observer[toy], table.kind[toy], b0, est.vector(), est.y, ref, gains[0], gains[1], 9.81,

@@ -41,9 +41,9 @@ def test_the_law_rows_are_affine_in_the_gains_as_the_model_says():
     equals the stages' Jacobian at a fifth set of gains (law (14) at M = 32) to round-off."""
     cfg, base = _paper("mfc_v")
     op, kept, _ = stability.equilibrium(stability.operating_point(cfg, base=base))
-    model = tune.GainModel(op, kept, "gamma_v")
+    model = tune.GainModel(op, kept, "gamma_v", "mfc_v")
     assert model.error < 1e-8
-    J = model.jacobian(kp=3000.0, kd=150.0, gamma_v=1.7)
+    J = model.jacobian(kp_mfc_v=3000.0, kd_mfc_v=150.0, gamma_v=1.7)
     diff = J - model.A(3000.0, 150.0, 1.7)
     assert np.sqrt(diff.multiply(diff).sum()) < 1e-8 * np.sqrt(J.multiply(J).sum())
 

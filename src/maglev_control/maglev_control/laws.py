@@ -59,7 +59,10 @@ class GainSpec(NamedTuple):
     meaning : str
         What it is, with its equation, e.g. "Input gain of (13)".
     low, high : float
-        The range the controller node accepts, in `unit`.
+        The range the controller node accepts, in `unit` (besides 0 for a gain with `shared`).
+    shared : str, optional
+        For a law's own k_p or k_d: the shared gain it stands for when it is 0 ("kp" or "kd"); "" (default)
+        for a gain that is always its own value.
     """
 
     name: str  #: field and parameter name
@@ -68,6 +71,7 @@ class GainSpec(NamedTuple):
     meaning: str  #: what it is, with its equation
     low: float  #: smallest accepted value
     high: float  #: largest accepted value
+    shared: str = ""  #: a law's own k_p/k_d: the shared gain that 0 stands for
 
 
 class LawSpec(NamedTuple):
@@ -110,6 +114,26 @@ class LawSpec(NamedTuple):
 #: The gains every law shares: the error dynamics e'' + k_d e' + k_p e = 0 (25).
 COMMON_GAINS = (GainSpec("kp", 5000.0, "1/s^2", "k_p = c_P of (7), (14), (17), (19), (21)", 1.0, 1.0e6),
                 GainSpec("kd", 195.0, "1/s", "k_d = c_D", 0.1, 1.0e4))
+
+
+def own_gains(spec: LawSpec) -> tuple:
+    """A law's own k_p and k_d (25): ``kp_<law>``, ``kd_<law>``, each 0 (the default) for the shared one.
+
+    The paper gives every law the same k_p = c_P and k_d = c_D (Sec. 4.1, 4.2); a law's own gains let its
+    error dynamics differ from the others' (a value the paper does not have).
+
+    Parameters
+    ----------
+    spec : LawSpec
+
+    Returns
+    -------
+    tuple of GainSpec
+        ``kp_<name>`` (1/s^2) and ``kd_<name>`` (1/s), default 0, from 0 to the shared gain's upper bound.
+    """
+    return tuple(GainSpec(f"{g.name}_{spec.name}", 0.0, g.unit, f"{g.name.replace('k', 'k_', 1)} of law "
+                          f"{spec.name} {spec.equation} alone (not in the paper); 0: the shared {g.name}", 0.0,
+                          g.high, shared=g.name) for g in COMMON_GAINS)
 #: The laws, in the order of their codes. Adding a law: its specification here; its branch in the kernel
 #: :func:`input_of` only if no input kind and estimates already give its arithmetic; its estimate in estimation
 #: (a field of layout.EST_FIELDS) only if it needs a new one (docs/developer.md, "How to add a law").
@@ -135,8 +159,8 @@ class LawTable(NamedTuple):
     names : tuple of str
         The laws' names, in the order of their codes.
     gains : tuple of GainSpec
-        :data:`COMMON_GAINS`, then each law's input gain once, in the table's order: the fields of the gains
-        vector the kernels take.
+        :data:`COMMON_GAINS`, then each law's input gain once, in the table's order, then each law's own k_p
+        and k_d (:func:`own_gains`): the fields of the gains vector the kernels take.
     kind : ndarray of int64
         Per law, its input choice (index in layout.INPUT_KINDS).
     observer : ndarray of bool
@@ -145,6 +169,8 @@ class LawTable(NamedTuple):
         Per law, the index of its input gain in `gains`; -1 for b = 1.
     sign : ndarray of float
         Per law, the sign of b.
+    own : ndarray of int64, shape (laws, 2)
+        Per law, the indices in `gains` of its own k_p and k_d (0 there: the shared ones, indices 0 and 1).
     """
 
     names: tuple  #: the laws' names, in the order of their codes
@@ -153,6 +179,7 @@ class LawTable(NamedTuple):
     observer: np.ndarray  #: per law: reads the observer's estimates
     gain: np.ndarray  #: per law: index of its input gain in `gains`, -1 for b = 1
     sign: np.ndarray  #: per law: sign of b
+    own: np.ndarray  #: per law: indices of its own k_p, k_d in `gains`
 
 
 def law_table(specs=LAW_SPECS) -> LawTable:
@@ -185,12 +212,17 @@ def law_table(specs=LAW_SPECS) -> LawTable:
             raise ValueError(f"law {s.name!r}: an ultra-local law (24b) needs its input gain")
         if s.gain is not None and gains.setdefault(s.gain.name, s.gain) != s.gain:
             raise ValueError(f"law {s.name!r}: gain {s.gain.name!r} differs from the one of the same name")
+    for s in specs:
+        for g in own_gains(s):
+            if gains.setdefault(g.name, g) != g:
+                raise ValueError(f"law {s.name!r}: its own gain {g.name!r} is another gain's name")
     order = list(gains)
     return LawTable(names, tuple(gains.values()),
                     np.array([INPUT_KINDS.index(s.kind) for s in specs], dtype=np.int64),
                     np.array([s.estimate == "mbc" for s in specs], dtype=np.bool_),
                     np.array([-1 if s.gain is None else order.index(s.gain.name) for s in specs], dtype=np.int64),
-                    np.array([s.sign for s in specs], dtype=np.float64))
+                    np.array([s.sign for s in specs], dtype=np.float64),
+                    np.array([[order.index(g.name) for g in own_gains(s)] for s in specs], dtype=np.int64))
 
 
 #: The last resort after the laws: no current at all, the plate lands on its screws.
@@ -203,8 +235,32 @@ LAW_INPUT = {s.name: s.kind for s in LAW_SPECS}
 LAW_CODES = LAWS + (LAND,)
 LAND_CODE = len(LAWS)  #: the kernels' code of LAND
 GAIN_FIELDS = tuple(g.name for g in TABLE.gains)  #: the gains vector's fields, in its order
+
+
+def error_gain_names(law: str) -> tuple:
+    """The fields of :class:`Gains` that give law `law` its k_p and k_d: ((own, shared) for k_p, for k_d).
+
+    Parameters
+    ----------
+    law : str
+        One of LAWS.
+
+    Returns
+    -------
+    tuple of tuple of str
+        ``(("kp_<law>", "kp"), ("kd_<law>", "kd"))``: the law's own gain, and the shared one that its 0 stands for.
+
+    Raises
+    ------
+    ValueError
+        For an unknown law.
+    """
+    if law not in LAWS:
+        raise ValueError(f"unknown law {law!r}; expected one of {', '.join(LAWS)}")
+    return tuple((GAIN_FIELDS[i], TABLE.gains[i].shared) for i in TABLE.own[LAWS.index(law)])
 # the table as compile-time constants of the kernels (module-level arrays)
 _LAW_KIND, _LAW_OBSERVER, _LAW_GAIN, _LAW_SIGN = TABLE.kind, TABLE.observer, TABLE.gain, TABLE.sign
+_LAW_OWN = TABLE.own
 #: Why the requested law did not give the step's input (codes of :func:`control_step`).
 NO_REASON, INVALID_ESTIMATES, STALE_ESTIMATES, NON_FINITE = 0, 1, 2, 3
 #: The causes a step's LawCommand names (LawCommand.causes): KeepUp's landing, Regain's drop or give-up,
@@ -221,10 +277,27 @@ class _GainChecks:
     """The methods of :class:`Gains` (its fields come from the table of laws)."""
 
     def __post_init__(self):
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"gain {f.name} must be a positive finite number, got {value!r}")
+        for spec in TABLE.gains:
+            value = getattr(self, spec.name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value)
+                    and (value > 0 or (spec.shared and value == 0))):
+                own = f" or 0 (the shared {spec.shared})" if spec.shared else ""
+                raise ValueError(f"gain {spec.name} must be a positive finite number{own}, got {value!r}")
+
+    def error_gains(self, law: str) -> tuple:
+        """The k_p and k_d law `law` runs with (25): its own (:func:`own_gains`), or the shared ones where 0.
+
+        Parameters
+        ----------
+        law : str
+            One of LAWS.
+
+        Returns
+        -------
+        tuple of float
+            (k_p 1/s^2, k_d 1/s).
+        """
+        return tuple(getattr(self, own) or getattr(self, shared) for own, shared in error_gain_names(law))
 
     def input_gain(self, kind: str) -> float:
         """Signed constant part of the input gain b for one input choice (of the first "mfc" law of that kind).
@@ -248,7 +321,7 @@ class _GainChecks:
         Returns
         -------
         ndarray
-            kp (1/s^2), kd (1/s), then each law's input gain (its unit).
+            kp (1/s^2), kd (1/s), each law's input gain (its unit), then each law's own kp, kd (0: the shared).
         """
         return np.array([getattr(self, name) for name in GAIN_FIELDS])
 
@@ -447,6 +520,28 @@ def channel_state(observer, kind, b0, est, y, ref, g, tau, last, c):
 
 
 @kernel
+def law_gains(law, gains):
+    """A law's signed constant input gain b0 and its k_p, k_d, from the gains vector: its row of :data:`TABLE`.
+
+    Parameters
+    ----------
+    law : int
+        Index in LAWS.
+    gains : ndarray
+        The gains in the order of :data:`GAIN_FIELDS` (:meth:`Gains.vector`).
+
+    Returns
+    -------
+    tuple of float
+        (b0 = sign * gain, 1 for b = 1; k_p 1/s^2 and k_d 1/s: the law's own, or the shared ones where its own is 0).
+    """
+    b0 = 1.0 if _LAW_GAIN[law] < 0 else _LAW_SIGN[law] * gains[_LAW_GAIN[law]]
+    kp = gains[_LAW_OWN[law, 0]]
+    kd = gains[_LAW_OWN[law, 1]]
+    return b0, kp if kp > 0.0 else gains[0], kd if kd > 0.0 else gains[1]
+
+
+@kernel
 def sample_inputs(law, est, y, ref, gains, g, tau, last, dt, out):
     """Per-sample inputs of the coming block (option 2b of issue 22): one input per sample, each on its own state.
 
@@ -471,8 +566,7 @@ def sample_inputs(law, est, y, ref, gains, g, tau, last, dt, out):
         Filled with the inputs of the block's M samples, oldest first (units of the law's input choice).
     """
     kind = _LAW_KIND[law]
-    b0 = 1.0 if _LAW_GAIN[law] < 0 else _LAW_SIGN[law] * gains[_LAW_GAIN[law]]
-    kp, kd = gains[0], gains[1]
+    b0, kp, kd = law_gains(law, gains)
     for c in range(3):
         _, f_hat, b, e, ed = channel_state(_LAW_OBSERVER[law], kind, b0, est, y, ref, g, tau, last, c)
         for j in range(out.shape[0]):
@@ -498,8 +592,8 @@ def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat, tau, last):
     ref : ndarray, shape (3, 3)
         y_r, y_r', y_r'' (m, m/s, m/s^2).
     gains : ndarray
-        The gains in the order of :data:`GAIN_FIELDS` (kp, kd, gamma_v, gamma_F, gamma_u, gamma_i0:
-        :meth:`Gains.vector`).
+        The gains in the order of :data:`GAIN_FIELDS` (kp, kd, gamma_v, gamma_F, gamma_u, gamma_i0, then each
+        law's own kp, kd: :meth:`Gains.vector`).
     g : float
         Gravity, m/s^2.
     values, y_hat, f_hat : ndarray, shape (3,)
@@ -516,8 +610,8 @@ def law_input(law, est, y, ref, gains, g, values, y_hat, f_hat, tau, last):
         The input choice (index in layout.INPUT_KINDS).
     """
     kind = _LAW_KIND[law]
-    b0 = 1.0 if _LAW_GAIN[law] < 0 else _LAW_SIGN[law] * gains[_LAW_GAIN[law]]  # signed constant part of b
-    input_of(_LAW_OBSERVER[law], kind, b0, est, y, ref, gains[0], gains[1], g, values, y_hat, f_hat, tau, last)
+    b0, kp, kd = law_gains(law, gains)  # signed constant part of b; the law's k_p, k_d
+    input_of(_LAW_OBSERVER[law], kind, b0, est, y, ref, kp, kd, g, values, y_hat, f_hat, tau, last)
     return kind
 
 

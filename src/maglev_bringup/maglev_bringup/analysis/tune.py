@@ -1,10 +1,11 @@
 """``maglev tune``: a law's gains and filter chosen from the linearised loop, without simulation.
 
-What is tuned, per law (:data:`TUNED`): k_p and k_d (25), the law's input gain (the gain of its ``LawSpec``:
-gamma_v (14), gamma_F (17), gamma_u (19), gamma_i0 (21); the MBC (7) has none) and the cutoff of the filter its
-estimates go through: the algebraic differentiator's omega_c (``estimator.wc``, Appendix A) for the MFC laws,
-the observer's low-pass (``estimator.observer_lowpass_wc``, Fig. 10a) for the MBC, whose estimates do not pass
-through the differentiator.
+What is tuned, per law (:func:`tuned`): the law's own k_p and k_d (25) (``controller.kp_<law>``,
+``controller.kd_<law>``; where the file leaves them 0, the shared ``kp``, ``kd`` are the centre), the law's
+input gain (the gain of its ``LawSpec``: gamma_v (14), gamma_F (17), gamma_u (19), gamma_i0 (21); the MBC (7)
+has none) and the cutoff of the filter its estimates go through: the algebraic differentiator's omega_c
+(``estimator.wc``, Appendix A) for the MFC laws, the observer's low-pass (``estimator.observer_lowpass_wc``,
+Fig. 10a) for the MBC, whose estimates do not pass through the differentiator.
 
 **The criterion** (:class:`Criterion`: its bounds, objective, ranking and statement), in this order:
 
@@ -51,7 +52,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from maglev_control.laws import LAW_SPECS
+from maglev_control.laws import LAW_SPECS, error_gain_names
 
 from .. import config as configuration
 from . import linearise as lin
@@ -158,7 +159,8 @@ def tuned(law: str) -> dict:
     Returns
     -------
     dict
-        ``kp``, ``kd``, ``gain`` (None for the MBC) and ``wc``, each ``(node, parameter)``.
+        ``kp``, ``kd`` (the law's own: ``kp_<law>``, ``kd_<law>``), ``gain`` (None for the MBC) and ``wc``, each
+        ``(node, parameter)``.
 
     Raises
     ------
@@ -168,7 +170,8 @@ def tuned(law: str) -> dict:
     spec = {s.name: s for s in LAW_SPECS}.get(law)
     if spec is None:
         raise AnalysisError(f"unknown law {law!r}: one of {', '.join(s.name for s in LAW_SPECS)}")
-    return {"kp": ("controller", "kp"), "kd": ("controller", "kd"),
+    (kp, _), (kd, _) = error_gain_names(law)
+    return {"kp": ("controller", kp), "kd": ("controller", kd),
             "gain": ("controller", spec.gain.name) if spec.gain is not None else None,
             "wc": ("estimator", "observer_lowpass_wc" if spec.estimate == "mbc" else "wc")}
 
@@ -185,8 +188,13 @@ def values_of(cfg: dict, law: str) -> dict:
     Returns
     -------
     dict
+        The values the law runs with: its own k_p and k_d, or the shared ones where its own are 0 or absent.
     """
-    return {k: (float(cfg[where[0]][where[1]]) if where is not None else None) for k, where in tuned(law).items()}
+    out = {k: (float(cfg[where[0]].get(where[1], 0.0)) if where is not None else None)
+           for k, where in tuned(law).items()}
+    for k, (_, shared) in zip(("kp", "kd"), error_gain_names(law)):
+        out[k] = out[k] or float(cfg["controller"][shared])
+    return out
 
 
 def with_values(cfg: dict, law: str, values: dict) -> dict:
@@ -227,16 +235,19 @@ class GainModel:
         The entries that reach the loop.
     gain : str or None
         The field of ``Gains`` that is the law's input gain.
+    law : str
+        The law: its own k_p and k_d (``kp_<law>``, ``kd_<law>``) are the ones varied.
     """
 
-    def __init__(self, op, kept, gain: str | None):
+    def __init__(self, op, kept, gain: str | None, law: str):
         self.op, self.kept, self.gain = op, kept, gain
         g0 = op.record.controller.gains
-        self.kp0, self.kd0 = float(g0.kp), float(g0.kd)
+        (self._kp, _), (self._kd, _) = error_gain_names(law)
+        self.kp0, self.kd0 = (float(x) for x in g0.error_gains(law))
         self.b0 = float(getattr(g0, gain)) if gain else None
         J0 = self.jacobian()
-        Jp = self.jacobian(kp=2 * self.kp0)
-        Jd = self.jacobian(kd=2 * self.kd0)
+        Jp = self.jacobian(**{self._kp: 2 * self.kp0, self._kd: self.kd0})
+        Jd = self.jacobian(**{self._kp: self.kp0, self._kd: 2 * self.kd0})
         if gain is None:
             self.R, self.P, self.Q, self.S = J0, (Jp - J0) / self.kp0, (Jd - J0) / self.kd0, None
         else:
@@ -245,11 +256,11 @@ class GainModel:
             self.Q = self.b0 * (Jd - J0) / self.kd0
             self.S = 2 * self.b0 * (J0 - Jb)
             self.R = J0 - self.S / self.b0
-        check = {"kp": 0.6 * self.kp0, "kd": 1.3 * self.kd0}
+        check = {self._kp: 0.6 * self.kp0, self._kd: 1.3 * self.kd0}
         if gain is not None:
             check[gain] = 1.5 * self.b0
         Jc = self.jacobian(**check)
-        diff = Jc - self.A(check["kp"], check["kd"], check.get(gain))
+        diff = Jc - self.A(check[self._kp], check[self._kd], check.get(gain))
         #: The model's error at a fifth point against the stages' Jacobian there (Frobenius, relative).
         self.error = float(np.sqrt(diff.multiply(diff).sum()) / np.sqrt(Jc.multiply(Jc).sum()))
 
@@ -398,7 +409,7 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
         point = with_values(cfg, law, {"wc": wc})
         try:
             op, kept, _ = equilibrium(operating_point(point, reference=reference, base=base))
-            model = GainModel(op, kept, gain)
+            model = GainModel(op, kept, gain, law)
         except (AnalysisError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             say(f"wc {wc:.0f} rad/s: no linearisation ({' '.join(str(exc).split())})")
             continue
@@ -464,7 +475,7 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
         paper_margins = {"stable": False, "spectral_radius": math.nan, "gain_margin": None, "delay_margin_s": None,
                          "delay_margin_steps": None, "siso": None, "poles": [], "least_damping": math.nan,
                          "siso_delay_margin_s": None, "error": " ".join(str(exc).split())}
-    names = {"gain_name": gain, "wc_name": what["wc"][1]}
+    names = {"kp_name": what["kp"][1], "kd_name": what["kd"][1], "gain_name": gain, "wc_name": what["wc"][1]}
     return {"law": law, "block": int(cfg["controller"]["block_size"]),
             "criterion": crit.text(),
             "meets": meets(best), "gains": choice | names, "margins": margins, "paper_gains": paper | names,
@@ -502,7 +513,7 @@ def text(result: dict) -> str:
              f"{r['seconds']:.0f} s",
              f"criterion: {r['criterion']}",
              "the choice " + ("meets it" if r["meets"] else "is the best by that order; NO candidate meets it")]
-    rows = [("k_p, 1/s^2", g["kp"], p["kp"]), ("k_d, 1/s", g["kd"], p["kd"])]
+    rows = [(f"{g['kp_name']}, 1/s^2", g["kp"], p["kp"]), (f"{g['kd_name']}, 1/s", g["kd"], p["kd"])]
     if g["gain_name"]:
         rows.append((g["gain_name"], g["gain"], p["gain"]))
     rows.append((f"{g['wc_name']}, rad/s", g["wc"], p["wc"]))

@@ -4,12 +4,15 @@ The text is read and put into the configuration by :func:`maglev_bringup.config.
 file gives that node, a value of the same kind); then the value is checked as the node itself checks it when
 `maglev launch --set` starts the graph: against that parameter's declared range, choices and finiteness
 (:meth:`maglev_msgs_py.parameters.Param.check`, the node module's ``PARAMS``). So a value the graph would refuse
-is refused in-process too, with the same reason, rather than simulated.
+is refused in-process too, with the same reason, rather than simulated. A shared gain set where a law has its
+own (``--set controller.kd=...`` with ``kd_mfc_u`` not 0) does not reach that law: one line on stderr says so.
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
+from maglev_control.laws import TABLE
 from maglev_msgs_py import contract
 
 from .. import config as configuration
@@ -67,4 +70,32 @@ def apply_sets(items, cfg: dict, source=None) -> dict:
         if reason is not None:
             where = Path(source).name if source else configuration.default_path().name
             raise ConfigError(f"--set {key}={text}: {reason} (the {node} node refuses it; {where})")
+    for line in shadowed(overrides, out):
+        print(f"maglev: note: {line}", file=sys.stderr)
     return out
+
+
+def shadowed(overrides, cfg: dict) -> list:
+    """Which laws a ``--set`` of a shared gain (``controller.kp``, ``controller.kd``) does not reach.
+
+    Parameters
+    ----------
+    overrides : mapping
+        {"NODE.PARAM": "VALUE"} (:func:`maglev_bringup.config.parse_overrides`).
+    cfg : dict
+        The configuration with them applied.
+
+    Returns
+    -------
+    list of str
+        Per shared gain set, a line naming the laws' own gains that are not 0 (and so take its place), if any.
+    """
+    ctl, lines = cfg.get(contract.CONTROLLER_NODE, {}), []
+    for key in overrides:
+        node, _, name = key.partition(".")
+        own = [g.name for g in TABLE.gains if node == contract.CONTROLLER_NODE and g.shared == name
+               and ctl.get(g.name, 0.0) and f"{node}.{g.name}" not in overrides]
+        if own:
+            lines.append(f"--set {key} does not reach the laws with their own {name} "
+                         f"({', '.join(f'{n}={ctl[n]:g}' for n in own)}): set those to change them")
+    return lines

@@ -92,6 +92,18 @@
     gamma_u: 1.6e-5        # m^3/(A^2 s^2)
     gamma_i0: 25.0         # m/(A s^2) at y = 1 mm; paper: 40 at its M = 1. At the graph's block_size 32 with the
                            # prediction below 20-28 hold every cell; 25 holds at M = 1 as well (head comment)
+    # a law's own k_p (1/s^2) and k_d (1/s) of (25) (not in the paper, which gives every law the kp and kd
+    # above); 0: the shared kp, kd
+    kp_mbc: 0.0
+    kd_mbc: 0.0
+    kp_mfc_v: 0.0
+    kd_mfc_v: 0.0
+    kp_mfc_F: 0.0
+    kd_mfc_F: 0.0
+    kp_mfc_u: 0.0
+    kd_mfc_u: 0.0
+    kp_mfc_i: 0.0
+    kd_mfc_i: 0.0
     reference_delay: false # delay y_r by the differentiator delay (the remedy of Fig. 11; off: (14) as written)
     predict_horizon: 0.002 # s: the laws act on e, e' predicted this far ahead, at every block_size (paper: 0, (25)
                            # as written; not in the paper)

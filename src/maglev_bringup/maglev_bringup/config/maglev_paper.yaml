@@ -47,6 +47,18 @@
     gamma_F: 1.0           # 1/kg, Sec. 4.1
     gamma_u: 1.6e-5        # m^3/(A^2 s^2), lambda * gamma_F
     gamma_i0: 40.0         # m/(A s^2), Fig. 8
+    # a law's own k_p (1/s^2) and k_d (1/s) of (25) (not in the paper, which gives every law the kp and kd
+    # above); 0: the shared kp, kd
+    kp_mbc: 0.0
+    kd_mbc: 0.0
+    kp_mfc_v: 0.0
+    kd_mfc_v: 0.0
+    kp_mfc_F: 0.0
+    kd_mfc_F: 0.0
+    kp_mfc_u: 0.0
+    kd_mfc_u: 0.0
+    kp_mfc_i: 0.0
+    kd_mfc_i: 0.0
     reference_delay: false # (14) as written; Fig. 11 shows the delayed reference apart
     predict_horizon: 0.0   # s: the laws act on e, e' predicted this far ahead (0: (25) as written)
     predict_model: false   # no prediction at all (predict_horizon 0)

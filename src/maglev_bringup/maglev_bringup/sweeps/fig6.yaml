@@ -13,6 +13,9 @@ set:
   controller.predict_horizon: 0.0   # the paper's laws (25), as they were designed (maglev.yaml predicts)
   controller.kp: 5000.0
   controller.kd: 195.0
+  # the law's own k_p, k_d off: it runs with the shared ones above
+  controller.kp_mfc_v: 0.0
+  controller.kd_mfc_v: 0.0
   controller.gamma_v: 1.0
   estimator.N: 0
   estimator.T: 0.0        # the window from omega_c

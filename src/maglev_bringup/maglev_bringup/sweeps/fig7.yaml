@@ -13,6 +13,9 @@ block: 1
 stabilised: {at: 2.5, window: 0.25, max_error_um: 100.0}
 set:
   controller.predict_horizon: 0.0   # the paper's laws (25), as they were designed (maglev.yaml predicts)
+  # the law's own k_p, k_d off: it runs with the shared ones of the grid
+  controller.kp_mfc_v: 0.0
+  controller.kd_mfc_v: 0.0
   controller.gamma_v: 1.0
   estimator.alpha: 4.0
   estimator.beta: 4.0

@@ -15,6 +15,9 @@ set:
   controller.predict_horizon: 0.0   # the paper's laws (25), as they were designed (maglev.yaml predicts)
   controller.kp: 5000.0
   controller.kd: 195.0
+  # the law's own k_p, k_d off: it runs with the shared ones above
+  controller.kp_mfc_i: 0.0
+  controller.kd_mfc_i: 0.0
   estimator.alpha: 4.0
   estimator.beta: 4.0
   estimator.wc: 840.0
