@@ -433,12 +433,15 @@ class View(Client):
             self.executor.spin_once(timeout_sec=0.1)
 
     def close(self) -> None:
-        """Stop the server, then the node."""
+        """Stop the server, then the executor (no callback of either node runs after), then the nodes."""
         server = getattr(self, "server", None)
         if server is not None:
             server.stop()
             self.server = None
-        data_node = getattr(self, "data_node", None)
-        if data_node is not None:
-            data_node.destroy_node()
-        super().close()
+        try:
+            self.executor.shutdown()
+        finally:
+            data_node = getattr(self, "data_node", None)
+            if data_node is not None:
+                data_node.destroy_node()
+            super().close()
