@@ -134,7 +134,7 @@ def test_sim_set_changes_the_run_as_a_parameters_file_does(tmp_path, capsys):
     params.write_text(yaml.safe_dump(data))
 
     def run(*extra):
-        assert cli.main(["sim", "--experiment", str(scenario), "--law", "mfc_v", "--block", "32", "--json",
+        assert cli.main(["sim", "--experiment", str(scenario), "--law", "mbc", "--block", "32", "--json",
                          *extra]) == 0
         out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
         return {k: v for k, v in out.items() if k != "wall_seconds"}

@@ -74,8 +74,7 @@ def test_the_compiled_loop_runs_a_laws_own_gain_as_the_shared_one_set_alike():
 
 def test_a_shared_gain_set_where_a_law_has_its_own_says_which_laws_it_does_not_reach(capsys):
     cfg = configuration.load()
-    cfg["controller"]["kd_mfc_u"] = 97.5
-    cfg["controller"]["kd_mfc_F"] = 0.0
+    cfg["controller"].update({own: 0.0 for law in LAWS for own, _ in error_gain_names(law)}, kd_mfc_u=97.5)
     out = apply_sets(["controller.kd=150"], cfg)
     assert out["controller"]["kd"] == 150.0
     err = capsys.readouterr().err

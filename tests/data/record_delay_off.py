@@ -24,10 +24,14 @@ OLD = {"controller": {"gamma_v": 1.0, "gamma_F": 1.0, "gamma_u": 1.6e-5, "gamma_
                       "predict_model": False},
        "estimator": {"observer_lowpass_wc": 840.0},
        "allocator": {"w_mbc": [1.0, 1.0, 1.0, 1.0]}}
+# the laws' own k_p, k_d came later too: 0 (off, the shared ones)
+OLD["controller"].update({name: 0.0 for name in ("kp_mbc", "kd_mbc", "kp_mfc_v", "kd_mfc_v", "kp_mfc_F", "kd_mfc_F",
+                                                  "kp_mfc_u", "kd_mfc_u", "kp_mfc_i", "kd_mfc_i")})
 
 
 def old_default() -> dict:
-    """maglev.yaml with the values of aa0f938 (OLD; the allocation's weights, which came later, all 1: off)."""
+    """maglev.yaml with the values of aa0f938 (OLD; the allocation's weights and the laws' own gains, which came
+    later: off)."""
     cfg = configuration.load()
     for node, values in OLD.items():
         cfg[node].update(values)

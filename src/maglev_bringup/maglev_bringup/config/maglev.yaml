@@ -37,8 +37,19 @@
 #                   magnet 4 is held at M = 32 (lost with B^+ P), the other magnets'
 #                   too, with Table 3's MBC cells within issue 22's bound; MFC-v keeps
 #                   B^+ P (w_mfc_v), whose margins fall with any weighting tried.
-#   gamma_v, gamma_u are the paper's (1.0; 1.6e-5): 0.9 / 1.2 / 1.5 and 1.4e-5 /
-#                   1.9e-5 / 2.2e-5 tried at M = 32, the paper's have the lowest RMS.
+#   kd_mfc_u 97.5, kd_mfc_F 113, kd_mfc_i 170  paper: one k_d = 195 for every law (kd
+#                   below, which the MBC keeps). A smaller k_d raises the F_d4 laws' gain
+#                   margin on magnet 4 (MFC-F: 1.23 -> 1.75, MFC-u to 2.1, MFC-i 1.59 ->
+#                   1.74): a +40 % current is then held on every magnet, and MFC-F's and
+#                   MFC-u's Table 3 cells stay within issue 22's bound (MFC-F: 113 is the
+#                   smallest k_d with its additive fault's y1 within it, 43.4 against 43.1
+#                   at 110; 120 loses magnet 4). MFC-i's additive fault and sensor step
+#                   stay over the bound, as with 195.
+#   kp_mfc_v 9000, kd_mfc_v 120, gamma_v 1.2  paper: 5000, 195, 1.0. A larger gamma_v and
+#                   a smaller k_d raise MFC-v's upper gain margins (magnet 4: 1.46 -> 1.86);
+#                   k_p barely moves them and buys back the disturbance rejection: +40 % is
+#                   held on every magnet (lost on 2 and 4 with the paper's). gamma_u is the
+#                   paper's (1.6e-5; 1.4e-5 / 1.9e-5 / 2.2e-5 tried at M = 32).
 #   With these, the 25 cells of Table 3 are stable at M = 32 in-process (4 with
 #   the paper's laws and gamma_i0 25, a horizon of 0.5 ms before); docs/results.md,
 #   "Control that accounts for its delays", gives the tables of every option tried.
@@ -86,7 +97,7 @@
     max_age: 0.1           # s: older estimates are stale -> that step lands (real time; not in the paper)
     kp: 5000.0             # 1/s^2 (k_p = c_P, Sec. 4.1, 4.2)
     kd: 195.0              # 1/s
-    gamma_v: 1.0
+    gamma_v: 1.2           # paper: 1.0; with kp_mfc_v, kd_mfc_v: margins on every magnet (head comment)
     gamma_F: 1.1           # 1/kg; paper: 1.0 (its model gives 0.84, unstable on its test bed). At M = 32 the
                            # multiplicative fault needs more: 1.1 (head comment)
     gamma_u: 1.6e-5        # m^3/(A^2 s^2)
@@ -96,14 +107,14 @@
     # above); 0: the shared kp, kd
     kp_mbc: 0.0
     kd_mbc: 0.0
-    kp_mfc_v: 0.0
-    kd_mfc_v: 0.0
+    kp_mfc_v: 9000.0   # 1/s^2; paper: kp (head comment)
+    kd_mfc_v: 120.0    # 1/s; paper: kd
     kp_mfc_F: 0.0
-    kd_mfc_F: 0.0
+    kd_mfc_F: 113.0    # 1/s; paper: kd (head comment)
     kp_mfc_u: 0.0
-    kd_mfc_u: 0.0
+    kd_mfc_u: 97.5     # 1/s; paper: kd (head comment)
     kp_mfc_i: 0.0
-    kd_mfc_i: 0.0
+    kd_mfc_i: 170.0    # 1/s; paper: kd (head comment)
     reference_delay: false # delay y_r by the differentiator delay (the remedy of Fig. 11; off: (14) as written)
     predict_horizon: 0.002 # s: the laws act on e, e' predicted this far ahead, at every block_size (paper: 0, (25)
                            # as written; not in the paper)
