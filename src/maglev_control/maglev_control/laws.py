@@ -258,6 +258,8 @@ def error_gain_names(law: str) -> tuple:
     if law not in LAWS:
         raise ValueError(f"unknown law {law!r}; expected one of {', '.join(LAWS)}")
     return tuple((GAIN_FIELDS[i], TABLE.gains[i].shared) for i in TABLE.own[LAWS.index(law)])
+
+
 # the table as compile-time constants of the kernels (module-level arrays)
 _LAW_KIND, _LAW_OBSERVER, _LAW_GAIN, _LAW_SIGN = TABLE.kind, TABLE.observer, TABLE.gain, TABLE.sign
 _LAW_OWN = TABLE.own

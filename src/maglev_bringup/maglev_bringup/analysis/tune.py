@@ -385,9 +385,10 @@ def tune(cfg: dict, law: str, base: dict | None = None, progress=None, cutoffs=N
     -------
     dict
         ``law``, ``block``, ``criterion``, ``meets`` (whether the choice meets conditions 1-3), ``gains`` (the
-        choice: ``kp``, ``kd``, ``gain`` with ``gain_name``, ``wc`` with ``wc_name``), ``margins`` (the choice
-        analysed from scratch: :func:`.stability.analyse`'s ``stable``, ``spectral_radius``, ``gain_margin``,
-        ``delay_margin_s``, ``siso``, ``poles``, with ``least_damping``), ``paper_gains``, ``paper_margins``,
+        choice: ``kp``, ``kd`` with ``kp_name``, ``kd_name`` (the law's own), ``gain`` with ``gain_name``, ``wc``
+        with ``wc_name``), ``margins`` (the choice analysed from scratch: :func:`.stability.analyse`'s ``stable``,
+        ``spectral_radius``, ``gain_margin``, ``delay_margin_s``, ``siso``, ``poles``, with ``least_damping``),
+        ``paper_gains``, ``paper_margins``,
         ``search`` (candidates, model errors, the best per cutoff), ``seconds``.
     """
     t0 = time.perf_counter()
