@@ -12,6 +12,7 @@ from maglev_bringup.errors import ConfigError
 from maglev_bringup.offline.simulation import simulate
 from maglev_bringup.scenarios import load
 from maglev_control.laws import LAWS, ControllerStage, Gains, error_gain_names
+from maglev_control.laws import shadowed as shadowed_in_core
 from maglev_control.layout import EST_SIZE, G_S, MBC_Y, MFC_Y, MFC_YD, MFC_YDD
 from maglev_control.nodes import controller_node
 
@@ -93,3 +94,11 @@ def test_tune_varies_the_laws_own_gains_from_the_values_it_runs_with():
     out = tune.with_values(cfg, "mfc_u", {"kp": 3000.0, "kd": 80.0})
     assert (out["controller"]["kp_mfc_u"], out["controller"]["kd_mfc_u"]) == (3000.0, 80.0)
     assert (out["controller"]["kp"], out["controller"]["kd"]) == (5000.0, 195.0)  # the other laws' unchanged
+
+
+def test_shadowed_names_the_laws_own_gains_a_shared_change_does_not_reach():
+    values = {"kd": 150.0, "kd_mfc_u": 97.5, "kd_mfc_F": 0.0, "kp_mfc_v": 9000.0}
+    assert shadowed_in_core(values, ["kd"]) == {"kd": ["kd_mfc_u"]}
+    assert shadowed_in_core(values, ["kd", "kd_mfc_u"]) == {}
+    assert shadowed_in_core(values, ["kp", "gamma_v"]) == {"kp": ["kp_mfc_v"]}
+    assert shadowed_in_core({"kd": 1.0}, ["kd"]) == {}  # own gains absent: 0

@@ -260,6 +260,31 @@ def error_gain_names(law: str) -> tuple:
     return tuple((GAIN_FIELDS[i], TABLE.gains[i].shared) for i in TABLE.own[LAWS.index(law)])
 
 
+
+def shadowed(values, changed) -> dict:
+    """Which laws' own gains keep a shared k_p or k_d that is being changed from reaching them.
+
+    Parameters
+    ----------
+    values : mapping of str to float
+        The gains by field name of :class:`Gains` (the own ones absent count as 0).
+    changed : iterable of str
+        The names being set.
+
+    Returns
+    -------
+    dict
+        {shared name: [own names not 0 and not among `changed`]} for each changed shared gain that some law's own
+        shadows; empty when the change reaches every law.
+    """
+    changed = set(changed)
+    out = {}
+    for name in changed:
+        own = [g.name for g in TABLE.gains if g.shared == name and values.get(g.name, 0.0) and g.name not in changed]
+        if own:
+            out[name] = own
+    return out
+
 # the table as compile-time constants of the kernels (module-level arrays)
 _LAW_KIND, _LAW_OBSERVER, _LAW_GAIN, _LAW_SIGN = TABLE.kind, TABLE.observer, TABLE.gain, TABLE.sign
 _LAW_OWN = TABLE.own

@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from maglev_control.laws import TABLE
+from maglev_control import laws
 from maglev_msgs_py import contract
 
 from .. import config as configuration
@@ -90,12 +90,8 @@ def shadowed(overrides, cfg: dict) -> list:
     list of str
         Per shared gain set, a line naming the laws' own gains that are not 0 (and so take its place), if any.
     """
-    ctl, lines = cfg.get(contract.CONTROLLER_NODE, {}), []
-    for key in overrides:
-        node, _, name = key.partition(".")
-        own = [g.name for g in TABLE.gains if node == contract.CONTROLLER_NODE and g.shared == name
-               and ctl.get(g.name, 0.0) and f"{node}.{g.name}" not in overrides]
-        if own:
-            lines.append(f"--set {key} does not reach the laws with their own {name} "
-                         f"({', '.join(f'{n}={ctl[n]:g}' for n in own)}): set those to change them")
-    return lines
+    ctl = cfg.get(contract.CONTROLLER_NODE, {})
+    names = [key.partition(".")[2] for key in overrides if key.partition(".")[0] == contract.CONTROLLER_NODE]
+    return [f"--set {contract.CONTROLLER_NODE}.{name} does not reach the laws with their own {name} "
+            f"({', '.join(f'{n}={ctl[n]:g}' for n in own)}): set those to change them"
+            for name, own in sorted(laws.shadowed(ctl, names).items())]
