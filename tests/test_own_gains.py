@@ -12,6 +12,7 @@ from maglev_bringup.errors import ConfigError
 from maglev_bringup.offline.simulation import simulate
 from maglev_bringup.scenarios import load
 from maglev_control.laws import LAWS, ControllerStage, Gains, error_gain_names
+from maglev_control.laws import error_gains, law_gains, shadow_notes
 from maglev_control.laws import shadowed as shadowed_in_core
 from maglev_control.layout import EST_SIZE, G_S, MBC_Y, MFC_Y, MFC_YD, MFC_YDD
 from maglev_control.nodes import controller_node
@@ -102,3 +103,13 @@ def test_shadowed_names_the_laws_own_gains_a_shared_change_does_not_reach():
     assert shadowed_in_core(values, ["kd", "kd_mfc_u"]) == {}
     assert shadowed_in_core(values, ["kp", "gamma_v"]) == {"kp": ["kp_mfc_v"]}
     assert shadowed_in_core({"kd": 1.0}, ["kd"]) == {}  # own gains absent: 0
+
+
+def test_the_rule_on_gains_by_name_is_the_kernels():
+    """laws.error_gains on a mapping (a parameters file without the own keys, too) gives what the kernel runs."""
+    assert error_gains({"kp": 5000.0, "kd": 195.0}, "mfc_u") == (5000.0, 195.0)
+    g = Gains(kd_mfc_u=97.5, kp_mfc_v=9000.0)
+    for code, law in enumerate(LAWS):
+        assert error_gains(vars(g), law) == g.error_gains(law) == law_gains(code, g.vector())[1:]
+    assert shadow_notes({"kd": 150.0, "kd_mfc_u": 97.5}, ["kd"]) == [
+        "kd does not reach the laws with their own kd (kd_mfc_u=97.5)"]

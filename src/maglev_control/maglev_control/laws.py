@@ -59,7 +59,7 @@ class GainSpec(NamedTuple):
     meaning : str
         What it is, with its equation, e.g. "Input gain of (13)".
     low, high : float
-        The range the controller node accepts, in `unit` (besides 0 for a gain with `shared`).
+        The range the controller node accepts, in `unit` (from 0 for a gain with `shared`).
     shared : str, optional
         For a law's own k_p or k_d: the shared gain it stands for when it is 0 ("kp" or "kd"); "" (default)
         for a gain that is always its own value.
@@ -260,6 +260,25 @@ def error_gain_names(law: str) -> tuple:
     return tuple((GAIN_FIELDS[i], TABLE.gains[i].shared) for i in TABLE.own[LAWS.index(law)])
 
 
+def error_gains(values, law: str) -> tuple:
+    """The k_p and k_d law `law` runs with (25): its own, or the shared ones where its own is 0 or absent.
+
+    The rule of the kernel :func:`law_gains`, on gains by name (a :class:`Gains`, a parameters mapping).
+
+    Parameters
+    ----------
+    values : mapping of str to float
+        The gains by field name of :class:`Gains` (the controller node's parameters).
+    law : str
+        One of LAWS.
+
+    Returns
+    -------
+    tuple of float
+        (k_p 1/s^2, k_d 1/s).
+    """
+    return tuple(float(values.get(own, 0.0) or values[shared]) for own, shared in error_gain_names(law))
+
 
 def shadowed(values, changed) -> dict:
     """Which laws' own gains keep a shared k_p or k_d that is being changed from reaching them.
@@ -284,6 +303,23 @@ def shadowed(values, changed) -> dict:
         if own:
             out[name] = own
     return out
+
+
+def shadow_notes(values, changed) -> list:
+    """:func:`shadowed` as lines, e.g. "kd does not reach the laws with their own kd (kd_mfc_u=97.5)".
+
+    Parameters
+    ----------
+    values, changed
+        As :func:`shadowed`.
+
+    Returns
+    -------
+    list of str
+        One line per shared gain changed that some law's own shadows.
+    """
+    return [f"{name} does not reach the laws with their own {name} (" + ", ".join(f"{n}={values[n]:g}" for n in own)
+            + ")" for name, own in sorted(shadowed(values, changed).items())]
 
 # the table as compile-time constants of the kernels (module-level arrays)
 _LAW_KIND, _LAW_OBSERVER, _LAW_GAIN, _LAW_SIGN = TABLE.kind, TABLE.observer, TABLE.gain, TABLE.sign
@@ -324,7 +360,7 @@ class _GainChecks:
         tuple of float
             (k_p 1/s^2, k_d 1/s).
         """
-        return tuple(getattr(self, own) or getattr(self, shared) for own, shared in error_gain_names(law))
+        return error_gains(self.__dict__, law)
 
     def input_gain(self, kind: str) -> float:
         """Signed constant part of the input gain b for one input choice (of the first "mfc" law of that kind).

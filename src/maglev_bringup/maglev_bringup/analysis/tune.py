@@ -52,7 +52,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from maglev_control.laws import LAW_SPECS, error_gain_names
+from maglev_control.laws import LAW_SPECS, error_gain_names, error_gains
 
 from .. import config as configuration
 from . import linearise as lin
@@ -190,10 +190,9 @@ def values_of(cfg: dict, law: str) -> dict:
     dict
         The values the law runs with: its own k_p and k_d, or the shared ones where its own are 0 or absent.
     """
-    out = {k: (float(cfg[where[0]].get(where[1], 0.0)) if where is not None else None)
-           for k, where in tuned(law).items()}
-    for k, (_, shared) in zip(("kp", "kd"), error_gain_names(law)):
-        out[k] = out[k] or float(cfg["controller"][shared])
+    out = {k: (float(cfg[where[0]][where[1]]) if where is not None else None)
+           for k, where in tuned(law).items() if k not in ("kp", "kd")}
+    out["kp"], out["kd"] = error_gains(cfg["controller"], law)
     return out
 
 
@@ -243,7 +242,7 @@ class GainModel:
         self.op, self.kept, self.gain = op, kept, gain
         g0 = op.record.controller.gains
         (self._kp, _), (self._kd, _) = error_gain_names(law)
-        self.kp0, self.kd0 = (float(x) for x in g0.error_gains(law))
+        self.kp0, self.kd0 = g0.error_gains(law)
         self.b0 = float(getattr(g0, gain)) if gain else None
         J0 = self.jacobian()
         Jp = self.jacobian(**{self._kp: 2 * self.kp0, self._kd: self.kd0})

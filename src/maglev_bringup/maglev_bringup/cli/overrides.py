@@ -92,6 +92,5 @@ def shadowed(overrides, cfg: dict) -> list:
     """
     ctl = cfg.get(contract.CONTROLLER_NODE, {})
     names = [key.partition(".")[2] for key in overrides if key.partition(".")[0] == contract.CONTROLLER_NODE]
-    return [f"--set {contract.CONTROLLER_NODE}.{name} does not reach the laws with their own {name} "
-            f"({', '.join(f'{n}={ctl[n]:g}' for n in own)}): set those to change them"
-            for name, own in sorted(laws.shadowed(ctl, names).items())]
+    return [f"--set {contract.CONTROLLER_NODE}.{line}: set those to change them"
+            for line in laws.shadow_notes(ctl, names)]

@@ -31,7 +31,7 @@ from rclpy.node import Node
 from maglev_common.params import config_from_params
 
 from ..allocation import INPUT_KINDS
-from ..laws import LAW_SPECS, MAX_AGE, Gains, law_table, shadowed
+from ..laws import LAW_SPECS, MAX_AGE, Gains, law_table, shadow_notes
 from ..liftoff import (BEFORE_REARM, KEEP_UP_WINDOW_S, LATE_PERIODS, REGAIN_WINDOW_S, REST_GAP, RESTART,
                        DriverWatch, KeepUp, LiftOff, Regain)
 from ..messages import command_sample_values, command_values, estimates_from_values, law_code
@@ -177,9 +177,8 @@ class ControllerNode(Node):
         if changed & set(GAINS):
             self.stage.set_gains(**{k: p[k] for k in GAINS})
             self.get_logger().info("gains: " + ", ".join(f"{k}={p[k]:g}" for k in sorted(changed & set(GAINS))))
-            for name, own in sorted(shadowed(p, changed).items()):
-                self.get_logger().info(f"{name} does not reach the laws with their own {name} ("
-                                       + ", ".join(f"{n}={p[n]:g}" for n in own) + ")")
+            for line in shadow_notes(p, changed):
+                self.get_logger().info(line)
         if "reference_delay" in changed:
             self.stage.reference_delay = bool(p["reference_delay"])
         if "predict_horizon" in changed:
