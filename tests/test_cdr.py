@@ -136,3 +136,22 @@ def test_the_values_of_a_per_sample_message_are_those_of_its_layout_at_any_block
         for key, part in contract.layout(spec).items():
             np.testing.assert_array_equal(np.atleast_1d(got[1][key]), values[part], err_msg=key)
     assert codec.decode(rclpy_bytes(names, 10 ** 9, values, np.zeros(width * M + 1), [])) is None
+
+
+def test_a_batch_is_a_uint8_multiarray_of_the_messages_and_splits_back():
+    """The decimated copies' batch (cdr.batch_bytes) is an ordinary std_msgs/UInt8MultiArray: rclpy reads it, and
+    what rclpy writes of the same message splits into the same messages; anything else is refused (None)."""
+    from std_msgs.msg import MultiArrayDimension, UInt8MultiArray
+    msgs = [rclpy_bytes(LAYOUTS["estimates"][0], 12_345 + k, np.arange(LAYOUTS["estimates"][1]) + k, [], [])
+            for k in range(3)] + [cdr.clock_bytes(7)]
+    batch = cdr.batch_bytes(msgs)
+    got = deserialize_message(batch, UInt8MultiArray)
+    assert [(d.label, d.size, d.stride) for d in got.layout.dim] == [(cdr.BATCH_LABEL, 4, len(got.data))]
+    assert got.layout.data_offset == 0
+    assert cdr.split_batch(batch) == msgs
+    again = UInt8MultiArray(data=bytes(got.data))
+    again.layout.dim = [MultiArrayDimension(label=cdr.BATCH_LABEL, size=4, stride=len(got.data))]
+    assert cdr.split_batch(serialize_message(again)) == msgs  # rclpy's padding bytes are not compared
+    assert cdr.split_batch(cdr.batch_bytes([])) == []
+    for bad in (batch[:-1], batch + b"\x00" * 4, b"", msgs[0], serialize_message(UInt8MultiArray(data=b"abc"))):
+        assert cdr.split_batch(bad) is None

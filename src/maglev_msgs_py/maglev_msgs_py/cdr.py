@@ -223,3 +223,67 @@ def clock_bytes(stamp_ns: int) -> bytes:
     """rosgraph_msgs/Clock at `stamp_ns` (sim time) as CDR."""
     stamp_ns = int(stamp_ns)
     return _HEAD + _STAMP.pack(stamp_ns // NS_PER_S, stamp_ns % NS_PER_S)
+
+
+#: The label of a batch's one dimension (std_msgs/UInt8MultiArray): how its data is framed.
+BATCH_LABEL = "messages: CDR, each after its uint32 LE length"
+
+
+def _batch_head(count: int, data_len: int) -> bytes:
+    # layout.dim: one MultiArrayDimension (label, size = the messages, stride = the data's bytes), data_offset 0,
+    # then the data's sequence<uint8> length; every field is 4-aligned after the label's padding
+    label = BATCH_LABEL.encode("utf-8") + b"\x00"
+    head = _U32.pack(1) + _U32.pack(len(label)) + label
+    head += b"\x00" * _pad(len(head), 4)
+    return _HEAD + head + struct.pack("<IIII", count, data_len, 0, data_len)
+
+
+def batch_bytes(messages) -> bytes:
+    """Serialized messages as one std_msgs/UInt8MultiArray (CDR), each after its length (the decimated copies).
+
+    Parameters
+    ----------
+    messages : sequence of bytes
+        The messages, each as CDR bytes (as a raw publisher sends them).
+
+    Returns
+    -------
+    bytes
+        The batch: ``layout.dim`` one dimension labelled :data:`BATCH_LABEL` (size the number of messages, stride
+        the data's length), ``data_offset`` 0, ``data`` every message after its uint32 little-endian length.
+    """
+    data = b"".join(_U32.pack(len(m)) + bytes(m) for m in messages)
+    return _batch_head(len(messages), len(data)) + data
+
+
+def split_batch(data: bytes) -> list[bytes] | None:
+    """The messages of a :func:`batch_bytes` batch; None for bytes that are not such a batch.
+
+    Parameters
+    ----------
+    data : bytes
+        A std_msgs/UInt8MultiArray as CDR (a raw subscription's bytes).
+
+    Returns
+    -------
+    list of bytes or None
+        The messages in the order they were batched.
+    """
+    data = bytes(data)
+    label = BATCH_LABEL.encode("utf-8") + b"\x00"
+    n0 = 12 + len(label) + _pad(8 + len(label), 4)  # where the dimension's size starts (padding not compared)
+    if len(data) < n0 + 16 or data[:4] != _HEAD or _U32.unpack_from(data, 4) != (1,) \
+            or data[8:12 + len(label)] != _U32.pack(len(label)) + label:
+        return None
+    count, stride, offset, n = struct.unpack_from("<IIII", data, n0)
+    body = memoryview(data)[n0 + 16:]
+    if offset or n != stride or not 0 <= len(body) - n < 4:  # at most a final padding after the data
+        return None
+    out, at = [], 0
+    while at + 4 <= n:
+        (k,) = _U32.unpack_from(body, at)
+        if at + 4 + k > n:
+            return None
+        out.append(bytes(body[at + 4:at + 4 + k]))
+        at += 4 + k
+    return out if at == n and len(out) == count else None

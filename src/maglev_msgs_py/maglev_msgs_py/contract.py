@@ -20,8 +20,9 @@ topic                            type                            content
 /maglev/plate/faults             std_msgs/String (latched)       active and scheduled faults, JSON
 /maglev/plate/driver             std_msgs/String (latched)       current driver: armed, ramping or disarmed
 /diagnostics                     diagnostic_msgs/DiagnosticArray health of every node
-<topic>/decimated                sensor_msgs/JointState          estimates, command, currents, state: the
-                                                                 first message of every 1/250 s of stamps
+<topic>/decimated                std_msgs/UInt8MultiArray        estimates, command, currents, state: the
+                                                                 first message of every 1/250 s of stamps,
+                                                                 in batches of 40 ms of stamps
 ===============================  ==============================  ===========================================
 
 Blocks: a JointState whose `name` lists the C channels and whose `position`
@@ -35,13 +36,15 @@ Single-sample messages (estimates, command, currents) name every value, so
 each is its own plot series; their stamp is the control instant they belong to.
 
 Decimated copies (:data:`DECIMATED`): the node that publishes estimates,
-command, currents or the plate's state also sends the first message of every
-1/:data:`DECIMATED_RATE_HZ` s of stamps, the same bytes, to ``<topic>/decimated``
-(best effort), and only while something subscribes to it. A live view takes
-those instead of the ~1 kHz originals: a subscriber in another process costs the
-publishing node a send per message, and the copies are one message in four at
-M = 32. Every node keeps the same stamps (bins of the stamps themselves), so
-the copies of one control step arrive together.
+command, currents or the plate's state also keeps the first message of every
+1/:data:`DECIMATED_RATE_HZ` s of stamps, the same bytes, and sends those of each
+:data:`DECIMATED_BATCH_S` s of stamps as one std_msgs/UInt8MultiArray to
+``<topic>/decimated`` (best effort; the messages' CDR, each after its length:
+maglev_msgs_py.cdr.batch_bytes), and only while something subscribes to it. A live
+view takes those instead of the ~1 kHz originals: a subscriber in another process
+costs the publishing node a send per message (about 50 us here), and the batches
+are one send per 40 control steps at M = 32. Every node keeps the same stamps
+(bins of the stamps themselves), so the copies of one control step arrive together.
 """
 from __future__ import annotations
 
@@ -83,6 +86,8 @@ RECORDER_ACK = f"{NAMESPACE}/recorder/written"
 ACK_REPEAT_S = 0.5
 #: The rate of the decimated copies, Hz of stamps (the live view's default rate).
 DECIMATED_RATE_HZ = 250.0
+#: The decimated copies' batch: the kept messages of this many s of stamps go out as one message (25 Hz).
+DECIMATED_BATCH_S = 0.04
 #: The decimated copy of each data topic a live view plots: topic -> its copy's topic.
 DECIMATED = {t: f"{t}/decimated" for t in (ESTIMATES, COMMAND, CURRENTS, PLATE_STATE)}
 DIAGNOSTICS = "/diagnostics"

@@ -23,9 +23,10 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Header, UInt8MultiArray
 
 from . import contract, qos, scheduling
+from .decimate import DecimatedCopy
 
 try:
     from rclpy.experimental import EventsExecutor
@@ -325,6 +326,11 @@ class BlockClock:
     def now_ns(self) -> int:
         """The node's time, ns: the newest stamp received in lockstep (no clock read), wall time otherwise."""
         return self.ns if self.lockstep else self.clock.now().nanoseconds
+
+
+def decimated_copy(node, topic: str) -> DecimatedCopy:
+    """The decimated copy of data topic `topic` that `node` publishes (contract.DECIMATED, qos.DECIMATED)."""
+    return DecimatedCopy(node.create_publisher(UInt8MultiArray, contract.DECIMATED[topic], qos.DECIMATED))
 
 
 def wall_timer(node, period: float, callback):

@@ -45,9 +45,8 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from maglev_common.params import sampling
-from maglev_msgs_py.decimate import DecimatedCopy
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import BlockClock, Diagnostics, Inbox, Throttled, node_main, wall_timer
+from maglev_msgs_py.node_tools import BlockClock, Diagnostics, Inbox, Throttled, node_main, wall_timer, decimated_copy
 from maglev_msgs_py.parameters import Param, declare, graph_wide_params
 
 from .driver import ARMED, CurrentDriver, DriverConfig
@@ -133,8 +132,7 @@ class PlateSimNode(Node):
 
         self.raw_pub = self.create_publisher(JointState, contract.RAW, qos.DATA)
         self.state_pub = self.create_publisher(JointState, contract.PLATE_STATE, qos.DATA)
-        self.state_copy = DecimatedCopy(self.create_publisher(JointState, contract.DECIMATED[contract.PLATE_STATE],
-                                                              qos.DECIMATED))
+        self.state_copy = decimated_copy(self, contract.PLATE_STATE)
         self.faults_pub = self.create_publisher(String, contract.FAULTS, qos.LATCHED)
         self.clock_pub = (self.create_publisher(Clock, contract.CLOCK, qos.CLOCK)
                           if self.mode == "lockstep" else None)

@@ -6,8 +6,9 @@ the graph's topics (names from maglev_msgs_py.contract) and logs them to the cha
 
 - **Never holds the graph back.** At a rate up to contract.DECIMATED_RATE_HZ (the default) the
   view subscribes to the graph's decimated copies of the data topics (contract.DECIMATED: one
-  message per 1/250 s of stamps, sent only while someone listens), not to the ~1 kHz originals:
-  each message to another process costs the node that publishes it a send. The data topics are
+  message per 1/250 s of stamps, sent in batches of 40 ms of stamps and only while someone
+  listens), not to the ~1 kHz originals: each message to another process costs the node that
+  publishes it a send. The data topics are
   taken as raw bytes with the observer QoS :data:`OBSERVER_QOS` (best effort): the graph's
   writers never wait for the view, and a view that falls behind loses its own samples, not the
   graph's. Their
@@ -52,10 +53,10 @@ from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import String, UInt8MultiArray
 from std_srvs.srv import Trigger
 
-from maglev_msgs_py import contract, qos
+from maglev_msgs_py import cdr, contract, qos
 from maglev_msgs_py.decimate import Decimator
 from maglev_msgs_py.node_tools import Throttled
 
@@ -154,8 +155,10 @@ class View(Client):
         # at rates up to the graph's decimated copies', the copies (contract.DECIMATED): a quarter of the sends
         # at M = 32 for the nodes that publish them; above it, or at every step, the originals
         source = (lambda t: contract.DECIMATED[t]) if 0 < rate <= contract.DECIMATED_RATE_HZ else (lambda t: t)
-        self._data = [(self.data_node.create_subscription(JointState, source(topic), lambda _m: None, OBSERVER_QOS,
-                                                          raw=True), handler)
+        batched = 0 < rate <= contract.DECIMATED_RATE_HZ
+        self._batched = batched
+        self._data = [(self.data_node.create_subscription(UInt8MultiArray if batched else JointState, source(topic),
+                                                          lambda _m: None, OBSERVER_QOS, raw=True), handler)
                       for topic, handler in ((contract.ESTIMATES, self._on_estimates),
                                              (contract.COMMAND, self._on_command),
                                              (contract.CURRENTS, self._on_currents),
@@ -203,11 +206,22 @@ class View(Client):
                     got = sub.handle.take_message(sub.msg_type, True)
                 if got is None:
                     break
-                handler(got[0], estimates)
+                for data in self._messages(got[0], sub.topic_name):
+                    handler(data, estimates)
             if handler == self._on_estimates:  # the commands of the last drain whose estimates came in this one
                 for data in later:
                     self._send_command(data, estimates, defer=False)
         self._estimates = estimates
+
+    def _messages(self, data: bytes, topic: str) -> list[bytes]:
+        """The data topics' messages in what a subscription took: a batch of the decimated copies, or one original."""
+        if not self._batched:
+            return [data]
+        got = cdr.split_batch(data)
+        if got is None:
+            self._undecodable(topic)
+            return []
+        return got
 
     def _on_estimates(self, data: bytes, estimates: dict) -> None:
         stamp = ch.stamp_of(data)

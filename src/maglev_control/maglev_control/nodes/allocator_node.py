@@ -9,9 +9,8 @@ import sys
 import numpy as np
 from sensor_msgs.msg import JointState
 
-from maglev_msgs_py.decimate import DecimatedCopy
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, node_main
+from maglev_msgs_py.node_tools import Diagnostics, node_main, decimated_copy
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
@@ -64,8 +63,7 @@ class AllocatorNode(Node):
         self._kind = INPUT_KINDS[0]  # the kind of the last command: tried first
         self.inbox = inbox(self, "command", self._fast, self._slow, self._command)
         self.pub = self.create_publisher(JointState, contract.CURRENTS, qos.DATA)
-        self.check.copy = DecimatedCopy(self.create_publisher(JointState, contract.DECIMATED[contract.CURRENTS],
-                                                              qos.DECIMATED))
+        self.check.copy = decimated_copy(self, contract.CURRENTS)
         self.create_subscription(JointState, contract.COMMAND, self.inbox, qos.data_path(self.lockstep), raw=True)
         self.diag = Diagnostics(self, self._status)
 

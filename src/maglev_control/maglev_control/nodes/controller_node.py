@@ -22,9 +22,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
-from maglev_msgs_py.decimate import DecimatedCopy
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main
+from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main, decimated_copy
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
@@ -134,8 +133,7 @@ class ControllerNode(Node):
                                                      contract.COMMAND_SAMPLE_WIDTH * self.M) for k in INPUT_KINDS}
         self.inbox = inbox(self, "estimates", self.in_codec.decode, self._slow, self._estimates)
         self.pub = self.create_publisher(JointState, contract.COMMAND, qos.DATA)
-        self.check.copy = DecimatedCopy(self.create_publisher(JointState, contract.DECIMATED[contract.COMMAND],
-                                                              qos.DECIMATED))
+        self.check.copy = decimated_copy(self, contract.COMMAND)
         self.law_pub = self.create_publisher(String, contract.ACTIVE_LAW, qos.LATCHED)
         self.create_subscription(JointState, contract.ESTIMATES, self.inbox, qos.data_path(self.lockstep), raw=True)
         self.create_subscription(JointTrajectory, contract.REFERENCE, self._on_reference, qos.REFERENCE)

@@ -18,9 +18,8 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from maglev_msgs_py.decimate import DecimatedCopy
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main, wall_timer
+from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main, wall_timer, decimated_copy
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
@@ -83,8 +82,7 @@ class EstimatorNode(Node):
         self.currents_in = inbox(self, "currents message", self._fast_currents, self._slow_currents,
                                  self._currents)
         self.pub = self.create_publisher(JointState, contract.ESTIMATES, qos.DATA)
-        self.check.copy = DecimatedCopy(self.create_publisher(JointState, contract.DECIMATED[contract.ESTIMATES],
-                                                              qos.DECIMATED))
+        self.check.copy = decimated_copy(self, contract.ESTIMATES)
         data = qos.data_path(self.lockstep)
         self.create_subscription(JointState, contract.CONDITIONED, self.cond_in, data, raw=True)
         self.create_subscription(JointState, contract.CURRENTS, self.currents_in, data, raw=True)
