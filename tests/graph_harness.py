@@ -350,6 +350,10 @@ class TestNode:
         import rclpy
         self._stop.set()
         self._thread.join(timeout=5.0)
+        # rclpy Jazzy's Executor.shutdown destroys its guard condition without waiting for the callbacks in flight
+        # (it tests `not self._is_shutdown` after setting it): a handler the last spin_once gave the pool then fails
+        # on that guard ("cannot use Destroyable", printed as an exception never retrieved). So the pool first.
+        self.executor._executor.shutdown(wait=True)
         try:
             self.executor.shutdown(timeout_sec=5.0)
         finally:
