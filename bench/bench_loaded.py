@@ -21,8 +21,8 @@ The wall time of each stage is printed against the unloaded one. --code TREE run
 packages of another source tree (a checkout of an older commit: what it lost in the same soak), while the bags
 are checked with this one's. --no-container: a process per node (the recorder its own process, as a hand-started
 one); --only: these runs alone. --smoke: `vertical` with `mbc` once, beside one busy process, on $BENCH_DOMAIN_ID
-(that it runs). The exit status is 1 when a loaded run failed or left a bag that is not whole. The last line is
-one JSON object.
+(that it runs; its bags in a temporary directory, removed at the end). The exit status is 1 when a loaded run
+failed or left a bag that is not whole. The last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -32,6 +32,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import uuid
 from pathlib import Path
@@ -188,7 +189,8 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--domain-ids", type=int, nargs="+", default=[91, 92])
     ap.add_argument("--full", action="store_true", help="the whole suite (default: every law and every experiment)")
-    ap.add_argument("--out", default=None, help="directory of the bags (default: a new one under /tmp)")
+    ap.add_argument("--out", default=None, help="directory of the bags (default: a new one under /tmp; with --smoke "
+                                                "a temporary one, removed at the end)")
     ap.add_argument("--no-unloaded", action="store_true", help="skip the unloaded reference")
     ap.add_argument("--no-shutdown", action="store_true", help="skip the SIGTERM-under-load measurement")
     ap.add_argument("--code", metavar="TREE", help="run the experiments with the packages of this source tree")
@@ -207,8 +209,9 @@ def main() -> int:
         os.environ["PYTHONPATH"] = os.pathsep.join(pkgs + [os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     os.environ["MAGLEV_SOAK_TAG"] = TAG
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    out = Path(args.out or f"/tmp/maglev_soak_{time.strftime('%Y%m%d_%H%M%S')}")
-    out.mkdir(parents=True, exist_ok=False)
+    scratch = tempfile.TemporaryDirectory(prefix="maglev_soak_smoke_") if args.smoke and not args.out else None
+    out = Path(scratch.name if scratch else args.out or f"/tmp/maglev_soak_{time.strftime('%Y%m%d_%H%M%S')}")
+    out.mkdir(parents=True, exist_ok=scratch is not None)
     print(f"bench_loaded: {'the whole suite' if args.full else 'every law and every experiment'}, {args.jobs} at a "
           f"time on domains {args.domain_ids}, {args.busy} busy processes when loaded, bags in {out}", flush=True)
     report: dict = {"code": args.code or "this tree", "busy": args.busy, "cpu_count": os.cpu_count(),
