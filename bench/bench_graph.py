@@ -36,6 +36,7 @@ JSON). The last line is one JSON object.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -146,6 +147,12 @@ def tree_env(src: str | None) -> dict:
     return env
 
 
+@functools.lru_cache(maxsize=1)
+def _params_dir() -> tempfile.TemporaryDirectory:
+    """Where the graphs' parameter files live: one temporary directory per bench process, removed at its exit."""
+    return tempfile.TemporaryDirectory(prefix="bench_graph_")
+
+
 def start_graph(M: int, mode: str = "lockstep", container: bool = False,
                 clock_every: int | None = None, extra=(), tree: str | None = None) -> subprocess.Popen:
     """`maglev launch` with block size M (a process per node, or all in one container process) on the bench's
@@ -156,8 +163,10 @@ def start_graph(M: int, mode: str = "lockstep", container: bool = False,
     src["/**"]["ros__parameters"]["block_size"] = M
     if clock_every is not None:
         src["/maglev/plate_sim"]["ros__parameters"]["clock_every"] = clock_every
-    tmp = Path(tempfile.mkdtemp()) / "bench.yaml"
-    tmp.write_text(yaml.safe_dump(src))
+    with tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="bench_graph_", dir=_params_dir().name,
+                                     delete=False) as f:
+        f.write(yaml.safe_dump(src))
+    tmp = f.name
     return subprocess.Popen([sys.executable, "-m", "maglev_bringup.cli", "launch", "--mode", mode,
                              "--params", str(tmp), "--container" if container else "--no-container", *extra],
                             env=tree_env(tree), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
