@@ -1,13 +1,13 @@
 """The live view's cost to the graph: the lockstep step rate with and without `maglev view` and a client (numbers).
 
     .venv/bin/python bench/bench_view.py [--seconds S] [--rounds N] [--container] [--rate HZ] [--block M]
-                                         [--priority idle|normal] [--bare [originals|copies|none]] [--smoke]
+                                         [--priority idle|normal] [--bare [originals|copies|none|clients]] [--smoke]
 
 Runs in ROS domain $BENCH_DOMAIN_ID (default 150), discovery on this machine only. One lockstep
 graph (bench_graph.start_graph) runs throughout; the windows alternate: without a viewer (no
 view process at all), then with `maglev view` running and a Foxglove client (websockets)
 connected and subscribed to every channel, N rounds of each, --seconds per window (default 10),
-(--bare [originals|copies|none]: a process that only subscribes to the four data topics, or to their decimated
+(--bare [originals|copies|none|clients]: a process that only subscribes to the four data topics, or to their decimated
 copies (contract.DECIMATED, what the view takes at rates up to 250 Hz), and never takes a message, under
 SCHED_IDLE with --priority idle),
 each window measured from plate_sim's diagnostics (bench_graph.PlateDiagnostics), and the CPU
@@ -123,8 +123,15 @@ BARE = textwrap.dedent('''
     kind = JointState
     if sys.argv[1] == "copies":  # their batches (contract.DECIMATED_BATCH_S)
         topics, kind = [contract.DECIMATED[t] for t in topics], UInt8MultiArray
-    elif sys.argv[1] == "none":  # a participant on the domain and nothing else
+    elif sys.argv[1] in ("none", "clients"):  # a participant on the domain (with the view's service clients)
         topics = []
+    if sys.argv[1] == "clients":  # the view's parameter and Trigger clients, never called
+        from rclpy.parameter_client import AsyncParameterClient
+        from std_srvs.srv import Trigger
+        from maglev_bringup.graph.view import SERVICES
+        from maglev_bringup.view.params import node_path
+        clients = [AsyncParameterClient(node, node_path(n)) for n in contract.NODES]
+        clients += [node.create_client(Trigger, name) for name in SERVICES]
     subs = [node.create_subscription(kind, t, lambda m: None, OBSERVER_QOS, raw=True) for t in topics]
     while not stop:  # never takes a message: what the middleware alone costs the graph
         time.sleep(0.1)
@@ -173,10 +180,11 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=250.0, help="the view's --rate (0: full rate)")
     ap.add_argument("--block", type=int, default=32, help="block size M")
     ap.add_argument("--priority", choices=("idle", "normal"), default="normal", help="the view's --priority")
-    ap.add_argument("--bare", nargs="?", const="originals", choices=("originals", "copies", "none"),
+    ap.add_argument("--bare", nargs="?", const="originals", choices=("originals", "copies", "none", "clients"),
                     help="instead of the view: a process that subscribes to the four data topics (the originals, or "
                          "their decimated copies) with the view's QoS and never takes a message (the middleware's "
-                         "share of the cost); none: a node that subscribes to nothing (another participant alone)")
+                         "share of the cost); none: a node that subscribes to nothing (another participant alone); "
+                         "clients: that node with the view's parameter and Trigger clients, never called")
     ap.add_argument("--client-priority", choices=("idle", "normal"), default="normal",
                     help="the bench's Foxglove client thread under SCHED_IDLE (a client that takes no core from the "
                          "graph, as a Foxglove on another machine) or the normal scheduler")
