@@ -4,21 +4,19 @@ One rclpy node on its own context (:class:`View`, a graph :class:`~.client.Clien
 the graph's topics (names from maglev_msgs_py.contract) and logs them to the channels of
 :mod:`maglev_bringup.view.channels` through foxglove-sdk's server (``foxglove.start_server``).
 
-- **Never holds the graph back.** At a rate up to contract.DECIMATED_RATE_HZ (the default) the
-  view subscribes to the graph's decimated copies of the data topics (contract.DECIMATED: one
-  message per 1/250 s of stamps, sent in batches of 40 ms of stamps and only while someone
-  listens), not to the ~1 kHz originals: each message to another process costs the node that
-  publishes it a send. The data topics are
-  taken as raw bytes with the observer QoS :data:`OBSERVER_QOS` (best effort): the graph's
-  writers never wait for the view, and a view that falls behind loses its own samples, not the
-  graph's. Their
-  subscriptions belong to a second node that no executor waits on, so a message does not wake
-  the view's Python: the middleware queues it and a timer drains the queues every
-  :data:`DRAIN_PERIOD_S` (a woken observer at every message competes with the graph's nodes for
-  the cores exactly when a step is due). Draining reads each stamp from the bytes and keeps one
-  message per 1/rate s of stamps (:class:`maglev_msgs_py.decimate.Decimator`); only the
-  kept ones are decoded and logged, with the measured y of the estimates of the same stamp. While no
-  client has subscribed to a data channel nothing is taken or decoded.
+- **Never holds the graph back.** At a rate up to contract.DECIMATED_RATE_HZ (the default) the view
+  subscribes to the graph's decimated copies of the data topics (contract.DECIMATED: one message per
+  1/250 s of stamps, sent in batches of 40 ms of stamps and only while someone listens), not to the
+  ~1 kHz originals: each message to another process costs the node that publishes it a send. The
+  data topics are taken as raw bytes with the observer QoS :data:`OBSERVER_QOS` (best effort): the
+  graph's writers never wait for the view, and a view that falls behind loses its own samples, not
+  the graph's. Their subscriptions belong to a second node that no executor waits on, so a message
+  does not wake the view's Python: the middleware queues it and a timer drains the queues every
+  :data:`DRAIN_PERIOD_S` (a woken observer at every message competes with the graph's nodes for the
+  cores exactly when a step is due). Draining reads each stamp from the bytes and keeps one message
+  per 1/rate s of stamps (:class:`maglev_msgs_py.decimate.Decimator`); only the kept ones are
+  decoded and logged, with the measured y of the estimates of the same stamp. While no client has
+  subscribed to a data channel nothing is taken or decoded.
 - **Parameters** (``Capability.Parameters``): every node's parameters as ``/maglev/<node>.<name>``
   (:mod:`maglev_bringup.view.params`), read and set through the nodes' own parameter services
   (rclpy's AsyncParameterClient, as `maglev param`), so the nodes validate. A refused value is
@@ -152,13 +150,13 @@ class View(Client):
         # the data topics on a node no executor waits on: drained by a timer (module docstring)
         self.data_node = rclpy.create_node(f"maglev_view_data_{os.getpid()}", context=self.context,
                                            start_parameter_services=False)
-        # at rates up to the graph's decimated copies', the copies (contract.DECIMATED): a quarter of the sends
-        # at M = 32 for the nodes that publish them; above it, or at every step, the originals
-        source = (lambda t: contract.DECIMATED[t]) if 0 < rate <= contract.DECIMATED_RATE_HZ else (lambda t: t)
-        batched = 0 < rate <= contract.DECIMATED_RATE_HZ
-        self._batched = batched
-        self._data = [(self.data_node.create_subscription(UInt8MultiArray if batched else JointState, source(topic),
-                                                          lambda _m: None, OBSERVER_QOS, raw=True), handler)
+        # at rates up to the graph's decimated copies', their batches (contract.DECIMATED: one send per 40 ms of
+        # stamps for the nodes that publish them); above it, or at every step, the originals
+        self._batched = 0 < rate <= contract.DECIMATED_RATE_HZ
+        source = (lambda t: contract.DECIMATED[t]) if self._batched else (lambda t: t)
+        kind = UInt8MultiArray if self._batched else JointState
+        self._data = [(self.data_node.create_subscription(kind, source(topic), lambda _m: None, OBSERVER_QOS,
+                                                          raw=True), handler)
                       for topic, handler in ((contract.ESTIMATES, self._on_estimates),
                                              (contract.COMMAND, self._on_command),
                                              (contract.CURRENTS, self._on_currents),
