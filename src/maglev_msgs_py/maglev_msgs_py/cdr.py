@@ -227,15 +227,12 @@ def clock_bytes(stamp_ns: int) -> bytes:
 
 #: The label of a batch's one dimension (std_msgs/UInt8MultiArray): how its data is framed.
 BATCH_LABEL = "messages: CDR, each after its uint32 LE length"
-
-
-def _batch_head(count: int, data_len: int) -> bytes:
-    # layout.dim: one MultiArrayDimension (label, size = the messages, stride = the data's bytes), data_offset 0,
-    # then the data's sequence<uint8> length; every field is 4-aligned after the label's padding
-    label = BATCH_LABEL.encode("utf-8") + b"\x00"
-    head = _U32.pack(1) + _U32.pack(len(label)) + label
-    head += b"\x00" * _pad(len(head), 4)
-    return _HEAD + head + struct.pack("<IIII", count, data_len, 0, data_len)
+_BATCH_LABEL = BATCH_LABEL.encode("utf-8") + b"\x00"
+# layout.dim: one MultiArrayDimension (label, then size = the messages, stride = the data's bytes), data_offset 0,
+# the data's sequence<uint8> length: every field after the label's padding is 4-aligned
+_BATCH_DIM = _U32.pack(1) + _U32.pack(len(_BATCH_LABEL)) + _BATCH_LABEL
+_BATCH_DIM += b"\x00" * _pad(len(_BATCH_DIM), 4)
+_BATCH_FIELDS = struct.Struct("<IIII")  # size, stride, data_offset, the data's length
 
 
 def batch_bytes(messages) -> bytes:
@@ -253,7 +250,7 @@ def batch_bytes(messages) -> bytes:
         the data's length), ``data_offset`` 0, ``data`` every message after its uint32 little-endian length.
     """
     data = b"".join(_U32.pack(len(m)) + bytes(m) for m in messages)
-    return _batch_head(len(messages), len(data)) + data
+    return _HEAD + _BATCH_DIM + _BATCH_FIELDS.pack(len(messages), len(data), 0, len(data)) + data
 
 
 def split_batch(data: bytes) -> list[bytes] | None:
@@ -270,13 +267,12 @@ def split_batch(data: bytes) -> list[bytes] | None:
         The messages in the order they were batched.
     """
     data = bytes(data)
-    label = BATCH_LABEL.encode("utf-8") + b"\x00"
-    n0 = 12 + len(label) + _pad(8 + len(label), 4)  # where the dimension's size starts (padding not compared)
-    if len(data) < n0 + 16 or data[:4] != _HEAD or _U32.unpack_from(data, 4) != (1,) \
-            or data[8:12 + len(label)] != _U32.pack(len(label)) + label:
+    n0 = 4 + len(_BATCH_DIM)  # where the dimension's size starts
+    named = 12 + len(_BATCH_LABEL)  # the label's padding is not compared (rclpy leaves it as it was)
+    if len(data) < n0 + _BATCH_FIELDS.size or data[:4] != _HEAD or data[4:named] != _BATCH_DIM[:named - 4]:
         return None
-    count, stride, offset, n = struct.unpack_from("<IIII", data, n0)
-    body = memoryview(data)[n0 + 16:]
+    count, stride, offset, n = _BATCH_FIELDS.unpack_from(data, n0)
+    body = memoryview(data)[n0 + _BATCH_FIELDS.size:]
     if offset or n != stride or not 0 <= len(body) - n < 4:  # at most a final padding after the data
         return None
     out, at = [], 0

@@ -46,7 +46,7 @@ from std_srvs.srv import Trigger
 
 from maglev_common.params import sampling
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import BlockClock, Diagnostics, Inbox, Throttled, node_main, wall_timer, decimated_copy
+from maglev_msgs_py.node_tools import BlockClock, Diagnostics, Inbox, Throttled, decimated_copy, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare, graph_wide_params
 
 from .driver import ARMED, CurrentDriver, DriverConfig

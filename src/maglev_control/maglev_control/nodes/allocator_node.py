@@ -10,7 +10,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, node_main, decimated_copy
+from maglev_msgs_py.node_tools import Diagnostics, decimated_copy, node_main
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 

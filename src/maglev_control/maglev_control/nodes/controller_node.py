@@ -23,7 +23,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main, decimated_copy
+from maglev_msgs_py.node_tools import Diagnostics, Throttled, decimated_copy, node_main
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 

@@ -19,7 +19,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from maglev_msgs_py import cdr, contract, convert, qos
-from maglev_msgs_py.node_tools import Diagnostics, Throttled, node_main, wall_timer, decimated_copy
+from maglev_msgs_py.node_tools import Diagnostics, Throttled, decimated_copy, node_main, wall_timer
 from maglev_msgs_py.parameters import Param, declare
 from rclpy.node import Node
 
